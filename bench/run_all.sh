@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Run every benchmark and keep its output in bench/results/ (the README's tables come from these
 # files). Usage: bash bench/run_all.sh [quick|milp|planner|all]   (default: all; long: ~1 h on 2 cores)
-# MILP solves run one at a time so that they do not share the two cores.
+# Each MILP solve is single-threaded (PuLP's SCIP_PY); MILP_LANES=2 (default) runs two solves side by
+# side, one per core; MILP_LANES=1 runs them one after another (leaves a core free, takes twice as long).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
@@ -29,9 +30,9 @@ j_chain_of() {  # J_chain of a finished run (for the bound (46))
 if [[ $what == milp || $what == all ]]; then
   LIMIT=${MILP_LIMIT:-600}
   # Tables II/III setting: N = 100, dt = 3 s, R = 3500 everywhere; vary one factor at a time
-  # against the best configuration. Two lanes: each solve is single-threaded (PuLP's SCIP_PY).
+  # against the best configuration.
   common=(-N 100 -R 3500 --time-limit "$LIMIT")
-  (
+  lane1() {
     milp best   "${common[@]}" --solver SCIP  --formulation compact
     milp highs  "${common[@]}" --solver HIGHS --formulation compact
     milp alg1   "${common[@]}" --solver SCIP  --formulation compact --preprocess-comm
@@ -41,15 +42,19 @@ if [[ $what == milp || $what == all ]]; then
       milp "bound_eps$eps" -N 100 -R 3400 --time-limit "$LIMIT" --solver SCIP --formulation compact \
         --j-chain-max "$($PY -c "print($jc + 60 * $eps)")"
     done
-  ) &
-  (
+  }
+  lane2() {
     milp paper  "${common[@]}" --solver SCIP  --formulation paper
     milp cbc    "${common[@]}" --solver CBC   --formulation compact
     milp alg2   "${common[@]}" --solver SCIP  --formulation compact --preprocess-tin
     milp nowarm "${common[@]}" --solver SCIP  --formulation compact --no-warm-start
     milp nobound -N 100 -R 3400 --time-limit "$LIMIT" --solver SCIP --formulation compact
-  ) &
-  wait
+  }
+  if [[ ${MILP_LANES:-2} == 1 ]]; then
+    lane1; lane2
+  else
+    lane1 & lane2 & wait
+  fi
 fi
 if [[ $what == planner || $what == all ]]; then
   { machine; $PY bench/bench_planner.py --json "$out/planner.json"; } | tee "$out/planner.md"
