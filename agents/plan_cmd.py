@@ -46,7 +46,7 @@ def _fmt(x: Any, spec: str = ".2f", none: str = "-") -> str:
 def iteration_table(plan: Any) -> list[str]:
     """The per-iteration table (Markdown)."""
     lines = [
-        "| it | R min..max [m] | R cut after it (max dR m) | status | gap | time [s] (limit) | J solver | J ITM | failing hops (chain) | chain steps claimed / ITM / verified | warm start |",
+        "| it | R min..max [m] | R cut after it: pairs (max dR m) x cuts | status | gap | time [s] (limit) | J solver | J ITM | failing hops (chain) | chain steps claimed / ITM / verified | warm start |",
         "|---:|---|---|---|---:|---:|---:|---:|---|---|---|",
     ]
     for r in plan.history if hasattr(plan, "history") else plan:
@@ -54,7 +54,7 @@ def iteration_table(plan: Any) -> list[str]:
         t = r.build_time_s + r.solve_time_s + r.itm_time_s
         j_sol = r.cost_solver.get("total") if r.cost_solver else r.objective
         lines.append(
-            f"| {r.index} | {rr.min():.0f}..{rr.max():.0f} | {r.n_r_changed} ({_fmt(r.r_shrink_max_m, '.0f')}) | {r.status} "
+            f"| {r.index} | {rr.min():.0f}..{rr.max():.0f} | {r.n_r_changed} ({_fmt(r.r_shrink_max_m, '.0f')}) x {getattr(r, 'rule_steps', 1)} | {r.status} "
             f"| {_fmt(r.gap, '.2e')} | {t:.1f} ({_fmt(r.time_limit_s, 'g')}) | {_fmt(j_sol)} | {_fmt(r.j_itm)} "
             f"| {r.n_failing} ({r.n_failing_chain}) | {r.claimed_chain_steps} / {r.itm_chain_steps} / {r.verified_chain_steps} "
             f"| {r.warm_start} |"

@@ -96,6 +96,8 @@ class IterationRecord:
             (repaired: k b~ and j b_chain cleared)", "none", ...).
         n_r_changed, r_shrink_max_m: how many radii the update after this iteration changed, and
             the largest decrease.
+        rule_steps: how many applications of the radius rule that update made at once (the
+            planner's fast-forward; 1 = one iteration of the paper's loop).
         note: anything unusual (a retry without (46), a solver message).
     """
 
@@ -130,6 +132,7 @@ class IterationRecord:
     warm_start: str = "none"
     n_r_changed: int = 0
     r_shrink_max_m: float = 0.0
+    rule_steps: int = 1
     note: str = ""
 
     @property

@@ -31,6 +31,14 @@ Two radius rules:
 
 Both rules only ever decrease ``R``, and only where ITM failed a claimed hop.
 
+Fast-forward (ours, both rules, ``fast_forward``): a hop that fails because of the terrain while it
+lies well inside its radius keeps failing, with the same plan, until ``R`` has shrunk below its
+planned length: the paper's rule then spends one solve per ``r_con`` on a problem whose optimum has
+not changed (the feasible set shrinks but keeps the previous plan). The planner applies the rule
+``k`` times in one update, ``k`` the number of cuts after which the first failing hop falls outside
+its radius (:func:`fast_forward_steps`). With solves to optimality this returns what the paper's
+loop returns, in fewer solves; each record says how many cuts its update made (``rule_steps``).
+
 What the paper leaves open and we decide (documented in the output):
 
 - The paper's IV-D text reads "if L <= L_max then R <- R - r": a typo; we shrink where L > L_max.
@@ -42,13 +50,15 @@ What the paper leaves open and we decide (documented in the output):
   set exactly as the environment does (:func:`envs.relay_env.project_to_speed_set`), and the
   positions integrated from them by eq. (2) in the environment's order: a replay reproduces them.
   The change from the solver's positions is reported (``dynamics_residual_m``, ~1e-6 m).
-- Warm starts: each solve starts from the better (lower J under the new model, violating no row)
+- Warm starts: each solve starts from the best (lowest J under the new model, violating no row)
   of the previous plan with its ``b~`` and ``b_chain`` recomputed for the new radii (the repair:
   hops now outside their radius are marked out, and the chain with them; everything else stays
-  feasible, since only R changed) and the constructive plan of :mod:`baselines.milp.constructive`
-  (which aims its relay stops at the current R). Measured on the paper scenario: after a large
-  shrink the repaired previous plan often has no chain left, and the constructive plan is the
-  better start; later, the repaired previous plan usually is.
+  feasible, since only R changed), the previous plan *carried over* (its motion binaries fixed, a
+  small MILP over the connectivity binaries and the continuous part moves the trajectory within
+  that pattern so that hops which a short move brings back inside the new R keep the chain;
+  ``carry_over_s``) and the constructive plan of :mod:`baselines.milp.constructive` (which aims
+  its relay stops at the current R). Without the carry-over, the repaired plan often had lost the
+  chain wherever R shrank, the constructive plan was picked, and the loop oscillated.
 - A solver failure (infeasible, no solution, error) stops the loop; the plan returned is then the
   best earlier iteration by ``J`` under ITM, flagged. If (46) was in force and the solve is
   infeasible or found nothing, one retry without (46) is made first (``retry_without_chain_bound``).
@@ -90,6 +100,7 @@ __all__ = [
     "replan",
     "fixed_rule",
     "adaptive_rule",
+    "fast_forward_steps",
     "TERMINATIONS",
 ]
 
@@ -164,6 +175,11 @@ class PlannerSettings(_Model):
         retry_without_chain_bound: on an infeasible / empty solve under (46), retry once without it.
         preprocess_comm, preprocess_tin: Algorithms 1 and 2.
         warm_start: start each solve from the previous plan (the first from the constructive plan).
+        fast_forward: apply the radius rule ``k`` times at once when the ``k - 1`` solves in between
+            could not change the plan (:func:`fast_forward_steps`); the record says ``k``.
+        carry_over_s: time limit (s) of the neighbourhood solve that carries the previous plan over
+            to the new radii (its motion binaries fixed, the chain re-decided; see the module
+            docstring); 0 turns it off. Counted in the iteration's build time.
         adaptive: parameters of the adaptive rule.
     """
 
@@ -186,6 +202,8 @@ class PlannerSettings(_Model):
     preprocess_comm: bool = False
     preprocess_tin: bool = True
     warm_start: bool = True
+    fast_forward: bool = True
+    carry_over_s: float = Field(10.0, ge=0.0)
     adaptive: AdaptiveSettings = AdaptiveSettings()
 
     @model_validator(mode="after")
@@ -273,6 +291,30 @@ def fixed_rule(r_con_m: np.ndarray, failing: np.ndarray, step_m: float) -> np.nd
     out = np.array(r_con_m, dtype=np.float64, copy=True)
     out[failing] = np.maximum(out[failing] - step_m, 0.0)
     return out
+
+
+def fast_forward_steps(
+    r_con_m: np.ndarray, failing: np.ndarray, hop_norm_m: np.ndarray, step_m: float, margin_m: float = 0.0
+) -> int:
+    """How many applications ``k >= 1`` of the fixed rule can be made at once without skipping a
+    solve that could change the plan.
+
+    The plan stays feasible under the next radii as long as every failing pair's planned hop length
+    ``d`` (polyhedral norm, metres) is still inside its shrunken radius: ``d <= R - j r_con -
+    margin``. Only the failing pairs shrink, so the feasible set shrinks while the previous plan
+    stays in it: an optimal plan stays optimal (and the (46) bound, computed from the same plan, is
+    the same), its ITM check is the same, and the next ``k - 1`` iterations of the paper's rule
+    would repeat it. ``k`` is the first ``j`` at which some failing pair's radius drops below its
+    planned length: ``k = min over failing pairs of floor((R - margin - d) / r_con) + 1``. All
+    arrays ``(n_hops, N)``; ``step_m = r_con > 0``.
+    """
+    if step_m <= 0:
+        raise ValueError(f"step_m must be > 0, got {step_m}")
+    if not np.any(failing):
+        return 1
+    slack = np.asarray(r_con_m, dtype=np.float64)[failing] - margin_m - np.asarray(hop_norm_m, dtype=np.float64)[failing]
+    k = np.floor(np.maximum(slack, 0.0) / step_m).astype(np.int64) + 1
+    return int(k.min())
 
 
 def adaptive_rule(
@@ -490,8 +532,11 @@ def plan(
             break
 
         # ---- change constraints (IV-D) ------------------------------------------------------------
-        if s.rule == "fixed":
-            r_new = fixed_rule(R, failing, step_m)
+        k_ff = fast_forward_steps(R, failing, v.hop_norm_m, step_m, s.radius_margin_m) if s.fast_forward else 1
+        rec.rule_steps = k_ff
+        if s.rule == "fixed" or k_ff > 1:
+            # k_ff > 1: every failing hop lies inside R - r_con, where the adaptive rule cuts r_con too
+            r_new = fixed_rule(R, failing, k_ff * step_m)
         else:
             r_new = adaptive_rule(R, failing, v.hop_norm_m, -v.margin_db, known_good, s.adaptive, step_m)
         changed = r_new < R
@@ -637,7 +682,9 @@ def _solve_once(base_inst, R, s: PlannerSettings, options, j_bound, prev, k, bui
     build_s = time.perf_counter() - t0
     warm, label, note = None, "none", ""
     if s.warm_start:
-        warm, label, note = _best_start(model, inst, prev)
+        t1 = time.perf_counter()
+        warm, label, note = _best_start(model, inst, prev, s.carry_over_s)
+        build_s += time.perf_counter() - t1
     sol = solve(model, options, warm_start=warm)
     if sol.warm_start and sol.warm_start_violations:
         label += f", {sol.warm_start_violations} violated rows"
@@ -658,23 +705,42 @@ def _constructive(inst) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(pos), np.asarray(vel)
 
 
-def _best_start(model, inst, prev) -> tuple[Any, str, str]:
-    """The warm start of a solve: the previous plan (its b~ and b_chain recomputed for the new R,
-    i.e. repaired: hops now outside their radius are marked out, and the chain with them) or the
-    constructive plan, whichever has the lower J under this model among those violating no row.
+def _best_start(model, inst, prev, carry_over_s: float = 0.0) -> tuple[Any, str, str]:
+    """The warm start of a solve: the best (lowest J under this model, violating no row) of
+
+    - the previous plan, repaired: its ``b~`` and ``b_chain`` recomputed for the new R (hops now
+      outside their radius are marked out, and the chain with them);
+    - the previous plan carried over (``carry_over_s > 0``): its motion binaries (speed directions,
+      box sides, triangles) fixed, a small MILP re-decides the chain and moves the trajectory
+      within that pattern (:func:`baselines.milp.solve.polish_start` with the connectivity
+      binaries free), so a chain that a short move restores under the new R is kept;
+    - the constructive plan (aimed at the current R).
+
     Returns (start values or None, label, note)."""
-    cands: list[tuple[str, tuple[np.ndarray, np.ndarray]]] = []
+    from baselines.milp.solve import polish_start
+
+    cands: list[tuple[str, Any]] = []
     notes = []
     if prev is not None:
-        cands.append(("previous plan, repaired for the new R", (prev.positions_m, prev.velocities_mps)))
+        try:
+            repaired = model.start_values(prev.positions_m, prev.velocities_mps)
+            cands.append(("previous plan, repaired for the new R", repaired))
+            if carry_over_s > 0:
+                res = polish_start(model, repaired, time_limit_s=carry_over_s, free=model.connectivity_binaries())
+                if res is not None:
+                    cands.append(("previous plan, carried over to the new R", res[0]))
+                else:
+                    notes.append("carry-over of the previous plan found no solution")
+        except Exception as exc:  # noqa: BLE001 - a start only costs speed
+            notes.append(f"previous plan unusable as a start ({type(exc).__name__}: {exc})")
     try:
-        cands.append(("constructive plan", _constructive(inst)))
+        pos, vel = _constructive(inst)
+        cands.append(("constructive plan", model.start_values(pos, vel)))
     except Exception as exc:  # noqa: BLE001 - a missing heuristic only costs speed
         notes.append(f"no constructive start ({type(exc).__name__}: {exc})")
     best = None
-    for name, (pos, vel) in cands:
+    for name, vals in cands:
         try:
-            vals = model.start_values(pos, vel)
             n_bad = len(model.start_violations(vals))
             j = model.objective_of(vals)
         except Exception as exc:  # noqa: BLE001
@@ -722,32 +788,28 @@ def _env_velocities(scenario: "Scenario", v: np.ndarray) -> np.ndarray:
 
 def _check(scenario, inst, sol, R, i0, link, con_dirs) -> _Verdict:
     """Integrate the plan as the environment would, evaluate it with ITM and the proxy."""
-    from envs.cost import acceleration_per_step, gravity_per_step
+    from envs.cost import gravity_per_step
     from envs.evaluate import score
     from envs.trajectory import integrate_positions
 
     vel = _env_velocities(scenario, np.asarray(sol.velocities_mps, dtype=np.float64))
     pos = integrate_positions(inst.p0_m, vel, inst.dt_s)
     resid = float(np.max(np.abs(pos - np.asarray(sol.positions_m))))
-    n_total = scenario.n_steps
     t = vel.shape[0]
-    n_h = R.shape[0]
-    r_full = np.full((n_h, n_total), float(np.max(R)) if R.size else 0.0)
-    r_full[:, :t] = R  # the evaluator reads columns 0..T-1 as steps 1..T of this trajectory
-    sc = score(scenario, pos, vel, link_model=link, r_con_m=r_full)
+    # The window of mission steps i0+1..i0+T with its radii R (n_hops, T); the step from v_prev
+    # is charged in J_acc, as the MILP (deviation 9) and the environment do.
+    sc = score(scenario, pos, vel, link_model=link, r_con_m=R, step_offset=i0, v_prev_mps=inst.v_prev_mps)
     hop_up = np.asarray(sc.hop_up_itm, dtype=bool).T.copy()
     margin = np.asarray(sc.margin_db, dtype=np.float64).T.copy()
     norms = np.asarray(sc.proxy_norm_m, dtype=np.float64).T.copy()
     c_itm, c_proxy = sc.costs_itm.as_dict(), sc.costs_proxy.as_dict()
-    if i0 > 0 or t < n_total:
-        # A receding-horizon window: the MILP's J charges the step from v_prev and frees the
-        # window's last move under the printed gravity sign; recompute those two terms.
-        acc = float(np.sum(acceleration_per_step(vel, inst.r_acc))) if t > 1 else 0.0
-        if inst.v_prev_mps is not None:
-            acc += float(np.sum(np.abs(vel[0] - inst.v_prev_mps) * inst.r_acc))
-        grav = float(np.sum(gravity_per_step(pos, inst.g_p, inst.gravity_sign)))
+    if inst.gravity_sign == "paper" and i0 + t < scenario.n_steps:
+        # The MILP's printed (12) on a window that ends before the mission frees the window's last
+        # move; the evaluator (like the environment) frees only the mission's move into step N.
+        # Report the MILP's J, as the solver sees it.
+        grav = float(np.sum(gravity_per_step(pos, inst.g_p, "paper")))
         for c in (c_itm, c_proxy):
-            c["acceleration"], c["gravity"] = acc, grav
+            c["gravity"] = grav
             c["total"] = c["drag"] + c["acceleration"] + c["gravity"] + c["chain"]
     d = sc.to_dict()
     keep = ("n_steps", "horizon_steps", "complete", "violation_counts", "min_clearance_m", "n_itm_warnings",

@@ -25,6 +25,8 @@ retry_without_chain_bound: true
 preprocess_comm: false  # Algorithm 1: no gain measured by the paper (Table II)
 preprocess_tin: true    # Algorithm 2: the paper's Table III gain
 warm_start: true        # each solve starts from the previous plan, the first from the constructive plan
+carry_over_s: 10.0       # carry the previous plan over to the new radii (small MILP, motion binaries fixed); 0 = off
+fast_forward: true        # apply the radius rule k times at once when the solves in between cannot change the plan
 adaptive:
   margin_db: 0.1
   loss_slope_db_per_decade: 20.0

@@ -20,3 +20,5 @@ retry_without_chain_bound: true
 preprocess_comm: false
 preprocess_tin: true
 warm_start: true
+carry_over_s: 10.0       # carry the previous plan over to the new radii (small MILP, motion binaries fixed); 0 = off
+fast_forward: true        # apply the radius rule k times at once when the solves in between cannot change the plan

@@ -31,6 +31,16 @@ trajectory stops at its termination step ``t < N``) is charged ``gamma_chain (N 
 Gravity with ``gravity_sign = "paper"`` charges ``g (z_0 - z_{N-1})``: the move into the last step
 ``N`` is free. For a trajectory that stopped before the horizon (an episode that terminated) no
 move is the last one, so :func:`score` charges every move (the environment does the same).
+
+Receding-horizon windows: ``score(..., step_offset=i0, v_prev_mps=v)`` scores a trajectory that
+starts at mission step ``i0`` (``p_{i0}``, flown into with velocity ``v``) and covers mission steps
+``i0 + 1 .. i0 + T``, exactly as the environment charges those steps when it continues an episode
+from that state: the acceleration ``v -> v_0`` is charged at the window's first step, the radii are
+those of mission steps ``i0 + 1 .. i0 + T``, only the mission's move into step ``N`` is free under
+``"paper"``, and an early end is charged ``gamma_chain (N - i0 - T)``. So the costs of consecutive
+windows add up to those of the whole trajectory. Every per-step array of :class:`Score` is
+window-relative (row ``k`` is mission step ``i0 + k + 1``; ``terminated_at`` counts from the
+window's start), with :attr:`Score.step_offset` and the ``*_step`` properties for mission steps.
 """
 
 from __future__ import annotations
@@ -44,7 +54,7 @@ import numba
 import numpy as np
 
 from envs.chain import directed_hops, n_directed_hops
-from envs.cost import CostTerms, GravitySign, gravity_per_step, step_costs, total_costs
+from envs.cost import CostTerms, GravitySign, acceleration_per_step, gravity_per_step, step_costs, total_costs
 from envs.polyhedral import direction_set, polyhedral_norm
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -213,24 +223,64 @@ def link_model_for(sc: "Scenario"):
 # --------------------------------------------------------------------------------------------
 
 
-def resolve_r_con(r_con_m: Any, n_hops: int, n_steps: int, default: float) -> np.ndarray:
-    """The proxy radii ``R_pqi`` as a read-only ``(n_hops, N)`` array for steps ``i = 1..N``.
+def resolve_r_con(
+    r_con_m: Any,
+    n_hops: int,
+    n_steps: int,
+    default: float,
+    *,
+    step_offset: int = 0,
+    window_steps: int | None = None,
+) -> np.ndarray:
+    """The proxy radii ``R_pqi`` as a read-only array, metres.
+
+    Without ``window_steps``: ``(n_hops, N)`` for the mission steps ``i = 1..N`` (column ``i - 1``
+    is step ``i``). With ``window_steps = T``: ``(n_hops, T)`` for the mission steps
+    ``i0 + 1 .. i0 + T`` of a window starting at mission step ``step_offset = i0`` (column ``k`` is
+    step ``i0 + k + 1``).
 
     Args:
         r_con_m: None (``default`` everywhere), a scalar, ``(n_hops,)`` per directed hop, or
-            ``(n_hops, N)`` per hop and step (column ``i - 1`` is step ``i``), metres.
+            ``(n_hops, N)`` per hop and mission step (with a window, its columns
+            ``i0 .. i0 + T - 1`` are taken); with a window also ``(n_hops, T)``, already the
+            window's radii (for ``T = N`` both readings are the same).
+        n_hops: number of directed hops. n_steps: the mission's ``N``. default: radius for None.
+        step_offset: ``i0`` (only used with ``window_steps``).
+        window_steps: ``T``, or None for the whole mission.
+
+    Raises:
+        ValueError: another shape, negative or non-finite radii (naming ``r_con_m``), or a window
+            outside the mission (naming ``step_offset`` / ``window_steps``).
     """
+    i0 = int(step_offset)
+    if window_steps is None:
+        if i0 != 0:
+            raise ValueError(f"step_offset = {i0} needs window_steps (the window's length T)")
+        t = n_steps
+    else:
+        t = int(window_steps)
+        if not 0 <= i0 < n_steps:
+            raise ValueError(f"step_offset must be in 0..N-1 = 0..{n_steps - 1}, got {i0}")
+        if not 1 <= t <= n_steps - i0:
+            raise ValueError(f"window_steps must be in 1..N - step_offset = 1..{n_steps - i0}, got {t}")
     r = np.asarray(default if r_con_m is None else r_con_m, dtype=np.float64)
     if r.ndim == 0:
-        r = np.full((n_hops, n_steps), float(r))
+        r = np.full((n_hops, t), float(r))
     elif r.shape == (n_hops,):
-        r = np.repeat(r[:, None], n_steps, axis=1)
-    elif r.shape != (n_hops, n_steps):
+        r = np.repeat(r[:, None], t, axis=1)
+    elif r.shape == (n_hops, n_steps):
+        r = r[:, i0 : i0 + t].copy()
+    elif window_steps is not None and r.shape == (n_hops, t):
+        r = r.copy()
+    elif window_steps is None:
         raise ValueError(
             f"r_con_m must be a scalar, ({n_hops},) or ({n_hops}, {n_steps}) (directed hops x steps 1..N), got shape {r.shape}"
         )
     else:
-        r = r.copy()
+        raise ValueError(
+            f"r_con_m must be a scalar, ({n_hops},), ({n_hops}, {n_steps}) (directed hops x mission steps 1..N) or "
+            f"({n_hops}, {t}) (directed hops x the window's steps {i0 + 1}..{i0 + t}), got shape {r.shape}"
+        )
     if not np.all(np.isfinite(r)) or np.any(r < 0):
         raise ValueError("r_con_m must be finite and non-negative")
     r.flags.writeable = False
@@ -416,11 +466,16 @@ def speed_feasible(
     return (nrm <= v_max * (1.0 + rel_tol)) & (alpha_vel * nrm >= v_min * (1.0 - rel_tol))
 
 
-def _gravity(arr: ScenarioArrays, positions: np.ndarray, sign: GravitySign, horizon: int) -> np.ndarray | None:
-    """The per-step gravity for a trajectory that stops before the horizon under the printed sign:
-    no move is the free last one (see the module docstring). None when ``step_costs``' own applies."""
+def _gravity(
+    arr: ScenarioArrays, positions: np.ndarray, sign: GravitySign, horizon: int, step_offset: int = 0
+) -> np.ndarray | None:
+    """The per-step gravity ``(T,)`` of a trajectory (positions ``(T+1, n_p, 3)`` from mission step
+    ``step_offset``) that stops before the mission's step ``N = horizon``, under the printed sign:
+    only the mission's move into step ``N`` is free, so none of its moves is (see the module
+    docstring). None when ``step_costs``' own applies (``"climb"``, or the trajectory reaches ``N``:
+    its last move is the free one)."""
     t = positions.shape[0] - 1
-    if sign != "paper" or t >= horizon:
+    if sign != "paper" or step_offset + t >= horizon:
         return None
     padded = np.concatenate((positions, positions[-1:]), axis=0)
     return gravity_per_step(padded, arr.g_p, "paper")[:t]
@@ -433,9 +488,16 @@ def _gravity(arr: ScenarioArrays, positions: np.ndarray, sign: GravitySign, hori
 
 @dataclass(frozen=True, eq=False)
 class Score:
-    """The evaluation of one trajectory (``T`` steps). Arrays are per step ``i = 1..T`` (row ``i - 1``).
+    """The evaluation of one trajectory or window of ``T`` steps.
+
+    Every per-step array and step count is **window-relative**: row ``k`` (``0..T-1``) is the
+    arrival ``p_{k+1}`` of the trajectory, i.e. mission step ``step_offset + k + 1``
+    (:attr:`mission_steps`); for a whole trajectory (``step_offset = 0``) row ``i - 1`` is step ``i``.
 
     Attributes:
+        n_steps: ``T``, the trajectory's steps. horizon_steps: the mission's ``N``.
+        step_offset: ``i0``, the mission step of the trajectory's first position (0 for a
+            trajectory from the mission's start).
         costs_itm / costs_proxy: the J terms (45) with the chain judged by ITM / by the proxy.
         per_step_itm / per_step_proxy: :func:`envs.cost.step_costs` of each, ``(T,)`` per term.
         chain_up_itm / chain_up_proxy: ``(T,)`` bool; hop_up_itm / hop_up_proxy ``(T, n_hops)``.
@@ -445,7 +507,10 @@ class Score:
         violations: ``(T, n_p)`` bool per kind of :data:`VIOLATIONS`; violation_counts: their sums.
         clearance_m: ``(T, n_p)`` real-terrain clearance ``z - h(x, y)`` (no TIN).
         penalties: weight x count per penalised kind; penalty_total their sum.
-        terminated_at: first step ``i`` at which a ``terminate_on`` kind occurs (None if never).
+        terminated_at: first step ``k`` of the trajectory (``1..T``, window-relative) at which a
+            ``terminate_on`` kind occurs (None if never); mission step: :attr:`terminated_at_step`.
+        penalties["early_end"]: ``gamma_chain (N - i0 - T)`` if the trajectory ends at its
+            termination before the mission's end (the environment's charge), else 0.
         speed_infeasible: ``(T, n_p)`` velocities outside the MILP's speed set (not penalised;
             never set for an environment episode).
     """
@@ -478,11 +543,28 @@ class Score:
     terminate_on: tuple[str, ...]
     terminated_at: int | None
     speed_infeasible: np.ndarray = field(repr=False)
+    step_offset: int = 0
 
     @property
     def complete(self) -> bool:
-        """Whether the trajectory covers the whole horizon ``N``."""
+        """Whether the trajectory covers the whole mission, steps ``1..N`` (never for a window
+        with ``step_offset > 0``; see :attr:`reaches_end`)."""
         return self.n_steps == self.horizon_steps
+
+    @property
+    def reaches_end(self) -> bool:
+        """Whether the trajectory ends at the mission's last step ``N`` (``step_offset + T = N``)."""
+        return self.step_offset + self.n_steps == self.horizon_steps
+
+    @property
+    def mission_steps(self) -> np.ndarray:
+        """``(T,)`` the mission step of each row of the per-step arrays: ``i0 + 1 .. i0 + T``."""
+        return np.arange(self.step_offset + 1, self.step_offset + self.n_steps + 1)
+
+    @property
+    def terminated_at_step(self) -> int | None:
+        """:attr:`terminated_at` as a mission step (``step_offset + terminated_at``), None if never."""
+        return None if self.terminated_at is None else self.step_offset + self.terminated_at
 
     @property
     def J_itm(self) -> float:
@@ -527,7 +609,9 @@ class Score:
             "scenario": self.scenario_name,
             "n_steps": self.n_steps,
             "horizon_steps": self.horizon_steps,
+            "step_offset": self.step_offset,
             "complete": self.complete,
+            "reaches_end": self.reaches_end,
             "gravity_sign": self.gravity_sign,
             "J_itm": self.J_itm,
             "J_proxy": self.J_proxy,
@@ -544,6 +628,7 @@ class Score:
             "penalty_total": self.penalty_total,
             "terminate_on": list(self.terminate_on),
             "terminated_at": self.terminated_at,
+            "terminated_at_step": self.terminated_at_step,
             "min_clearance_m": self.min_clearance_m,
             "n_speed_infeasible": int(np.count_nonzero(self.speed_infeasible)),
             "return_itm": self.episode_return("itm"),
@@ -575,40 +660,76 @@ def score(
     gravity_sign: GravitySign | None = None,
     terminate_on: tuple[str, ...] | None = None,
     dynamics_tol_m: float | None = 1e-3,
+    step_offset: int = 0,
+    v_prev_mps: np.ndarray | None = None,
 ) -> Score:
-    """Score a trajectory by every rule of the benchmark.
+    """Score a trajectory, or a receding-horizon window of one, by every rule of the benchmark.
+
+    A window (``step_offset = i0 > 0``) is scored as the environment charges mission steps
+    ``i0 + 1 .. i0 + T`` when it continues an episode from ``p_{i0}`` with previous velocity
+    ``v_prev_mps`` (see the module docstring): its costs plus those of the trajectory up to ``i0``
+    are the costs of the whole trajectory.
 
     Args:
         scenario: the scenario flown.
-        positions_m: ``(T+1, n_p, 3)`` positions ``p_0..p_T`` (``1 <= T <= N``).
-        velocities_mps: ``(T, n_p, 3)`` velocities ``v_0..v_{T-1}``.
+        positions_m: ``(T+1, n_p, 3)`` positions ``p_0..p_T``, metres; ``p_0`` is at mission step
+            ``step_offset`` (``1 <= T <= N - step_offset``).
+        velocities_mps: ``(T, n_p, 3)`` velocities ``v_0..v_{T-1}``, m/s.
         link_model: an object with ``evaluate(nodes (T, n_nodes, 3)) -> LinkReport`` and
             ``l_max_db``; default :func:`link_model_for` (``LinkModel.from_scenario``, cached).
-        r_con_m: the proxy radii (see :func:`resolve_r_con`); default ``milp.r_con_init_m``.
-        gravity_sign: ``"climb"`` or ``"paper"``; default ``milp.gravity_sign``.
+        r_con_m: the proxy radii, metres (see :func:`resolve_r_con`): a scalar, ``(n_hops,)``,
+            the whole mission's ``(n_hops, N)`` (the window's columns ``i0 .. i0 + T - 1`` are
+            used) or the window's ``(n_hops, T)``; default ``milp.r_con_init_m``.
+        gravity_sign: ``"climb"`` or ``"paper"``; default ``milp.gravity_sign``. Under ``"paper"``
+            only the mission's move into step ``N`` is free (the window's last move only if
+            ``i0 + T = N``).
         terminate_on: kinds that would end an episode (for ``terminated_at``); default
             ``penalties.terminate_on``.
         dynamics_tol_m: reject a trajectory whose positions and velocities break eq. (2) by more
             than this (metres); None skips the check.
+        step_offset: ``i0``, the mission step of ``positions_m[0]`` (an int in ``0..N-1``).
+        v_prev_mps: ``(n_p, 3)`` the velocity flown into ``p_0`` (``v_{i0 - 1}``), m/s. When given,
+            the acceleration (9) also charges ``r_acc . |v_0 - v_prev|``, at the first step (row 0
+            of ``per_step_*["acceleration"]``), as the environment does mid-episode and as the
+            MILP's ``v_prev`` option does. None: no charge for the first step (the environment at
+            mission step 0, whose previous velocity is zero and not charged; for a window with
+            ``i0 > 0`` the step into it is then left out).
 
     Raises:
-        ValueError: wrong shapes, non-finite values, ``T`` outside ``1..N``, or positions that do
-            not follow eq. (2) from the velocities.
+        ValueError: wrong shapes, non-finite values, ``step_offset`` not an int in ``0..N-1``,
+            ``T`` outside ``1..N - step_offset``, a ``v_prev_mps`` that is not a finite
+            ``(n_p, 3)`` array, radii of another shape, or positions that do not follow eq. (2)
+            from the velocities.
     """
     arr = scenario_arrays(scenario)
     p = np.asarray(positions_m, dtype=np.float64)
     v = np.asarray(velocities_mps, dtype=np.float64)
     n, big_n = arr.n_uavs, arr.n_steps
+    if isinstance(step_offset, bool) or not isinstance(step_offset, (int, np.integer)):
+        raise ValueError(f"step_offset must be an int (the mission step of positions_m[0]), got {step_offset!r}")
+    i0 = int(step_offset)
+    if not 0 <= i0 < big_n:
+        raise ValueError(f"step_offset must be in 0..N-1 = 0..{big_n - 1}, got {i0}")
     if v.ndim != 3 or v.shape[1:] != (n, 3) or p.shape != (v.shape[0] + 1, n, 3):
         raise ValueError(
             f"positions_m must be (T+1, {n}, 3) and velocities_mps (T, {n}, 3) for this scenario's {n} UAV(s), "
             f"got {p.shape} and {v.shape}"
         )
     t = v.shape[0]
-    if not 1 <= t <= big_n:
-        raise ValueError(f"the trajectory has {t} steps; it must have 1..N = {big_n}")
+    if not 1 <= t <= big_n - i0:
+        if i0 == 0:
+            raise ValueError(f"the trajectory has {t} steps; it must have 1..N = {big_n}")
+        raise ValueError(
+            f"the trajectory has {t} steps; from step_offset = {i0} it must have 1..N - step_offset = "
+            f"{big_n - i0} (N = {big_n})"
+        )
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
         raise ValueError("positions_m and velocities_mps must be finite")
+    vp = None
+    if v_prev_mps is not None:
+        vp = np.asarray(v_prev_mps, dtype=np.float64)
+        if vp.shape != (n, 3) or not np.all(np.isfinite(vp)):
+            raise ValueError(f"v_prev_mps must be a finite ({n}, 3) array or None, got shape {vp.shape}")
     if dynamics_tol_m is not None:
         resid = float(np.max(np.abs(p[1:] - p[:-1] - arr.dt_s * v)))
         if resid > dynamics_tol_m:
@@ -637,8 +758,8 @@ def score(
     warn = np.asarray(rep.warnings, dtype=np.int64).reshape(t, arr.n_hops)
 
     # The MILP's proxy
-    r_all = resolve_r_con(r_con_m, arr.n_hops, big_n, arr.r_con_default)
-    r_steps = np.ascontiguousarray(r_all[:, :t].T)  # (T, n_hops)
+    r_win = resolve_r_con(r_con_m, arr.n_hops, big_n, arr.r_con_default, step_offset=i0, window_steps=t)
+    r_steps = np.ascontiguousarray(r_win.T)  # (T, n_hops): mission steps i0+1..i0+T
     ground = arr.terrain.height(arrived[..., 0], arrived[..., 1])
     rules = chain_rules(arrived, ground, arr, r_steps)
     norms, hop_up_proxy, chain_proxy = rules["proxy_norm_m"], rules["hop_up_proxy"], rules["chain_up_proxy"]
@@ -650,7 +771,12 @@ def score(
     )
     per_itm = step_costs(p, v, chain_itm, **kw)
     per_proxy = step_costs(p, v, chain_proxy, **kw)
-    grav = _gravity(arr, p, sign, big_n)
+    if vp is not None:
+        # (9) from the previous velocity, charged at the first step (the environment's order)
+        acc0 = acceleration_per_step(np.stack((vp, v[0])), arr.r_acc)[0]
+        per_itm["acceleration"][0] = acc0
+        per_proxy["acceleration"][0] = acc0
+    grav = _gravity(arr, p, sign, big_n, i0)
     if grav is not None:
         per_itm["gravity"] = grav
         per_proxy["gravity"] = grav.copy()
@@ -666,8 +792,9 @@ def score(
     terminated_at = int(np.argmax(ended)) + 1 if ended.any() else None
     # An episode that ended early (the trajectory stops at its termination, before N) is charged
     # gamma_chain for each step left, as the environment does.
-    early = terminated_at is not None and terminated_at == t and t < big_n and arr.early_end_chain
-    penalties["early_end"] = arr.gamma_chain * (big_n - t) if early else 0.0
+    left = big_n - i0 - t
+    early = terminated_at is not None and terminated_at == t and left > 0 and arr.early_end_chain
+    penalties["early_end"] = arr.gamma_chain * left if early else 0.0
 
     return Score(
         scenario_name=scenario.name,
@@ -698,6 +825,7 @@ def score(
         terminate_on=stop,
         terminated_at=terminated_at,
         speed_infeasible=~speed_feasible(v, arr.v_min, arr.v_max, arr.alpha_vel, arr.vel_dirs),
+        step_offset=i0,
     )
 
 

@@ -290,3 +290,233 @@ def test_score_report(paper):
     v[0, 0] = [40.0, 0.0, 0.0]
     pos = np.concatenate((paper.starts_m[None], paper.starts_m[None] + 3.0 * np.cumsum(v, axis=0)))
     assert score(paper, pos, v).speed_infeasible[0, 0]
+
+
+# --------------------------------------------------------------------------- receding-horizon windows
+
+
+def _wavy_policy(i, e):
+    """uav_0 towards the base, uav_1 towards the target, weaving and climbing / sinking (non-zero
+    acceleration and gravity; the proxy chain is up throughout at 4500 m)."""
+    s = 0.15 * np.sin(0.7 * i)
+    return {"uav_0": np.array([0.05 * s, -0.3 + s, 0.2 * s]), "uav_1": np.array([-0.3, 0.05 - s, -0.15 * s])}
+
+
+def _mission_radii(paper):
+    """Time-varying radii ``(n_hops, N)``: 4500 m, a dip to 2500 m at steps 11..15, 4200 m after 30."""
+    r = np.full((6, paper.n_steps), 4500.0)
+    r[:, 10:15] = 2500.0
+    r[:, 30:] = 4200.0
+    return r
+
+
+def _flown(sc, policy, r_con_m=None):
+    """(trajectory, per-step rewards) of one proxy-mode episode."""
+    e = parallel_env(scenario=sc, link_mode="proxy", itm_diagnostics=False, r_con_m=r_con_m)
+    _, rewards, _ = _episode(e, policy)
+    return e.trajectory(), np.asarray(rewards)
+
+
+@pytest.fixture(scope="module")
+def paper_sign(paper):
+    return _edit(paper, milp={"gravity_sign": "paper"})
+
+
+def _scenario(paper, paper_sign, sign):
+    return paper if sign == "climb" else paper_sign
+
+
+@pytest.mark.parametrize("sign", ["climb", "paper"])
+@pytest.mark.parametrize("t_win", [12, None])  # a window ending before the mission, one reaching N
+def test_window_terms_equal_cost_terms_by_hand(paper, paper_sign, sign, t_win):
+    from envs.cost import acceleration_per_step, chain_per_step, drag_per_step, gravity_per_step, speed_approx
+
+    sc = _scenario(paper, paper_sign, sign)
+    r = _mission_radii(sc)
+    tr, _ = _flown(sc, _wavy_policy, r)
+    big_n, i0 = sc.n_steps, 9
+    t = big_n - i0 if t_win is None else t_win
+    pw, vw, vp = tr.positions_m[i0 : i0 + t + 1], tr.velocities_mps[i0 : i0 + t], tr.velocities_mps[i0 - 1]
+    s = score(sc, pw, vw, r_con_m=r, step_offset=i0, v_prev_mps=vp)
+
+    arr = scenario_arrays(sc)
+    drag = drag_per_step(speed_approx(vw, arr.v_min, arr.vel_dirs), arr.v_cruise, arr.t_p)
+    acc = acceleration_per_step(np.concatenate((vp[None], vw)), arr.r_acc)  # v_prev -> v_0 first
+    if sign == "climb" or i0 + t == big_n:
+        grav = gravity_per_step(pw, arr.g_p, sign)  # "paper": the mission's move into N is free
+    else:
+        grav = -gravity_per_step(pw, arr.g_p, "climb")  # "paper" before N: every move charged
+    nodes = arr.nodes(pw[1:])
+    chain = np.all(proxy_hop_norms(nodes, arr.hop_p, arr.hop_q, arr.con_dirs) <= r[:, i0 : i0 + t].T, axis=1)
+    assert chain.any() and not chain.all()  # the radii dip really matters here
+    expect = {"drag": drag, "acceleration": acc, "gravity": grav, "chain": chain_per_step(chain, arr.gamma_chain)}
+    for k, ref in expect.items():
+        np.testing.assert_allclose(s.per_step_proxy[k], ref, rtol=1e-12, atol=1e-12, err_msg=k)
+        assert getattr(s.costs_proxy, k) == pytest.approx(float(np.sum(ref)), rel=1e-12, abs=1e-12)
+    assert s.per_step_proxy["acceleration"][0] == pytest.approx(float(np.sum(np.abs(vw[0] - vp) * arr.r_acc)), rel=1e-12)
+    assert s.per_step_proxy["acceleration"][0] > 0
+    z, g = pw[:, :, 2], arr.g_p
+    whole = np.sum(g * (z[-1] - z[0])) if sign == "climb" else np.sum(g * (z[0] - (z[-2] if i0 + t == big_n else z[-1])))
+    assert s.costs_proxy.gravity == pytest.approx(float(whole), rel=1e-9, abs=1e-12)
+    # the reported per-step fields are window-relative, with the mission steps alongside
+    assert s.n_steps == t and s.step_offset == i0 and s.horizon_steps == big_n
+    np.testing.assert_array_equal(s.mission_steps, np.arange(i0 + 1, i0 + t + 1))
+    np.testing.assert_array_equal(s.r_con_m, r[:, i0 : i0 + t].T)
+    assert s.reaches_end == (t_win is None) and not s.complete
+    assert s.terminated_at is None and s.terminated_at_step is None and s.penalties["early_end"] == 0.0
+    d = s.to_dict()
+    assert d["step_offset"] == i0 and d["reaches_end"] == s.reaches_end and d["terminated_at_step"] is None
+    # without v_prev the step into the window is not charged
+    s0 = score(sc, pw, vw, r_con_m=r, step_offset=i0)
+    assert s0.per_step_proxy["acceleration"][0] == 0.0
+    assert s0.costs_proxy.acceleration == pytest.approx(float(np.sum(acc[1:])), rel=1e-12)
+
+
+@pytest.mark.parametrize("sign", ["climb", "paper"])
+def test_window_charges_what_the_environment_charges_from_that_state(paper, paper_sign, sign):
+    sc = _scenario(paper, paper_sign, sign)
+    r = _mission_radii(sc)
+    tr, rewards = _flown(sc, _wavy_policy, r)
+    for i0, t in ((9, 12), (9, sc.n_steps - 9), (1, 1), (sc.n_steps - 1, 1)):
+        s = score(sc, tr.positions_m[i0 : i0 + t + 1], tr.velocities_mps[i0 : i0 + t], r_con_m=r, step_offset=i0,
+                  v_prev_mps=tr.velocities_mps[i0 - 1])
+        pen = sum(s.penalty_weights[k] * s.violations[k].sum(axis=1) for k in ("area", "no_fly", "collision", "ground"))
+        step_cost = sum(s.per_step_proxy.values())
+        np.testing.assert_allclose(-(step_cost + pen), rewards[i0 : i0 + t], rtol=1e-12, atol=1e-9)
+
+
+def _cost_vector(c):
+    return np.array([c.drag, c.acceleration, c.gravity, c.chain])
+
+
+def _per_step(s, mode):
+    return s.per_step_itm if mode == "itm" else s.per_step_proxy
+
+
+@pytest.mark.parametrize("sign", ["climb", "paper"])
+@pytest.mark.parametrize("policy", ["wavy", "diving"])
+def test_prefix_plus_windows_equal_the_whole_trajectory(paper, paper_sign, sign, policy):
+    sc = _scenario(paper, paper_sign, sign)
+    r = _mission_radii(sc)
+    tr, _ = _flown(sc, {"wavy": _wavy_policy, "diving": _diving_policy}[policy], r)
+    p, v = tr.positions_m, tr.velocities_mps
+    t_all = v.shape[0]
+    whole = score(sc, p, v, r_con_m=r)
+    for cuts in ((1,), (17,), (t_all - 1,), (6, 13), (5, 11, 20)):
+        cuts = tuple(c for c in cuts if 0 < c < t_all)
+        if not cuts:
+            continue
+        bounds = (0, *cuts, t_all)
+        parts = []
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            kw = {} if a == 0 else dict(step_offset=a, v_prev_mps=v[a - 1])
+            parts.append(score(sc, p[a : b + 1], v[a:b], r_con_m=r, **kw))
+        for mode in ("itm", "proxy"):
+            total = sum(_cost_vector(s.costs(mode)) for s in parts)
+            np.testing.assert_allclose(total, _cost_vector(whole.costs(mode)), rtol=1e-12, atol=1e-9,
+                                       err_msg=f"{mode}, cuts {cuts}")
+            for k, ref in _per_step(whole, mode).items():  # and step by step
+                got = np.concatenate([_per_step(s, mode)[k] for s in parts])
+                np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12, err_msg=f"{k}, cuts {cuts}")
+        assert sum(s.penalty_total for s in parts) == pytest.approx(whole.penalty_total, rel=1e-12)
+        assert [s.terminated_at_step for s in parts if s.terminated_at is not None][:1] == (
+            [] if whole.terminated_at is None else [whole.terminated_at]
+        )
+    if policy == "diving":
+        assert whole.terminated_at == t_all < sc.n_steps and whole.penalties["early_end"] > 0
+        last = parts[-1]
+        assert last.terminated_at == t_all - last.step_offset and last.terminated_at_step == t_all
+        assert last.penalties["early_end"] == whole.penalties["early_end"]
+
+
+def test_window_radii_for_the_mission_or_the_window(paper):
+    r = _mission_radii(paper)
+    tr, _ = _flown(paper, _wavy_policy, r)
+    i0, t = 8, 10
+    args = (paper, tr.positions_m[i0 : i0 + t + 1], tr.velocities_mps[i0 : i0 + t])
+    kw = dict(step_offset=i0, v_prev_mps=tr.velocities_mps[i0 - 1])
+    a = score(*args, r_con_m=r, **kw)
+    b = score(*args, r_con_m=r[:, i0 : i0 + t], **kw)
+    for k in ("r_con_m", "chain_up_proxy", "hop_up_proxy", "proxy_norm_m", "chain_up_itm", "margin_db"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+    assert a.costs_proxy == b.costs_proxy and a.costs_itm == b.costs_itm
+    assert not a.chain_up_proxy[2:7].any() and a.chain_up_proxy[:2].all()  # the dip at mission steps 11..15
+    # the whole trajectory's rows of the same steps
+    whole = score(paper, tr.positions_m, tr.velocities_mps, r_con_m=r)
+    np.testing.assert_array_equal(a.chain_up_proxy, whole.chain_up_proxy[i0 : i0 + t])
+    np.testing.assert_array_equal(a.r_con_m, whole.r_con_m[i0 : i0 + t])
+    # scalar and per-hop radii, and the resolver itself
+    np.testing.assert_array_equal(score(*args, r_con_m=3000.0, **kw).r_con_m, np.full((t, 6), 3000.0))
+    np.testing.assert_array_equal(score(*args, r_con_m=np.arange(6.0), **kw).r_con_m[3], np.arange(6.0))
+    np.testing.assert_array_equal(resolve_r_con(r, 6, 50, 0.0, step_offset=i0, window_steps=t), r[:, i0 : i0 + t])
+    np.testing.assert_array_equal(resolve_r_con(r[:, :t], 6, 50, 0.0, step_offset=i0, window_steps=t), r[:, :t])
+    assert resolve_r_con(None, 6, 50, 4500.0, step_offset=i0, window_steps=t).shape == (6, t)
+
+
+def test_window_defaults_are_the_plain_score(paper):
+    tr, _ = _flown(paper, _wavy_policy)
+    a = score(paper, tr.positions_m, tr.velocities_mps)
+    b = score(paper, tr.positions_m, tr.velocities_mps, step_offset=0, v_prev_mps=None)
+    assert a.costs_itm == b.costs_itm and a.costs_proxy == b.costs_proxy and a.step_offset == 0
+    for k in a.per_step_proxy:
+        np.testing.assert_array_equal(a.per_step_proxy[k], b.per_step_proxy[k])
+    assert a.per_step_proxy["acceleration"][0] == 0.0 and a.reaches_end and a.complete
+    np.testing.assert_array_equal(a.mission_steps, np.arange(1, 51))
+
+
+def test_window_rejects_bad_input(paper):
+    tr, _ = _flown(paper, _wavy_policy)
+    p, v = tr.positions_m, tr.velocities_mps
+    i0, t = 40, 10
+    pw, vw = p[i0 : i0 + t + 1], v[i0 : i0 + t]
+    for bad in (-1, 50, 51, 2.0, True, "3", None):
+        with pytest.raises(ValueError, match="step_offset"):
+            score(paper, pw, vw, step_offset=bad)
+    with pytest.raises(ValueError, match="step_offset") as ei:
+        score(paper, p[i0 - 1 :], v[i0 - 1 :], step_offset=i0)  # 11 steps from step 40 run past N = 50
+    assert "1..N - step_offset = 10" in str(ei.value)
+    with pytest.raises(ValueError, match="1..N"):
+        score(paper, p, v, step_offset=1)
+    for bad in (np.zeros((1, 3)), np.zeros((2, 2)), np.zeros(6), np.full((2, 3), np.nan)):
+        with pytest.raises(ValueError, match="v_prev_mps"):
+            score(paper, pw, vw, step_offset=i0, v_prev_mps=bad)
+    for bad in (np.full((6, t + 1), 4000.0), np.full((6, 49), 4000.0), np.full((5,), 4000.0), np.full((6, t), -1.0)):
+        with pytest.raises(ValueError, match="r_con_m"):
+            score(paper, pw, vw, step_offset=i0, r_con_m=bad)
+    with pytest.raises(ValueError, match="r_con_m"):  # a window's radii for a trajectory from step 0
+        score(paper, p[: t + 1], v[:t], r_con_m=np.full((6, t + 1), 4000.0))
+    with pytest.raises(ValueError, match="step_offset"):
+        resolve_r_con(None, 6, 50, 4500.0, step_offset=50, window_steps=1)
+    with pytest.raises(ValueError, match="window_steps"):
+        resolve_r_con(None, 6, 50, 4500.0, step_offset=45, window_steps=6)
+    with pytest.raises(ValueError, match="window_steps"):
+        resolve_r_con(None, 6, 50, 4500.0, step_offset=3)
+
+
+@pytest.mark.parametrize("sign", ["climb", "paper"])
+def test_window_j_is_the_milp_objective_of_the_window(paper, paper_sign, sign):
+    """The MILP's J of a window (recomputed by baselines.milp.check from its instance with the
+    start state, v_prev charged) equals the window's J_proxy where both charge the same moves."""
+    check = pytest.importorskip("baselines.milp.check")
+    from baselines.scenario_instance import instance_from_scenario
+
+    sc = _scenario(paper, paper_sign, sign)
+    r = _mission_radii(sc)
+    tr, _ = _flown(sc, _wavy_policy, r)
+    p, v = tr.positions_m, tr.velocities_mps
+    arr = scenario_arrays(sc)
+    i0 = 9
+    for t in (12, sc.n_steps - i0):
+        pw, vw = p[i0 : i0 + t + 1], v[i0 : i0 + t]
+        inst = instance_from_scenario(sc, r_con_m=r, n_steps=t, start_state=(p[i0], v[i0 - 1], i0))
+        milp = check.check_plan(inst, pw, vw).cost_terms
+        s = score(sc, pw, vw, r_con_m=r, step_offset=i0, v_prev_mps=v[i0 - 1])
+        gap = 0.0
+        if sign == "paper" and i0 + t < sc.n_steps:
+            # the MILP's printed (12) frees the window's last move even before the mission's end;
+            # the evaluator (and the environment) charge it: only the move into step N is free
+            gap = float(s.per_step_proxy["gravity"][-1])
+            assert gap != 0.0
+        np.testing.assert_allclose(_cost_vector(s.costs_proxy), _cost_vector(milp) + [0, 0, gap, 0], rtol=1e-12,
+                                   atol=1e-9)
+        assert s.costs_proxy.acceleration > float(np.sum(np.abs(np.diff(vw, axis=0)) * arr.r_acc)) - 1e-12

@@ -201,3 +201,37 @@ def test_to_dict_is_json(inst, start):
     assert '"status": "optimal"' in s
     assert len(d["positions_m"]) == inst.n_steps + 1
     assert set(d["cost_terms"]) == {"drag", "acceleration", "gravity", "chain", "total"}
+
+
+def test_carry_over_keeps_the_motion_pattern_and_never_loses_to_the_repair(inst, start):
+    """polish_start with the connectivity binaries free: the neighbourhood MILP of Algorithm 3's
+    carry-over. Its plan is feasible for the new R, keeps every motion binary, is at least as good
+    as the repaired previous plan (which lies in the neighbourhood) and no better than the optimum."""
+    from baselines.milp.solve import polish_start
+
+    prev = _solve(inst, start)
+    smaller = inst.with_radius(1900.0)
+    m = build_model(smaller)
+    repaired = m.start_values(prev.positions_m, prev.velocities_mps)
+    assert m.start_violations(repaired) == []
+    assert sum(repaired[b] for b in m.b_chain) == 0  # at 1900 m the repair loses the whole chain
+    free = m.connectivity_binaries()
+    names = {v.name for v in free}
+    assert names and all(v.name.startswith(("b_con_tilde", "b_chain")) for v in free)
+    res = polish_start(m, repaired, time_limit_s=30.0, free=free)
+    assert res is not None
+    vals, j = res
+    assert m.start_violations(vals) == []
+    assert j == pytest.approx(m.objective_of(vals), rel=1e-9, abs=1e-6)
+    assert j <= m.objective_of(repaired) + 1e-6
+    motion = [v for v in m.problem.variables() if v.cat == pulp.LpInteger and v.name not in names]
+    assert all(vals[v] == round(repaired[v]) for v in motion)  # the pattern is kept
+    assert sum(vals[b] for b in m.b_chain) > 0  # ... and a short move within it wins chain steps back
+    best = solve(m, SolverOptions(solver="SCIP", rel_gap=GAP, time_limit_s=60), warm_start=vals)
+    _assert_good(smaller, best)
+    assert best.objective <= j + 1e-6
+    # with everything fixed it is the LP polish: the chain pattern of the repair is kept too
+    lp = polish_start(m, repaired, time_limit_s=30.0)
+    assert lp is not None
+    assert all(lp[0][v] == round(repaired[v]) for v in free)
+    assert lp[1] >= j - 1e-6

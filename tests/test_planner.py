@@ -5,8 +5,9 @@ Everything runs on a SHORT version of the paper scenario: horizon 24 s (N = 8), 
 at 450 m (where the ITM margins of the paper's start area are near 0 dB) and R_init = 4100 m. At
 R_init the MILP claims a chain at every step, but the UAV-target hop misses its budget by a few
 hundredths of a dB and uav_0's base hop drifts into radio shadow at the last steps, so R must shrink
-before a chain that ITM confirms appears (measured: fixed rule 8 iterations, adaptive 2; each
-solve a few seconds on 2 cores).
+before a chain that ITM confirms appears (measured: the paper's loop 8 iterations; with the
+planner's fast-forward the fixed rule 4 solves to the same plan, adaptive 3; each solve a few
+seconds on 2 cores).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from baselines.plan import Plan
 from baselines.planner import (
     TERMINATIONS,
     AdaptiveSettings,
+    fast_forward_steps,
     NoPlanError,
     PlannerConfigError,
     PlannerSettings,
@@ -60,6 +62,12 @@ def scenario():
 @pytest.fixture(scope="module")
 def fixed_plan(scenario):
     return plan(scenario, PlannerSettings(rule="fixed", **FAST))
+
+
+@pytest.fixture(scope="module")
+def paper_loop_plan(scenario):
+    """The paper's loop as printed: one cut of r_con per solve, no carry-over start."""
+    return plan(scenario, PlannerSettings(rule="fixed", fast_forward=False, carry_over_s=0.0, **FAST))
 
 
 @pytest.fixture(scope="module")
@@ -122,6 +130,38 @@ def test_radius_rules_only_shrink_failing_pairs():
     assert big.any() and np.all(ra[big] < rf[big] - 1.0)
 
 
+def test_fast_forward_counts_the_cuts_that_cannot_change_the_plan():
+    R = np.full((2, 3), 4000.0)
+    d = np.array([[3990.0, 3500.0, 100.0], [3000.0, 3899.0, 3950.0]])
+    failing = np.array([[False, True, False], [False, True, True]])
+    # the solver gets R - margin: d fits after j cuts iff d <= 4000 - 100 j - margin
+    assert fast_forward_steps(R, failing, d, 100.0, margin_m=0.01) == 1  # 3950 > 3899.99 after one cut
+    failing[1, 2] = False
+    assert fast_forward_steps(R, failing, d, 100.0, margin_m=0.01) == 2  # 3899 fits 3899.99, not 3799.99
+    failing[1, 1] = False
+    assert fast_forward_steps(R, failing, d, 100.0, margin_m=0.01) == 5  # 3500 fits 3599.99, not 3499.99
+    assert fast_forward_steps(R, failing, d, 100.0, margin_m=0.0) == 6  # without a margin 3500 fits 3500
+    assert fast_forward_steps(R, np.zeros_like(failing), d, 100.0) == 1
+    with pytest.raises(ValueError, match="step_m"):
+        fast_forward_steps(R, failing, d, 0.0)
+    # the k cuts leave the previous plan feasible until the last one, which removes it
+    k = fast_forward_steps(R, failing, d, 100.0, margin_m=0.01)
+    assert d[failing].max() <= (R - (k - 1) * 100.0)[failing].min() - 0.01
+    assert np.any(d[failing] > (R - k * 100.0)[failing] - 0.01)
+
+
+def test_fast_forward_and_carry_over_return_the_papers_plan_in_fewer_solves(fixed_plan, paper_loop_plan):
+    """The fixed rule with fast-forward is the paper's loop with the solves that could not change
+    the plan skipped: same final radii and plan, and the cuts add up to the paper's iterations."""
+    assert paper_loop_plan.converged and fixed_plan.converged
+    assert all(r.rule_steps == 1 for r in paper_loop_plan.history)
+    assert fixed_plan.n_iterations < paper_loop_plan.n_iterations
+    assert sum(r.rule_steps for r in fixed_plan.history[:-1]) == paper_loop_plan.n_iterations - 1
+    np.testing.assert_array_equal(fixed_plan.r_con_m, paper_loop_plan.r_con_m)
+    assert fixed_plan.cost_itm["total"] == pytest.approx(paper_loop_plan.cost_itm["total"], rel=1e-3)
+    assert fixed_plan.verified_chain_steps == paper_loop_plan.verified_chain_steps
+
+
 # ------------------------------------------------------------------------------ the loop
 
 
@@ -163,7 +203,7 @@ def test_radius_only_decreases_and_only_where_itm_failed(which, fixed_plan, adap
     if which == "fixed":
         for a, b in zip(p.history[:-1], p.history[1:]):
             dr = a.r_con_m - b.r_con_m
-            assert np.allclose(dr[dr > 0], 100.0)  # r_con of the scenario (section V-C)
+            assert np.allclose(dr[dr > 0], 100.0 * a.rule_steps)  # k cuts of r_con = 100 m (section V-C)
 
 
 def test_both_rules_converge_and_adaptive_is_not_slower(fixed_plan, adaptive_plan):

@@ -146,6 +146,18 @@ class MILPModel:
             "constraints": self.n_constraints,
         }
 
+    def connectivity_binaries(self) -> list[pulp.LpVariable]:
+        """The binaries of (21)-(29): ``b~`` (each shared one once), ``b_pqikl`` (paper) and ``b_chain``."""
+        seen: set[str] = set()
+        out: list[pulp.LpVariable] = []
+        arrays = [self.b_con_tilde, self.b_chain] + ([self.b_con] if self.b_con is not None else [])
+        for arr in arrays:
+            for var in np.asarray(arr, dtype=object).ravel():
+                if var is not None and var.name not in seen:
+                    seen.add(var.name)
+                    out.append(var)
+        return out
+
     # ------------------------------------------------------------------ warm starts
     def start_values(self, positions_m: np.ndarray, velocities_mps: np.ndarray) -> dict[pulp.LpVariable, float]:
         """A full assignment of every variable from a trajectory, auxiliaries set consistently.

@@ -39,7 +39,7 @@ import tempfile
 import time
 import warnings
 from dataclasses import asdict, dataclass, field
-from typing import Any, Literal
+from typing import Any, Iterable, Literal
 
 import numpy as np
 import pulp
@@ -370,15 +370,27 @@ def _verify(model: MILPModel, tol: float = 1e-5) -> list[tuple[str, float]]:
 
 
 def polish_starts(
-    model: MILPModel, starts: list[dict[pulp.LpVariable, float]], *, time_limit_s: float = 30.0
+    model: MILPModel,
+    starts: list[dict[pulp.LpVariable, float]],
+    *,
+    time_limit_s: float = 30.0,
+    free: Iterable[pulp.LpVariable] | None = None,
 ) -> list[tuple[dict[pulp.LpVariable, float], float] | None]:
-    """Improve feasible starts: fix every binary at its start value and solve the remaining LP.
+    """Improve feasible starts: fix the binaries at their start values and re-optimise the rest.
 
-    The positions, velocities and continuous auxiliaries become optimal for each start's
-    combinatorial pattern (speed directions, triangles, box sides, chain steps): a constructive plan
-    that flies at full speed typically sheds most of its excess drag. One HiGHS LP model is built and
-    only the binaries' bounds change between starts. Returns ``(values, J)`` per start, or None where
-    the LP fails (e.g. an infeasible start). The PuLP model itself is not modified.
+    With ``free=None`` every binary is fixed and the remaining LP is solved: the positions,
+    velocities and continuous auxiliaries become optimal for each start's combinatorial pattern
+    (speed directions, triangles, box sides, chain steps); a constructive plan that flies at full
+    speed typically sheds most of its excess drag. With ``free`` (e.g.
+    :meth:`MILPModel.connectivity_binaries`) those binaries stay binary and free, and a small MILP is
+    solved over the start's neighbourhood: the motion pattern is kept, the trajectory may move
+    within it and the chain is re-decided (the planner uses this to carry a plan over to smaller
+    radii without losing its chain where a small move restores it).
+
+    One HiGHS model is built and only the binaries' bounds change between starts. Returns
+    ``(values, J)`` per start (the best solution found within the time limit, which is optimal for
+    the neighbourhood unless the limit stopped it), or None where it fails (e.g. an infeasible
+    start). The PuLP model itself is not modified.
     """
     import highspy
 
@@ -387,28 +399,33 @@ def polish_starts(
     out: list[tuple[dict[pulp.LpVariable, float], float] | None] = []
     if not starts:
         return out
+    free_set = {v.name for v in free} if free is not None else set()
     try:
-        solver = pulp.HiGHS(msg=False, timeLimit=time_limit_s, mip=False)
+        solver = pulp.HiGHS(msg=False, timeLimit=time_limit_s, mip=bool(free_set))
         solver.createAndConfigureSolver(prob)
         solver.buildSolverModel(prob)
         h = prob.solverModel
     except Exception:  # noqa: BLE001
         return [None] * len(starts)
-    ints = [v for v in variables if v.cat == pulp.LpInteger]
+    ints = [v for v in variables if v.cat == pulp.LpInteger and v.name not in free_set]
     idx = np.array([v.index for v in ints], dtype=np.int32)
     lo0 = np.array([0.0 if v.lowBound is None else float(v.lowBound) for v in ints])
     hi0 = np.array([1.0 if v.upBound is None else float(v.upBound) for v in ints])
+    found = (highspy.HighsModelStatus.kOptimal, highspy.HighsModelStatus.kTimeLimit)
     for values in starts:
         try:
             x = np.array([float(round(values.get(v, 0.0))) for v in ints])
             x = np.minimum(np.maximum(x, lo0), hi0)
             h.changeColsBounds(int(idx.size), idx, x, x)
             h.run()
-            if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+            if h.getModelStatus() not in found or h.getInfo().primal_solution_status != 2:  # 2: feasible
                 out.append(None)
                 continue
             col = np.asarray(h.getSolution().col_value)
             vals = {v: float(col[v.index]) for v in variables}
+            for v in variables:
+                if v.cat == pulp.LpInteger:
+                    vals[v] = float(round(vals[v]))
             out.append((vals, float(h.getInfo().objective_function_value)))
         except Exception:  # noqa: BLE001 - a failed polish only means no improvement
             out.append(None)
@@ -418,10 +435,14 @@ def polish_starts(
 
 
 def polish_start(
-    model: MILPModel, values: dict[pulp.LpVariable, float], *, time_limit_s: float = 30.0
+    model: MILPModel,
+    values: dict[pulp.LpVariable, float],
+    *,
+    time_limit_s: float = 30.0,
+    free: Iterable[pulp.LpVariable] | None = None,
 ) -> tuple[dict[pulp.LpVariable, float], float] | None:
     """:func:`polish_starts` for one start."""
-    return polish_starts(model, [values], time_limit_s=time_limit_s)[0]
+    return polish_starts(model, [values], time_limit_s=time_limit_s, free=free)[0]
 
 
 def _finite(x: Any) -> float | None:
