@@ -1,10 +1,14 @@
 """Benchmark of the iterative planner (Algorithm 3) on the paper scenario: fixed vs adaptive radius rule.
 
-    python bench/bench_planner.py                       # paper scenario, configs/planner.yaml, both rules
+    python bench/bench_planner.py                       # paper scenario, configs/planner.yaml, three rows
+    python bench/bench_planner.py --rules fixed:paper   # only the paper's loop as printed
     python bench/bench_planner.py --planner configs/planner_exact.yaml
     python bench/bench_planner.py --horizon 60 --rules adaptive     # a quicker, shorter run
 
-For every rule: iterations, total wall time (and time in the solver), termination, final J (solver,
+Rows (``--rules``, default ``fixed:paper,fixed,adaptive``): ``fixed:paper`` is the paper's loop as
+printed (one cut of r_con per solve: ``fast_forward`` and ``carry_over_s`` off), ``fixed`` and
+``adaptive`` the two radius rules with the planner file's other settings. For every row: solves
+(MILP iterations), radius cuts (iterations of the paper's loop they stand for), total wall time (and time in the solver), termination, final J (solver,
 under ITM, under the proxy), the fraction of steps with an ITM-verified chain, peak memory
 (``ru_maxrss`` of a fresh child process per rule, so the rules do not share a peak). Prints a
 Markdown table with the machine (nproc, CPU model) and the settings; ``--json`` also writes the
@@ -33,7 +37,8 @@ if str(ROOT) not in sys.path:
 from bench._machine import cpu_model, loadavg  # noqa: E402
 
 
-def _run_one(config: str, planner: str | None, rule: str, horizon: float | None, overrides: dict, queue) -> None:
+def _run_one(config: str, planner: str | None, row: str, horizon: float | None, overrides: dict, queue) -> None:
+    rule, _, variant = row.partition(":")
     try:
         from baselines.planner import load_planner_settings, plan, settings_from_dict
         from envs.scenario import load_scenario, scenario_from_dict
@@ -46,16 +51,24 @@ def _run_one(config: str, planner: str | None, rule: str, horizon: float | None,
         overrides = dict(overrides)
         no_budget = overrides.pop("_no_budget", False)
         settings = load_planner_settings(planner).with_overrides(rule=rule, **overrides)
+        data = settings.model_dump()
         if no_budget:
-            settings = settings_from_dict({**settings.model_dump(), "total_time_limit_s": None})
+            data["total_time_limit_s"] = None
+        if variant == "paper":
+            data.update(fast_forward=False, carry_over_s=0.0)
+        elif variant:
+            raise ValueError(f"unknown row variant {variant!r} (known: 'paper')")
+        settings = settings_from_dict(data)
         t0 = time.perf_counter()
         p = plan(sc, settings)
         wall = time.perf_counter() - t0
         queue.put(
             {
-                "rule": rule,
+                "rule": row,
                 "n_steps": p.n_steps,
                 "iterations": p.n_iterations,
+                "radius_cuts": sum(r.rule_steps for r in p.history[:-1]) + 1,
+                "carry_over_starts": sum("carried over" in r.warm_start for r in p.history),
                 "termination": p.termination,
                 "wall_s": wall,
                 "solve_s": p.solver["solve_time_total_s"],
@@ -76,7 +89,7 @@ def _run_one(config: str, planner: str | None, rule: str, horizon: float | None,
             }
         )
     except Exception as exc:  # noqa: BLE001 - reported in the table
-        queue.put({"rule": rule, "error": f"{type(exc).__name__}: {exc}",
+        queue.put({"rule": row, "error": " ".join(f"{type(exc).__name__}: {exc}".split()),
                    "maxrss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0})
 
 
@@ -84,7 +97,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", default=str(ROOT / "configs" / "paper.yaml"))
     ap.add_argument("--planner", default=str(ROOT / "configs" / "planner.yaml"))
-    ap.add_argument("--rules", default="fixed,adaptive")
+    ap.add_argument("--rules", default="fixed:paper,fixed,adaptive",
+                    help="rows: fixed, adaptive, fixed:paper (the paper's loop as printed)")
     ap.add_argument("--horizon", type=float, default=None, help="override the horizon (s) for a shorter run")
     ap.add_argument("--time-limit", type=float, default=None, help="per-solve time limit (default: the planner file's)")
     ap.add_argument("--max-iterations", type=int, default=40,
@@ -129,22 +143,23 @@ def main(argv: list[str] | None = None) -> int:
               f"iterations; total budget {s['total_time_limit_s']}; r_con {s['r_con_step_m']:g} m; solver {s['solver']} "
               f"({s['formulation']})")
     print()
-    print("| rule | N | iterations | termination | wall [s] | solver [s] | J solver | J ITM | J proxy "
+    print("| rule | N | solves | radius cuts | termination | wall [s] | solver [s] | J solver | J ITM | J proxy "
           "| ITM-verified chain steps | chain up under ITM | peak RSS [MB] |")
-    print("|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in results:
         if "error" in r:
-            print(f"| {r['rule']} | | | error: {r['error']} | | | | | | | | {r['maxrss_mb']:.0f} |")
+            print(f"| {r['rule']} | | | | error: {r['error']} | | | | | | | | {r['maxrss_mb']:.0f} |")
             continue
         print(
-            f"| {r['rule']} | {r['n_steps']} | {r['iterations']} | {r['termination']} | {r['wall_s']:.1f} "
+            f"| {r['rule']} | {r['n_steps']} | {r['iterations']} | {r['radius_cuts']} | {r['termination']} | {r['wall_s']:.1f} "
             f"| {r['solve_s']:.1f} | {r['j_solver']:.2f} | {r['j_itm']:.2f} | {r['j_proxy']:.2f} "
             f"| {r['verified_chain_steps']} ({100 * r['verified_fraction']:.0f} %) "
             f"| {r['itm_chain_steps']} ({100 * r['itm_fraction']:.0f} %) | {r['maxrss_mb']:.0f} |"
         )
     for r in ok:
         gaps = ", ".join("-" if g is None else f"{g:.1e}" for g in r["gaps"])
-        print(f"\n{r['rule']}: statuses {r['statuses']}; gaps {gaps}; flags {r['flags']}")
+        print(f"\n{r['rule']}: statuses {r['statuses']}; gaps {gaps}; {r['carry_over_starts']} solve(s) started from "
+              f"the carried-over plan; flags {r['flags']}")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1, default=str))
     return 0 if ok else 1
