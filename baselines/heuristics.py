@@ -64,8 +64,9 @@ from typing import Any, Mapping, Protocol
 
 import numpy as np
 
-from envs.evaluate import Score, ScenarioArrays, scenario_arrays, score
+from envs.evaluate import Score, score
 from envs.polyhedral import polyhedral_norm
+from envs.rules import ScenarioArrays, scenario_arrays
 from envs.trajectory import Trajectory
 
 __all__ = [

@@ -410,7 +410,7 @@ def plan(
     """
     from baselines.milp.model import build_model
     from baselines.milp.solve import SolverOptions, solve
-    from envs.evaluate import link_model_for
+    from envs.rules import link_model_for
 
     t_start = time.perf_counter()
     s = settings if settings is not None else PlannerSettings()

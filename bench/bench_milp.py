@@ -68,6 +68,7 @@ def run(
     rel_gap: float = 1e-4,
     preprocess_comm: bool = False,
     preprocess_tin: bool = False,
+    travel_cuts: bool | None = None,
     warm_start: bool = True,
     seed: int | None = None,
     msg: bool = False,
@@ -80,7 +81,7 @@ def run(
         "config": dict(
             n_steps=n_steps, radius=radius, solver=solver, formulation=formulation, time_limit_s=time_limit_s,
             rel_gap=rel_gap, preprocess_comm=preprocess_comm, preprocess_tin=preprocess_tin,
-            warm_start=warm_start, seed=seed, factory=getattr(instance_factory, "__name__", str(instance_factory)),
+            travel_cuts=travel_cuts, warm_start=warm_start, seed=seed, factory=getattr(instance_factory, "__name__", str(instance_factory)),
         ),
         "machine": dict(python=platform.python_version(), platform=platform.platform(), cpus=os.cpu_count()),
     }
@@ -93,8 +94,11 @@ def run(
         )
         if plan.check.ok:
             start = (plan.positions_m, plan.velocities_mps)
-    model = build_model(inst, formulation=formulation, preprocess_comm=preprocess_comm, preprocess_tin=preprocess_tin)  # type: ignore[arg-type]
-    out["model"] = dict(model.size(), build_time_s=model.build_time_s)
+    model = build_model(
+        inst, formulation=formulation, preprocess_comm=preprocess_comm, preprocess_tin=preprocess_tin,  # type: ignore[arg-type]
+        travel_cuts=travel_cuts,
+    )
+    out["model"] = dict(model.size(), build_time_s=model.build_time_s, travel_cuts=model.n_travel_cuts)
     sol = solve(model, SolverOptions(solver=solver, time_limit_s=time_limit_s, rel_gap=rel_gap, seed=seed, msg=msg), warm_start=start)
     out["solve"] = dict(
         status=sol.status, objective=sol.objective, bound=sol.bound, gap=sol.gap, solver_gap=sol.solver_gap,
@@ -115,13 +119,13 @@ def _print(res: dict[str, Any]) -> None:
     c, m, s = res["config"], res["model"], res["solve"]
     print(f"config      : N={c['n_steps']} R={c['radius']} {c['formulation']} {c['solver']} "
           f"limit={c['time_limit_s']} s gap={c['rel_gap']} pre_comm={c['preprocess_comm']} pre_tin={c['preprocess_tin']} "
-          f"warm={c['warm_start']} factory={c['factory']}")
+          f"travel_cuts={c.get('travel_cuts')} warm={c['warm_start']} factory={c['factory']}")
     print(f"machine     : {res['machine']['platform']}, {res['machine']['cpus']} CPUs, Python {res['machine']['python']}")
     if "constructive" in res:
         k = res["constructive"]
         print(f"constructive: {k['time_s']:.2f} s, J = {k['objective']:.4f}, feasible={k['feasible']} ({k['variant']})")
     print(f"model       : {m['binaries']} binaries ({m['free_binaries']} free), {m['constraints']} rows, "
-          f"{m['variables']} variables, built in {m['build_time_s']:.2f} s")
+          f"{m['variables']} variables, {m.get('travel_cuts', 0)} travel cuts, built in {m['build_time_s']:.2f} s")
     fmt = lambda x: "None" if x is None else f"{x:.6g}"  # noqa: E731
     print(f"solve       : {s['status']} ({s['solver_status']}) J = {fmt(s['objective'])} bound = {fmt(s['bound'])} "
           f"gap = {fmt(s['gap'])} in {s['solve_time_s']:.1f} s; chain steps {s['chain_steps']}")
@@ -154,6 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rel-gap", type=float, default=1e-4)
     ap.add_argument("--preprocess-comm", action="store_true", help="Algorithm 1 fixings")
     ap.add_argument("--preprocess-tin", action="store_true", help="Algorithm 2 fixings")
+    ap.add_argument("--travel-cuts", choices=["default", "on", "off"], default="default",
+                    help="valid travel cuts (baselines/milp/travel.py); default: on for compact, off for paper")
     ap.add_argument("--no-warm-start", action="store_true", help="do not start from the constructive plan")
     ap.add_argument("--seed", type=int, default=None)
     ap.add_argument("--msg", action="store_true", help="solver log")
@@ -175,6 +181,7 @@ def main(argv: list[str] | None = None) -> int:
         n_steps=a.n_steps, radius=a.radius, solver=a.solver, formulation=a.formulation,
         time_limit_s=a.time_limit if a.time_limit > 0 else None, rel_gap=a.rel_gap,
         preprocess_comm=a.preprocess_comm, preprocess_tin=a.preprocess_tin, warm_start=not a.no_warm_start,
+        travel_cuts={"default": None, "on": True, "off": False}[a.travel_cuts],
         seed=a.seed, msg=a.msg, instance_factory=factory, factory_kwargs=kw,
     )
     _print(res)

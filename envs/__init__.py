@@ -2,7 +2,8 @@
 
 Geodesy (:mod:`envs.geo`), elevation data (:mod:`envs.dem`), the local terrain grid
 (:mod:`envs.terrain`), the triangulated terrain for the MILP (:mod:`envs.tin`), radio propagation
-(:mod:`envs.radio`), scenarios, the PettingZoo environment and the evaluator.
+(:mod:`envs.radio`), scenarios, the PettingZoo environment (:mod:`envs.relay_env`), the per-step
+rules it shares with the evaluator (:mod:`envs.rules`) and the evaluator (:mod:`envs.evaluate`).
 
 Frame convention used throughout the project: a local frame about an :class:`envs.geo.Origin`,
 ``x`` east and ``y`` north in metres (the ENU east/north of the point's footprint), and ``z`` the

@@ -105,7 +105,7 @@ Every agent gets the same team reward at step ``i``: ``-(J_i + P_i)`` where ``J_
 share of (45) from :mod:`envs.cost` (drag of ``v_i``, acceleration ``v_{i-1} -> v_i``, gravity of the
 move, ``gamma_chain`` if the chain is down at ``p_{i+1}``) and ``P_i`` the penalties at ``p_{i+1}``
 (``scenario.penalties`` weights per violating UAV for area, no-fly, collision, ground; see
-:mod:`envs.evaluate` for the rules). A step that terminates the episode early also carries
+:mod:`envs.rules` for the rules). A step that terminates the episode early also carries
 ``early_end = gamma_chain (N - i - 1)``: the chain cost of the steps the episode will not fly, so
 that crashing never pays (``penalties.early_end_chain``).
 
@@ -143,7 +143,7 @@ nothing on a machine without a display).
 
 Speed: per step one LinkModel call for all hops, one terrain call, compiled kernels for the
 command, the rules and the observation, and the cost terms of :mod:`envs.cost`; nothing is looked
-up in the pydantic scenario after reset (its numbers live in :class:`envs.evaluate.ScenarioArrays`).
+up in the pydantic scenario after reset (its numbers live in :class:`envs.rules.ScenarioArrays`).
 """
 
 from __future__ import annotations
@@ -160,7 +160,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
 from envs.cost import acceleration_per_step, chain_per_step, drag_per_step, gravity_per_step, speed_approx
-from envs.evaluate import (
+from envs.rules import (
     MARGIN_CLIP_DB,
     PENALISED_VIOLATIONS,
     VIOLATIONS,
@@ -549,7 +549,7 @@ class RelayEnv(ParallelEnv):
         self._pos[i + 1] = p_new
         self._vel[i] = v
 
-        # 3. Links, terrain, rules (envs.evaluate), costs (envs.cost), observation.
+        # 3. Links, terrain, rules (envs.rules), costs (envs.cost), observation.
         obs, link, rules = self._evaluate_state(p_new, v, i + 1)
         chain_up = link["chain_up"]
         drag = float(drag_per_step(speed_approx(self._vel[i : i + 1], w.v_min, w.vel_dirs), w.v_cruise, w.t_p)[0])
@@ -737,7 +737,7 @@ class RelayEnv(ParallelEnv):
         pts[:n] = p[:, :2]
         pts[n:] = (p[:, None, :2] + self._lookahead[None, :, None] * v[:, None, :2]).reshape(-1, 2)
         heights = w.terrain.height(pts[:, 0], pts[:, 1])
-        # The rules of envs.evaluate (the kernel behind chain_rules), for this one step.
+        # The rules of envs.rules (the kernel behind chain_rules), for this one step.
         row = max(t, 1) - 1  # R_pqi is defined for i = 1..N; at reset the proxy uses step 1's radii
         r = self._r_con_t[row : row + 1]
         flags = np.empty((5, 1, n), dtype=np.bool_)

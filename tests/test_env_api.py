@@ -146,6 +146,33 @@ def test_observation_fields_decode(paper):
         np.testing.assert_allclose(o[lay["lookahead"]], np.clip((g - p[k, 2]) / ext[2], -2, 2), atol=1e-6)
 
 
+def _relay_actions(i):
+    """Both UAVs towards their points on the base-target line, climbing for the first 8 steps: on
+    the paper scenario the ITM chain comes up at step 22 (the proxy chain is up throughout)."""
+    c = 0.3 if i < 8 else 0.0
+    return {"uav_0": np.array([-0.086, -0.18, c]), "uav_1": np.array([-0.194, -0.048, c])}
+
+
+def test_chain_up_observation_follows_the_itm_chain():
+    """The ``chain_up`` observation is the chain judged in ``link_mode`` (ITM here), on a flight
+    where that flag takes both values and differs from the proxy's."""
+    e = parallel_env()
+    steps = [e.reset(seed=0)]  # (obs, infos) at reset and after every step
+    i = 0
+    while e.agents:
+        obs, _, _, _, infos = e.step(_relay_actions(i))
+        steps.append((obs, infos))
+        i += 1
+    chain = e.observation_layout["chain_up"]
+    for obs, infos in steps:
+        for a in e.possible_agents:
+            assert obs[a][chain][0] == float(infos[a]["chain_up_itm"]) == float(infos[a]["chain_up"])
+    itm = np.array([infos["uav_0"]["chain_up_itm"] for _, infos in steps])
+    proxy = np.array([infos["uav_0"]["chain_up_proxy"] for _, infos in steps])
+    assert itm.any() and not itm.all()  # both values of the flag occur
+    assert np.any(itm != proxy)  # and it is not the proxy's
+
+
 def test_proxy_mode_margins_are_distance_ratios_in_db():
     e = parallel_env(link_mode="proxy", itm_diagnostics=False)
     obs, infos = e.reset(seed=0)
@@ -154,7 +181,11 @@ def test_proxy_mode_margins_are_distance_ratios_in_db():
     expected = 20 * np.log10(info["r_con_m"] / info["proxy_norm_m"])
     np.testing.assert_allclose(info["proxy_margin_db"], expected)
     np.testing.assert_allclose(obs["uav_0"][e.observation_layout["margins"]], np.clip(expected[:4], -40, 40) / 40, atol=1e-6)
-    assert info["chain_up"] == info["chain_up_proxy"]
+    # at the paper's starts the proxy chain is up and the ITM chain is not: the flag is the proxy's
+    assert info["chain_up"] and info["chain_up_proxy"]
+    assert not parallel_env().reset(seed=0)[1]["uav_0"]["chain_up_itm"]
+    for a in e.possible_agents:
+        assert obs[a][e.observation_layout["chain_up"]][0] == 1.0
 
 
 # --------------------------------------------------------------------------- episodes, dones, infos
@@ -231,11 +262,16 @@ def test_determinism_1000_steps_and_seeds():
 
 def test_randomized_starts_are_valid_and_within_radius(paper):
     e = parallel_env(link_mode="proxy", itm_diagnostics=False, randomize_starts=400.0)
+    starts = []
     for seed in range(10):
         _, infos = e.reset(seed=seed)
         p = infos["uav_0"]["positions_m"]
-        assert np.all(np.linalg.norm(p - paper.starts_m, axis=1) <= 400.0 + 1e-9)
+        dist = np.linalg.norm(p - paper.starts_m, axis=1)
+        assert np.all(dist <= 400.0 + 1e-9)
+        assert np.all(dist > 0.0)  # every UAV really moved off its nominal start
         assert not any(infos["uav_0"]["violations"][k].any() for k in ("area", "no_fly", "collision", "ground"))
+        starts.append(p)
+    assert len({a.tobytes() for a in starts}) == len(starts)  # each seed its own starts
     _, infos = e.reset(seed=0, options={"randomize_starts": 0.0})
     np.testing.assert_array_equal(infos["uav_0"]["positions_m"], paper.starts_m)
 
@@ -307,7 +343,7 @@ def test_nan_inf_actions_raise_and_do_not_corrupt_state():
 
 
 def test_link_error_mid_step_leaves_the_episode_unchanged(paper):
-    from envs.evaluate import link_model_for
+    from envs.rules import link_model_for
 
     real = link_model_for(paper)
 

@@ -1,5 +1,6 @@
-"""The one evaluator: rewards of an episode equal -(J + penalties) of its trajectory in both link
-modes; the compiled rules equal their reference forms; bad input is rejected clearly."""
+"""The one evaluator (envs.evaluate) and the rules it shares with the environment (envs.rules):
+rewards of an episode equal -(J + penalties) of its trajectory in both link modes; the compiled
+rules equal their reference forms; bad input is rejected clearly."""
 
 from __future__ import annotations
 
@@ -11,7 +12,10 @@ import pytest
 
 from envs.chain import directed_hops
 from envs.cost import step_costs, total_costs
-from envs.evaluate import (
+from envs.evaluate import score, score_trajectory
+from envs.polyhedral import direction_set
+from envs.relay_env import parallel_env
+from envs.rules import (
     VIOLATIONS,
     area_violation,
     chain_rules,
@@ -21,11 +25,7 @@ from envs.evaluate import (
     proxy_margin_db,
     resolve_r_con,
     scenario_arrays,
-    score,
-    score_trajectory,
 )
-from envs.polyhedral import direction_set
-from envs.relay_env import parallel_env
 from envs.scenario import default_scenario, scenario_from_dict
 from envs.trajectory import Trajectory
 
@@ -61,11 +61,49 @@ def _random_policy(seed):
 
 
 def _straight_policy(i, e):
+    """Both UAVs at a constant heading, a complete episode; its longest hop is over 4500 m at every
+    step, so the proxy chain (and the ITM chain) is never up at the default radius."""
     return {"uav_0": np.array([-0.55, 0.1, 0.0]), "uav_1": np.array([-0.6, -0.2, 0.0])}
 
 
 def _diving_policy(i, e):
     return {"uav_0": np.array([0.2, 0.3, -0.4]), "uav_1": np.array([-0.5, -0.3, 0.1])}
+
+
+def _relay_policy(i, e):
+    """Both UAVs at a constant heading towards their points on the base-target line, climbing for
+    the first 8 steps: on the paper scenario the ITM chain is down for steps 1..21 and up from step
+    22 on (the proxy chain is up throughout at 4500 m); a complete episode without violations."""
+    c = 0.3 if i < 8 else 0.0
+    return {"uav_0": np.array([-0.086, -0.18, c]), "uav_1": np.array([-0.194, -0.048, c])}
+
+
+def _wavy_policy(i, e):
+    """uav_0 towards the base, uav_1 towards the target, weaving and climbing / sinking (non-zero
+    acceleration and gravity; the proxy chain is up throughout at 4500 m)."""
+    s = 0.15 * np.sin(0.7 * i)
+    return {"uav_0": np.array([0.05 * s, -0.3 + s, 0.2 * s]), "uav_1": np.array([-0.3, 0.05 - s, -0.15 * s])}
+
+
+def _mission_radii(paper):
+    """Time-varying radii ``(n_hops, N)``: 4500 m, a dip to 2500 m at steps 11..15, 4200 m after 30."""
+    r = np.full((6, paper.n_steps), 4500.0)
+    r[:, 10:15] = 2500.0
+    r[:, 30:] = 4200.0
+    return r
+
+
+def _episode_infos(e, policy, seed=0):
+    """Run one episode; return (sum of uav_0's rewards, uav_0's infos of every step 1..T)."""
+    e.reset(seed=seed)
+    rewards, infos = [], []
+    i = 0
+    while e.agents:
+        _, rew, _, _, info = e.step(policy(i, e))
+        rewards.append(rew["uav_0"])
+        infos.append(info["uav_0"])
+        i += 1
+    return float(np.sum(rewards)), infos
 
 
 def _rel(a, b):
@@ -76,9 +114,10 @@ def _rel(a, b):
 
 
 @pytest.mark.parametrize("mode", ["itm", "proxy"])
-@pytest.mark.parametrize("policy", ["random", "straight", "diving"])
+@pytest.mark.parametrize("policy", ["random", "straight", "diving", "relay"])
 def test_episode_return_equals_score(paper, mode, policy):
-    pol = {"random": _random_policy(11), "straight": _straight_policy, "diving": _diving_policy}[policy]
+    pol = {"random": _random_policy(11), "straight": _straight_policy, "diving": _diving_policy,
+           "relay": _relay_policy}[policy]
     e = parallel_env(link_mode=mode)
     total, rewards, info = _episode(e, pol, seed=3)
     tr = e.trajectory()
@@ -98,15 +137,20 @@ def test_episode_return_equals_score(paper, mode, policy):
         assert not s.complete and s.terminated_at == tr.n_steps and s.violation_counts["crash"] >= 1
     if policy == "straight":
         assert s.complete and s.terminated_at is None
+    if policy == "relay":  # the chain term differs between steps in both modes' judgement
+        assert s.complete and s.chain_up_itm.any() and not s.chain_up_itm.all() and s.chain_up_proxy.all()
 
 
-def test_env_infos_match_score_arrays(paper):
+@pytest.mark.parametrize("policy", ["random", "relay"])
+def test_env_infos_match_score_arrays(paper, policy):
     e = parallel_env(link_mode="itm")
     e.reset(seed=0)
-    pol = _random_policy(5)
+    pol = _random_policy(5) if policy == "random" else _relay_policy
     infos = []
+    i = 0
     while e.agents:
-        infos.append(e.step(pol(0, e))[4]["uav_1"])
+        infos.append(e.step(pol(i, e))[4]["uav_1"])
+        i += 1
     tr = e.trajectory()
     s = score_trajectory(paper, tr)
     for t, info in enumerate(infos):
@@ -118,59 +162,87 @@ def test_env_infos_match_score_arrays(paper):
         for k in VIOLATIONS:
             np.testing.assert_array_equal(info["violations"][k], s.violations[k][t])
     assert s.steps_chain_up_itm == sum(i["chain_up_itm"] for i in infos)
-    np.testing.assert_allclose(s.min_margin_db, s.margin_db.min(axis=0))
+    assert s.steps_chain_up_proxy == sum(i["chain_up_proxy"] for i in infos)
+    np.testing.assert_array_equal(s.min_margin_db, np.min([i["margin_db"] for i in infos], axis=0))
+    if policy == "relay":  # both values of the ITM chain occur (the random flight's is never up)
+        assert 0 < s.steps_chain_up_itm < s.n_steps
+    else:  # ground violations and a crash occur
+        assert s.violation_counts["ground"] > 0 and s.terminated_at == s.n_steps < s.horizon_steps
 
 
 @pytest.mark.parametrize("mode", ["itm", "proxy"])
 def test_paper_gravity_sign_full_and_terminated(paper, mode):
     sc = _edit(paper, milp={"gravity_sign": "paper"})
-    for pol in (_straight_policy, _diving_policy):
+    g = sc.uav_array("g_p")
+    for pol, complete in ((_wavy_policy, True), (_diving_policy, False)):
         e = parallel_env(scenario=sc, link_mode=mode, itm_diagnostics=False) if mode == "proxy" else parallel_env(scenario=sc)
         total, _, info = _episode(e, pol)
         tr = e.trajectory()
         s = score(sc, tr.positions_m, tr.velocities_mps)
-        assert s.gravity_sign == "paper"
+        assert s.gravity_sign == "paper" and s.complete == complete
         assert _rel(total, s.episode_return(mode)) < 1e-9
-        if s.complete:
-            z = tr.positions_m[:, :, 2]
-            g = sc.uav_array("g_p")
+        z = tr.positions_m[:, :, 2]
+        if complete:
+            assert np.all(z[-1] != z[-2])  # the last move climbs or sinks, and is free
             assert s.costs(mode).gravity == pytest.approx(float(np.sum(g * (z[0] - z[-2]))), rel=1e-12)
+            assert s.costs(mode).gravity != pytest.approx(float(np.sum(g * (z[0] - z[-1]))), rel=1e-6)
             assert info["uav_0"]["costs"]["gravity"] == 0.0  # the move into step N is free
+        else:  # terminated before N: every move is charged, the last one too
+            assert s.per_step_proxy["gravity"][-1] != 0.0
+            assert s.costs(mode).gravity == pytest.approx(float(np.sum(g * (z[0] - z[-1]))), rel=1e-12)
 
 
 def test_time_varying_proxy_radii(paper):
-    # R = 4500 m for the first 20 steps, then 1000 m (the chain cannot hold)
+    """R = 4500 m for mission steps 1..20, then 1000 m: the wavy flight's proxy chain (up
+    throughout at a constant 4500 m, longest hop 3000..4500 m) is up for exactly steps 1..20, in the
+    environment and in the evaluator alike."""
     nh, big_n = 6, paper.n_steps
     r = np.full((nh, big_n), 4500.0)
     r[:, 20:] = 1000.0
-    e = parallel_env(link_mode="proxy", r_con_m=r)
-    total, _, info = _episode(e, _straight_policy)
+    allowed = np.arange(1, big_n + 1) <= 20  # (N,) mission steps whose radii let the chain hold
+    e = parallel_env(link_mode="proxy", itm_diagnostics=False, r_con_m=r)
+    total, infos = _episode_infos(e, _wavy_policy)
     tr = e.trajectory()
+    assert tr.n_steps == big_n
     s = score(paper, tr.positions_m, tr.velocities_mps, r_con_m=r)
     assert _rel(total, s.episode_return("proxy")) < 1e-9
-    assert not s.chain_up_proxy[20:].any()
-    np.testing.assert_array_equal(info["uav_0"]["r_con_m"], np.full(nh, 1000.0))
-    s_default = score(paper, tr.positions_m, tr.velocities_mps)
-    assert s_default.steps_chain_up_proxy >= s.steps_chain_up_proxy
+    # with constant radii the same flight keeps the chain up at every step ...
+    s_const = score(paper, tr.positions_m, tr.velocities_mps)
+    assert s_const.chain_up_proxy.all()
+    # ... so the time-varying radii are what takes it down, from step 21 on, and only there
+    np.testing.assert_array_equal(s.chain_up_proxy, allowed)
+    np.testing.assert_array_equal([i["chain_up_proxy"] for i in infos], allowed)
+    np.testing.assert_array_equal([i["r_con_m"] for i in infos], r.T)
+    assert s.costs_proxy.chain == pytest.approx(paper.milp.gamma_chain * (big_n - 20), rel=1e-12)
+    assert s.J_proxy - s_const.J_proxy == pytest.approx(paper.milp.gamma_chain * (big_n - 20), rel=1e-12)
 
 
 def test_proxy_j_is_the_milp_objective(paper):
-    """J_proxy computed from scratch with the reference forms (polyhedral norm of eqs. 21-29)."""
-    e = parallel_env(link_mode="proxy", itm_diagnostics=False)
-    total, _, _ = _episode(e, _straight_policy)
+    """J_proxy computed from scratch with the reference forms (polyhedral norm of eqs. 21-29) and
+    time-varying radii, on a flight whose proxy chain is up at some steps and down at others."""
+    r = _mission_radii(paper)
+    e = parallel_env(link_mode="proxy", itm_diagnostics=False, r_con_m=r)
+    total, _, _ = _episode(e, _wavy_policy)
     tr = e.trajectory()
+    big_n = tr.n_steps
+    assert big_n == paper.n_steps
     st = paper.station_positions_m()
-    nodes = np.concatenate((np.broadcast_to(st[0], (50, 1, 3)), tr.positions_m[1:], np.broadcast_to(st[1], (50, 1, 3))), axis=1)
+    nodes = np.concatenate(
+        (np.broadcast_to(st[0], (big_n, 1, 3)), tr.positions_m[1:], np.broadcast_to(st[1], (big_n, 1, 3))), axis=1
+    )
     hops = directed_hops(2)
     norms = proxy_hop_norms(nodes, np.array([p for p, _ in hops]), np.array([q for _, q in hops]), direction_set(8))
-    chain = np.all(norms <= 4500.0, axis=1)
+    chain = np.all(norms <= r.T, axis=1)  # R_pqi of mission step i in column i - 1
+    assert chain.any() and not chain.all()  # the chain term (30) is not the same at every step
     ref = total_costs(step_costs(
         tr.positions_m, tr.velocities_mps, chain,
         v_min_mps=paper.uav_array("v_min_mps"), v_cruise_mps=paper.uav_array("v_cruise_mps"),
         t_p=paper.uav_array("t_p"), r_acc=np.array([u.r_acc for u in paper.uavs]), g_p=paper.uav_array("g_p"),
         gamma_chain=60.0, vel_directions=direction_set(8), gravity_sign="climb",
     ))
-    s = score(paper, tr.positions_m, tr.velocities_mps, link_model=_NoITM(paper))
+    assert 0.0 < ref.chain < 60.0 * big_n
+    s = score(paper, tr.positions_m, tr.velocities_mps, link_model=_NoITM(paper), r_con_m=r)
+    np.testing.assert_array_equal(s.chain_up_proxy, chain)
     assert s.J_proxy == pytest.approx(ref.total, rel=1e-12)
     assert total == pytest.approx(-(ref.total + s.penalty_total), rel=1e-9)
 
@@ -217,6 +289,8 @@ def test_compiled_rules_equal_reference_forms(paper):
     ground = paper.terrain_grid().height(p[..., 0], p[..., 1])
     r = rng.uniform(0, 6000, size=(t, 6))
     r[5] = 0.0
+    r[6:10] = 1e5  # every hop up: the chain is up (random radii almost never allow all six hops)
+    r[10] = chain_rules(p[10:11], ground[10:11], arr, r[10:11])["proxy_norm_m"][0]  # exactly on the radius: up
     out = chain_rules(p, ground, arr, r)
     v = out["violations"]
     np.testing.assert_array_equal(v["area"], area_violation(p, arr.area_lo, arr.area_hi))
@@ -229,11 +303,15 @@ def test_compiled_rules_equal_reference_forms(paper):
     assert v["no_fly"][1].tolist() == [False, False]  # on a face: outside
     assert v["collision"][2].tolist() == [False, False] and v["collision"][3].tolist() == [True, True]
     assert v["no_fly"][4].tolist() == [True, True]
+    for k in VIOLATIONS:  # the random points exercise both outcomes of every rule
+        assert v[k].any() and not v[k].all(), k
     nodes = arr.nodes(p)
     ref = proxy_hop_norms(nodes, arr.hop_p, arr.hop_q, arr.con_dirs)
     np.testing.assert_allclose(out["proxy_norm_m"], ref, rtol=1e-14, atol=1e-9)
     np.testing.assert_array_equal(out["hop_up_proxy"], out["proxy_norm_m"] <= r)
     np.testing.assert_array_equal(out["chain_up_proxy"], np.all(out["proxy_norm_m"] <= r, axis=1))
+    assert out["chain_up_proxy"][6:11].all() and not out["chain_up_proxy"][11:].all()
+    np.testing.assert_array_equal(out["proxy_margin_db"][10], np.zeros(6))
     np.testing.assert_allclose(out["proxy_margin_db"], proxy_margin_db(out["proxy_norm_m"], r), rtol=1e-12)
     assert np.all(out["proxy_margin_db"][5] == -np.inf)
     # the kernel gives bit-identical results whatever the batch size (the env evaluates one step)
@@ -276,7 +354,7 @@ def test_score_rejects_bad_input(paper):
 
 def test_score_report(paper):
     e = parallel_env()
-    _episode(e, _straight_policy)
+    _episode(e, _relay_policy)
     s = score_trajectory(paper, e.trajectory())
     d = s.to_dict(per_step=True)
     json.dumps(d)
@@ -284,7 +362,11 @@ def test_score_report(paper):
     assert d["J_itm"] == s.costs_itm.total and d["return_proxy"] == s.episode_return("proxy")
     assert d["n_speed_infeasible"] == 0  # an environment episode always flies inside the speed set
     assert len(d["per_step"]["margin_db"]) == 50 and len(d["min_margin_db"]) == 6
-    assert s.costs_itm.drag == s.costs_proxy.drag and s.J_itm - s.J_proxy == s.costs_itm.chain - s.costs_proxy.chain
+    assert s.costs_itm.chain > s.costs_proxy.chain  # the ITM chain is down for 21 steps, the proxy's never
+    assert s.costs_itm.drag == s.costs_proxy.drag and s.costs_itm.acceleration == s.costs_proxy.acceleration
+    assert s.costs_itm.gravity == s.costs_proxy.gravity
+    assert s.J_itm - s.J_proxy == pytest.approx(s.costs_itm.chain - s.costs_proxy.chain, rel=1e-12)
+    assert d["steps_chain_up_itm"] == s.steps_chain_up_itm < d["steps_chain_up_proxy"] == 50
     # a velocity outside the speed set is flagged (not penalised)
     v = e.trajectory().velocities_mps.copy()
     v[0, 0] = [40.0, 0.0, 0.0]
@@ -293,21 +375,6 @@ def test_score_report(paper):
 
 
 # --------------------------------------------------------------------------- receding-horizon windows
-
-
-def _wavy_policy(i, e):
-    """uav_0 towards the base, uav_1 towards the target, weaving and climbing / sinking (non-zero
-    acceleration and gravity; the proxy chain is up throughout at 4500 m)."""
-    s = 0.15 * np.sin(0.7 * i)
-    return {"uav_0": np.array([0.05 * s, -0.3 + s, 0.2 * s]), "uav_1": np.array([-0.3, 0.05 - s, -0.15 * s])}
-
-
-def _mission_radii(paper):
-    """Time-varying radii ``(n_hops, N)``: 4500 m, a dip to 2500 m at steps 11..15, 4200 m after 30."""
-    r = np.full((6, paper.n_steps), 4500.0)
-    r[:, 10:15] = 2500.0
-    r[:, 30:] = 4200.0
-    return r
 
 
 def _flown(sc, policy, r_con_m=None):

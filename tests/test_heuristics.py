@@ -9,8 +9,8 @@ import pytest
 import yaml
 
 from baselines.heuristics import HoverPolicy, StraightLineRelayPolicy, min_loiter_speed, run_episode
-from envs.evaluate import scenario_arrays
 from envs.relay_env import parallel_env
+from envs.rules import scenario_arrays
 from envs.scenario import default_scenario, default_scenario_path, scenario_from_dict
 
 SAFETY = ("no_fly", "ground", "crash", "area")

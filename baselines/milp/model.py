@@ -44,6 +44,8 @@ Deviations from the printed paper (both formulations unless stated), and why:
    Algorithm 1 has its cases swapped; corrected in :mod:`.preprocess`.
 8. Velocity bounds ``|v_j| <= V_max c_j`` (implied by (4), (20)) are added as variable bounds.
 9. Optional: ``v_prev`` adds ``r . |v_0 - v_prev|`` to J_acc (receding horizon; not in the paper).
+10. ``compact`` adds valid travel cuts (:mod:`.travel`, ``travel_cuts``): a chain at step i needs
+    the UAVs to have flown to it, and flying costs drag. They cut off only fractional points.
 """
 
 from __future__ import annotations
@@ -69,6 +71,7 @@ from .preprocess import (
     preprocess_terrain,
     reach_bounds,
 )
+from .travel import TravelBounds, build_travel_cuts, chain_travel_bounds
 
 __all__ = ["MILPModel", "build_model", "StartViolation"]
 
@@ -111,6 +114,8 @@ class MILPModel:
     big_m: dict[str, Any]
     comm_fixings: CommFixings | None
     terrain_fixings: TerrainFixings | None
+    travel: TravelBounds | None
+    n_travel_cuts: int
     chain_reverse: str
     bounds_consistent: bool
     build_time_s: float
@@ -340,6 +345,7 @@ def build_model(
     preprocess_comm: bool = False,
     preprocess_tin: bool = False,
     chain_reverse: ChainReverse = "combined",
+    travel_cuts: bool | None = None,
     name: str = "skyrelay_milp",
 ) -> MILPModel:
     """Build the MILP of ``instance``.
@@ -350,6 +356,8 @@ def build_model(
         preprocess_tin: apply Algorithm 2 fixings (``b_tin = 0``) as bounds.
         chain_reverse: paper formulation only: ``"combined"`` (default, the intended logic) or
             ``"printed"`` (26)-(27) as printed; see :mod:`.model_connectivity`.
+        travel_cuts: add the valid travel cuts of :mod:`.travel` (chain reward needs the drag of the
+            flight to the chain); None: on for ``compact``, off for ``paper`` (the model as printed).
     """
     if formulation not in ("compact", "paper"):
         raise ValueError(f"formulation must be 'compact' or 'paper', got {formulation!r}")
@@ -385,6 +393,10 @@ def build_model(
     lam, btin, h = build_terrain(b, p, tin_fix)
     # (21)-(29)
     bt, bkl, bc, xi_con = build_connectivity(b, p, comm_fix, chain_reverse)
+    # valid cuts (not in the paper): chain at step i => the drag of the flight to the chain
+    use_travel = (formulation == "compact") if travel_cuts is None else bool(travel_cuts)
+    travel = chain_travel_bounds(inst) if use_travel else None
+    n_travel = build_travel_cuts(b, V, bc, travel) if travel is not None else 0
 
     # (45) objective: J = J_drag + J_acc + J_gravity + J_chain
     n, n_p = inst.n_steps, inst.n_uav
@@ -455,6 +467,8 @@ def build_model(
         big_m=b.big_m,
         comm_fixings=comm_fix,
         terrain_fixings=tin_fix,
+        travel=travel,
+        n_travel_cuts=n_travel,
         chain_reverse=chain_reverse if formulation == "paper" else "n/a",
         bounds_consistent=ok,
         build_time_s=time.perf_counter() - t0,

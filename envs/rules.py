@@ -1,0 +1,487 @@
+"""The per-step rules of the benchmark, shared by the environment and the evaluator.
+
+:class:`envs.relay_env.RelayEnv` applies these rules to every step it simulates and
+:func:`envs.evaluate.score` applies them to every step of a trajectory. Both call this module (the
+environment the compiled kernel behind :func:`chain_rules` for one step, the evaluator
+:func:`chain_rules` for all steps at once), so the two cannot disagree about whether a hop is up,
+a UAV violates a rule or what the clearance is.
+
+Rules, all judged at one arrival position ``p_i`` per UAV (the environment at the step's new
+position, the evaluator at ``p_1..p_T``, as the MILP constrains ``i = 1..N``):
+
+* **Proxy chain** (21)-(29): directed hop ``(p, q)`` (order of :func:`envs.chain.directed_hops`) is
+  up iff ``polyhedral_norm(p_p - p_q; D_con) <= R_pqi`` (metres; radii from
+  :func:`resolve_r_con`); the chain is up iff every hop is. The margin is reported on the dB scale,
+  ``20 log10(R / N)`` (:func:`proxy_margin_db`). The ITM chain (47) is
+  :class:`envs.radio.link.LinkModel`'s (:func:`link_model_for`).
+* **Area** (13)-(15): outside the box ``[lower, upper]`` (the boundary is inside).
+* **No-fly** (16)-(19): strictly inside a box (a point on a face is outside, as in the MILP).
+* **Collision** (31)-(34): ``|dx| < d_x and |dy| < d_y and |dz| < d_z`` with any other UAV; counted
+  per UAV (a colliding pair is two UAV violations).
+* **Ground** (41): ``z < h(x, y) + d_TIN`` over the *real* terrain (:meth:`envs.terrain.Terrain.height`,
+  bilinear on the DEM grid, not the MILP's TIN). ``clearance_m = z - h(x, y)`` is reported.
+* **Crash**: ``z < h(x, y)``, below the terrain itself (a crash is also a ground violation).
+* **Speed set** (4)-(7), (20): :func:`speed_feasible` (reported by the evaluator, not penalised:
+  the environment projects every command into the set).
+
+The scenario's numbers are extracted once per scenario into a :class:`ScenarioArrays`
+(:func:`scenario_arrays`, cached per scenario object, as is :func:`link_model_for`), so that no hot
+loop touches the pydantic model. :func:`chain_rules` is the compiled form used by both callers;
+:func:`area_violation`, :func:`no_fly_violation`, :func:`collision_violation`,
+:func:`violation_flags`, :func:`proxy_hop_norms` and :func:`proxy_margin_db` are NumPy reference
+forms that the tests hold it to.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Callable, TypeVar
+
+import numba
+import numpy as np
+
+from envs.chain import directed_hops, n_directed_hops
+from envs.cost import GravitySign
+from envs.polyhedral import direction_set, polyhedral_norm
+
+if TYPE_CHECKING:  # pragma: no cover
+    from envs.radio.link import LinkModel
+    from envs.scenario import Scenario
+    from envs.terrain import Terrain
+
+__all__ = [
+    "VIOLATIONS",
+    "PENALISED_VIOLATIONS",
+    "MARGIN_CLIP_DB",
+    "ScenarioArrays",
+    "scenario_arrays",
+    "link_model_for",
+    "resolve_r_con",
+    "proxy_hop_norms",
+    "proxy_margin_db",
+    "area_violation",
+    "no_fly_violation",
+    "collision_violation",
+    "chain_rules",
+    "violation_flags",
+    "speed_feasible",
+]
+
+_T = TypeVar("_T")
+
+VIOLATIONS: tuple[str, ...] = ("area", "no_fly", "collision", "ground", "crash")
+"""Every violation kind, in the order used in reports."""
+
+PENALISED_VIOLATIONS: tuple[str, ...] = ("area", "no_fly", "collision", "ground")
+"""The kinds that carry a ``scenario.penalties`` weight."""
+
+MARGIN_CLIP_DB = 40.0
+"""Margins are clipped to +-40 dB where they are normalised (observations)."""
+
+
+# --------------------------------------------------------------------------------------------
+# Scenario numbers, extracted once (no pydantic access in any hot loop)
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class ScenarioArrays:
+    """Everything numeric the rules need, as NumPy arrays (built once per scenario; read-only).
+
+    Attributes:
+        scenario, terrain: the scenario and its real-terrain grid (:meth:`Scenario.terrain_grid`).
+        n_uavs: ``n_p``. n_hops: directed hops ``2 (n_p + 1)``. n_steps: the mission's ``N``.
+        dt_s: time step, s.
+        v_min, v_max, v_cruise: ``(n_p,)`` speeds, m/s. t_p, g_p: ``(n_p,)`` drag (3) and gravity
+            (12) weights. r_acc: ``(n_p, 3)`` acceleration weights (9), per axis.
+        alpha_vel: the speed set's ``alpha`` (20). gamma_chain: cost of a step with the chain down
+            (30). gravity_sign: ``"climb"`` or ``"paper"`` (see :mod:`envs.cost`).
+        vel_dirs, con_dirs: ``(m, 3)`` unit directions of ``D_vel`` and ``D_con`` (eq. 6).
+        area_lo, area_hi: ``(3,)`` area box corners, m. no_fly: ``(n_o, 6)`` boxes as
+            (x_min, x_max, y_min, y_max, z_min, z_max), m. collision_box: ``(3,)`` ``(d_x, d_y,
+            d_z)``, m. d_tin: ground clearance ``d_TIN`` (41), m.
+        weights: ``(4,)`` penalty weights in :data:`PENALISED_VIOLATIONS` order, per UAV and step.
+        terminate_on: kinds that end an episode. early_end_chain: charge ``gamma_chain`` for the
+            steps an early end leaves out.
+        stations: ``(2, 3)`` base and target antennas, m. starts: ``(n_p, 3)`` start positions, m.
+        hop_p, hop_q: ``(n_hops,)`` node indices (0 = base, ``1..n_p`` the UAVs, ``n_p + 1`` =
+            target) of each directed hop, :func:`envs.chain.directed_hops` order.
+        r_con_default: ``milp.r_con_init_m``, the proxy radius when none is given, m.
+    """
+
+    scenario: "Scenario"
+    terrain: "Terrain"
+    n_uavs: int
+    n_hops: int
+    n_steps: int
+    dt_s: float
+    v_min: np.ndarray
+    v_max: np.ndarray
+    v_cruise: np.ndarray
+    t_p: np.ndarray
+    r_acc: np.ndarray
+    g_p: np.ndarray
+    alpha_vel: float
+    gamma_chain: float
+    gravity_sign: GravitySign
+    vel_dirs: np.ndarray
+    con_dirs: np.ndarray
+    area_lo: np.ndarray
+    area_hi: np.ndarray
+    no_fly: np.ndarray
+    collision_box: np.ndarray
+    d_tin: float
+    weights: np.ndarray
+    terminate_on: tuple[str, ...]
+    early_end_chain: bool
+    stations: np.ndarray
+    starts: np.ndarray
+    hop_p: np.ndarray
+    hop_q: np.ndarray
+    r_con_default: float
+
+    @classmethod
+    def from_scenario(cls, sc: "Scenario") -> "ScenarioArrays":
+        """Extract the arrays of ``sc`` (prefer :func:`scenario_arrays`, which caches them)."""
+        n = sc.n_uavs
+        hops = directed_hops(n)
+        pen = sc.penalties
+        arrays = dict(
+            v_min=sc.uav_array("v_min_mps"),
+            v_max=sc.uav_array("v_max_mps"),
+            v_cruise=sc.uav_array("v_cruise_mps"),
+            t_p=sc.uav_array("t_p"),
+            r_acc=np.array([u.r_acc for u in sc.uavs], dtype=np.float64).reshape(n, 3),
+            g_p=sc.uav_array("g_p"),
+            vel_dirs=direction_set(sc.milp.d_vel),
+            con_dirs=direction_set(sc.milp.d_con),
+            area_lo=sc.area.lower,
+            area_hi=sc.area.upper,
+            no_fly=sc.no_fly_array,
+            collision_box=np.asarray(sc.safety.collision_box_m, dtype=np.float64),
+            weights=np.array([getattr(pen, k) for k in PENALISED_VIOLATIONS], dtype=np.float64),
+            stations=np.asarray(sc.station_positions_m(), dtype=np.float64),
+            starts=sc.starts_m,
+            hop_p=np.array([p for p, _ in hops], dtype=np.int64),
+            hop_q=np.array([q for _, q in hops], dtype=np.int64),
+        )
+        for a in arrays.values():
+            a.flags.writeable = False
+        return cls(
+            scenario=sc,
+            terrain=sc.terrain_grid(),
+            n_uavs=n,
+            n_hops=n_directed_hops(n),
+            n_steps=sc.n_steps,
+            dt_s=float(sc.time.dt_s),
+            alpha_vel=float(sc.milp.alpha_vel),
+            gamma_chain=float(sc.milp.gamma_chain),
+            gravity_sign=sc.milp.gravity_sign,
+            d_tin=float(sc.safety.d_tin_m),
+            terminate_on=tuple(pen.terminate_on),
+            early_end_chain=bool(pen.early_end_chain),
+            r_con_default=float(sc.milp.r_con_init_m),
+            **arrays,
+        )
+
+    def nodes(self, uav_positions_m: np.ndarray) -> np.ndarray:
+        """``(..., n_p + 2, 3)``: base antenna, the UAVs in chain order, target antenna."""
+        p = np.asarray(uav_positions_m, dtype=np.float64)
+        lead = p.shape[:-2]
+        base = np.broadcast_to(self.stations[0], (*lead, 1, 3))
+        target = np.broadcast_to(self.stations[1], (*lead, 1, 3))
+        return np.concatenate((base, p, target), axis=-2)
+
+
+_ARRAYS_CACHE: "OrderedDict[int, tuple[Any, ScenarioArrays]]" = OrderedDict()
+_LINK_CACHE: "OrderedDict[int, tuple[Any, Any]]" = OrderedDict()
+_CACHE_SIZE = 8
+
+
+def _cached(cache: "OrderedDict[int, tuple[Any, _T]]", sc: "Scenario", build: Callable[["Scenario"], _T]) -> _T:
+    """``build(sc)``, memoised in ``cache`` by scenario identity (the last ``_CACHE_SIZE`` scenarios)."""
+    key = id(sc)
+    hit = cache.get(key)
+    if hit is not None and hit[0] is sc:
+        cache.move_to_end(key)
+        return hit[1]
+    value = build(sc)
+    cache[key] = (sc, value)  # the strong reference keeps id(sc) from being reused
+    while len(cache) > _CACHE_SIZE:
+        cache.popitem(last=False)
+    return value
+
+
+def scenario_arrays(sc: "Scenario") -> ScenarioArrays:
+    """:class:`ScenarioArrays` of ``sc`` (cached per scenario object)."""
+    return _cached(_ARRAYS_CACHE, sc, ScenarioArrays.from_scenario)
+
+
+def link_model_for(sc: "Scenario") -> "LinkModel":
+    """``LinkModel.from_scenario(sc)``, cached per scenario object (a link model is immutable)."""
+    from envs.radio.link import LinkModel
+
+    return _cached(_LINK_CACHE, sc, LinkModel.from_scenario)
+
+
+
+# --------------------------------------------------------------------------------------------
+# Rules
+# --------------------------------------------------------------------------------------------
+
+
+def resolve_r_con(
+    r_con_m: Any,
+    n_hops: int,
+    n_steps: int,
+    default: float,
+    *,
+    step_offset: int = 0,
+    window_steps: int | None = None,
+) -> np.ndarray:
+    """The proxy radii ``R_pqi`` as a read-only array, metres.
+
+    Without ``window_steps``: ``(n_hops, N)`` for the mission steps ``i = 1..N`` (column ``i - 1``
+    is step ``i``). With ``window_steps = T``: ``(n_hops, T)`` for the mission steps
+    ``i0 + 1 .. i0 + T`` of a window starting at mission step ``step_offset = i0`` (column ``k`` is
+    step ``i0 + k + 1``).
+
+    Args:
+        r_con_m: None (``default`` everywhere), a scalar, ``(n_hops,)`` per directed hop, or
+            ``(n_hops, N)`` per hop and mission step (with a window, its columns
+            ``i0 .. i0 + T - 1`` are taken); with a window also ``(n_hops, T)``, already the
+            window's radii (for ``T = N`` both readings are the same).
+        n_hops: number of directed hops. n_steps: the mission's ``N``. default: radius for None.
+        step_offset: ``i0`` (only used with ``window_steps``).
+        window_steps: ``T``, or None for the whole mission.
+
+    Raises:
+        ValueError: another shape, negative or non-finite radii (naming ``r_con_m``), or a window
+            outside the mission (naming ``step_offset`` / ``window_steps``).
+    """
+    i0 = int(step_offset)
+    if window_steps is None:
+        if i0 != 0:
+            raise ValueError(f"step_offset = {i0} needs window_steps (the window's length T)")
+        t = n_steps
+    else:
+        t = int(window_steps)
+        if not 0 <= i0 < n_steps:
+            raise ValueError(f"step_offset must be in 0..N-1 = 0..{n_steps - 1}, got {i0}")
+        if not 1 <= t <= n_steps - i0:
+            raise ValueError(f"window_steps must be in 1..N - step_offset = 1..{n_steps - i0}, got {t}")
+    r = np.asarray(default if r_con_m is None else r_con_m, dtype=np.float64)
+    if r.ndim == 0:
+        r = np.full((n_hops, t), float(r))
+    elif r.shape == (n_hops,):
+        r = np.repeat(r[:, None], t, axis=1)
+    elif r.shape == (n_hops, n_steps):
+        r = r[:, i0 : i0 + t].copy()
+    elif window_steps is not None and r.shape == (n_hops, t):
+        r = r.copy()
+    elif window_steps is None:
+        raise ValueError(
+            f"r_con_m must be a scalar, ({n_hops},) or ({n_hops}, {n_steps}) (directed hops x steps 1..N), got shape {r.shape}"
+        )
+    else:
+        raise ValueError(
+            f"r_con_m must be a scalar, ({n_hops},), ({n_hops}, {n_steps}) (directed hops x mission steps 1..N) or "
+            f"({n_hops}, {t}) (directed hops x the window's steps {i0 + 1}..{i0 + t}), got shape {r.shape}"
+        )
+    if not np.all(np.isfinite(r)) or np.any(r < 0):
+        raise ValueError("r_con_m must be finite and non-negative")
+    r.flags.writeable = False
+    return r
+
+
+def proxy_hop_norms(nodes_m: np.ndarray, hop_p: np.ndarray, hop_q: np.ndarray, con_dirs: np.ndarray) -> np.ndarray:
+    """``polyhedral_norm(p_p - p_q; D_con)`` of every directed hop: ``(..., n_nodes, 3) -> (..., n_hops)``.
+
+    Reference (NumPy) form; the environment and :func:`score` use :func:`chain_rules`, which
+    computes the same quantity with a fixed summation order (bit-identical for any batch shape).
+    """
+    chi = nodes_m[..., hop_p, :] - nodes_m[..., hop_q, :]
+    return polyhedral_norm(chi, con_dirs)
+
+
+def proxy_margin_db(norms_m: np.ndarray, r_con_m: np.ndarray) -> np.ndarray:
+    """The proxy's margin on the dB scale: ``20 log10(R / N(chi))`` (+inf for coincident nodes,
+    -inf for ``R = 0``). Reference form (:func:`chain_rules` returns it as ``proxy_margin_db``).
+
+    In free space a loss grows by ``20 log10`` of the distance, so this is the margin a hop at the
+    edge of its polyhedral ball would have: 0 dB on the boundary, positive inside.
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = 20.0 * (np.log10(r_con_m) - np.log10(norms_m))
+    return np.where(np.asarray(norms_m) <= 0, np.inf, out)
+
+
+def area_violation(p: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(13)-(15) broken: ``(..., n_p, 3) -> (..., n_p)`` bool (the boundary is inside). Reference form."""
+    return ~np.all((p >= lo) & (p <= hi), axis=-1)
+
+
+def no_fly_violation(p: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """Strictly inside any no-fly box (16)-(19): ``(..., n_p, 3) -> (..., n_p)`` bool. Reference form.
+
+    ``boxes``: ``(n_o, 6)`` as (x_min, x_max, y_min, y_max, z_min, z_max).
+    """
+    if boxes.shape[0] == 0:
+        return np.zeros(p.shape[:-1], dtype=bool)
+    q = p[..., None, :]
+    inside = (
+        (q[..., 0] > boxes[:, 0]) & (q[..., 0] < boxes[:, 1])
+        & (q[..., 1] > boxes[:, 2]) & (q[..., 1] < boxes[:, 3])
+        & (q[..., 2] > boxes[:, 4]) & (q[..., 2] < boxes[:, 5])
+    )
+    return np.any(inside, axis=-1)
+
+
+def collision_violation(p: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """Per UAV: another UAV inside its collision box (31)-(34), ``(..., n_p, 3) -> (..., n_p)`` bool. Reference form."""
+    n = p.shape[-2]
+    if n < 2:
+        return np.zeros(p.shape[:-1], dtype=bool)
+    close = np.all(np.abs(p[..., :, None, :] - p[..., None, :, :]) < box, axis=-1)
+    close &= ~np.eye(n, dtype=bool)
+    return np.any(close, axis=-1)
+
+
+@numba.njit(cache=True)
+def _poly_norm3(x: float, y: float, z: float, dirs: np.ndarray) -> float:
+    """``polyhedral_norm((x, y, z); dirs) = max_j (x, y, z) . dirs[j]`` for one vector (``dirs``: ``(m, 3)``)."""
+    best = -np.inf
+    for j in range(dirs.shape[0]):
+        s = x * dirs[j, 0] + y * dirs[j, 1] + z * dirs[j, 2]
+        if s > best:
+            best = s
+    return best
+
+
+@numba.njit(cache=True)
+def _db_ratio(r: float, d: float) -> float:
+    """``20 log10(r / d)`` with the limits: +inf for d = 0, -inf for r = 0 < d."""
+    if d <= 0.0:
+        return np.inf
+    if r <= 0.0:
+        return -np.inf
+    return 20.0 * (math.log10(r) - math.log10(d))
+
+
+@numba.njit(cache=True)
+def _rules_kernel(p, ground, stations, lo, hi, boxes, colbox, d_tin, con_dirs, r, flags, clearance, norms, hop_up,
+                  margin_db, chain):
+    """Every per-step rule for ``T`` steps, written into the output arrays (compiled, no allocation).
+
+    Inputs: ``p`` ``(T, n_p, 3)`` UAV positions and ``ground`` ``(T, n_p)`` terrain height under
+    them, m; ``stations`` ``(2, 3)``; ``lo``, ``hi`` ``(3,)`` area box; ``boxes`` ``(n_o, 6)`` no-fly
+    boxes; ``colbox`` ``(3,)`` collision box; ``d_tin`` ground clearance, m; ``con_dirs`` ``(m, 3)``;
+    ``r`` ``(T, n_hops)`` proxy radii, m.
+    Outputs: ``flags`` ``(5, T, n_p)`` bool in :data:`VIOLATIONS` order; ``clearance`` ``(T, n_p)``,
+    m; ``norms``, ``hop_up``, ``margin_db`` ``(T, n_hops)``; ``chain`` ``(T,)`` bool.
+    The environment calls it with ``T = 1`` for its step; :func:`chain_rules` wraps it.
+    """
+    n_t, n = p.shape[0], p.shape[1]
+    n_o = boxes.shape[0]
+    for t in range(n_t):
+        for k in range(n):
+            x = p[t, k, 0]
+            y = p[t, k, 1]
+            z = p[t, k, 2]
+            c = z - ground[t, k]
+            clearance[t, k] = c
+            flags[0, t, k] = not (lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2])
+            inside = False
+            for o in range(n_o):
+                if (boxes[o, 0] < x < boxes[o, 1] and boxes[o, 2] < y < boxes[o, 3]
+                        and boxes[o, 4] < z < boxes[o, 5]):
+                    inside = True
+                    break
+            flags[1, t, k] = inside
+            hit = False
+            for j in range(n):
+                if (j != k and abs(x - p[t, j, 0]) < colbox[0] and abs(y - p[t, j, 1]) < colbox[1]
+                        and abs(z - p[t, j, 2]) < colbox[2]):
+                    hit = True
+                    break
+            flags[2, t, k] = hit
+            flags[3, t, k] = c < d_tin
+            flags[4, t, k] = c < 0.0
+        all_up = True
+        for h in range(n + 1):
+            if h == 0:
+                ax, ay, az = stations[0, 0], stations[0, 1], stations[0, 2]
+            else:
+                ax, ay, az = p[t, h - 1, 0], p[t, h - 1, 1], p[t, h - 1, 2]
+            if h == n:
+                bx, by, bz = stations[1, 0], stations[1, 1], stations[1, 2]
+            else:
+                bx, by, bz = p[t, h, 0], p[t, h, 1], p[t, h, 2]
+            nf = _poly_norm3(ax - bx, ay - by, az - bz, con_dirs)  # hop 2h: node h -> node h + 1
+            nr = _poly_norm3(bx - ax, by - ay, bz - az, con_dirs)  # hop 2h + 1: the reverse
+            norms[t, 2 * h] = nf
+            norms[t, 2 * h + 1] = nr
+            uf = nf <= r[t, 2 * h]
+            ur = nr <= r[t, 2 * h + 1]
+            margin_db[t, 2 * h] = _db_ratio(r[t, 2 * h], nf)
+            margin_db[t, 2 * h + 1] = _db_ratio(r[t, 2 * h + 1], nr)
+            hop_up[t, 2 * h] = uf
+            hop_up[t, 2 * h + 1] = ur
+            all_up = all_up and uf and ur
+        chain[t] = all_up
+
+
+def chain_rules(p: np.ndarray, ground_m: np.ndarray, arr: "ScenarioArrays", r_con_m: np.ndarray) -> dict[str, Any]:
+    """Every rule that depends on the positions alone, for ``T`` steps at once (compiled).
+
+    Args:
+        p: ``(T, n_p, 3)`` UAV positions. ground_m: ``(T, n_p)`` real-terrain height under them.
+        arr: the scenario's arrays. r_con_m: ``(T, n_hops)`` proxy radii of those steps.
+
+    Returns:
+        ``violations`` (kind -> ``(T, n_p)`` bool, kinds of :data:`VIOLATIONS`), ``clearance_m``
+        ``(T, n_p)``, ``proxy_norm_m``, ``hop_up_proxy`` and ``proxy_margin_db`` ``(T, n_hops)``,
+        ``chain_up_proxy`` ``(T,)``.
+        The same numbers as :func:`area_violation`, :func:`no_fly_violation`,
+        :func:`collision_violation` and :func:`proxy_hop_norms` (the reference forms).
+    """
+    n_t, n = p.shape[0], p.shape[1]
+    flags = np.empty((5, n_t, n), dtype=np.bool_)
+    clearance = np.empty((n_t, n))
+    norms = np.empty((n_t, arr.n_hops))
+    hop_up = np.empty((n_t, arr.n_hops), dtype=np.bool_)
+    margin = np.empty((n_t, arr.n_hops))
+    chain = np.empty(n_t, dtype=np.bool_)
+    _rules_kernel(p, ground_m, arr.stations, arr.area_lo, arr.area_hi, arr.no_fly, arr.collision_box, arr.d_tin,
+                  arr.con_dirs, r_con_m, flags, clearance, norms, hop_up, margin, chain)
+    return {
+        "violations": {k: flags[j] for j, k in enumerate(VIOLATIONS)},
+        "clearance_m": clearance,
+        "proxy_norm_m": norms,
+        "hop_up_proxy": hop_up,
+        "proxy_margin_db": margin,
+        "chain_up_proxy": chain,
+    }
+
+
+def violation_flags(p: np.ndarray, clearance_m: np.ndarray, arr: ScenarioArrays) -> dict[str, np.ndarray]:
+    """Every violation kind for UAV positions ``(..., n_p, 3)`` with ground clearances ``(..., n_p)`` (reference form)."""
+    return {
+        "area": area_violation(p, arr.area_lo, arr.area_hi),
+        "no_fly": no_fly_violation(p, arr.no_fly),
+        "collision": collision_violation(p, arr.collision_box),
+        "ground": clearance_m < arr.d_tin,
+        "crash": clearance_m < 0.0,
+    }
+
+
+def speed_feasible(
+    v: np.ndarray, v_min: np.ndarray, v_max: np.ndarray, alpha_vel: float, vel_dirs: np.ndarray, rel_tol: float = 1e-9
+) -> np.ndarray:
+    """Whether velocities ``(..., n_p, 3)`` lie in the MILP's speed set (4)-(7), (20):
+    ``N(v) <= V_max`` and ``alpha_vel N(v) >= V_min`` (to a relative tolerance)."""
+    nrm = polyhedral_norm(v, vel_dirs)
+    return (nrm <= v_max * (1.0 + rel_tol)) & (alpha_vel * nrm >= v_min * (1.0 - rel_tol))
+
