@@ -35,9 +35,8 @@ forms that the tests hold it to.
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Callable, TypeVar
+from typing import TYPE_CHECKING, Any
 
 import numba
 import numpy as np
@@ -69,7 +68,6 @@ __all__ = [
     "speed_feasible",
 ]
 
-_T = TypeVar("_T")
 
 VIOLATIONS: tuple[str, ...] = ("area", "no_fly", "collision", "ground", "crash")
 """Every violation kind, in the order used in reports."""
@@ -195,35 +193,16 @@ class ScenarioArrays:
         return np.concatenate((base, p, target), axis=-2)
 
 
-_ARRAYS_CACHE: "OrderedDict[int, tuple[Any, ScenarioArrays]]" = OrderedDict()
-_LINK_CACHE: "OrderedDict[int, tuple[Any, Any]]" = OrderedDict()
-_CACHE_SIZE = 8
-
-
-def _cached(cache: "OrderedDict[int, tuple[Any, _T]]", sc: "Scenario", build: Callable[["Scenario"], _T]) -> _T:
-    """``build(sc)``, memoised in ``cache`` by scenario identity (the last ``_CACHE_SIZE`` scenarios)."""
-    key = id(sc)
-    hit = cache.get(key)
-    if hit is not None and hit[0] is sc:
-        cache.move_to_end(key)
-        return hit[1]
-    value = build(sc)
-    cache[key] = (sc, value)  # the strong reference keeps id(sc) from being reused
-    while len(cache) > _CACHE_SIZE:
-        cache.popitem(last=False)
-    return value
-
-
 def scenario_arrays(sc: "Scenario") -> ScenarioArrays:
-    """:class:`ScenarioArrays` of ``sc`` (cached per scenario object)."""
-    return _cached(_ARRAYS_CACHE, sc, ScenarioArrays.from_scenario)
+    """:class:`ScenarioArrays` of ``sc`` (built once per scenario object, :meth:`Scenario.derived`)."""
+    return sc.derived("scenario_arrays", ScenarioArrays.from_scenario)
 
 
 def link_model_for(sc: "Scenario") -> "LinkModel":
     """``LinkModel.from_scenario(sc)``, cached per scenario object (a link model is immutable)."""
     from envs.radio.link import LinkModel
 
-    return _cached(_LINK_CACHE, sc, LinkModel.from_scenario)
+    return sc.derived("link_model", LinkModel.from_scenario)
 
 
 

@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar, Literal
+from typing import TYPE_CHECKING, Any, Callable, ClassVar, Literal, TypeVar
 
 import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
+
+_T = TypeVar("_T")
 
 if TYPE_CHECKING:  # pragma: no cover
     from envs.terrain import Terrain
@@ -343,8 +345,36 @@ class Scenario(_Model):
     penalties: PenaltySpec = PenaltySpec()
     source_dir: str | None = Field(None, description="folder that relative DEM paths are resolved against")
 
+    # Objects derived from the scenario, built once per scenario object (never shared between
+    # objects, never part of equality or copies): the terrain grid, the TIN, and what
+    # :meth:`derived` memoises for other modules (the evaluator's arrays, the link model).
     _terrain: Any = PrivateAttr(default=None)
     _tin: Any = PrivateAttr(default=None)
+    _derived: dict = PrivateAttr(default_factory=dict)
+
+    def __eq__(self, other: object) -> bool:
+        """Equal when every field is equal (derived caches do not count)."""
+        if not isinstance(other, Scenario):
+            return NotImplemented
+        return type(self) is type(other) and self.__dict__ == other.__dict__
+
+    def __hash__(self) -> int:
+        return hash(tuple(self.__dict__.values()))
+
+    def model_copy(self, *, update: dict[str, Any] | None = None, deep: bool = False) -> "Scenario":
+        """A copy whose derived objects are rebuilt on use (a changed field may change them).
+
+        ``update`` is not validated (pydantic's semantics); use :func:`scenario_from_dict` for
+        validated changes."""
+        new = super().model_copy(update=update, deep=deep)
+        new._terrain, new._tin, new._derived = None, None, {}
+        return new
+
+    def derived(self, key: str, build: Callable[["Scenario"], _T]) -> _T:
+        """``build(self)``, memoised on this scenario object under ``key``."""
+        if key not in self._derived:
+            self._derived[key] = build(self)
+        return self._derived[key]
 
     @model_validator(mode="after")
     def _geometry(self) -> "Scenario":

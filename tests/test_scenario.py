@@ -179,3 +179,21 @@ def test_scenario_is_immutable(paper_dict: dict) -> None:
     with pytest.raises(Exception):
         sc.name = "other"  # type: ignore[misc]
     assert isinstance(sc, Scenario)
+
+
+def test_equality_ignores_derived_objects_and_copies_rebuild_them():
+    from envs.rules import link_model_for, scenario_arrays
+
+    a, b = default_scenario(), default_scenario()
+    a.terrain_grid()
+    scenario_arrays(a)
+    assert a == b and hash(a) == hash(b)  # the terrain and caches built on a do not count
+    assert scenario_arrays(a) is scenario_arrays(a) and link_model_for(a) is link_model_for(a)
+    assert scenario_arrays(a) is not scenario_arrays(b)  # memoised per object, nothing shared
+    d = a.to_dict()
+    d["name"] = "other"
+    assert scenario_from_dict(d, source_dir=a.source_dir) != a
+    c = a.model_copy(update={"name": "copy"})
+    assert c != a and c.name == "copy"
+    assert scenario_arrays(c) is not scenario_arrays(a)  # a copy rebuilds what it derives
+    assert a != "not a scenario"
