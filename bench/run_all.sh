@@ -31,7 +31,9 @@ if [[ $what == milp || $what == all ]]; then
   LIMIT=${MILP_LIMIT:-600}
   # Tables II/III setting: N = 100, dt = 3 s, R = 3500 everywhere; vary one factor at a time
   # against the best configuration.
-  common=(-N 100 -R 3500 --time-limit "$LIMIT")
+  # These rows are the model without the travel cuts (baselines/milp/travel.py, measured before
+  # the cuts existed); milp-cuts below adds the rows with them.
+  common=(-N 100 -R 3500 --time-limit "$LIMIT" --travel-cuts off)
   lane1() {
     milp best   "${common[@]}" --solver SCIP  --formulation compact
     milp highs  "${common[@]}" --solver HIGHS --formulation compact
@@ -40,7 +42,7 @@ if [[ $what == milp || $what == all ]]; then
     jc=$(j_chain_of best)
     for eps in 1 3; do
       milp "bound_eps$eps" -N 100 -R 3400 --time-limit "$LIMIT" --solver SCIP --formulation compact \
-        --j-chain-max "$($PY -c "print($jc + 60 * $eps)")"
+        --travel-cuts off --j-chain-max "$($PY -c "print($jc + 60 * $eps)")"
     done
   }
   lane2() {
@@ -48,13 +50,23 @@ if [[ $what == milp || $what == all ]]; then
     milp cbc    "${common[@]}" --solver CBC   --formulation compact
     milp alg2   "${common[@]}" --solver SCIP  --formulation compact --preprocess-tin
     milp nowarm "${common[@]}" --solver SCIP  --formulation compact --no-warm-start
-    milp nobound -N 100 -R 3400 --time-limit "$LIMIT" --solver SCIP --formulation compact
+    milp nobound -N 100 -R 3400 --time-limit "$LIMIT" --solver SCIP --formulation compact --travel-cuts off
   }
   if [[ ${MILP_LANES:-2} == 1 ]]; then
     lane1; lane2
   else
     lane1 & lane2 & wait
   fi
+fi
+if [[ $what == milp-cuts || $what == all ]]; then
+  LIMIT=${MILP_LIMIT:-600}
+  # The same setting with the travel cuts (compact's default since they exist), one after another.
+  cuts=(-N 100 --time-limit "$LIMIT" --formulation compact --travel-cuts on)
+  milp cuts_best  -R 3500 "${cuts[@]}" --solver SCIP
+  milp cuts_highs -R 3500 "${cuts[@]}" --solver HIGHS
+  milp cuts_nobound -R 3400 "${cuts[@]}" --solver SCIP
+  jc=$(j_chain_of cuts_best)
+  milp cuts_bound_eps1 -R 3400 "${cuts[@]}" --solver SCIP --j-chain-max "$($PY -c "print($jc + 60)")"
 fi
 if [[ $what == planner || $what == all ]]; then
   { machine; $PY bench/bench_planner.py --json "$out/planner.json"; } | tee "$out/planner.md"
