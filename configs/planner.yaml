@@ -13,9 +13,9 @@ seed: 0
 msg: false
 max_iterations: 12
 total_time_limit_s: 300.0   # no new solve starts after 5 minutes
-rule: fixed             # the paper's IV-D rule; "adaptive" (see baselines/planner.py) needs fewer iterations but
-                        # gave worse plans on the paper scenario in both measured runs (bench/results/planner.md,
-                        # README): solves stop at their time limit, so results vary from run to run
+rule: fixed             # the paper's IV-D rule (with fast_forward below); "adaptive" (see baselines/planner.py)
+                        # gave worse plans on the paper scenario in every measured run (bench/results/planner.md,
+                        # README); solves that stop at their time limit make results vary from run to run
 r_con_init_m: null      # null: the scenario's milp.r_con_init_m (4500 m for the paper)
 r_con_step_m: null      # null: the scenario's milp.r_con_step_m (r_con = 100 m, section V-C)
 min_radius_m: 0.0       # the paper stops when some R_pqi reaches 0
