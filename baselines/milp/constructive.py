@@ -61,16 +61,13 @@ class ConstructivePlan:
     variant: str
 
 
-_HMAX_CACHE: dict = {}
-
-
 def _cell_max_heights(inst: MILPInstance, lo: np.ndarray, nx: int, ny: int, cell: float) -> np.ndarray:
-    """Max TIN height over every grid cell (5 x 5 samples per cell), cached per TIN and grid."""
+    """Max TIN height over every grid cell (5 x 5 samples per cell), memoised on the TIN per grid."""
     tin = inst.tin_data
-    key = (id(tin.vertices_m), tin.vertices_m.shape, float(lo[0]), float(lo[1]), nx, ny, float(cell))
-    hit = _HMAX_CACHE.get(key)
-    if hit is not None and hit[0] is tin.vertices_m:
-        return hit[1]
+    key = ("cell_max_heights", float(lo[0]), float(lo[1]), nx, ny, float(cell))
+    hit = tin.memo.get(key)
+    if hit is not None:
+        return hit
     xc = lo[0] + (np.arange(nx) + 0.5) * cell
     yc = lo[1] + (np.arange(ny) + 0.5) * cell
     sm = (np.linspace(-0.5, 0.5, 5)) * cell
@@ -80,9 +77,8 @@ def _cell_max_heights(inst: MILPInstance, lo: np.ndarray, nx: int, ny: int, cell
     h, inside = tin_height(tin, X.ravel(), Y.ravel())
     h = np.where(inside, h, np.inf).reshape(X.shape)
     hmax = h.max(axis=(2, 3))
-    if len(_HMAX_CACHE) > 32:
-        _HMAX_CACHE.clear()
-    _HMAX_CACHE[key] = (tin.vertices_m, hmax)
+    hmax.setflags(write=False)
+    tin.memo[key] = hmax
     return hmax
 
 

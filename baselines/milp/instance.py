@@ -33,11 +33,17 @@ class InstanceError(ValueError):
 
 @dataclass(frozen=True)
 class TINArrays:
-    """The arrays of a TIN, checked: ``vertices_m (m, 3)``, ``triangles (T, 3)``, ``vertex_triangles``."""
+    """The arrays of a TIN, checked: ``vertices_m (m, 3)``, ``triangles (T, 3)``, ``vertex_triangles``.
+
+    ``memo`` holds what other modules derive from these arrays (e.g. the constructive plan's
+    per-cell height maxima), so that it lives and dies with this object; it takes no part in
+    equality. The arrays are read-only.
+    """
 
     vertices_m: np.ndarray
     triangles: np.ndarray
     vertex_triangles: tuple[np.ndarray, ...]
+    memo: dict = field(default_factory=dict, repr=False, compare=False)
 
 
 def tin_arrays(tin: Any) -> TINArrays:
@@ -79,7 +85,11 @@ def tin_arrays(tin: Any) -> TINArrays:
                 raise InstanceError(
                     f"tin.vertex_triangles[{l}]: does not match the triangles having vertex {l}"
                 )
-    return TINArrays(vertices_m=verts, triangles=tris.astype(np.int64), vertex_triangles=dl)
+    verts = np.array(verts, dtype=np.float64)  # own, read-only copies: derived data is memoised on them
+    tris = np.array(tris, dtype=np.int64)
+    verts.setflags(write=False)
+    tris.setflags(write=False)
+    return TINArrays(vertices_m=verts, triangles=tris, vertex_triangles=dl)
 
 
 def _arr(name: str, value: Any, shape: tuple[int, ...] | None, *, finite: bool = True) -> np.ndarray:
