@@ -1,6 +1,7 @@
 """The reference planner's MILP: Grøtli & Johansen, eqs. (2)-(46), in a paper-faithful and a compact
-formulation, with the paper's preprocessing (Algorithms 1, 2), a constructive warm start, three
-solvers through PuLP, and an independent plan checker.
+formulation, with the paper's preprocessing (Algorithms 1, 2), valid travel cuts, a constructive
+warm start, three solvers through PuLP (and a neighbourhood re-optimisation of a start), and an
+independent plan checker.
 
 Typical use::
 
@@ -12,7 +13,7 @@ Typical use::
     report = check_solution(instance, sol)
 
 Modules: :mod:`.instance` (the data), :mod:`.model` (+ ``model_base``, ``model_dynamics``, ``model_safety``,
-``model_connectivity``: the constraint families), :mod:`.preprocess`, :mod:`.solve`,
+``model_connectivity``: the constraint families), :mod:`.preprocess`, :mod:`.travel` (valid cuts), :mod:`.solve`,
 :mod:`.constructive`, :mod:`.check`, :mod:`.synthetic` (a stand-in scenario for tests and benchmarks).
 """
 
@@ -22,6 +23,7 @@ from .instance import InstanceError, MILPInstance
 from .model import MILPModel, build_model
 from .preprocess import CommFixings, TerrainFixings, preprocess_communication, preprocess_terrain
 from .solve import MILPSolution, SolverOptions, available_solvers
+from .travel import TravelBounds, chain_travel_bounds
 
 # ``solve`` (the function) is deliberately not re-exported here: it would shadow the submodule
 # ``baselines.milp.solve`` (``import baselines.milp.solve as m`` would then give the function).
@@ -45,4 +47,6 @@ __all__ = [
     "preprocess_terrain",
     "CommFixings",
     "TerrainFixings",
+    "TravelBounds",
+    "chain_travel_bounds",
 ]
