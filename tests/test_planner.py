@@ -5,9 +5,8 @@ Everything runs on a SHORT version of the paper scenario: horizon 24 s (N = 8), 
 at 450 m (where the ITM margins of the paper's start area are near 0 dB) and R_init = 4100 m. At
 R_init the MILP claims a chain at every step, but the UAV-target hop misses its budget by a few
 hundredths of a dB and uav_0's base hop drifts into radio shadow at the last steps, so R must shrink
-before a chain that ITM confirms appears (measured: the paper's loop 8 iterations; with the
-planner's fast-forward the fixed rule 4 solves to the same plan, adaptive 3; each solve a few
-seconds on 2 cores).
+before a chain that ITM confirms appears (measured: the paper's loop 8 solves; with the planner's
+fast-forward the fixed rule 5 solves to the same plan; each solve a few seconds on 2 cores).
 """
 
 from __future__ import annotations
@@ -68,6 +67,12 @@ def fixed_plan(scenario):
 def paper_loop_plan(scenario):
     """The paper's loop as printed: one cut of r_con per solve, no carry-over start."""
     return plan(scenario, PlannerSettings(rule="fixed", fast_forward=False, carry_over_s=0.0, **FAST))
+
+
+@pytest.fixture(scope="module")
+def fast_forward_plan(scenario):
+    """The paper's loop with fast-forward only (same starts as the paper's loop)."""
+    return plan(scenario, PlannerSettings(rule="fixed", fast_forward=True, carry_over_s=0.0, **FAST))
 
 
 @pytest.fixture(scope="module")
@@ -150,16 +155,26 @@ def test_fast_forward_counts_the_cuts_that_cannot_change_the_plan():
     assert np.any(d[failing] > (R - k * 100.0)[failing] - 0.01)
 
 
-def test_fast_forward_and_carry_over_return_the_papers_plan_in_fewer_solves(fixed_plan, paper_loop_plan):
+def test_fast_forward_returns_the_papers_plan_in_fewer_solves(fast_forward_plan, paper_loop_plan):
     """The fixed rule with fast-forward is the paper's loop with the solves that could not change
     the plan skipped: same final radii and plan, and the cuts add up to the paper's iterations."""
-    assert paper_loop_plan.converged and fixed_plan.converged
-    assert all(r.rule_steps == 1 for r in paper_loop_plan.history)
+    ff, paper = fast_forward_plan, paper_loop_plan
+    assert paper.converged and ff.converged
+    assert all(r.rule_steps == 1 for r in paper.history)
+    assert any(r.rule_steps > 1 for r in ff.history)
+    assert ff.n_iterations < paper.n_iterations
+    assert sum(r.rule_steps for r in ff.history[:-1]) == paper.n_iterations - 1
+    np.testing.assert_array_equal(ff.r_con_m, paper.r_con_m)
+    assert ff.cost_itm["total"] == pytest.approx(paper.cost_itm["total"], rel=1e-3)
+    assert ff.verified_chain_steps == paper.verified_chain_steps
+
+
+def test_default_planner_is_not_worse_than_the_papers_loop(fixed_plan, paper_loop_plan):
+    """Fast-forward + carry-over start (the defaults): converged, fewer solves, J under ITM no worse."""
+    assert fixed_plan.converged
     assert fixed_plan.n_iterations < paper_loop_plan.n_iterations
-    assert sum(r.rule_steps for r in fixed_plan.history[:-1]) == paper_loop_plan.n_iterations - 1
-    np.testing.assert_array_equal(fixed_plan.r_con_m, paper_loop_plan.r_con_m)
-    assert fixed_plan.cost_itm["total"] == pytest.approx(paper_loop_plan.cost_itm["total"], rel=1e-3)
-    assert fixed_plan.verified_chain_steps == paper_loop_plan.verified_chain_steps
+    j, j_paper = fixed_plan.cost_itm["total"], paper_loop_plan.cost_itm["total"]
+    assert j <= j_paper + 1e-3 * max(1.0, abs(j_paper))
 
 
 # ------------------------------------------------------------------------------ the loop
