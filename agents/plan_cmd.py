@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.atomic import write_atomic
+from envs.fileio import write_atomic
 
 __all__ = ["run_plan", "iteration_table", "summary_lines"]
 

@@ -36,13 +36,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from pathlib import Path
 from typing import Any, Literal, Sequence
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from envs.fileio import read_yaml, validation_message
 
 __all__ = [
     "PPOHyperparameters",
@@ -114,19 +117,25 @@ class TrainConfig(BaseModel):
         return v
 
 
+class TrainConfigError(ValueError):
+    """A PPO config that cannot be read or validated; the message names the file, field and reason."""
+
+
 def load_config(path: str | Path | None = None, **overrides: Any) -> TrainConfig:
     """Read a YAML config (default ``configs/ppo.yaml``); ``overrides`` (not None) win.
 
     Raises:
-        FileNotFoundError: no such file. pydantic.ValidationError: a bad or unknown key.
+        TrainConfigError: the file cannot be read, is not YAML or not a mapping, or a key is
+            unknown or invalid (every failed field is listed).
     """
     data: dict[str, Any] = {}
     p = Path(path) if path is not None else DEFAULT_CONFIG
     if path is not None or p.is_file():
-        with open(p, encoding="utf-8") as fh:
-            data = yaml.safe_load(fh) or {}
+        data = read_yaml(p, what="PPO config", error=TrainConfigError)
+        if data is None:
+            data = {}
         if not isinstance(data, dict):
-            raise ValueError(f"{p}: a PPO config must be a mapping, got {type(data).__name__}")
+            raise TrainConfigError(f"{p}: a PPO config must be a mapping, got {type(data).__name__}")
         if data.get("scenario") is not None:
             s = Path(data["scenario"])
             if not s.is_absolute() and not s.is_file() and (p.parent / s).is_file():
@@ -135,7 +144,10 @@ def load_config(path: str | Path | None = None, **overrides: Any) -> TrainConfig
     data.update({k: v for k, v in overrides.items() if v is not None})
     if ppo_over:
         data["ppo"] = {**(data.get("ppo") or {}), **ppo_over}
-    return TrainConfig.model_validate(data)
+    try:
+        return TrainConfig.model_validate(data)
+    except ValidationError as exc:
+        raise TrainConfigError(validation_message(exc, title=f"{p}: invalid PPO config", root="(config)")) from None
 
 
 # --------------------------------------------------------------------------------------------
@@ -401,18 +413,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """``skyrelay train``: a bad config or scenario is reported in one line (exit status 2)."""
+    from envs.scenario import ScenarioError
+
     args = build_parser().parse_args(argv)
-    cfg = load_config(
-        args.config,
-        total_timesteps=args.total_timesteps,
-        n_envs=args.n_envs,
-        seed=args.seed,
-        link_mode=args.link_mode,
-        scenario=args.scenario,
-        output_dir=args.output_dir,
-        progress=False if args.no_progress else None,
-    )
-    data = train(cfg)
+    try:
+        cfg = load_config(
+            args.config,
+            total_timesteps=args.total_timesteps,
+            n_envs=args.n_envs,
+            seed=args.seed,
+            link_mode=args.link_mode,
+            scenario=args.scenario,
+            output_dir=args.output_dir,
+            progress=False if args.no_progress else None,
+        )
+        data = train(cfg)
+    except (TrainConfigError, ScenarioError) as exc:
+        print(f"skyrelay train: error: {exc}", file=sys.stderr)
+        return 2
     ev = data["evaluation"]["scores"]
     print(f"trained {data['sb3_timesteps']} SB3 timesteps ({data['env_steps']} env steps) in {data['train_seconds']:.1f} s; "
           f"{data['n_episodes']} episodes, mean return of the last {cfg.moving_average}: {data['mean_return_last']}")

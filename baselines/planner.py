@@ -76,10 +76,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Literal
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from envs.chain import directed_hops, n_directed_hops
+from envs.fileio import read_yaml, validation_message
 from envs.polyhedral import direction_set, polyhedral_norm
 
 from .plan import IterationRecord, Plan
@@ -242,11 +242,7 @@ def settings_from_dict(data: Any, *, source: str = "planner settings") -> Planne
     try:
         return PlannerSettings.model_validate(data)
     except ValidationError as exc:
-        lines = []
-        for err in exc.errors():
-            loc = ".".join(str(p) for p in err["loc"]) or "(settings)"
-            lines.append(f"  {loc}: {err['msg'].removeprefix('Value error, ')}")
-        raise PlannerConfigError(f"{source}: invalid planner settings:\n" + "\n".join(lines)) from None
+        raise PlannerConfigError(validation_message(exc, title=f"{source}: invalid planner settings", root="(settings)")) from None
 
 
 def default_planner_settings_path() -> Path:
@@ -268,14 +264,7 @@ def load_planner_settings(path: str | Path | None = None) -> PlannerSettings:
             return PlannerSettings()
     else:
         p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise PlannerConfigError(f"{p}: cannot read planner settings ({exc.strerror or exc})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise PlannerConfigError(f"{p}: malformed YAML: {exc}") from None
+    data = read_yaml(p, what="planner settings", error=PlannerConfigError)
     if isinstance(data, dict) and set(data) == {"planner"}:
         data = data["planner"]
     return settings_from_dict(data, source=str(p))

@@ -18,7 +18,7 @@ import numpy as np
 
 from envs.chain import directed_hops
 
-from .atomic import write_atomic
+from envs.fileio import write_atomic
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes

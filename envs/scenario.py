@@ -19,6 +19,8 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
+from envs.fileio import read_yaml, validation_message
+
 _T = TypeVar("_T")
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -552,12 +554,7 @@ def scenario_from_dict(data: dict[str, Any], *, source_dir: str | Path | None = 
     try:
         return Scenario.model_validate(payload)
     except ValidationError as exc:
-        lines = []
-        for err in exc.errors():
-            loc = ".".join(str(p) for p in err["loc"]) or "(scenario)"
-            msg = err["msg"].removeprefix("Value error, ")
-            lines.append(f"  {loc}: {msg}")
-        raise ScenarioError("invalid scenario:\n" + "\n".join(lines)) from None
+        raise ScenarioError(validation_message(exc, title="invalid scenario", root="(scenario)")) from None
 
 
 def load_scenario(path: str | Path, *, check_terrain: bool = True) -> Scenario:
@@ -572,14 +569,7 @@ def load_scenario(path: str | Path, *, check_terrain: bool = True) -> Scenario:
             names the file, the field and the reason.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read scenario file ({exc.strerror})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"{path}: malformed YAML: {exc}") from None
+    data = read_yaml(path, what="scenario file", error=ScenarioError)
     try:
         sc = scenario_from_dict(data, source_dir=path.parent.resolve())
         if check_terrain:

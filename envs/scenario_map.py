@@ -9,6 +9,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from envs.fileio import write_atomic
+
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
 
@@ -78,7 +80,4 @@ def write_scenario_map(scenario: "Scenario", path: str | Path, *, tin: bool = Tr
     lon = f"{abs(o.lon_deg):.4f} {'E' if o.lon_deg >= 0 else 'W'}"
     ax.set_title(f"{scenario.name}: origin {lat}, {lon}", fontsize=10)
     ax.legend(loc="lower left", fontsize=7, framealpha=0.8)
-    tmp = path.with_name(path.name + ".tmp")
-    fig.savefig(tmp, dpi=dpi, bbox_inches="tight", format="png")
-    tmp.replace(path)
-    return path
+    return write_atomic(path, lambda fh: fig.savefig(fh, dpi=dpi, bbox_inches="tight", format="png"))

@@ -12,7 +12,7 @@ import yaml
 torch = pytest.importorskip("torch")
 torch.set_num_threads(1)
 
-from agents.train_ppo import TrainConfig, evaluate_policy_on_scenario, load_config, main  # noqa: E402
+from agents.train_ppo import TrainConfigError, TrainConfig, evaluate_policy_on_scenario, load_config, main  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -27,14 +27,44 @@ def test_shipped_config_loads():
 def test_config_rejects_unknown_and_bad_keys(tmp_path):
     p = tmp_path / "bad.yaml"
     p.write_text(yaml.safe_dump({"total_timesteps": 10, "lerning_rate": 1e-3}))
-    with pytest.raises(Exception, match="lerning_rate"):
+    with pytest.raises(TrainConfigError, match="lerning_rate"):
         load_config(p)
     p.write_text(yaml.safe_dump({"link_mode": "radar"}))
-    with pytest.raises(Exception, match="link_mode"):
+    with pytest.raises(TrainConfigError, match="link_mode"):
         load_config(p)
     p.write_text(yaml.safe_dump({"ppo": {"n_epochs": 0}}))
-    with pytest.raises(Exception, match="n_epochs"):
+    with pytest.raises(TrainConfigError, match=r"bad\.yaml: invalid PPO config:\n  ppo\.n_epochs"):
         load_config(p)
+    p.write_text("ppo: [1\n")
+    with pytest.raises(TrainConfigError, match="malformed YAML"):
+        load_config(p)
+    p.write_text("- 1\n- 2\n")
+    with pytest.raises(TrainConfigError, match="must be a mapping"):
+        load_config(p)
+    with pytest.raises(TrainConfigError, match="cannot read PPO config"):
+        load_config(tmp_path / "missing.yaml")
+
+
+def test_train_command_reports_bad_input_in_one_line(tmp_path, capsys):
+
+
+    out = tmp_path / "run"
+    cases = {
+        "missing.yaml": None,
+        "malformed.yaml": "ppo: [1\n",
+        "unknown.yaml": yaml.safe_dump({"nope": 1}),
+        "badscenario.yaml": yaml.safe_dump({"scenario": str(tmp_path / "no_such_scenario.yaml"), "total_timesteps": 64}),
+    }
+    for name, text in cases.items():
+        p = tmp_path / name
+        if text is not None:
+            p.write_text(text)
+        rc = main(["--config", str(p), "--output-dir", str(out), "--no-progress"])
+        err = capsys.readouterr().err
+        assert rc == 2, name
+        assert err.startswith("skyrelay train: error: ") and "Traceback" not in err, (name, err)
+        assert (name in err) or ("no_such_scenario" in err), (name, err)
+    assert not out.exists()  # nothing was written for a bad input
 
 
 def test_short_ppo_run_end_to_end(tmp_path, capsys):

@@ -1,0 +1,63 @@
+"""envs.fileio: YAML reading with clear errors, validation messages, atomic writes."""
+
+from __future__ import annotations
+
+import pytest
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from envs.fileio import read_yaml, validation_message, write_atomic
+
+
+class _Err(ValueError):
+    pass
+
+
+def test_read_yaml_names_the_file_and_the_problem(tmp_path):
+    ok = tmp_path / "ok.yaml"
+    ok.write_text("a: 1\nb: [2, 3]\n")
+    assert read_yaml(ok, what="thing") == {"a": 1, "b": [2, 3]}
+    with pytest.raises(_Err, match=r"missing\.yaml: cannot read thing"):
+        read_yaml(tmp_path / "missing.yaml", what="thing", error=_Err)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("a: [1\n")
+    with pytest.raises(_Err, match=r"bad\.yaml: malformed YAML"):
+        read_yaml(bad, what="thing", error=_Err)
+    binary = tmp_path / "bin.yaml"
+    binary.write_bytes(b"\xff\xfe\x00a")
+    with pytest.raises(_Err, match=r"bin\.yaml: thing is not UTF-8"):
+        read_yaml(binary, what="thing", error=_Err)
+    with pytest.raises(_Err, match="cannot read thing"):
+        read_yaml(tmp_path, what="thing", error=_Err)  # a folder
+
+
+def test_validation_message_lists_every_field():
+    class Inner(BaseModel):
+        model_config = ConfigDict(extra="forbid")
+        n: int
+
+    class Outer(BaseModel):
+        model_config = ConfigDict(extra="forbid")
+        inner: Inner
+        x: float
+
+    with pytest.raises(ValidationError) as info:
+        Outer.model_validate({"inner": {"n": "many"}, "x": "no", "y": 1})
+    msg = validation_message(info.value, title="f.yaml: invalid")
+    lines = msg.splitlines()
+    assert lines[0] == "f.yaml: invalid:"
+    assert {ln.split(":")[0].strip() for ln in lines[1:]} == {"inner.n", "x", "y"}
+
+
+def test_write_atomic_keeps_the_old_file_on_failure(tmp_path):
+    p = tmp_path / "out.bin"
+    write_atomic(p, lambda fh: fh.write(b"first"))
+    assert p.read_bytes() == b"first"
+
+    def boom(fh):
+        fh.write(b"half")
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError, match="disk full"):
+        write_atomic(p, boom)
+    assert p.read_bytes() == b"first"  # untouched
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["out.bin"]  # no temporary left behind
