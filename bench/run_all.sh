@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run every benchmark and keep its output in bench/results/ (the README's tables come from these
-# files). Usage: bash bench/run_all.sh [quick|milp|planner|all]   (default: all; long: ~1 h on 2 cores)
+# files). Usage: bash bench/run_all.sh [quick|milp|milp-cuts|planner|all]   (default: all; long: about 2 h on 2 cores)
 # Each MILP solve is single-threaded (PuLP's SCIP_PY); MILP_LANES=2 (default) runs two solves side by
 # side, one per core; MILP_LANES=1 runs them one after another (leaves a core free, takes twice as long).
 set -euo pipefail
