@@ -26,6 +26,10 @@ FACTOR_ROWS = [
     ("alg2", "with Algorithm 2 (terrain fixings)"),
     ("cuts_best", "reference configuration + travel cuts (compact's default now)"),
     ("cuts_highs", "HiGHS + travel cuts"),
+    ("cuts_cbc", "CBC + travel cuts"),
+    ("cuts_nowarm", "travel cuts, no warm start"),
+    ("cuts_alg1", "travel cuts + Algorithm 1"),
+    ("cuts_alg2", "travel cuts + Algorithm 2"),
 ]
 # (file, label, the R = 3500 solve whose J_chain the bound (46) starts from, epsilon_chain)
 BOUND_ROWS = [

@@ -61,13 +61,26 @@ if [[ $what == milp || $what == all ]]; then
 fi
 if [[ $what == milp-cuts || $what == all ]]; then
   LIMIT=${MILP_LIMIT:-600}
-  # The same setting with the travel cuts (compact's default since they exist), one after another.
+  # The same setting with the travel cuts (compact's default since they exist); the factors again.
   cuts=(-N 100 --time-limit "$LIMIT" --formulation compact --travel-cuts on)
-  milp cuts_best  -R 3500 "${cuts[@]}" --solver SCIP
-  milp cuts_highs -R 3500 "${cuts[@]}" --solver HIGHS
-  milp cuts_nobound -R 3400 "${cuts[@]}" --solver SCIP
-  jc=$(j_chain_of cuts_best)
-  milp cuts_bound_eps1 -R 3400 "${cuts[@]}" --solver SCIP --j-chain-max "$($PY -c "print($jc + 60)")"
+  cuts_lane1() {
+    milp cuts_best  -R 3500 "${cuts[@]}" --solver SCIP
+    milp cuts_nobound -R 3400 "${cuts[@]}" --solver SCIP
+    jc=$(j_chain_of cuts_best)
+    milp cuts_bound_eps1 -R 3400 "${cuts[@]}" --solver SCIP --j-chain-max "$($PY -c "print($jc + 60)")"
+    milp cuts_alg1 -R 3500 "${cuts[@]}" --solver SCIP --preprocess-comm
+    milp cuts_nowarm -R 3500 "${cuts[@]}" --solver SCIP --no-warm-start
+  }
+  cuts_lane2() {
+    milp cuts_highs -R 3500 "${cuts[@]}" --solver HIGHS
+    milp cuts_alg2 -R 3500 "${cuts[@]}" --solver SCIP --preprocess-tin
+    milp cuts_cbc -R 3500 "${cuts[@]}" --solver CBC
+  }
+  if [[ ${MILP_LANES:-2} == 1 ]]; then
+    cuts_lane1; cuts_lane2
+  else
+    cuts_lane1 & cuts_lane2 & wait
+  fi
 fi
 if [[ $what == planner || $what == all ]]; then
   { machine; $PY bench/bench_planner.py --json "$out/planner.json"; } | tee "$out/planner.md"
