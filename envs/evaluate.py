@@ -49,6 +49,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from envs.cost import CostTerms, GravitySign, acceleration_per_step, gravity_per_step, step_costs, total_costs
+from envs import rules as _rules
 from envs.rules import (
     MARGIN_CLIP_DB,
     PENALISED_VIOLATIONS,
@@ -77,22 +78,8 @@ __all__ = [
     "Score",
     "score",
     "score_trajectory",
-    # re-exported from envs.rules, for code that imported them from here
-    "VIOLATIONS",
-    "PENALISED_VIOLATIONS",
-    "MARGIN_CLIP_DB",
-    "ScenarioArrays",
-    "link_model_for",
-    "resolve_r_con",
-    "proxy_hop_norms",
-    "proxy_margin_db",
-    "area_violation",
-    "no_fly_violation",
-    "collision_violation",
-    "violation_flags",
-    "chain_rules",
-    "scenario_arrays",
-    "speed_feasible",
+    # and, for code that imported them from here, every name of envs.rules
+    *_rules.__all__,
 ]
 
 LinkMode = Literal["itm", "proxy"]
