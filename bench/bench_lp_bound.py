@@ -15,27 +15,16 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-import pulp  # noqa: E402
-
 from baselines.milp.model import build_model  # noqa: E402
+from baselines.milp.solve import lp_relaxation_bound  # noqa: E402
 from bench.paper_instance import paper_instance  # noqa: E402
 
 
 def lp_bound(model) -> tuple[float, float, float]:
-    """(LP bound, sum of b_chain in the LP solution, seconds); the model's integrality is restored."""
-    ints = [v for v in model.problem.variables() if v.cat == pulp.LpInteger]
+    """(LP bound, sum of b_chain in the LP solution, seconds)."""
     t0 = time.perf_counter()
-    try:
-        for v in ints:
-            v.cat = pulp.LpContinuous
-        model.problem.solve(pulp.HiGHS(msg=False))
-        if pulp.LpStatus[model.problem.status] != "Optimal":
-            raise RuntimeError(f"LP relaxation: {pulp.LpStatus[model.problem.status]}")
-        chain = sum(float(b.varValue or 0.0) for b in model.b_chain)
-        return float(pulp.value(model.problem.objective)), chain, time.perf_counter() - t0
-    finally:
-        for v in ints:
-            v.cat = pulp.LpInteger
+    bound, chain = lp_relaxation_bound(model)
+    return bound, float(chain.sum()), time.perf_counter() - t0
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -81,7 +81,8 @@ def run(
         "config": dict(
             n_steps=n_steps, radius=radius, solver=solver, formulation=formulation, time_limit_s=time_limit_s,
             rel_gap=rel_gap, preprocess_comm=preprocess_comm, preprocess_tin=preprocess_tin,
-            travel_cuts=travel_cuts, warm_start=warm_start, seed=seed, factory=getattr(instance_factory, "__name__", str(instance_factory)),
+            travel_cuts=travel_cuts, warm_start=warm_start, j_chain_max=(factory_kwargs or {}).get("j_chain_max"),
+            seed=seed, factory=getattr(instance_factory, "__name__", str(instance_factory)),
         ),
         "machine": dict(python=platform.python_version(), platform=platform.platform(), cpus=os.cpu_count()),
     }

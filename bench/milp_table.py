@@ -88,8 +88,8 @@ def bound_table(d: Path) -> list[str]:
             continue
         s = r["solve"]
         jc = (s.get("cost_terms") or {}).get("chain")
-        bound46 = None
-        if ref is not None:
+        bound46 = r["config"].get("j_chain_max")  # recorded by bench_milp.py since it exists
+        if bound46 is None and ref is not None:  # older files: what bench/run_all.sh passed
             base = _load(d, ref)
             jc_ref = ((base or {}).get("solve", {}).get("cost_terms") or {}).get("chain")
             bound46 = None if jc_ref is None else jc_ref + GAMMA_CHAIN * eps

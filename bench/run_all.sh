@@ -75,6 +75,10 @@ if [[ $what == milp-cuts || $what == all ]]; then
     milp cuts_highs -R 3500 "${cuts[@]}" --solver HIGHS
     milp cuts_alg2 -R 3500 "${cuts[@]}" --solver SCIP --preprocess-tin
     milp cuts_cbc -R 3500 "${cuts[@]}" --solver CBC
+    # a shorter case: N = 50, 120 s, with and without the cuts
+    for tc in on off; do
+      milp "n50_cuts_$tc" -N 50 -R 3500 --time-limit 120 --formulation compact --solver SCIP --travel-cuts "$tc"
+    done
   }
   if [[ ${MILP_LANES:-2} == 1 ]]; then
     cuts_lane1; cuts_lane2

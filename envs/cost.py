@@ -96,12 +96,16 @@ def acceleration_per_step(velocities_mps: np.ndarray, r_acc: np.ndarray) -> np.n
     return np.einsum("ipj,pj->i", dv, np.asarray(r_acc, dtype=np.float64))
 
 
-def gravity_per_step(positions_m: np.ndarray, g_p: np.ndarray, sign: GravitySign = "climb") -> np.ndarray:
+def gravity_per_step(
+    positions_m: np.ndarray, g_p: np.ndarray, sign: GravitySign = "climb", *, last_move_free: bool = True
+) -> np.ndarray:
     """Eq. (12) split over the moves ``p_i -> p_{i+1}``, ``i = 0..N-1``. Shape ``(N,)``.
 
     ``climb``: ``g_p (z_{i+1} - z_i)``, which sums to ``g_p (z_N - z_0)``.
     ``paper``: ``-g_p (z_{i+1} - z_i)`` for ``i + 1 <= N - 1`` and 0 for the last move, which sums to
-    the printed ``g_p (z_0 - z_{N-1})``.
+    the printed ``g_p (z_0 - z_{N-1})``. ``last_move_free=False`` charges the last move too: the
+    positions are part of a mission that goes on after them (a window, or one environment step
+    before the mission's last), whose free move into step N lies elsewhere.
     """
     g = np.asarray(g_p, dtype=np.float64)
     dz = np.diff(positions_m[:, :, 2], axis=0) * g[None, :]
@@ -110,7 +114,8 @@ def gravity_per_step(positions_m: np.ndarray, g_p: np.ndarray, sign: GravitySign
         return per
     if sign == "paper":
         out = -per
-        out[-1] = 0.0
+        if last_move_free and out.size:
+            out[-1] = 0.0
         return out
     raise ValueError(f"gravity sign must be 'climb' or 'paper', got {sign!r}")
 
@@ -133,6 +138,7 @@ def step_costs(
     gamma_chain: float,
     vel_directions: np.ndarray,
     gravity_sign: GravitySign = "climb",
+    gravity_last_move_free: bool = True,
 ) -> dict[str, np.ndarray]:
     """Each term of J as its share of environment step ``i`` (the move ``p_i -> p_{i+1}``).
 
@@ -155,7 +161,7 @@ def step_costs(
     return {
         "drag": drag_per_step(v_apx, v_cruise_mps, t_p),
         "acceleration": acc,
-        "gravity": gravity_per_step(positions_m, g_p, gravity_sign),
+        "gravity": gravity_per_step(positions_m, g_p, gravity_sign, last_move_free=gravity_last_move_free),
         "chain": chain_per_step(chain_up, gamma_chain),
     }
 

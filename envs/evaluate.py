@@ -48,7 +48,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from envs.cost import CostTerms, GravitySign, acceleration_per_step, gravity_per_step, step_costs, total_costs
+from envs.cost import CostTerms, GravitySign, acceleration_per_step, step_costs, total_costs
 from envs import rules as _rules
 from envs.rules import (
     MARGIN_CLIP_DB,
@@ -84,21 +84,6 @@ __all__ = [
 
 LinkMode = Literal["itm", "proxy"]
 """How a chain is judged: ``"itm"`` (the link budget, eq. 47) or ``"proxy"`` (the MILP's radii)."""
-
-
-def _gravity(
-    arr: ScenarioArrays, positions: np.ndarray, sign: GravitySign, horizon: int, step_offset: int = 0
-) -> np.ndarray | None:
-    """The per-step gravity ``(T,)`` of a trajectory (positions ``(T+1, n_p, 3)`` from mission step
-    ``step_offset``) that stops before the mission's step ``N = horizon``, under the printed sign:
-    only the mission's move into step ``N`` is free, so none of its moves is (see the module
-    docstring). None when ``step_costs``' own applies (``"climb"``, or the trajectory reaches ``N``:
-    its last move is the free one)."""
-    t = positions.shape[0] - 1
-    if sign != "paper" or step_offset + t >= horizon:
-        return None
-    padded = np.concatenate((positions, positions[-1:]), axis=0)
-    return gravity_per_step(padded, arr.g_p, "paper")[:t]
 
 
 # --------------------------------------------------------------------------------------------
@@ -388,6 +373,8 @@ def score(
     kw = dict(
         v_min_mps=arr.v_min, v_cruise_mps=arr.v_cruise, t_p=arr.t_p, r_acc=arr.r_acc, g_p=arr.g_p,
         gamma_chain=arr.gamma_chain, vel_directions=arr.vel_dirs, gravity_sign=sign,
+        # under the printed sign only the mission's move into step N is free
+        gravity_last_move_free=i0 + t >= big_n,
     )
     per_itm = step_costs(p, v, chain_itm, **kw)
     per_proxy = step_costs(p, v, chain_proxy, **kw)
@@ -396,10 +383,6 @@ def score(
         acc0 = acceleration_per_step(np.stack((vp, v[0])), arr.r_acc)[0]
         per_itm["acceleration"][0] = acc0
         per_proxy["acceleration"][0] = acc0
-    grav = _gravity(arr, p, sign, big_n, i0)
-    if grav is not None:
-        per_itm["gravity"] = grav
-        per_proxy["gravity"] = grav.copy()
 
     # Violations and penalties
     clearance, flags = rules["clearance_m"], rules["violations"]

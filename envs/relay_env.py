@@ -554,13 +554,8 @@ class RelayEnv(ParallelEnv):
         chain_up = link["chain_up"]
         drag = float(drag_per_step(speed_approx(self._vel[i : i + 1], w.v_min, w.vel_dirs), w.v_cruise, w.t_p)[0])
         acc = float(acceleration_per_step(self._vel[i - 1 : i + 1], w.r_acc)[0]) if i > 0 else 0.0
-        if w.gravity_sign == "climb":
-            grav = float(gravity_per_step(self._pos[i : i + 2], w.g_p, "climb")[0])
-        elif i < self._N - 1:
-            self._grav_buf[0], self._grav_buf[1], self._grav_buf[2] = p_old, p_new, p_new
-            grav = float(gravity_per_step(self._grav_buf, w.g_p, "paper")[0])
-        else:
-            grav = 0.0  # the printed (12) ends at z_{N-1}: the last move is free
+        # the printed (12) ends at z_{N-1}: only the mission's last move is free
+        grav = float(gravity_per_step(self._pos[i : i + 2], w.g_p, w.gravity_sign, last_move_free=i == self._N - 1)[0])
         chain = float(chain_per_step(np.array([chain_up]), w.gamma_chain)[0])
         cost_total = drag + acc + grav + chain
         flags = rules["violations"]
@@ -711,7 +706,6 @@ class RelayEnv(ParallelEnv):
         self._margin_hist = np.zeros((big_n + 1, w.n_hops))
         self._chain_hist = np.zeros(big_n + 1, dtype=bool)
         self._clear_hist = np.zeros((big_n + 1, self._n))
-        self._grav_buf = np.zeros((3, self._n, 3))
         self._look_pts = np.zeros((self._n * (1 + self._lookahead.size), 2))
         self._nodes = w.nodes(np.zeros((self._n, 3))).copy()  # rows 0 and -1: the stations
         self._P = self._pos[0]

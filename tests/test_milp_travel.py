@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
-import pulp
 import pytest
 
 from baselines.milp.constructive import constructive_start
 from baselines.milp.model import build_model
 from baselines.milp.preprocess import preprocess_communication
-from baselines.milp.solve import SolverOptions, solve
+from baselines.milp.solve import SolverOptions, lp_relaxation_bound, solve
 from baselines.milp.synthetic import small_instance, synthetic_instance
 from baselines.milp.travel import chain_travel_bounds
 from envs.polyhedral import direction_set, polyhedral_norm
@@ -29,16 +28,7 @@ def plain_opt(inst):
 
 
 def _lp_bound(model) -> float:
-    ints = [v for v in model.problem.variables() if v.cat == pulp.LpInteger]
-    try:
-        for v in ints:
-            v.cat = pulp.LpContinuous
-        model.problem.solve(pulp.HiGHS(msg=False))
-        assert pulp.LpStatus[model.problem.status] == "Optimal"
-        return float(pulp.value(model.problem.objective))
-    finally:
-        for v in ints:
-            v.cat = pulp.LpInteger
+    return lp_relaxation_bound(model)[0]
 
 
 def test_defaults_compact_on_paper_off(inst):

@@ -48,7 +48,16 @@ from envs.cost import CostTerms, chain_per_step, drag_per_step, gravity_per_step
 
 from .model import MILPModel, clean_start_value
 
-__all__ = ["SolverOptions", "MILPSolution", "solve", "SolveStatus", "available_solvers", "polish_start", "polish_starts"]
+__all__ = [
+    "SolverOptions",
+    "MILPSolution",
+    "solve",
+    "SolveStatus",
+    "available_solvers",
+    "polish_start",
+    "polish_starts",
+    "lp_relaxation_bound",
+]
 
 SolveStatus = Literal["optimal", "feasible", "infeasible", "no_solution", "solver_unavailable", "error"]
 SolverName = Literal["SCIP", "HIGHS", "CBC"]
@@ -367,6 +376,31 @@ def _verify(model: MILPModel, tol: float = 1e-5) -> list[tuple[str, float]]:
         if v > scale:
             bad.append((c.name, v))
     return bad
+
+
+def lp_relaxation_bound(model: MILPModel) -> tuple[float, np.ndarray]:
+    """The LP relaxation of the model (every binary in [0, 1]) solved with HiGHS: a lower bound on
+    J and the relaxed ``b_chain`` values ``(N,)``. The model's integrality is restored afterwards.
+
+    Raises:
+        RuntimeError: the relaxation is not solved to optimality (e.g. infeasible).
+    """
+    prob = model.problem
+    ints = [v for v in prob.variables() if v.cat == pulp.LpInteger]
+    try:
+        for v in ints:
+            v.cat = pulp.LpContinuous
+        prob.solve(pulp.HiGHS(msg=False))
+        status = pulp.LpStatus[prob.status]
+        if status != "Optimal":
+            raise RuntimeError(f"LP relaxation: {status}")
+        chain = np.array([float(b.varValue or 0.0) for b in model.b_chain])
+        return float(pulp.value(prob.objective)), chain
+    finally:
+        for v in ints:
+            v.cat = pulp.LpInteger
+        for v in prob.variables():
+            v.varValue = None
 
 
 def polish_starts(
