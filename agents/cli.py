@@ -25,8 +25,8 @@ __all__ = ["main", "build_parser"]
 
 
 def _cmd_scenario_show(args: argparse.Namespace) -> int:
-    from envs.scenario import load_scenario
-    from envs.scenario_map import write_scenario_map
+    from envs.scenario.model import load_scenario
+    from envs.rendering.scenario_map import write_scenario_map
 
     sc = load_scenario(args.config)
     terrain = sc.terrain_grid()
@@ -41,9 +41,9 @@ def _cmd_scenario_show(args: argparse.Namespace) -> int:
     print(f"  {sc.base.name}: ({st[0, 0]:.1f}, {st[0, 1]:.1f}, {st[0, 2]:.1f})")
     print(f"  {sc.target.name}: ({st[1, 0]:.1f}, {st[1, 1]:.1f}, {st[1, 2]:.1f})")
     print(f"steps: N = {sc.n_steps} at dt = {sc.time.dt_s} s")
-    from envs.radio.link import LinkModel
+    from envs.mission.rules import build_link_model
 
-    direct = LinkModel.from_scenario(sc).station_link()
+    direct = build_link_model(sc).station_link()
     block = float(terrain.los_obstruction_m(st[0], st[1])[0])
     print(f"direct link ({sc.base.name} <-> {sc.target.name}): terrain {block:+.1f} m above the line of sight; "
           f"ITM loss {direct.loss_db[0]:.1f} / {direct.loss_db[1]:.1f} dB against budgets "
@@ -58,7 +58,7 @@ def _cmd_scenario_show(args: argparse.Namespace) -> int:
 def _cmd_terrain_info(args: argparse.Namespace) -> int:
     path = Path(args.file)
     if path.suffix.lower() in (".tif", ".tiff"):
-        from envs.terrain import read_geotiff
+        from envs.terrain.dem import read_geotiff
 
         dem = read_geotiff(path)
         import numpy as np
@@ -74,7 +74,7 @@ def _cmd_terrain_info(args: argparse.Namespace) -> int:
             "mean_m": float(np.mean(dem.elevation_m)),
         }
     else:
-        from envs.terrain import hgt_info
+        from envs.terrain.dem import hgt_info
 
         info = hgt_info(path)
     if args.json:
@@ -143,11 +143,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(train_main(argv[1:]) or 0)
     parser = build_parser()
     args = parser.parse_args(argv)
-    from envs.scenario import ScenarioError
+    from envs.scenario.model import ScenarioError
 
     user_errors: tuple[type[BaseException], ...] = (ScenarioError, FileNotFoundError, IsADirectoryError)
     try:
-        from envs.terrain import TerrainError
+        from envs.terrain.dem import TerrainError
 
         user_errors = user_errors + (TerrainError,)
     except ImportError:  # pragma: no cover - terrain always ships

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from envs.fileio import write_atomic
+from envs.core.fileio import write_atomic
 
 __all__ = ["run_plan", "iteration_table", "summary_lines"]
 
@@ -118,7 +118,7 @@ def _write_text(path: Path, text: str) -> None:
 def run_plan(args: argparse.Namespace) -> int:
     """The ``plan`` subcommand (see the module docstring). Returns the exit status."""
     from baselines.planner import NoPlanError, PlannerConfigError, load_planner_settings, plan
-    from envs.scenario import ScenarioError, load_scenario
+    from envs.scenario.model import ScenarioError, load_scenario
 
     err = sys.stderr
     out = Path(args.out)

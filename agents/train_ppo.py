@@ -19,7 +19,7 @@ Usage::
   moving average;
 * ``returns.json``: the config, every finished training episode (SB3 timestep, env step, return,
   length), the training time, and the evaluation of the final policy on the scenario under ITM by
-  :func:`envs.evaluate.score` (:func:`evaluate_policy_on_scenario`, the same evaluator as the
+  :func:`envs.mission.evaluate.score` (:func:`evaluate_policy_on_scenario`, the same evaluator as the
   planner's and the heuristics');
 * ``config.yaml``: the resolved config.
 
@@ -45,7 +45,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from envs.fileio import read_yaml, validation_message
+from envs.core.fileio import read_yaml, validation_message
 
 __all__ = [
     "PPOHyperparameters",
@@ -156,7 +156,7 @@ def load_config(path: str | Path | None = None, **overrides: Any) -> TrainConfig
 
 
 def _scenario(cfg: TrainConfig):
-    from envs.scenario import default_scenario, load_scenario
+    from envs.scenario.model import default_scenario, load_scenario
 
     return load_scenario(cfg.scenario) if cfg.scenario else default_scenario()
 
@@ -280,17 +280,17 @@ class SharedPolicy:
 def evaluate_policy_on_scenario(model: Any, scenario: Any, seeds: Sequence[int], *, link_mode: str = "itm",
                                 deterministic: bool = True, **env_kwargs: Any) -> list:
     """Fly ``model`` (SB3, shared parameters) one episode per seed and score each with
-    :func:`envs.evaluate.score` (via :func:`baselines.heuristics.run_episode`).
+    :func:`envs.mission.evaluate.score` (via :func:`baselines.heuristics.run_episode`).
 
     Args:
         model: anything with ``predict(obs (n_p, d), deterministic) -> (actions, state)``.
-        scenario: a :class:`envs.scenario.Scenario`, a YAML path, or None (the paper's).
+        scenario: a :class:`envs.scenario.model.Scenario`, a YAML path, or None (the paper's).
         seeds: reset seeds (they matter with ``randomize_starts`` or a sampler).
         link_mode: the env's link mode (the score has both ITM and proxy numbers anyway).
         **env_kwargs: more :class:`envs.relay_env.RelayEnv` arguments.
 
     Returns:
-        One :class:`envs.evaluate.Score` per seed.
+        One :class:`envs.mission.evaluate.Score` per seed.
     """
     from baselines.heuristics import run_episode
     from envs.relay_env import parallel_env
@@ -414,7 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``skyrelay train``: a bad config or scenario is reported in one line (exit status 2)."""
-    from envs.scenario import ScenarioError
+    from envs.scenario.model import ScenarioError
 
     args = build_parser().parse_args(argv)
     try:

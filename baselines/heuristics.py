@@ -49,7 +49,7 @@ Policies
     its velocity, each next one takes the velocity nearest its own that stays clear of the ones
     before it over a few steps of constant-velocity look-ahead (:meth:`StraightLineRelayPolicy._deconflict`);
     a UAV pushed off its route by a yield plans its route again. Measured when this was written on
-    the first 100 scenarios of :class:`envs.sampler.ScenarioSampler` (1-6 UAVs, 0-3 boxes): no
+    the first 100 scenarios of :class:`envs.scenario.sampler.ScenarioSampler` (1-6 UAVs, 0-3 boxes): no
     no-fly, ground or area violation for either policy, collision steps in 2 (with 5 and 6 UAVs).
 
 What they achieve on the paper scenario is measured in ``tests/test_heuristics.py``.
@@ -64,10 +64,10 @@ from typing import Any, Mapping, Protocol
 
 import numpy as np
 
-from envs.evaluate import Score, score
-from envs.polyhedral import polyhedral_norm
-from envs.rules import ScenarioArrays, scenario_arrays
-from envs.trajectory import Trajectory
+from envs.mission.evaluate import Score, score
+from envs.core.polyhedral import polyhedral_norm
+from envs.mission.rules import ScenarioArrays, scenario_arrays
+from envs.mission.trajectory import Trajectory
 
 __all__ = [
     "Policy",
@@ -601,7 +601,7 @@ def run_episode(env: Any, policy: Policy, seed: int | None = None, *, keep_infos
 
     Returns an :class:`EpisodeResult`, unpackable as ``trajectory, total_reward, score``:
     ``total_reward`` is the team reward summed over steps once (one agent's return), ``score``
-    :func:`envs.evaluate.score` of the trajectory with the radii ``R_pqi`` the env used (read
+    :func:`envs.mission.evaluate.score` of the trajectory with the radii ``R_pqi`` the env used (read
     from the infos), so ``total_reward == score.episode_return(env.link_mode)`` to rounding.
     ``n_projected`` counts UAV-steps whose command the env projected onto the speed set.
     ``keep_infos`` keeps the first agent's info of every step (reset included).

@@ -1,7 +1,7 @@
 """The output of the iterative planner: a :class:`Plan`, with its iteration history.
 
 A plan holds the trajectory (positions ``p_0..p_N`` and velocities ``v_0..v_{N-1}`` in the paper's
-indexing, see :mod:`envs.trajectory`), the MILP's connectivity binaries, the radii ``R_pqi`` the
+indexing, see :mod:`envs.mission.trajectory`), the MILP's connectivity binaries, the radii ``R_pqi`` the
 plan was solved with, the cost terms (the solver's and those recomputed from the trajectory with
 the chain judged by ITM and by the MILP's distance proxy), the solver facts, the scenario it was
 planned for and one :class:`IterationRecord` per MILP solve of Algorithm 3.
@@ -16,7 +16,7 @@ previous plan untouched and no temporary file behind). Floats round-trip exactly
 
 Replay. :meth:`Plan.to_actions` gives the environment actions ``a = v / V_max`` that replay the
 plan; :attr:`Plan.positions_m` are the positions of eq. (2) integrated from the velocities in the
-environment's own order (:func:`envs.trajectory.integrate_positions`), so a float64 replay
+environment's own order (:func:`envs.mission.trajectory.integrate_positions`), so a float64 replay
 reproduces them to rounding (the solver's own positions, which satisfy (2) only to its feasibility
 tolerance, differ by :attr:`Plan.dynamics_residual_m`).
 """
@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
-    from envs.scenario import Scenario
+    from envs.scenario.model import Scenario
 
 __all__ = ["PlanError", "IterationRecord", "Plan", "PLAN_JSON", "PLAN_NPZ", "FORMAT_VERSION"]
 
@@ -67,7 +67,7 @@ _REC_ARRAYS = (
 class IterationRecord:
     """One MILP solve of Algorithm 3 and its ITM check.
 
-    Per-hop arrays are ``(n_hops, N)`` in :func:`envs.chain.directed_hops` order, column ``i - 1``
+    Per-hop arrays are ``(n_hops, N)`` in :func:`envs.core.chain.directed_hops` order, column ``i - 1``
     for step ``i`` (the MILP's layout).
 
     Attributes:
@@ -240,7 +240,7 @@ class Plan:
 
     def scenario_object(self) -> "Scenario":
         """The scenario this plan was made for, rebuilt from :attr:`scenario`."""
-        from envs.scenario import scenario_from_dict
+        from envs.scenario.model import scenario_from_dict
 
         return scenario_from_dict(self.scenario)
 

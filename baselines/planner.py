@@ -69,7 +69,6 @@ What the paper leaves open and we decide (documented in the output):
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -78,15 +77,15 @@ from typing import TYPE_CHECKING, Any, Callable, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from envs.chain import directed_hops, n_directed_hops
-from envs.fileio import read_yaml, validation_message
-from envs.polyhedral import direction_set, polyhedral_norm
+from envs.core.chain import directed_hops, n_directed_hops
+from envs.core.fileio import read_yaml, validation_message
+from envs.core.polyhedral import direction_set
 
 from .plan import IterationRecord, Plan
 from .scenario_instance import StartState, instance_from_scenario, radius_window
 
 if TYPE_CHECKING:  # pragma: no cover
-    from envs.scenario import Scenario
+    from envs.scenario.model import Scenario
 
 __all__ = [
     "PlannerError",
@@ -389,7 +388,7 @@ def plan(
         horizon_steps: steps to plan (default: to the mission's end).
         r_con_m: initial radii (scalar, per hop, the window or the whole mission ``(n_hops, N)``);
             default ``settings.r_con_init_m`` / the scenario's.
-        link_model: the ITM link model (default ``LinkModel.from_scenario``).
+        link_model: the ITM link model (default ``envs.mission.rules.build_link_model``).
         on_solve_start: called as ``f(iteration, R)`` before each solve (progress display).
         on_iteration: called with each :class:`IterationRecord` once its ITM check is done.
 
@@ -399,7 +398,7 @@ def plan(
     """
     from baselines.milp.model import build_model
     from baselines.milp.solve import SolverOptions, solve
-    from envs.rules import link_model_for
+    from envs.mission.rules import link_model_for
 
     t_start = time.perf_counter()
     s = settings if settings is not None else PlannerSettings()
@@ -777,9 +776,9 @@ def _env_velocities(scenario: "Scenario", v: np.ndarray) -> np.ndarray:
 
 def _check(scenario, inst, sol, R, i0, link, con_dirs) -> _Verdict:
     """Integrate the plan as the environment would, evaluate it with ITM and the proxy."""
-    from envs.cost import gravity_per_step
-    from envs.evaluate import score
-    from envs.trajectory import integrate_positions
+    from envs.mission.cost import gravity_per_step
+    from envs.mission.evaluate import score
+    from envs.mission.trajectory import integrate_positions
 
     vel = _env_velocities(scenario, np.asarray(sol.velocities_mps, dtype=np.float64))
     pos = integrate_positions(inst.p0_m, vel, inst.dt_s)

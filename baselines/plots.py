@@ -16,15 +16,15 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-from envs.chain import directed_hops
+from envs.core.chain import directed_hops
 
-from envs.fileio import write_atomic
+from envs.core.fileio import write_atomic
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from envs.scenario import Scenario
+    from envs.scenario.model import Scenario
 
     from .plan import Plan
 
@@ -174,8 +174,8 @@ def fig5_paths(plan: "Plan", scenario: "Scenario", iterations: Sequence[int] | N
 
 def fig6a_speed(plan: "Plan", scenario: "Scenario") -> "Figure":
     """Fig. 6(a): ``V_approx`` (polyhedral, black) and ``|v|`` (blue) against ``V_min``, ``V_max`` (red)."""
-    from envs.cost import speed_approx
-    from envs.polyhedral import direction_set
+    from envs.mission.cost import speed_approx
+    from envs.core.polyhedral import direction_set
 
     v = plan.velocities_mps
     n_p = v.shape[1]
@@ -241,7 +241,7 @@ def fig6c_distances(plan: "Plan", scenario: "Scenario") -> "Figure":
     n_p = plan.n_uavs
     nodes = _nodes(plan, scenario, plan.positions_m)
     t = _times(plan, plan.n_steps, first=1)
-    from envs.polyhedral import direction_set, polyhedral_norm
+    from envs.core.polyhedral import direction_set, polyhedral_norm
 
     dirs = direction_set(scenario.milp.d_con)
     r0 = plan.history[0].r_con_m if plan.history else plan.r_con_m

@@ -1,4 +1,4 @@
-"""The one adapter from a :class:`envs.scenario.Scenario` to the MILP's data (:class:`MILPInstance`).
+"""The one adapter from a :class:`envs.scenario.model.Scenario` to the MILP's data (:class:`MILPInstance`).
 
 Everything the MILP needs from a scenario is read here and nowhere else:
 
@@ -11,7 +11,7 @@ Everything the MILP needs from a scenario is read here and nowhere else:
   just before (for the acceleration term's continuity), at mission step ``i0``.
 
 Index conventions follow :mod:`baselines.milp.instance`: ``r_con_m`` is ``(n_hops, N)`` in the hop
-order of :func:`envs.chain.directed_hops`, column ``i - 1`` for step ``i``.
+order of :func:`envs.core.chain.directed_hops`, column ``i - 1`` for step ``i``.
 """
 
 from __future__ import annotations
@@ -21,11 +21,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from envs.chain import n_directed_hops
+from envs.core.chain import n_directed_hops
 
 if TYPE_CHECKING:  # pragma: no cover
     from baselines.milp.instance import MILPInstance
-    from envs.scenario import Scenario
+    from envs.scenario.model import Scenario
 
 __all__ = ["StartState", "instance_from_scenario", "radius_window"]
 

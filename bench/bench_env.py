@@ -143,7 +143,7 @@ def _memory_child(what: str) -> dict:
         env.step({a: np.zeros(3, dtype=np.float32) for a in env.possible_agents})
         one = vm_rss_mb()
         # A second instance from a fresh scenario object (own terrain, link model): its marginal cost.
-        from envs.scenario import default_scenario_path, load_scenario
+        from envs.scenario.model import default_scenario_path, load_scenario
 
         env2 = parallel_env(scenario=load_scenario(default_scenario_path()))
         env2.reset(seed=1)
@@ -248,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(1)
     load0 = loadavg()
-    from envs.scenario import default_scenario
+    from envs.scenario.model import default_scenario
 
     sc = default_scenario()
     n_p = sc.n_uavs

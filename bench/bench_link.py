@@ -31,8 +31,9 @@ if str(ROOT) not in sys.path:
 from bench._machine import cpu_model, loadavg  # noqa: E402
 
 from envs.radio.itm import itm_p2p_batch  # noqa: E402
+from envs.mission.rules import build_link_model
 from envs.radio.link import LinkModel  # noqa: E402
-from envs.scenario import Scenario, load_scenario  # noqa: E402
+from envs.scenario.model import Scenario, load_scenario  # noqa: E402
 
 
 def random_nodes(sc: Scenario, rng: np.random.Generator, t: int) -> np.ndarray:
@@ -124,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     load0 = loadavg()
 
     sc = load_scenario(args.scenario)
-    lm = LinkModel.from_scenario(sc)
+    lm = build_link_model(sc)
 
     print(f"# bench_link: {Path(args.scenario).name}, {sc.n_uavs} UAVs, {lm.n_hops} directed hops, "
           f"profile step {lm.profile_step_m:g} m, f = {lm.f_mhz:g} MHz\n")

@@ -34,14 +34,14 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from bench._machine import cpu_model, loadavg  # noqa: E402
+from bench._machine import cpu_model  # noqa: E402
 
 
 def _run_one(config: str, planner: str | None, row: str, horizon: float | None, overrides: dict, queue) -> None:
     rule, _, variant = row.partition(":")
     try:
         from baselines.planner import load_planner_settings, plan, settings_from_dict
-        from envs.scenario import load_scenario, scenario_from_dict
+        from envs.scenario.model import load_scenario, scenario_from_dict
 
         sc = load_scenario(config)
         if horizon is not None:

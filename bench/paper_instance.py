@@ -14,7 +14,7 @@ from typing import Any
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from baselines.scenario_instance import instance_from_scenario  # noqa: E402
-from envs.scenario import default_scenario_path, load_scenario, scenario_from_dict  # noqa: E402
+from envs.scenario.model import default_scenario_path, load_scenario, scenario_from_dict  # noqa: E402
 
 
 def paper_instance(n_steps: int, r_con_m: float, **kwargs: Any):

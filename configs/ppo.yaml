@@ -24,7 +24,7 @@ ppo:                        # stable_baselines3.PPO arguments
   net_arch: [64, 64]
   log_std_init: 0.0
 output_dir: runs/ppo        # model.zip, learning_curve.png, returns.json, config.yaml
-eval_seeds: [0, 1, 2]       # final policy scored by envs.evaluate.score, one episode per seed
+eval_seeds: [0, 1, 2]       # final policy scored by envs.mission.evaluate.score, one episode per seed
 eval_link_mode: itm         # the evaluation environment's link mode (scores carry ITM and proxy either way)
 torch_threads: 1
 device: cpu

@@ -16,12 +16,12 @@ Constructors::
 Keyword arguments (both constructors and :class:`RelayEnv`):
 
 ==========================  ====================================================================
-``scenario``                a :class:`envs.scenario.Scenario` or a YAML path; default the paper's
-                            section V scenario (:func:`envs.scenario.default_scenario`).
+``scenario``                a :class:`envs.scenario.model.Scenario` or a YAML path; default the paper's
+                            section V scenario (:func:`envs.scenario.model.default_scenario`).
 ``link_mode``               ``"itm"`` (default): a hop is up when ITM's loss ``L <= L_max`` (47);
                             ``"proxy"``: when ``polyhedral_norm(p_p - p_q; D_con) <= R_pqi``
                             (21)-(29), exactly the MILP's model.
-``render_mode``             None (default), ``"rgb_array"`` or ``"human"`` (:mod:`envs.render`).
+``render_mode``             None (default), ``"rgb_array"`` or ``"human"`` (:mod:`envs.rendering.render`).
 ``r_con_m``                 proxy radii: scalar, ``(n_hops,)`` or ``(n_hops, N)`` for steps 1..N;
                             default ``milp.r_con_init_m`` of the scenario in use.
 ``max_accel_mps2``          optional acceleration limit (scalar or per UAV): each axis of
@@ -38,7 +38,7 @@ Keyword arguments (both constructors and :class:`RelayEnv`):
                             plan without touching it).
 ``itm_diagnostics``         in proxy mode, still run ITM each step for the infos (default True;
                             False makes proxy mode ITM-free and faster). Always on in ITM mode.
-``link_model_factory``      ``f(scenario) -> link model`` (default ``LinkModel.from_scenario``).
+``link_model_factory``      ``f(scenario) -> link model`` (default ``envs.mission.rules.build_link_model``).
 ==========================  ====================================================================
 
 Episode
@@ -102,10 +102,10 @@ margin / 40, every UAV's ``height_agl``, ``chain_up`` and ``time_left``.
 Reward
 ------
 Every agent gets the same team reward at step ``i``: ``-(J_i + P_i)`` where ``J_i`` is step ``i``'s
-share of (45) from :mod:`envs.cost` (drag of ``v_i``, acceleration ``v_{i-1} -> v_i``, gravity of the
+share of (45) from :mod:`envs.mission.cost` (drag of ``v_i``, acceleration ``v_{i-1} -> v_i``, gravity of the
 move, ``gamma_chain`` if the chain is down at ``p_{i+1}``) and ``P_i`` the penalties at ``p_{i+1}``
 (``scenario.penalties`` weights per violating UAV for area, no-fly, collision, ground; see
-:mod:`envs.rules` for the rules). A step that terminates the episode early also carries
+:mod:`envs.mission.rules` for the rules). A step that terminates the episode early also carries
 ``early_end = gamma_chain (N - i - 1)``: the chain cost of the steps the episode will not fly, so
 that crashing never pays (``penalties.early_end_chain``).
 
@@ -113,7 +113,7 @@ Note on the objective: the paper's drag (3) is linearised about the cruise speed
 negative below half the cruise speed (about -30 per UAV and step at the paper's minimum speed).
 Loitering slowly is rewarded, and only ``gamma_chain`` pays for forming the chain. Summed over an episode, one agent's rewards equal
 ``score.episode_return(link_mode) = -(score.J(link_mode) + score.penalty_total)`` of
-:func:`envs.evaluate.score` on :meth:`RelayEnv.trajectory` (do not sum over agents: that counts the
+:func:`envs.mission.evaluate.score` on :meth:`RelayEnv.trajectory` (do not sum over agents: that counts the
 team reward ``n_p`` times).
 
 Infos
@@ -123,7 +123,7 @@ zero costs) holds everything needed to rebuild the score: ``step`` (time index `
 positions), ``positions_m`` ``(n_p, 3)``, ``velocities_mps`` (applied ``v_i``), ``commanded_mps``
 (before the projection), ``projected`` ``(n_p,)``, ``chain_up`` (judged in ``link_mode``),
 ``chain_up_itm``, ``chain_up_proxy``, ``hop_up_itm``, ``hop_up_proxy``, ``loss_db``, ``l_max_db``,
-``margin_db``, ``itm_warnings`` (``(n_hops,)``, hop order :func:`envs.chain.directed_hops`; the ITM
+``margin_db``, ``itm_warnings`` (``(n_hops,)``, hop order :func:`envs.core.chain.directed_hops`; the ITM
 keys are absent in proxy mode with ``itm_diagnostics=False``), ``proxy_norm_m``, ``r_con_m``,
 ``proxy_margin_db``, ``costs`` (``drag``, ``acceleration``, ``gravity``, ``chain``, ``total``),
 ``violations`` (kind -> ``(n_p,)`` bool), ``clearance_m`` (``z - h``, real terrain), ``penalties``
@@ -132,18 +132,18 @@ keys are absent in proxy mode with ``itm_diagnostics=False``), ``proxy_norm_m``,
 
 Helpers and errors
 ------------------
-:meth:`RelayEnv.trajectory` returns the episode so far as an :class:`envs.trajectory.Trajectory`
-(score it with :func:`envs.evaluate.score_trajectory`); :meth:`RelayEnv.actions_for_velocities`
+:meth:`RelayEnv.trajectory` returns the episode so far as an :class:`envs.mission.trajectory.Trajectory`
+(score it with :func:`envs.mission.evaluate.score_trajectory`); :meth:`RelayEnv.actions_for_velocities`
 turns velocities (a plan's ``v_i``) into the float64 actions that replay them;
 :attr:`RelayEnv.observation_layout` names the observation slices; :func:`project_to_speed_set` is
 the projection. A step that raises (a bad action, or an ITM ``LinkError`` from the link model)
-leaves the episode exactly as it was. Rendering lives in :mod:`envs.render` (``rgb_array``: an
+leaves the episode exactly as it was. Rendering lives in :mod:`envs.rendering.render` (``rgb_array``: an
 ``(H, W, 3)`` uint8 top view and altitude panel; ``human``: a matplotlib window, or a warning and
 nothing on a machine without a display).
 
 Speed: per step one LinkModel call for all hops, one terrain call, compiled kernels for the
-command, the rules and the observation, and the cost terms of :mod:`envs.cost`; nothing is looked
-up in the pydantic scenario after reset (its numbers live in :class:`envs.rules.ScenarioArrays`).
+command, the rules and the observation, and the cost terms of :mod:`envs.mission.cost`; nothing is looked
+up in the pydantic scenario after reset (its numbers live in :class:`envs.mission.rules.ScenarioArrays`).
 """
 
 from __future__ import annotations
@@ -159,8 +159,8 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from envs.cost import acceleration_per_step, chain_per_step, drag_per_step, gravity_per_step, speed_approx
-from envs.rules import (
+from envs.mission.cost import acceleration_per_step, chain_per_step, drag_per_step, gravity_per_step, speed_approx
+from envs.mission.rules import (
     MARGIN_CLIP_DB,
     PENALISED_VIOLATIONS,
     VIOLATIONS,
@@ -172,8 +172,8 @@ from envs.rules import (
     resolve_r_con,
     scenario_arrays,
 )
-from envs.scenario import Scenario, load_scenario
-from envs.trajectory import Trajectory
+from envs.scenario.model import Scenario, load_scenario
+from envs.mission.trajectory import Trajectory
 
 __all__ = ["RelayEnv", "parallel_env", "env", "project_to_speed_set", "observation_size", "GEOM_CLIP"]
 
@@ -185,7 +185,7 @@ DEFAULT_LOOKAHEAD_S = (3.0, 9.0, 27.0)
 
 def _default_scenario() -> Scenario:
     """The paper scenario (loaded for each environment: no state is shared between instances)."""
-    from envs.scenario import default_scenario
+    from envs.scenario.model import default_scenario
 
     return default_scenario()
 
@@ -549,7 +549,7 @@ class RelayEnv(ParallelEnv):
         self._pos[i + 1] = p_new
         self._vel[i] = v
 
-        # 3. Links, terrain, rules (envs.rules), costs (envs.cost), observation.
+        # 3. Links, terrain, rules (envs.mission.rules), costs (envs.mission.cost), observation.
         obs, link, rules = self._evaluate_state(p_new, v, i + 1)
         chain_up = link["chain_up"]
         drag = float(drag_per_step(speed_approx(self._vel[i : i + 1], w.v_min, w.vel_dirs), w.v_cruise, w.t_p)[0])
@@ -616,10 +616,10 @@ class RelayEnv(ParallelEnv):
         if not self._started:
             raise RuntimeError("call reset() before render()")
         if self._renderer is None:
-            from envs.render import RelayRenderer
+            from envs.rendering.render import RelayRenderer
 
             self._renderer = RelayRenderer(self.render_mode)
-        return self._renderer.render(self)
+        return self._renderer.render(self.render_data, fps=float(self.metadata.get("render_fps", 10)))
 
     def close(self) -> None:
         if self._renderer is not None:
@@ -731,7 +731,7 @@ class RelayEnv(ParallelEnv):
         pts[:n] = p[:, :2]
         pts[n:] = (p[:, None, :2] + self._lookahead[None, :, None] * v[:, None, :2]).reshape(-1, 2)
         heights = w.terrain.height(pts[:, 0], pts[:, 1])
-        # The rules of envs.rules (the kernel behind chain_rules), for this one step.
+        # The rules of envs.mission.rules (the kernel behind chain_rules), for this one step.
         row = max(t, 1) - 1  # R_pqi is defined for i = 1..N; at reset the proxy uses step 1's radii
         r = self._r_con_t[row : row + 1]
         flags = np.empty((5, 1, n), dtype=np.bool_)

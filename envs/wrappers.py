@@ -17,7 +17,7 @@ Two views, both built on the ParallelEnv (``envs.relay_env.parallel_env``) and n
     * ``"state"``: the env's global :meth:`RelayEnv.state` (``state_space``), shorter.
 
     Reward: the team reward, once (not summed over agents), so an episode's return equals
-    ``score.episode_return(link_mode)`` of :func:`envs.evaluate.score`. ``terminated`` /
+    ``score.episode_return(link_mode)`` of :func:`envs.mission.evaluate.score`. ``terminated`` /
     ``truncated``: whether any agent was terminated / truncated (they end together; both can be
     True when a crash happens on the last step). ``info``: the per-step info the parallel env gives
     every agent (``positions_m``, ``costs``, ``violations``, ``chain_up``, ...), without the
@@ -446,7 +446,7 @@ def sb3_vec_env(
     if backend not in VEC_BACKENDS:
         raise ValueError(f"backend must be one of {VEC_BACKENDS}, got {backend!r}")
     if "scenario" in env_kwargs and env_kwargs["scenario"] is not None and not hasattr(env_kwargs["scenario"], "n_uavs"):
-        from envs.scenario import load_scenario
+        from envs.scenario.model import load_scenario
 
         env_kwargs = {**env_kwargs, "scenario": load_scenario(env_kwargs["scenario"])}  # load once, share
     if backend == "native":

@@ -14,7 +14,7 @@ from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, ren
 from pettingzoo.test.state_test import state_test
 
 from envs.relay_env import RelayEnv, env, observation_size, parallel_env
-from envs.scenario import default_scenario, scenario_from_dict
+from envs.scenario.model import default_scenario, scenario_from_dict
 
 
 @pytest.fixture(scope="module")
@@ -343,7 +343,7 @@ def test_nan_inf_actions_raise_and_do_not_corrupt_state():
 
 
 def test_link_error_mid_step_leaves_the_episode_unchanged(paper):
-    from envs.rules import link_model_for
+    from envs.mission.rules import link_model_for
 
     real = link_model_for(paper)
 

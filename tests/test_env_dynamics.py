@@ -10,11 +10,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from envs.cost import step_costs
-from envs.polyhedral import direction_set, polyhedral_norm
+from envs.mission.cost import step_costs
+from envs.core.polyhedral import direction_set, polyhedral_norm
 from envs.relay_env import parallel_env, project_to_speed_set
-from envs.scenario import default_scenario, scenario_from_dict
-from envs.trajectory import integrate_positions
+from envs.scenario.model import default_scenario, scenario_from_dict
+from envs.mission.trajectory import integrate_positions
 
 DIRS8 = direction_set(8)
 

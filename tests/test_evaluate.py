@@ -1,4 +1,4 @@
-"""The one evaluator (envs.evaluate) and the rules it shares with the environment (envs.rules):
+"""The one evaluator (envs.mission.evaluate) and the rules it shares with the environment (envs.mission.rules):
 rewards of an episode equal -(J + penalties) of its trajectory in both link modes; the compiled
 rules equal their reference forms; bad input is rejected clearly."""
 
@@ -10,12 +10,12 @@ import json
 import numpy as np
 import pytest
 
-from envs.chain import directed_hops
-from envs.cost import step_costs, total_costs
-from envs.evaluate import score, score_trajectory
-from envs.polyhedral import direction_set
+from envs.core.chain import directed_hops
+from envs.mission.cost import step_costs, total_costs
+from envs.mission.evaluate import score, score_trajectory
+from envs.core.polyhedral import direction_set
 from envs.relay_env import parallel_env
-from envs.rules import (
+from envs.mission.rules import (
     VIOLATIONS,
     area_violation,
     chain_rules,
@@ -26,8 +26,8 @@ from envs.rules import (
     resolve_r_con,
     scenario_arrays,
 )
-from envs.scenario import default_scenario, scenario_from_dict
-from envs.trajectory import Trajectory
+from envs.scenario.model import default_scenario, scenario_from_dict
+from envs.mission.trajectory import Trajectory
 
 
 @pytest.fixture(scope="module")
@@ -396,7 +396,7 @@ def _scenario(paper, paper_sign, sign):
 @pytest.mark.parametrize("sign", ["climb", "paper"])
 @pytest.mark.parametrize("t_win", [12, None])  # a window ending before the mission, one reaching N
 def test_window_terms_equal_cost_terms_by_hand(paper, paper_sign, sign, t_win):
-    from envs.cost import acceleration_per_step, chain_per_step, drag_per_step, gravity_per_step, speed_approx
+    from envs.mission.cost import acceleration_per_step, chain_per_step, drag_per_step, gravity_per_step, speed_approx
 
     sc = _scenario(paper, paper_sign, sign)
     r = _mission_radii(sc)

@@ -1,11 +1,11 @@
-"""envs.fileio: YAML reading with clear errors, validation messages, atomic writes."""
+"""envs.core.fileio: YAML reading with clear errors, validation messages, atomic writes."""
 
 from __future__ import annotations
 
 import pytest
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-from envs.fileio import read_yaml, validation_message, write_atomic
+from envs.core.fileio import read_yaml, validation_message, write_atomic
 
 
 class _Err(ValueError):

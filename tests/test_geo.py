@@ -1,4 +1,4 @@
-"""Tests of envs.geo: Origin validation, geodetic <-> local frame, strict ENU."""
+"""Tests of envs.terrain.geodesy: Origin validation, geodetic <-> local frame, strict ENU."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from envs.geo import (
+from envs.terrain.geodesy import (
     WGS84_A_M,
     Origin,
     enu_strict_to_geodetic,

@@ -10,8 +10,8 @@ import yaml
 
 from baselines.heuristics import HoverPolicy, StraightLineRelayPolicy, min_loiter_speed, run_episode
 from envs.relay_env import parallel_env
-from envs.rules import scenario_arrays
-from envs.scenario import default_scenario, default_scenario_path, scenario_from_dict
+from envs.mission.rules import scenario_arrays
+from envs.scenario.model import default_scenario, default_scenario_path, scenario_from_dict
 
 SAFETY = ("no_fly", "ground", "crash", "area")
 
@@ -154,8 +154,8 @@ def test_act_before_reset_raises():
 
 
 def test_safe_on_sampled_scenarios():
-    """Varied scenarios (envs.sampler): other terrain, 1-6 UAVs, 0-3 no-fly boxes."""
-    from envs.sampler import ScenarioSampler
+    """Varied scenarios (envs.scenario.sampler): other terrain, 1-6 UAVs, 0-3 no-fly boxes."""
+    from envs.scenario.sampler import ScenarioSampler
 
     sampler = ScenarioSampler()
     for seed in range(8):

@@ -10,8 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from envs.chain import directed_hops
+from envs.core.chain import directed_hops
 from envs.radio.itm import itm_p2p
+from envs.mission.rules import build_link_model
 from envs.radio.link import (
     FLAG_FREE_SPACE,
     FLAG_FREE_SPACE_FLOOR,
@@ -23,14 +24,14 @@ from envs.radio.link import (
     LinkModel,
     LinkReport,
     free_space_loss_db,
-    hop_budgets_db,
     hop_budgets_from_radios,
     johnson_noise_dbm,
     max_path_loss_db,
     required_snr_db,
 )
-from envs.scenario import NodeRadio, load_scenario
-from envs.terrain import Terrain
+from envs.scenario.model import load_scenario
+from envs.radio.spec import NodeRadio
+from envs.terrain.grid import Terrain
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "configs" / "paper.yaml"
@@ -68,7 +69,7 @@ def test_table_v_budgets_exact_with_table_noise():
 
 def test_hop_budgets_of_paper_scenario():
     sc = load_scenario(PAPER, check_terrain=False)
-    b = hop_budgets_db(sc)
+    b = hop_budgets_from_radios(sc.radio, sc.radios)
     assert directed_hops(2) == [(0, 1), (1, 0), (1, 2), (2, 1), (2, 3), (3, 2)]
     # kTB gives -100.97 dBm, 0.035 dB under Table V's rounded -101: budgets 0.035 dB below.
     np.testing.assert_allclose(b, [114, 104, 101, 101, 104, 114], atol=0.05)
@@ -386,12 +387,12 @@ def test_never_nan(model, xy, z):
 @pytest.fixture(scope="module")
 def paper():
     sc = load_scenario(PAPER)
-    return sc, LinkModel.from_scenario(sc)
+    return sc, build_link_model(sc)
 
 
 def test_paper_model_basics(paper):
     sc, lm = paper
-    np.testing.assert_allclose(lm.l_max_db, hop_budgets_db(sc))
+    np.testing.assert_allclose(lm.l_max_db, hop_budgets_from_radios(sc.radio, sc.radios))
     assert lm.profile_step_m == sc.terrain_grid().resolution_m
     st_m = sc.station_positions_m()
     # The antenna heights ITM sees at the stations are exactly the masts.

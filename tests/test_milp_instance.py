@@ -15,7 +15,7 @@ from baselines.milp.preprocess import (
     speed_polytope,
 )
 from baselines.milp.synthetic import small_instance, synthetic_instance
-from envs.polyhedral import direction_set, polyhedral_norm
+from envs.core.polyhedral import direction_set, polyhedral_norm
 
 
 @pytest.mark.parametrize(

@@ -12,8 +12,8 @@ from baselines.milp.check import check_plan
 from baselines.milp.constructive import constructive_start
 from baselines.milp.model import build_model
 from baselines.milp.synthetic import small_instance, synthetic_instance
-from envs.cost import step_costs, total_costs
-from envs.polyhedral import direction_set, polyhedral_norm
+from envs.mission.cost import step_costs, total_costs
+from envs.core.polyhedral import direction_set, polyhedral_norm
 
 
 @pytest.fixture(scope="module")
@@ -90,7 +90,7 @@ def test_big_m_values_are_the_derived_ones(inst):
 
 def _objective_from_cost(inst, P, V):
     xi_c = direction_set(inst.d_con)
-    from envs.chain import directed_hops
+    from envs.core.chain import directed_hops
 
     up = np.ones(inst.n_steps, dtype=bool)
     for h, (a, b) in enumerate(directed_hops(inst.n_uav)):
@@ -108,7 +108,7 @@ def _objective_from_cost(inst, P, V):
 @pytest.mark.parametrize("gravity_sign", ["climb", "paper"])
 def test_constructive_start_is_a_feasible_assignment(inst, gravity_sign):
     """Every big-M row holds on a feasible trajectory with the binaries set consistently, and the
-    MILP objective of the assignment equals envs.cost's J of the trajectory."""
+    MILP objective of the assignment equals envs.mission.cost's J of the trajectory."""
     inst = inst.replace(gravity_sign=gravity_sign)
     P, V = constructive_start(inst)
     assert check_plan(inst, P, V).ok
@@ -160,7 +160,7 @@ def test_big_m_valid_on_random_feasible_trajectories(seed):
     if not chk.ok:
         return  # only feasible trajectories are meaningful here
     # avoid the paper's epsilon band of (23) (a 1 mm band just outside each face of the ball)
-    from envs.chain import directed_hops
+    from envs.core.chain import directed_hops
 
     xi_c = direction_set(inst.d_con)
     for h, (a, b) in enumerate(directed_hops(inst.n_uav)):

@@ -1,4 +1,4 @@
-"""Solving: the three solvers and both formulations agree; statuses; warm starts; J = envs.cost."""
+"""Solving: the three solvers and both formulations agree; statuses; warm starts; J = envs.mission.cost."""
 
 from __future__ import annotations
 
@@ -43,7 +43,7 @@ def _assert_good(inst, sol):
     assert sol.status == "optimal", (sol.status, sol.message)
     chk = check_solution(inst, sol)
     assert chk.ok, chk.summary()
-    # the MILP's objective is envs.cost's J of its own trajectory
+    # the MILP's objective is envs.mission.cost's J of its own trajectory
     assert sol.cost_terms.total == pytest.approx(sol.objective, rel=1e-9, abs=1e-6)
     assert chk.objective == pytest.approx(sol.objective, rel=1e-6, abs=1e-6)
     assert sol.positions_m.shape == (inst.n_steps + 1, 2, 3)

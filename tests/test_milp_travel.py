@@ -11,7 +11,7 @@ from baselines.milp.preprocess import preprocess_communication
 from baselines.milp.solve import SolverOptions, lp_relaxation_bound, solve
 from baselines.milp.synthetic import small_instance, synthetic_instance
 from baselines.milp.travel import chain_travel_bounds
-from envs.polyhedral import direction_set, polyhedral_norm
+from envs.core.polyhedral import direction_set, polyhedral_norm
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ import pytest
 
 from baselines.plan import PLAN_JSON, PLAN_NPZ, Plan, PlanError
 from baselines.planner import PlannerSettings, plan
-from envs.scenario import default_scenario, scenario_from_dict
+from envs.scenario.model import default_scenario, scenario_from_dict
 
 
 @pytest.fixture(scope="module")

@@ -33,7 +33,7 @@ from baselines.planner import (
     replan,
     settings_from_dict,
 )
-from envs.scenario import default_scenario, scenario_from_dict
+from envs.scenario.model import default_scenario, scenario_from_dict
 
 HORIZON_S = 24.0
 STARTS = ((6000.0, 4500.0, 450.0), (6000.0, 5000.0, 450.0))
@@ -337,7 +337,7 @@ def test_chain_bound_46_from_the_second_iteration(scenario):
 
 def test_plan_replays_in_the_environment(scenario, adaptive_plan):
     relay_env = pytest.importorskip("envs.relay_env")
-    from envs.evaluate import score
+    from envs.mission.evaluate import score
 
     p = adaptive_plan
     env = relay_env.parallel_env(scenario=scenario, link_mode="proxy", r_con_m=p.r_con_m)

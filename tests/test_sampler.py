@@ -7,9 +7,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from envs.sampler import SamplerConfig, ScenarioSampler
-from envs.scenario import ScenarioError, scenario_from_dict
-from envs.terrain import embedded_terrain_names
+from envs.scenario.sampler import SamplerConfig, ScenarioSampler
+from envs.scenario.model import ScenarioError, scenario_from_dict
+from envs.terrain.dem import embedded_terrain_names
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from envs.scenario import (
+from envs.scenario.model import (
     Scenario,
     ScenarioError,
     default_scenario,
@@ -182,7 +182,7 @@ def test_scenario_is_immutable(paper_dict: dict) -> None:
 
 
 def test_equality_ignores_derived_objects_and_copies_rebuild_them():
-    from envs.rules import link_model_for, scenario_arrays
+    from envs.mission.rules import link_model_for, scenario_arrays
 
     a, b = default_scenario(), default_scenario()
     a.terrain_grid()

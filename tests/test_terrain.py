@@ -1,4 +1,4 @@
-"""Tests of envs.dem and envs.terrain: SRTM readers, void filling, mosaics, embedded crops, the
+"""Tests of envs.terrain.dem and envs.terrain.grid: SRTM readers, void filling, mosaics, embedded crops, the
 local terrain grid, profiles, and the default window."""
 
 from __future__ import annotations
@@ -15,25 +15,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from envs.data.terrain import DEFAULT_WINDOW
-from envs.data.terrain._build import CROPS, window_metrics
-from envs.dem import HGT_VOID, LAPLACE_MAX_VOID_CELLS
-from envs.geo import Origin, enu_to_geodetic
-from envs.terrain import (
-    DEM,
-    Terrain,
-    TerrainError,
-    embedded_crop_info,
-    embedded_terrain_names,
-    fill_voids,
-    format_hgt_info,
-    hgt_info,
-    load_default_terrain,
-    load_embedded_dem,
-    mosaic_hgt,
-    parse_hgt_name,
-    read_geotiff,
-    read_hgt,
-)
+from envs.terrain.build_crops import CROPS, window_metrics
+from envs.terrain.dem import HGT_VOID, LAPLACE_MAX_VOID_CELLS
+from envs.terrain.geodesy import Origin, enu_to_geodetic
+from envs.terrain.grid import Terrain, load_default_terrain
+from envs.terrain.dem import DEM, TerrainError, embedded_crop_info, embedded_terrain_names, fill_voids, format_hgt_info, hgt_info, load_embedded_dem, mosaic_hgt, parse_hgt_name, read_geotiff, read_hgt
 
 SHARED_TILES = Path(__file__).resolve().parents[2] / "shared" / "data" / "terrain"
 HAS_RASTERIO = importlib.util.find_spec("rasterio") is not None
@@ -165,7 +151,7 @@ def test_void_at_tile_edge_and_bounded_by_neighbours() -> None:
 
 
 def test_large_void_region_uses_nearest(monkeypatch: pytest.MonkeyPatch) -> None:
-    import envs.dem as dem_mod
+    import envs.terrain.dem as dem_mod
 
     monkeypatch.setattr(dem_mod, "LAPLACE_MAX_VOID_CELLS", 10)
     raw = np.full((20, 20), 50, dtype=np.int16)

@@ -1,4 +1,4 @@
-"""Tests of envs.tin: greedy Delaunay TIN, exact upper/lower bounds, D_l sets, point location."""
+"""Tests of envs.terrain.tin: greedy Delaunay TIN, exact upper/lower bounds, D_l sets, point location."""
 
 from __future__ import annotations
 
@@ -7,8 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from envs.terrain import Terrain, TerrainError, load_default_terrain
-from envs.tin import TIN, build_tin
+from envs.terrain.grid import Terrain, load_default_terrain
+from envs.terrain.dem import TerrainError
+from envs.terrain.tin import TIN, build_tin
 
 
 @pytest.fixture(scope="module")

@@ -100,8 +100,8 @@ def test_short_ppo_run_end_to_end(tmp_path, capsys):
     # the saved model loads and is scored by the same evaluator as plans and heuristics
     from stable_baselines3 import PPO
 
-    from envs.evaluate import Score
-    from envs.scenario import default_scenario
+    from envs.mission.evaluate import Score
+    from envs.scenario.model import default_scenario
 
     model = PPO.load(out / "model.zip", device="cpu")
     scores = evaluate_policy_on_scenario(model, default_scenario(), [0, 1], link_mode="proxy", itm_diagnostics=False)

@@ -15,7 +15,7 @@ violation here. Rules (violations are reported by name, step and UAV):
 - ``tin_footprint`` / ``tin_clearance`` (35)-(41): over the TIN, ``z >= h_TIN(x, y) + d_TIN``;
 - ``terrain_clearance``: the same over the real terrain (``terrain.height``), if given. The TIN may
   cut under peaks, so these are reported in ``real_terrain_violations``, apart from the others;
-- ``objective_mismatch`` / ``objective_above``: J recomputed with :mod:`envs.cost` (V_approx from the
+- ``objective_mismatch`` / ``objective_above``: J recomputed with :mod:`envs.mission.cost` (V_approx from the
   velocities, the chain from the geometry: up when ``N_con(chi) <= R`` for every directed hop)
   against the solver's objective: equal within ``1e-6`` relative for an optimal solution, never
   above it for an incumbent (the recomputation can be lower: a solver may leave ``b_chain = 0``
@@ -33,17 +33,17 @@ from typing import Any
 
 import numpy as np
 
-from envs.chain import chain_up as _chain_up
-from envs.chain import directed_hops
-from envs.cost import CostTerms, step_costs, total_costs
-from envs.polyhedral import direction_set as _direction_set
-from envs.polyhedral import polyhedral_norm
+from envs.core.chain import chain_up as _chain_up
+from envs.core.chain import directed_hops
+from envs.mission.cost import CostTerms, step_costs, total_costs
+from envs.core.polyhedral import direction_set as _direction_set
+from envs.core.polyhedral import polyhedral_norm
 
 from .instance import MILPInstance, TINArrays
 
 @functools.lru_cache(maxsize=8)
 def direction_set(d: int) -> np.ndarray:
-    """Cached :func:`envs.polyhedral.direction_set` (read-only)."""
+    """Cached :func:`envs.core.polyhedral.direction_set` (read-only)."""
     xi = _direction_set(d)
     xi.setflags(write=False)
     return xi
@@ -221,7 +221,7 @@ def check_plan(
                 Violation("terrain_clearance", int(i) + 1, int(q), float(st[i, q]), f"clearance {ct[i, q]:.3f} m")
             )
 
-    # the chain from geometry (21)-(29) and J (45) recomputed with envs.cost
+    # the chain from geometry (21)-(29) and J (45) recomputed with envs.mission.cost
     xi_c = direction_set(inst.d_con)
     hops = directed_hops(n_p)
     hop_up = np.zeros((len(hops), n), dtype=bool)

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from envs.polyhedral import polyhedral_norm
+from envs.core.polyhedral import polyhedral_norm
 
 from .check import PlanCheck, check_plan, direction_set, tin_height
 from .instance import MILPInstance

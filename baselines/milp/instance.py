@@ -1,15 +1,15 @@
 """The data of one MILP solve: plain numbers and arrays, validated on construction.
 
-Index conventions (the paper's, see :mod:`envs.cost`): positions ``p_i`` for ``i = 0..N`` (``p_0``
+Index conventions (the paper's, see :mod:`envs.mission.cost`): positions ``p_i`` for ``i = 0..N`` (``p_0``
 given), velocities ``v_i`` for ``i = 0..N-1``; bounds, safety, terrain and the chain apply at
-``i = 1..N``. Node numbering and the order of directed hops follow :mod:`envs.chain`: ``r_con_m``
-has one row per directed hop of :func:`envs.chain.directed_hops` and one column per step
+``i = 1..N``. Node numbering and the order of directed hops follow :mod:`envs.core.chain`: ``r_con_m``
+has one row per directed hop of :func:`envs.core.chain.directed_hops` and one column per step
 ``i = 1..N`` (column ``i - 1``).
 
 The instance holds no scenario object; the only non-array field is ``tin``, any object with
 ``vertices_m (m, 3)`` (x, y, h), ``triangles (T, 3)`` integer vertex indices and ``vertex_triangles``
 (the sets ``D_l`` of eq. (39): for each vertex the triangles that have it as a corner). It is
-duck-typed so that :mod:`envs.tin` is not imported here.
+duck-typed so that :mod:`envs.terrain.tin` is not imported here.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from envs.chain import n_directed_hops
+from envs.core.chain import n_directed_hops
 
 __all__ = ["MILPInstance", "InstanceError", "TINArrays", "tin_arrays"]
 
@@ -122,7 +122,7 @@ class MILPInstance:
         d_tin_m: ground clearance of (41).
         base_m, target_m: ``(3,)`` antenna positions of node 0 and node n_p + 1.
         tin: TIN object (see module docstring).
-        r_con_m: ``(n_hops, N)`` radius R_pqi per directed hop (order of envs.chain.directed_hops)
+        r_con_m: ``(n_hops, N)`` radius R_pqi per directed hop (order of envs.core.chain.directed_hops)
             and step i = 1..N.
         gamma_chain: weight of (30).
         d_vel, d_con: discretisation levels of (6) for the speed and the communication ball.

@@ -57,7 +57,7 @@ from typing import Any
 import numpy as np
 import pulp
 
-from envs.chain import directed_hops
+from envs.core.chain import directed_hops
 
 from .instance import MILPInstance
 from .model_base import Builder, DisjunctionGroup, Formulation, affine

@@ -1,7 +1,7 @@
 """Connectivity (21)-(25), the chain (26)-(29) and its cost (30), the bound (46).
 
 Hop geometry: ``chi_pqi = pos_p(i) - pos_q(i)`` for directed hop (p, q) of
-:func:`envs.chain.directed_hops`, step i = 1..N; the hop is up iff ``chi . xi_kl <= R_pqi`` for every
+:func:`envs.core.chain.directed_hops`, step i = 1..N; the hop is up iff ``chi . xi_kl <= R_pqi`` for every
 direction of the D_con set, i.e. iff ``N_con(chi) <= R_pqi`` (the polyhedral ball over-approximates
 the sphere of radius R).
 
@@ -50,8 +50,8 @@ from typing import Literal
 import numpy as np
 import pulp
 
-from envs.chain import directed_hops
-from envs.polyhedral import direction_set
+from envs.core.chain import directed_hops
+from envs.core.polyhedral import direction_set
 
 from .model_base import Builder, affine
 from .preprocess import CommFixings, node_reach_bounds

@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 import pulp
 
-from envs.polyhedral import direction_set
+from envs.core.polyhedral import direction_set
 
 from .model_base import AXES, Builder, affine
 from .preprocess import speed_polytope

@@ -40,7 +40,7 @@ from itertools import combinations
 import numpy as np
 import pulp
 
-from .model_base import AXES, Builder, Disjunct, DisjunctionGroup, affine
+from .model_base import Builder, Disjunct, DisjunctionGroup, affine
 from .preprocess import TerrainFixings
 
 _POSSIBLE_TOL = 1e-9

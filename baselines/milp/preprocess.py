@@ -36,8 +36,8 @@ from functools import lru_cache
 import numpy as np
 from scipy.spatial import HalfspaceIntersection
 
-from envs.chain import directed_hops
-from envs.polyhedral import direction_set, polyhedral_norm
+from envs.core.chain import directed_hops
+from envs.core.polyhedral import direction_set, polyhedral_norm
 
 from .instance import MILPInstance
 

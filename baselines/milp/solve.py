@@ -44,7 +44,7 @@ from typing import Any, Iterable, Literal
 import numpy as np
 import pulp
 
-from envs.cost import CostTerms, chain_per_step, drag_per_step, gravity_per_step
+from envs.mission.cost import CostTerms, chain_per_step, drag_per_step, gravity_per_step
 
 from .model import MILPModel, clean_start_value
 

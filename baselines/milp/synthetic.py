@@ -1,6 +1,6 @@
 """A synthetic stand-in for the paper's scenario (section V), for tests and benchmarks.
 
-The real scenario (SRTM terrain, a TIN from :mod:`envs.tin`) is assembled by the planner; this
+The real scenario (SRTM terrain, a TIN from :mod:`envs.terrain.tin`) is assembled by the planner; this
 module needs neither: a smooth hilly surface over a 7 km x 7 km area, a 16-vertex Delaunay TIN of
 it, and the paper's stations, no-fly zone, initial positions and Table I parameters.
 """
@@ -57,7 +57,7 @@ class HillySurface:
 
 
 class SimpleTIN:
-    """A Delaunay TIN with the attributes the MILP reads (duck type of ``envs.tin.TIN``)."""
+    """A Delaunay TIN with the attributes the MILP reads (duck type of ``envs.terrain.tin.TIN``)."""
 
     def __init__(self, vertices_m: np.ndarray):
         v = np.asarray(vertices_m, dtype=float)

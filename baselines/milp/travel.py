@@ -42,8 +42,8 @@ import numpy as np
 import pulp
 from scipy.optimize import linprog
 
-from envs.chain import directed_hops
-from envs.polyhedral import direction_set
+from envs.core.chain import directed_hops
+from envs.core.polyhedral import direction_set
 
 from .instance import MILPInstance
 from .model_base import Builder, affine

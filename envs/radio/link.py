@@ -9,17 +9,17 @@ Johnson noise ``k T B`` (dBm, :func:`johnson_noise_dbm`), ``N_q^F`` its noise fi
 ``SNR(C)`` the signal-to-noise ratio needed for capacity ``C``, fade margin included
 (:func:`required_snr_db`). A directed hop ``p -> q`` is *up* when Longley-Rice ITM's basic
 transmission loss ``L_pq <= L_max_pq``; the chain is up when every directed hop of
-:func:`envs.chain.directed_hops` is up (both directions of every hop).
+:func:`envs.core.chain.directed_hops` is up (both directions of every hop).
 
 :class:`LinkModel` evaluates all directed hops of the chain at once, for one configuration or a
 batch of ``T`` time steps: it extracts one terrain profile per (undirected) hop with a single
-batched :meth:`envs.terrain.Terrain.profiles` call, runs ITM in both directions (the reverse on
+batched :meth:`envs.terrain.grid.Terrain.profiles` call, runs ITM in both directions (the reverse on
 the reversed profile with the antenna heights swapped: ITM is not exactly reciprocal, and the
 budgets differ per direction anyway) in a single :func:`envs.radio.itm.itm_p2p_batch` call, and
 returns a :class:`LinkReport`.
 
 Geometry and units. Node positions are local ENU metres ``(x, y, z)`` with ``z`` the *antenna*
-altitude above the DEM's datum (:mod:`envs.terrain`). ITM wants structural heights above the
+altitude above the DEM's datum (:mod:`envs.terrain.grid`). ITM wants structural heights above the
 ground, so the link model uses ``h = z - ground`` where ``ground`` is the terrain height under that
 end of the profile (the profile's first / last sample, which is exactly
 ``Terrain.height`` there). ``distance_m`` in a report is the straight-line (3-D) distance between
@@ -44,7 +44,7 @@ Edge cases (the environment's hot path never raises for a physically odd but fin
 * ``mode`` is ITM's propagation mode, decided by the distance against the *smooth-earth* horizon
   distances of the effective heights, not by the terrain: a path that grazes or even crosses a
   ridge can be mode 1 ("line of sight") with many dB of terrain loss in ``loss_db``. Use
-  :meth:`envs.terrain.Terrain.los_obstruction_m` for geometric line of sight.
+  :meth:`envs.terrain.grid.Terrain.los_obstruction_m` for geometric line of sight.
 * **Non-finite positions** raise :class:`ValueError`; an ITM error that can still occur after the
   height clipping (ITM's derived-quantity errors, e.g. an effective-earth or surface-refractivity
   error for an absurd profile) raises :class:`LinkError` naming the time step and the hop.
@@ -56,7 +56,7 @@ Edge cases (the environment's hot path never raises for a physically odd but fin
 
 Shapes. :meth:`LinkModel.evaluate` takes ``(n_nodes, 3)`` (one configuration: the report has
 ``T = 1``) or ``(T, n_nodes, 3)``; per-hop arrays are ``(T, n_hops)`` in the order of
-:func:`envs.chain.directed_hops`: ``(0,1), (1,0), (1,2), (2,1), ...``.
+:func:`envs.core.chain.directed_hops`: ``(0,1), (1,0), (1,2), (2,1), ...``.
 
 Speed. Nothing is recomputed per call that does not change: the budgets, the ITM parameters and
 the base-target link (both ends static; :meth:`LinkModel.station_link`) are computed once. The
@@ -77,12 +77,12 @@ from typing import TYPE_CHECKING, Sequence
 import numba
 import numpy as np
 
-from envs.chain import directed_hops, n_directed_hops
+from envs.core.chain import directed_hops, n_directed_hops
 from envs.radio.itm import ITMInputError, ITMParams, PreparedITM, itm_p2p_batch
 
 if TYPE_CHECKING:  # pragma: no cover
-    from envs.scenario import ITMSettings, NodeRadio, RadioSpec, Scenario
-    from envs.terrain import Terrain
+    from envs.radio.spec import ITMSettings, NodeRadio, RadioSpec
+    from envs.terrain.grid import Terrain
 
 __all__ = [
     "BOLTZMANN_J_PER_K",
@@ -101,7 +101,6 @@ __all__ = [
     "required_snr_db",
     "max_path_loss_db",
     "hop_budgets_from_radios",
-    "hop_budgets_db",
     "free_space_loss_db",
     "itm_params_from_settings",
     "LinkReport",
@@ -203,7 +202,7 @@ def max_path_loss_db(tx: "NodeRadio", rx: "NodeRadio", noise_dbm: float, snr_db:
 
 
 def hop_budgets_from_radios(radio_spec: "RadioSpec", radios: Sequence["NodeRadio"]) -> np.ndarray:
-    """``L_max`` (dB) of every directed hop, ``(n_hops,)`` in :func:`envs.chain.directed_hops` order.
+    """``L_max`` (dB) of every directed hop, ``(n_hops,)`` in :func:`envs.core.chain.directed_hops` order.
 
     ``radios`` are the radios of nodes ``0..n_p+1`` (base, UAVs in chain order, target); every
     receiver has the Johnson noise of ``radio_spec``'s bandwidth and temperature.
@@ -214,12 +213,6 @@ def hop_budgets_from_radios(radio_spec: "RadioSpec", radios: Sequence["NodeRadio
     snr = required_snr_db(radio_spec)
     hops = directed_hops(len(radios) - 2)
     return np.array([max_path_loss_db(radios[p], radios[q], noise, snr) for p, q in hops])
-
-
-def hop_budgets_db(scenario: "Scenario") -> np.ndarray:
-    """``L_max`` (dB) of every directed hop of ``scenario``'s chain, ``(n_hops,)`` in
-    :func:`envs.chain.directed_hops` order (Table V: 114, 104, 101, 101, 104, 114 for the paper)."""
-    return hop_budgets_from_radios(scenario.radio, scenario.radios)
 
 
 def free_space_loss_db(distance_m: np.ndarray | float, f_mhz: float) -> np.ndarray:
@@ -475,7 +468,7 @@ def _one_way_batch(elev, n_pts, z_a, z_b, subst, h_lo, h_hi):
 class LinkReport:
     """Every directed hop of the chain at ``T`` time steps (``T = 1`` for a single configuration).
 
-    Per-hop arrays are ``(T, n_hops)`` in :func:`envs.chain.directed_hops` order.
+    Per-hop arrays are ``(T, n_hops)`` in :func:`envs.core.chain.directed_hops` order.
 
     Attributes:
         loss_db: basic transmission loss L_pq (dB): ITM's, or free space for hops shorter than
@@ -534,7 +527,7 @@ class LinkModel:
     """Budgets and ITM losses of the chain's directed hops over one terrain.
 
     Args:
-        terrain: the scenario's :class:`envs.terrain.Terrain`.
+        terrain: the scenario's :class:`envs.terrain.grid.Terrain`.
         radio_spec: the scenario's ``radio`` block (bandwidth, SNR model, ITM settings).
         radios: radios of nodes ``0..n_p+1`` (base, UAVs in chain order, target).
         profile_step_m: terrain profile spacing; default ``radio_spec.profile_step_m``, and if
@@ -591,18 +584,6 @@ class LinkModel:
         else:
             self.stations_m = None
         self._station_link: StationLink | None = None
-
-    @classmethod
-    def from_scenario(cls, scenario: "Scenario", *, free_space_floor: bool = False) -> "LinkModel":
-        """The link model of a scenario: its terrain grid, radio block, node radios and stations."""
-        return cls(
-            scenario.terrain_grid(),
-            scenario.radio,
-            scenario.radios,
-            profile_step_m=scenario.radio.profile_step_m,
-            stations_m=scenario.station_positions_m(),
-            free_space_floor=free_space_floor,
-        )
 
     def __repr__(self) -> str:
         return (
@@ -733,7 +714,7 @@ class LinkModel:
         """
         if self._station_link is None:
             if self.stations_m is None:
-                raise ValueError("station_link needs stations_m (use LinkModel.from_scenario)")
+                raise ValueError("station_link needs stations_m (build the model with envs.mission.rules.build_link_model)")
             s = self.stations_m
             loss, warn, mode = self.evaluate_pairs(s, s[::-1])
             base, target = self.radios[0], self.radios[-1]

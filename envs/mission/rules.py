@@ -1,7 +1,7 @@
 """The per-step rules of the benchmark, shared by the environment and the evaluator.
 
 :class:`envs.relay_env.RelayEnv` applies these rules to every step it simulates and
-:func:`envs.evaluate.score` applies them to every step of a trajectory. Both call this module (the
+:func:`envs.mission.evaluate.score` applies them to every step of a trajectory. Both call this module (the
 environment the compiled kernel behind :func:`chain_rules` for one step, the evaluator
 :func:`chain_rules` for all steps at once), so the two cannot disagree about whether a hop is up,
 a UAV violates a rule or what the clearance is.
@@ -9,7 +9,7 @@ a UAV violates a rule or what the clearance is.
 Rules, all judged at one arrival position ``p_i`` per UAV (the environment at the step's new
 position, the evaluator at ``p_1..p_T``, as the MILP constrains ``i = 1..N``):
 
-* **Proxy chain** (21)-(29): directed hop ``(p, q)`` (order of :func:`envs.chain.directed_hops`) is
+* **Proxy chain** (21)-(29): directed hop ``(p, q)`` (order of :func:`envs.core.chain.directed_hops`) is
   up iff ``polyhedral_norm(p_p - p_q; D_con) <= R_pqi`` (metres; radii from
   :func:`resolve_r_con`); the chain is up iff every hop is. The margin is reported on the dB scale,
   ``20 log10(R / N)`` (:func:`proxy_margin_db`). The ITM chain (47) is
@@ -18,7 +18,7 @@ position, the evaluator at ``p_1..p_T``, as the MILP constrains ``i = 1..N``):
 * **No-fly** (16)-(19): strictly inside a box (a point on a face is outside, as in the MILP).
 * **Collision** (31)-(34): ``|dx| < d_x and |dy| < d_y and |dz| < d_z`` with any other UAV; counted
   per UAV (a colliding pair is two UAV violations).
-* **Ground** (41): ``z < h(x, y) + d_TIN`` over the *real* terrain (:meth:`envs.terrain.Terrain.height`,
+* **Ground** (41): ``z < h(x, y) + d_TIN`` over the *real* terrain (:meth:`envs.terrain.grid.Terrain.height`,
   bilinear on the DEM grid, not the MILP's TIN). ``clearance_m = z - h(x, y)`` is reported.
 * **Crash**: ``z < h(x, y)``, below the terrain itself (a crash is also a ground violation).
 * **Speed set** (4)-(7), (20): :func:`speed_feasible` (reported by the evaluator, not penalised:
@@ -41,14 +41,14 @@ from typing import TYPE_CHECKING, Any
 import numba
 import numpy as np
 
-from envs.chain import directed_hops, n_directed_hops
-from envs.cost import GravitySign
-from envs.polyhedral import direction_set, polyhedral_norm
+from envs.core.chain import directed_hops, n_directed_hops
+from envs.mission.cost import GravitySign
+from envs.core.polyhedral import direction_set, polyhedral_norm
+from envs.radio.link import LinkModel
 
 if TYPE_CHECKING:  # pragma: no cover
-    from envs.radio.link import LinkModel
-    from envs.scenario import Scenario
-    from envs.terrain import Terrain
+    from envs.scenario.model import Scenario
+    from envs.terrain.grid import Terrain
 
 __all__ = [
     "VIOLATIONS",
@@ -56,6 +56,7 @@ __all__ = [
     "MARGIN_CLIP_DB",
     "ScenarioArrays",
     "scenario_arrays",
+    "build_link_model",
     "link_model_for",
     "resolve_r_con",
     "proxy_hop_norms",
@@ -95,7 +96,7 @@ class ScenarioArrays:
         v_min, v_max, v_cruise: ``(n_p,)`` speeds, m/s. t_p, g_p: ``(n_p,)`` drag (3) and gravity
             (12) weights. r_acc: ``(n_p, 3)`` acceleration weights (9), per axis.
         alpha_vel: the speed set's ``alpha`` (20). gamma_chain: cost of a step with the chain down
-            (30). gravity_sign: ``"climb"`` or ``"paper"`` (see :mod:`envs.cost`).
+            (30). gravity_sign: ``"climb"`` or ``"paper"`` (see :mod:`envs.mission.cost`).
         vel_dirs, con_dirs: ``(m, 3)`` unit directions of ``D_vel`` and ``D_con`` (eq. 6).
         area_lo, area_hi: ``(3,)`` area box corners, m. no_fly: ``(n_o, 6)`` boxes as
             (x_min, x_max, y_min, y_max, z_min, z_max), m. collision_box: ``(3,)`` ``(d_x, d_y,
@@ -105,7 +106,7 @@ class ScenarioArrays:
             steps an early end leaves out.
         stations: ``(2, 3)`` base and target antennas, m. starts: ``(n_p, 3)`` start positions, m.
         hop_p, hop_q: ``(n_hops,)`` node indices (0 = base, ``1..n_p`` the UAVs, ``n_p + 1`` =
-            target) of each directed hop, :func:`envs.chain.directed_hops` order.
+            target) of each directed hop, :func:`envs.core.chain.directed_hops` order.
         r_con_default: ``milp.r_con_init_m``, the proxy radius when none is given, m.
     """
 
@@ -198,11 +199,21 @@ def scenario_arrays(sc: "Scenario") -> ScenarioArrays:
     return sc.derived("scenario_arrays", ScenarioArrays.from_scenario)
 
 
-def link_model_for(sc: "Scenario") -> "LinkModel":
-    """``LinkModel.from_scenario(sc)``, cached per scenario object (a link model is immutable)."""
-    from envs.radio.link import LinkModel
+def build_link_model(sc: "Scenario", *, free_space_floor: bool = False) -> LinkModel:
+    """The link model of a scenario: its terrain grid, radio block, node radios and stations."""
+    return LinkModel(
+        sc.terrain_grid(),
+        sc.radio,
+        sc.radios,
+        profile_step_m=sc.radio.profile_step_m,
+        stations_m=sc.station_positions_m(),
+        free_space_floor=free_space_floor,
+    )
 
-    return sc.derived("link_model", LinkModel.from_scenario)
+
+def link_model_for(sc: "Scenario") -> LinkModel:
+    """:func:`build_link_model` of ``sc``, cached per scenario object (a link model is immutable)."""
+    return sc.derived("link_model", build_link_model)
 
 
 

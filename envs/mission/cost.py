@@ -23,7 +23,7 @@ from typing import Literal
 
 import numpy as np
 
-from envs.polyhedral import polyhedral_norm
+from envs.core.polyhedral import polyhedral_norm
 
 __all__ = [
     "GravitySign",

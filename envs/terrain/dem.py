@@ -40,7 +40,7 @@ import scipy.ndimage
 import scipy.sparse
 import scipy.sparse.linalg
 
-from envs.geo import meridian_radius_m, prime_vertical_radius_m
+from envs.terrain.geodesy import meridian_radius_m, prime_vertical_radius_m
 
 __all__ = [
     "TerrainError",

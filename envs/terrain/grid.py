@@ -1,17 +1,16 @@
 """The terrain on a regular local grid: heights, terrain profiles, slope and hillshade.
 
-:class:`Terrain` is a DEM (:mod:`envs.dem`) resampled onto a regular grid in the project's local
-frame (:mod:`envs.geo`): ``x`` east and ``y`` north in metres about an :class:`~envs.geo.Origin`,
+:class:`Terrain` is a DEM (:mod:`envs.terrain.dem`) resampled onto a regular grid in the project's local
+frame (:mod:`envs.terrain.geodesy`): ``x`` east and ``y`` north in metres about an :class:`~envs.terrain.geodesy.Origin`,
 heights in metres **above the vertical datum** of the DEM (EGM96 geoid for SRTM), not strict
-ENU "up" (see :mod:`envs.geo` for why: ITM handles earth curvature from profiles of heights above
+ENU "up" (see :mod:`envs.terrain.geodesy` for why: ITM handles earth curvature from profiles of heights above
 the datum, and the planner's bounds are altitudes).
 
 Profiles follow the ITM / SPLAT! "PFL" layout: ``[n_intervals, step_m, z_0, ..., z_n]`` with
 ``n_intervals + 1`` equally spaced elevations from the transmitter ``a`` to the receiver ``b``.
 :meth:`Terrain.profiles` extracts many at once with a numba kernel (the environment's hot path).
 
-This module re-exports the DEM readers of :mod:`envs.dem` (``read_hgt``, ``mosaic_hgt``,
-``read_geotiff``, ``hgt_info``, ``load_embedded_dem``, ``TerrainError``, ...).
+The DEM readers (``read_hgt``, ``mosaic_hgt``, ``read_geotiff``, ...) live in :mod:`envs.terrain.dem`.
 """
 
 from __future__ import annotations
@@ -22,43 +21,10 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from envs.dem import (  # noqa: F401  (re-exports)
-    DEM,
-    HGT_VOID,
-    TerrainError,
-    embedded_crop_info,
-    embedded_terrain_names,
-    fill_voids,
-    format_hgt_info,
-    hgt_info,
-    load_embedded_dem,
-    mosaic_hgt,
-    parse_hgt_name,
-    read_geotiff,
-    read_hgt,
-    read_hgt_raw,
-)
-from envs.geo import Origin, enu_to_geodetic
+from envs.terrain.dem import DEM, TerrainError, load_embedded_dem
+from envs.terrain.geodesy import Origin, enu_to_geodetic
 
-__all__ = [
-    "Terrain",
-    "TerrainError",
-    "DEM",
-    "HGT_VOID",
-    "read_hgt",
-    "read_hgt_raw",
-    "mosaic_hgt",
-    "read_geotiff",
-    "hgt_info",
-    "format_hgt_info",
-    "fill_voids",
-    "parse_hgt_name",
-    "embedded_terrain_names",
-    "embedded_crop_info",
-    "load_embedded_dem",
-    "load_default_terrain",
-    "default_window",
-]
+__all__ = ["Terrain", "load_default_terrain", "default_window"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -466,7 +432,7 @@ class Terrain:
         """Many terrain profiles at once (compiled; the environment's hot path).
 
         Cost (2-core Xeon, serial): about 0.3 us per 100-point profile in batches of a thousand
-        or more, plus about 4 us per call (``python -m envs.data.terrain._build bench``).
+        or more, plus about 4 us per call (``python -m envs.terrain.build_crops bench``).
 
         Args:
             a_xy, b_xy: (n, 2) start and end positions (x, y) in metres.

@@ -2,13 +2,13 @@
 
 :func:`score` is used by the environment's tests, the planner, the heuristics and the learning
 code, so that all of them are measured by the same rules. Those rules (proxy chain, area, no-fly,
-collision, ground, crash, speed set) live in :mod:`envs.rules`, which the environment applies on
+collision, ground, crash, speed set) live in :mod:`envs.mission.rules`, which the environment applies on
 each step and :func:`score` applies to every step of a trajectory, so that the rewards of an
 episode add up to ``-(score.J(link_mode) + score.penalty_total)`` of its trajectory (tested to 1e-9
 relative). The rules are judged at the arrival positions ``p_1..p_T`` (as the MILP constrains
 ``i = 1..N``).
 
-Objective (45): drag (3), acceleration (9), gravity (12) and chain (30) via :mod:`envs.cost`, once
+Objective (45): drag (3), acceleration (9), gravity (12) and chain (30) via :mod:`envs.mission.cost`, once
 with the chain judged by ITM (``J_itm``: every directed hop ``L_pqi <= L_max_pqi``, eq. (47),
 :class:`envs.radio.link.LinkModel`) and once by the MILP's own distance proxy (``J_proxy``: hop
 ``(p, q)`` up iff ``polyhedral_norm(p_p - p_q; D_con) <= R_pqi``, eqs. (21)-(29)). Drag,
@@ -34,10 +34,6 @@ those of mission steps ``i0 + 1 .. i0 + T``, only the mission's move into step `
 windows add up to those of the whole trajectory. Every per-step array of :class:`Score` is
 window-relative (row ``k`` is mission step ``i0 + k + 1``; ``terminated_at`` counts from the
 window's start), with :attr:`Score.step_offset` and the ``*_step`` properties for mission steps.
-
-The names of :mod:`envs.rules` that users imported from here before the rules had their own module
-(``scenario_arrays``, ``link_model_for``, ``resolve_r_con``, ...) are still exported; code in this
-repository imports them from :mod:`envs.rules`.
 """
 
 from __future__ import annotations
@@ -48,29 +44,20 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from envs.cost import CostTerms, GravitySign, acceleration_per_step, step_costs, total_costs
-from envs import rules as _rules
-from envs.rules import (
-    MARGIN_CLIP_DB,
+from envs.mission.cost import CostTerms, GravitySign, acceleration_per_step, step_costs, total_costs
+from envs.mission.rules import (
     PENALISED_VIOLATIONS,
     VIOLATIONS,
-    ScenarioArrays,
-    area_violation,
     chain_rules,
-    collision_violation,
     link_model_for,
-    no_fly_violation,
-    proxy_hop_norms,
-    proxy_margin_db,
     resolve_r_con,
     scenario_arrays,
     speed_feasible,
-    violation_flags,
 )
 
 if TYPE_CHECKING:  # pragma: no cover
-    from envs.scenario import Scenario
-    from envs.trajectory import Trajectory
+    from envs.scenario.model import Scenario
+    from envs.mission.trajectory import Trajectory
 
 __all__ = [
     # the scorer (this module)
@@ -78,8 +65,6 @@ __all__ = [
     "Score",
     "score",
     "score_trajectory",
-    # and, for code that imported them from here, every name of envs.rules
-    *_rules.__all__,
 ]
 
 LinkMode = Literal["itm", "proxy"]
@@ -104,7 +89,7 @@ class Score:
         step_offset: ``i0``, the mission step of the trajectory's first position (0 for a
             trajectory from the mission's start).
         costs_itm / costs_proxy: the J terms (45) with the chain judged by ITM / by the proxy.
-        per_step_itm / per_step_proxy: :func:`envs.cost.step_costs` of each, ``(T,)`` per term.
+        per_step_itm / per_step_proxy: :func:`envs.mission.cost.step_costs` of each, ``(T,)`` per term.
         chain_up_itm / chain_up_proxy: ``(T,)`` bool; hop_up_itm / hop_up_proxy ``(T, n_hops)``.
         loss_db, margin_db, itm_warnings: ``(T, n_hops)`` ITM loss, ``L_max - L``, warning words.
         l_max_db: ``(n_hops,)`` budgets (47). min_margin_db: ``(n_hops,)`` worst margin per hop.
@@ -281,7 +266,7 @@ def score(
             ``step_offset`` (``1 <= T <= N - step_offset``).
         velocities_mps: ``(T, n_p, 3)`` velocities ``v_0..v_{T-1}``, m/s.
         link_model: an object with ``evaluate(nodes (T, n_nodes, 3)) -> LinkReport`` and
-            ``l_max_db``; default :func:`link_model_for` (``LinkModel.from_scenario``, cached).
+            ``l_max_db``; default :func:`link_model_for` (``envs.mission.rules.build_link_model``, cached).
         r_con_m: the proxy radii, metres (see :func:`resolve_r_con`): a scalar, ``(n_hops,)``,
             the whole mission's ``(n_hops, N)`` (the window's columns ``i0 .. i0 + T - 1`` are
             used) or the window's ``(n_hops, T)``; default ``milp.r_con_init_m``.
@@ -433,7 +418,7 @@ def score(
 
 
 def score_trajectory(scenario: "Scenario", trajectory: "Trajectory", **kwargs: Any) -> Score:
-    """:func:`score` of a :class:`envs.trajectory.Trajectory`."""
+    """:func:`score` of a :class:`envs.mission.trajectory.Trajectory`."""
     if abs(trajectory.dt_s - float(scenario.time.dt_s)) > 1e-12:
         raise ValueError(f"trajectory dt_s = {trajectory.dt_s} s differs from the scenario's {scenario.time.dt_s} s")
     return score(scenario, trajectory.positions_m, trajectory.velocities_mps, **kwargs)

@@ -1,4 +1,4 @@
-"""Rendering of :class:`envs.relay_env.RelayEnv` (kept out of the dynamics).
+"""Rendering of the relay environment's frames (kept out of the dynamics).
 
 Two panels: a top view (terrain hillshade with elevation tint, the flight area, no-fly boxes,
 base and target stations, UAV trails and current positions, and every hop of the chain drawn as a
@@ -21,12 +21,9 @@ from __future__ import annotations
 import os
 import sys
 import warnings
-from typing import TYPE_CHECKING, Any
+from typing import Any, Mapping
 
 import numpy as np
-
-if TYPE_CHECKING:  # pragma: no cover
-    from envs.relay_env import RelayEnv
 
 __all__ = ["RelayRenderer", "display_available"]
 
@@ -67,7 +64,10 @@ class RelayRenderer:
         self._plt = None
 
     # ------------------------------------------------------------------ public
-    def render(self, env: "RelayEnv") -> np.ndarray | None:
+    def render(self, data: Mapping[str, Any], fps: float = 10.0) -> np.ndarray | None:
+        """Draw one frame of ``data`` (the environment's ``render_data``: scenario, positions so far,
+        hop margins, ...); ``fps`` paces the ``human`` window. Returns ``(H, W, 3)`` uint8 for
+        ``rgb_array``, else None."""
         if self.mode == "disabled":
             return None
         if self.mode == "human" and self._plt is None:
@@ -80,7 +80,6 @@ class RelayRenderer:
                     )
                     self._warned = True
                 return None
-        data = env.render_data
         if self._fig is None or data["scenario"] is not self._scenario or data["n_steps"] != self._n_steps:
             try:
                 self._build(data)
@@ -100,7 +99,7 @@ class RelayRenderer:
                 self._fig.draw_artist(artist)
             return np.asarray(self._canvas.buffer_rgba())[..., :3].copy()
         self._fig.canvas.draw_idle()
-        self._plt.pause(1.0 / float(env.metadata.get("render_fps", 10)))
+        self._plt.pause(1.0 / float(fps))
         return None
 
     def close(self) -> None:

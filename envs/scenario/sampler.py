@@ -5,7 +5,7 @@ high mountains with voids, coast and hills), base and target stations on land at
 separation, 0-3 no-fly boxes, 1-6 UAVs with their starts, and radio settings within ranges.
 Everything else (cost weights, MILP settings, penalties) comes from a template scenario, by
 default the paper's. The same seed gives the same scenario, and every sample passes the full
-validation of :mod:`envs.scenario`, terrain checks included.
+validation of :mod:`envs.scenario.model`, terrain checks included.
 """
 
 from __future__ import annotations
@@ -16,9 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from envs.geo import Origin
-from envs.scenario import Scenario, ScenarioError, default_scenario, scenario_from_dict
-from envs.terrain import DEM, Terrain, embedded_crop_info, embedded_terrain_names, load_embedded_dem
+from envs.terrain.geodesy import Origin
+from envs.scenario.model import Scenario, ScenarioError, default_scenario, scenario_from_dict
+from envs.terrain.grid import Terrain
+from envs.terrain.dem import DEM, embedded_crop_info, embedded_terrain_names, load_embedded_dem
 
 __all__ = ["SamplerConfig", "ScenarioSampler"]
 
@@ -115,7 +116,7 @@ class ScenarioSampler:
                 data, terrain = self._draw(rng, seed, attempt)
                 sc = scenario_from_dict(data)
                 sc._terrain = terrain  # the grid it was drawn on; the checks below still run
-                from envs.scenario import _check_against_terrain
+                from envs.scenario.model import _check_against_terrain
 
                 _check_against_terrain(sc, terrain)
                 return sc

@@ -2,10 +2,10 @@
 
 Usage (from the repository root)::
 
-    python -m envs.data.terrain._build crops  [SRC_DIR]   # rewrite the *.npz from the tiles
-    python -m envs.data.terrain._build scan   [SRC_DIR]   # default-window search on N55W003
-    python -m envs.data.terrain._build check              # metrics of DEFAULT_WINDOW
-    python -m envs.data.terrain._build bench              # speed of Terrain.profiles / build_tin
+    python -m envs.terrain.build_crops crops  [SRC_DIR]   # rewrite the *.npz from the tiles
+    python -m envs.terrain.build_crops scan   [SRC_DIR]   # default-window search on N55W003
+    python -m envs.terrain.build_crops check              # metrics of DEFAULT_WINDOW
+    python -m envs.terrain.build_crops bench              # speed of Terrain.profiles / build_tin
 
 ``SRC_DIR`` holds the four SRTM3 tiles (default ``../shared/data/terrain``, see PROVENANCE.md).
 The crops are raw int16 samples (voids -32768 preserved) cut without resampling; each source tile's
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import scipy.ndimage
 
-HERE = Path(__file__).resolve().parent
+HERE = Path(__file__).resolve().parents[1] / "data" / "terrain"  # the embedded crops
 DEFAULT_SRC = HERE.parents[2].parent / "shared" / "data" / "terrain"
 
 
@@ -75,7 +75,7 @@ CLEARANCE_M = 100.0
 
 def build_crops(src_dir: Path = DEFAULT_SRC, out_dir: Path = HERE) -> list[Path]:
     """Cut every crop in :data:`CROPS` from the tiles in ``src_dir`` into ``out_dir``/NAME.npz."""
-    from envs.dem import read_hgt_raw
+    from envs.terrain.dem import read_hgt_raw
 
     written = []
     for spec in CROPS:
@@ -104,7 +104,7 @@ def build_crops(src_dir: Path = DEFAULT_SRC, out_dir: Path = HERE) -> list[Path]
 
 
 def window_metrics(terrain: "object") -> dict[str, float]:
-    """Feasibility metrics of the section V scenario on a :class:`envs.terrain.Terrain` window.
+    """Feasibility metrics of the section V scenario on a :class:`envs.terrain.grid.Terrain` window.
 
     Returns ground heights at the stations and the UAV starts, the max terrain in the area, the
     obstruction of the base-target line (both antennas ``MAST_M`` above ground; max of terrain
@@ -140,7 +140,7 @@ def scan_origins(dem: "object", stride: int = 1) -> dict[str, np.ndarray]:
     columns, in DEM order) of lat, lon, area max, station and UAV-start ground heights,
     obstruction and sea fraction.
     """
-    from envs.geo import meridian_radius_m, prime_vertical_radius_m
+    from envs.terrain.geodesy import meridian_radius_m, prime_vertical_radius_m
 
     z = dem.elevation_m  # type: ignore[attr-defined]
     dlat, dlon = dem.spacing_deg  # type: ignore[attr-defined]
@@ -221,7 +221,7 @@ def _main(argv: list[str]) -> int:
             print(f"wrote {p} ({p.stat().st_size:,} bytes)")
         return 0
     if cmd == "scan":
-        from envs.dem import load_embedded_dem
+        from envs.terrain.dem import load_embedded_dem
 
         s = rank_origins(scan_origins(load_embedded_dem("N55W003_lothian")))
         print(f"{s['n_pass']} of {s['n_candidates']} candidate origins pass robustly; coastal ones, best first:")
@@ -231,7 +231,7 @@ def _main(argv: list[str]) -> int:
                                    for name in s["columns"]))
         return 0
     if cmd == "check":
-        from envs.terrain import load_default_terrain
+        from envs.terrain.grid import load_default_terrain
 
         for k, v in window_metrics(load_default_terrain()).items():
             print(f"{k}: {v:.2f}")
@@ -248,8 +248,8 @@ def _bench() -> int:
     import platform
     import time
 
-    from envs.terrain import load_default_terrain
-    from envs.tin import build_tin
+    from envs.terrain.grid import load_default_terrain
+    from envs.terrain.tin import build_tin
 
     t = load_default_terrain()
     rng = np.random.default_rng(0)

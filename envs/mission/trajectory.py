@@ -5,7 +5,7 @@
 the scenario's horizon ``N`` for a full episode or plan, fewer for an episode that terminated early.
 
 The environment (:meth:`envs.relay_env.RelayEnv.trajectory`), the planner and the heuristics all
-hand their output to :func:`envs.evaluate.score` in this form.
+hand their output to :func:`envs.mission.evaluate.score` in this form.
 """
 
 from __future__ import annotations

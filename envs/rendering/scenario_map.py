@@ -9,12 +9,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from envs.fileio import write_atomic
+from envs.core.fileio import write_atomic
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
 
-    from envs.scenario import Scenario
+    from envs.scenario.model import Scenario
 
 __all__ = ["draw_scenario", "write_scenario_map"]
 

@@ -6,7 +6,7 @@ Checks that need the terrain (stations and starts above ground and inside the DE
 :meth:`Scenario.terrain`, which builds the local ENU terrain grid once per scenario object.
 
 Coordinates are local ENU metres about ``terrain.origin``; ``z`` is altitude above the DEM's
-vertical datum (see :mod:`envs.terrain`). Speeds are m/s, powers dBm, gains dBi, frequencies MHz.
+vertical datum (see :mod:`envs.terrain.grid`). Speeds are m/s, powers dBm, gains dBi, frequencies MHz.
 """
 
 from __future__ import annotations
@@ -17,15 +17,17 @@ from typing import TYPE_CHECKING, Any, Callable, ClassVar, Literal, TypeVar
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
+from pydantic import Field, PrivateAttr, ValidationError, field_validator, model_validator
 
-from envs.fileio import read_yaml, validation_message
+from envs.core.fileio import read_yaml, validation_message
+from envs.core.spec import SpecModel
+from envs.radio.spec import NodeRadio, RadioSpec
 
 _T = TypeVar("_T")
 
 if TYPE_CHECKING:  # pragma: no cover
-    from envs.terrain import Terrain
-    from envs.tin import TIN
+    from envs.terrain.grid import Terrain
+    from envs.terrain.tin import TIN
 
 __all__ = [
     "ScenarioError",
@@ -33,13 +35,10 @@ __all__ = [
     "TerrainSpec",
     "AreaBounds",
     "TimeSpec",
-    "NodeRadio",
     "Station",
     "UAVSpec",
     "Box",
     "SafetySpec",
-    "ITMSettings",
-    "RadioSpec",
     "TINSpec",
     "MILPSpec",
     "PenaltySpec",
@@ -50,21 +49,14 @@ __all__ = [
     "default_scenario_path",
 ]
 
-# ITM's valid input ranges (NTIA ITM 1.2.2 / 1.4 error limits).
-ITM_F_MHZ = (20.0, 20000.0)
-ITM_N0 = (250.0, 400.0)
-ITM_MDVAR = (0, 1, 2, 3, 10, 11, 12, 13, 20, 21, 22, 23, 30, 31, 32, 33)
-
 
 class ScenarioError(ValueError):
     """A scenario that cannot be used; the message names the field and the reason."""
 
 
-class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
 
 
-class Origin3(_Model):
+class Origin3(SpecModel):
     """Geodetic origin of the local ENU frame (WGS84 degrees, metres)."""
 
     lat_deg: float = Field(ge=-90.0, le=90.0)
@@ -72,11 +64,11 @@ class Origin3(_Model):
     h_m: float = 0.0
 
 
-class TerrainSpec(_Model):
+class TerrainSpec(SpecModel):
     """Where the elevation comes from and how it is gridded.
 
     ``dem``: ``embedded:NAME`` (a crop shipped with the package, see
-    :func:`envs.terrain.embedded_terrain_names`), or paths to SRTM ``.hgt`` tiles (mosaicked) or
+    :func:`envs.terrain.dem.embedded_terrain_names`), or paths to SRTM ``.hgt`` tiles (mosaicked) or
     one GeoTIFF, relative to the YAML file.
     """
 
@@ -86,7 +78,7 @@ class TerrainSpec(_Model):
     margin_m: float = Field(300.0, ge=0.0, le=5000.0)
 
 
-class _AxisBox(_Model):
+class _AxisBox(SpecModel):
     """An axis-aligned box in metres, ``min < max`` on every axis."""
 
     _prefix: ClassVar[str] = "box: "
@@ -129,7 +121,7 @@ class AreaBounds(_AxisBox):
         return np.all((p >= self.lower) & (p <= self.upper), axis=-1)
 
 
-class TimeSpec(_Model):
+class TimeSpec(SpecModel):
     """Sample time ``dt`` and horizon ``T``; ``N = T / dt`` steps."""
 
     dt_s: float = Field(gt=0.0)
@@ -150,16 +142,7 @@ class TimeSpec(_Model):
         return int(round(self.horizon_s / self.dt_s))
 
 
-class NodeRadio(_Model):
-    """One node's radio (Table V): transmit power T (dBm), gains G^T, G^R (dBi), noise figure N^F (dB)."""
-
-    tx_power_dbm: float = Field(ge=-30.0, le=60.0)
-    gain_tx_dbi: float = Field(ge=-20.0, le=40.0)
-    gain_rx_dbi: float = Field(ge=-20.0, le=40.0)
-    noise_figure_db: float = Field(ge=0.0, le=30.0)
-
-
-class Station(_Model):
+class Station(SpecModel):
     """A ground station standing on the terrain with a mast of ``antenna_height_m``."""
 
     name: str
@@ -168,7 +151,7 @@ class Station(_Model):
     radio: NodeRadio
 
 
-class UAVSpec(_Model):
+class UAVSpec(SpecModel):
     """One UAV: start, speed limits and the cost weights of eqs. (3), (9), (12)."""
 
     name: str
@@ -215,7 +198,7 @@ class Box(_AxisBox):
         return np.all((p >= self.lower) & (p <= self.upper), axis=-1)
 
 
-class SafetySpec(_Model):
+class SafetySpec(SpecModel):
     """Collision box ``(d_x, d_y, d_z)`` of (31)-(33) and ground clearance ``d_TIN`` of (41), metres."""
 
     collision_box_m: tuple[float, float, float] = (150.0, 150.0, 150.0)
@@ -229,62 +212,7 @@ class SafetySpec(_Model):
         return v
 
 
-class ITMSettings(_Model):
-    """Longley-Rice ITM settings (point-to-point mode), in ITM's own units and ranges."""
-
-    f_mhz: float
-    pol: Literal[0, 1] = 1
-    climate: int = 6
-    n_0: float = 301.0
-    epsilon: float = 15.0
-    sigma: float = 0.005
-    mdvar: int = 12
-    time_pct: float = 50.0
-    location_pct: float = 50.0
-    situation_pct: float = 50.0
-
-    @model_validator(mode="after")
-    def _ranges(self) -> "ITMSettings":
-        lo, hi = ITM_F_MHZ
-        if not lo <= self.f_mhz <= hi:
-            raise ValueError(f"radio.itm.f_mhz = {self.f_mhz} is outside ITM's range [{lo}, {hi}] MHz")
-        if not 1 <= self.climate <= 7:
-            raise ValueError(f"radio.itm.climate = {self.climate} must be 1..7")
-        lo, hi = ITM_N0
-        if not lo <= self.n_0 <= hi:
-            raise ValueError(f"radio.itm.n_0 = {self.n_0} is outside ITM's range [{lo}, {hi}] N-units")
-        if self.epsilon < 1.0:
-            raise ValueError(f"radio.itm.epsilon = {self.epsilon} must be >= 1")
-        if self.sigma <= 0.0:
-            raise ValueError(f"radio.itm.sigma = {self.sigma} S/m must be > 0")
-        if self.mdvar not in ITM_MDVAR:
-            raise ValueError(f"radio.itm.mdvar = {self.mdvar} is not one of ITM's values {ITM_MDVAR}")
-        for name in ("time_pct", "location_pct", "situation_pct"):
-            v = getattr(self, name)
-            if not 0.0 < v < 100.0:
-                raise ValueError(f"radio.itm.{name} = {v} must lie strictly between 0 and 100 %")
-        return self
-
-
-class RadioSpec(_Model):
-    """Link budget of eq. (47) and the propagation model.
-
-    ``snr_model``: ``table`` takes ``snr_db`` as given (the paper's 25 dB for 8 Mbit/s in 20 MHz);
-    ``shannon`` derives it from the capacity with Shannon-Hartley, ``2^(C/B) - 1``, plus
-    ``fade_margin_db``.
-    """
-
-    bandwidth_mhz: float = Field(gt=0.0, le=1000.0)
-    capacity_mbps: float = Field(gt=0.0)
-    snr_model: Literal["table", "shannon"] = "table"
-    snr_db: float = 25.0
-    fade_margin_db: float = Field(0.0, ge=0.0)
-    temperature_k: float = Field(290.0, gt=0.0)
-    profile_step_m: float | None = Field(None, gt=0.0)
-    itm: ITMSettings
-
-
-class TINSpec(_Model):
+class TINSpec(SpecModel):
     """The TIN of the MILP's terrain constraints (35)-(41) (paper Fig. 3)."""
 
     max_vertices: int = Field(16, ge=4, le=2000)
@@ -292,7 +220,7 @@ class TINSpec(_Model):
     bound: Literal["none", "upper", "lower"] = "upper"
 
 
-class MILPSpec(_Model):
+class MILPSpec(SpecModel):
     """MILP parameters of Table I and section IV."""
 
     d_vel: int = 8
@@ -314,7 +242,7 @@ class MILPSpec(_Model):
         return v
 
 
-class PenaltySpec(_Model):
+class PenaltySpec(SpecModel):
     """Environment penalties per step and per UAV (not part of the MILP's J), and which end an episode."""
 
     area: float = Field(100.0, ge=0.0)
@@ -329,7 +257,7 @@ class PenaltySpec(_Model):
     )
 
 
-class Scenario(_Model):
+class Scenario(SpecModel):
     """A complete, validated scenario."""
 
     name: str
@@ -468,7 +396,7 @@ class Scenario(_Model):
     def tin(self) -> "TIN":
         """The MILP's TIN (built once per scenario object) per ``milp.tin``."""
         if self._tin is None:
-            from envs.tin import build_tin
+            from envs.terrain.tin import build_tin
 
             spec = self.milp.tin
             self._tin = build_tin(
@@ -490,8 +418,9 @@ class Scenario(_Model):
 
 
 def _build_terrain(sc: Scenario) -> "Terrain":
-    from envs.geo import Origin
-    from envs.terrain import Terrain, load_embedded_dem, mosaic_hgt, read_geotiff
+    from envs.terrain.geodesy import Origin
+    from envs.terrain.grid import Terrain
+    from envs.terrain.dem import load_embedded_dem, mosaic_hgt, read_geotiff
 
     spec = sc.terrain
     paths = sc.dem_paths()
@@ -581,7 +510,7 @@ def load_scenario(path: str | Path, *, check_terrain: bool = True) -> Scenario:
 
 def default_scenario_path() -> Path:
     """The paper's section V scenario shipped with the package (``configs/paper.yaml`` links here)."""
-    return Path(__file__).resolve().parent / "data" / "scenarios" / "paper.yaml"
+    return Path(__file__).resolve().parents[1] / "data" / "scenarios" / "paper.yaml"
 
 
 def default_scenario() -> Scenario:

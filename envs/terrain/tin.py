@@ -7,7 +7,7 @@ heights are then lifted, by an exact linear programme, so that the TIN lies on o
 point (the planner's clearance constraint (41), ``z >= h_TIN + d_TIN``, must not cut under
 peaks); ``bound="lower"`` is the mirror image.
 
-Frame: the local frame of :mod:`envs.geo` (x east, y north in metres; heights in metres above the
+Frame: the local frame of :mod:`envs.terrain.geodesy` (x east, y north in metres; heights in metres above the
 vertical datum of the DEM, not strict ENU up).
 
 Guarantees are stated at the terrain's grid points. Between grid points the terrain is the bilinear
@@ -29,7 +29,8 @@ import scipy.optimize
 import scipy.sparse
 import scipy.spatial
 
-from envs.terrain import Terrain, TerrainError
+from envs.terrain.grid import Terrain
+from envs.terrain.dem import TerrainError
 
 __all__ = ["TIN", "build_tin"]
 
