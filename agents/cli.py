@@ -26,31 +26,31 @@ __all__ = ["main", "build_parser"]
 
 def _cmd_scenario_show(args: argparse.Namespace) -> int:
     from envs.scenario.model import load_scenario
+    from envs.mission.world import World
     from envs.rendering.scenario_map import write_scenario_map
 
-    sc = load_scenario(args.config)
-    terrain = sc.terrain_grid()
+    sc = load_scenario(args.config, check_terrain=False)
+    world = World(sc)
+    terrain = world.terrain
     print(sc.to_yaml().rstrip())
     print("---")
     stats = terrain.stats()
     print("terrain:")
     for k, v in stats.items():
         print(f"  {k}: {v}")
-    st = sc.station_positions_m()
+    st = world.stations_m
     print("stations (antenna positions, m):")
     print(f"  {sc.base.name}: ({st[0, 0]:.1f}, {st[0, 1]:.1f}, {st[0, 2]:.1f})")
     print(f"  {sc.target.name}: ({st[1, 0]:.1f}, {st[1, 1]:.1f}, {st[1, 2]:.1f})")
     print(f"steps: N = {sc.n_steps} at dt = {sc.time.dt_s} s")
-    from envs.mission.rules import build_link_model
-
-    direct = build_link_model(sc).station_link()
+    direct = world.link_model.station_link()
     block = float(terrain.los_obstruction_m(st[0], st[1])[0])
     print(f"direct link ({sc.base.name} <-> {sc.target.name}): terrain {block:+.1f} m above the line of sight; "
           f"ITM loss {direct.loss_db[0]:.1f} / {direct.loss_db[1]:.1f} dB against budgets "
           f"{direct.l_max_db[0]:.1f} / {direct.l_max_db[1]:.1f} dB (eq. 47): "
           f"{'up' if bool(direct.up.all()) else 'DOWN'}")
     out = Path(args.map) if args.map else Path("runs") / f"{sc.name}_map.png"
-    write_scenario_map(sc, out)
+    write_scenario_map(world, out)
     print(f"map: {out}")
     return 0
 

@@ -118,6 +118,7 @@ def _write_text(path: Path, text: str) -> None:
 def run_plan(args: argparse.Namespace) -> int:
     """The ``plan`` subcommand (see the module docstring). Returns the exit status."""
     from baselines.planner import NoPlanError, PlannerConfigError, load_planner_settings, plan
+    from envs.mission.world import World
     from envs.scenario.model import ScenarioError, load_scenario
 
     err = sys.stderr
@@ -133,8 +134,9 @@ def run_plan(args: argparse.Namespace) -> int:
             max_iterations=getattr(args, "max_iterations", None),
             rule=getattr(args, "rule", None),
         )
-        sc = load_scenario(args.config)
-        sc.tin()  # a TIN that cannot be built is the scenario's problem: report it before solving
+        sc = load_scenario(args.config, check_terrain=False)
+        world = World(sc)
+        world.tin  # a TIN that cannot be built is the scenario's problem: report it before solving
     except (PlannerConfigError, ScenarioError, FileNotFoundError) as exc:
         print(f"skyrelay: error: {exc}", file=err)
         return 2
@@ -163,7 +165,7 @@ def run_plan(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     try:
-        result = plan(sc, settings, on_solve_start=on_start, on_iteration=on_iteration)
+        result = plan(world, settings, on_solve_start=on_start, on_iteration=on_iteration)
     except NoPlanError as exc:
         bar.close()
         print(f"skyrelay: the solver produced no plan: {exc}", file=err)
@@ -186,7 +188,7 @@ def run_plan(args: argparse.Namespace) -> int:
 
     out.mkdir(parents=True, exist_ok=True)
     result.save(out)
-    figs = write_figures(result, sc, out)
+    figs = write_figures(result, world, out)
     report = "\n".join(
         [f"# skyrelay plan: {sc.name}", "", *(f"    {x}" for x in _settings_lines(sc, settings)), "", "## Iterations", "",
          *table, "", "## Plan", "", *summ, "", f"wall time of the command's planning: {wall:.1f} s", ""]

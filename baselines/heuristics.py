@@ -66,7 +66,7 @@ import numpy as np
 
 from envs.mission.evaluate import Score, score
 from envs.core.polyhedral import polyhedral_norm
-from envs.mission.rules import ScenarioArrays, scenario_arrays
+from envs.mission.rules import ScenarioArrays
 from envs.mission.trajectory import Trajectory
 
 __all__ = [
@@ -257,7 +257,7 @@ class _Base:
 
     def _bind(self, env: Any) -> np.ndarray:
         u = env.unwrapped
-        self._w = scenario_arrays(u.scenario)
+        self._w = u.world.arrays
         self._agents = list(u.possible_agents)
         w = self._w
         self._s_loiter = min_loiter_speed(w)
@@ -628,5 +628,5 @@ def run_episode(env: Any, policy: Policy, seed: int | None = None, *, keep_infos
     r = np.stack(r_cols, axis=1)  # (n_hops, T)
     if r.shape[1] < big_n:
         r = np.concatenate([r, np.repeat(r[:, -1:], big_n - r.shape[1], axis=1)], axis=1)
-    sc = score(u.scenario, traj.positions_m, traj.velocities_mps, r_con_m=r)
+    sc = score(u.world, traj.positions_m, traj.velocities_mps, r_con_m=r)
     return EpisodeResult(traj, total, sc, n_proj, kept)

@@ -80,6 +80,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from envs.core.chain import directed_hops, n_directed_hops
 from envs.core.fileio import read_yaml, validation_message
 from envs.core.polyhedral import direction_set
+from envs.mission.world import World, as_world
 
 from .plan import IterationRecord, Plan
 from .scenario_instance import StartState, instance_from_scenario, radius_window
@@ -368,7 +369,7 @@ class _Verdict:
 
 
 def plan(
-    scenario: "Scenario",
+    scenario: "World | Scenario",
     settings: PlannerSettings | None = None,
     *,
     start_state: Any = None,
@@ -381,7 +382,7 @@ def plan(
     """Run Algorithm 3 on a scenario and return the plan (see the module docstring).
 
     Args:
-        scenario: the scenario.
+        scenario: the scenario, or its :class:`~envs.mission.world.World` (terrain, TIN, link model).
         settings: planner settings (default :class:`PlannerSettings`).
         start_state: None (the mission start) or ``(positions (n_p, 3), previous velocities
             (n_p, 3) or None, step i0)`` for a receding-horizon plan (see :func:`replan`).
@@ -398,9 +399,9 @@ def plan(
     """
     from baselines.milp.model import build_model
     from baselines.milp.solve import SolverOptions, solve
-    from envs.mission.rules import link_model_for
-
     t_start = time.perf_counter()
+    world = as_world(scenario)
+    scenario = world.scenario
     s = settings if settings is not None else PlannerSettings()
     res = s.resolved(scenario)
     n_p = scenario.n_uavs
@@ -409,12 +410,12 @@ def plan(
         StartState(scenario.starts_m, None, 0) if start_state is None else StartState.coerce(start_state, n_p)
     )
     i0 = state.step
-    base_inst = instance_from_scenario(scenario, n_steps=horizon_steps, start_state=state)
+    base_inst = instance_from_scenario(world, n_steps=horizon_steps, start_state=state)
     n = base_inst.n_steps
     R = radius_window(r_con_m, n_h, scenario.n_steps, i0, n, res["r_con_init_m"])
     if np.any(R < 0) or not np.all(np.isfinite(R)):
         raise ValueError("r_con_m: radii must be finite and >= 0")
-    link = link_model if link_model is not None else link_model_for(scenario)
+    link = link_model if link_model is not None else world.link_model
     step_m = res["r_con_step_m"]
     eps_chain = res["epsilon_chain"]
     options = SolverOptions(
@@ -486,7 +487,7 @@ def plan(
 
         # ---- ITM check of every directed hop at every step --------------------------------------
         t0 = time.perf_counter()
-        v = _check(scenario, base_inst, sol, R, i0, link, con_dirs)
+        v = _check(world, base_inst, sol, R, i0, link, con_dirs)
         rec.itm_time_s = time.perf_counter() - t0
         rec.positions_m, rec.velocities_mps = v.positions, v.velocities
         rec.hop_up_itm, rec.margin_db, rec.hop_norm_m = v.hop_up, v.margin_db, v.hop_norm_m
@@ -625,7 +626,7 @@ def plan(
 
 
 def replan(
-    scenario: "Scenario",
+    scenario: "World | Scenario",
     state: Any,
     horizon_steps: int | None = None,
     settings: PlannerSettings | None = None,
@@ -774,19 +775,20 @@ def _env_velocities(scenario: "Scenario", v: np.ndarray) -> np.ndarray:
     return out
 
 
-def _check(scenario, inst, sol, R, i0, link, con_dirs) -> _Verdict:
+def _check(world: World, inst, sol, R, i0, link, con_dirs) -> _Verdict:
     """Integrate the plan as the environment would, evaluate it with ITM and the proxy."""
     from envs.mission.cost import gravity_per_step
     from envs.mission.evaluate import score
     from envs.mission.trajectory import integrate_positions
 
+    scenario = world.scenario
     vel = _env_velocities(scenario, np.asarray(sol.velocities_mps, dtype=np.float64))
     pos = integrate_positions(inst.p0_m, vel, inst.dt_s)
     resid = float(np.max(np.abs(pos - np.asarray(sol.positions_m))))
     t = vel.shape[0]
     # The window of mission steps i0+1..i0+T with its radii R (n_hops, T); the step from v_prev
     # is charged in J_acc, as the MILP (deviation 9) and the environment do.
-    sc = score(scenario, pos, vel, link_model=link, r_con_m=R, step_offset=i0, v_prev_mps=inst.v_prev_mps)
+    sc = score(world, pos, vel, link_model=link, r_con_m=R, step_offset=i0, v_prev_mps=inst.v_prev_mps)
     hop_up = np.asarray(sc.hop_up_itm, dtype=bool).T.copy()
     margin = np.asarray(sc.margin_db, dtype=np.float64).T.copy()
     norms = np.asarray(sc.proxy_norm_m, dtype=np.float64).T.copy()

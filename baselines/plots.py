@@ -19,6 +19,7 @@ import numpy as np
 from envs.core.chain import directed_hops
 
 from envs.core.fileio import write_atomic
+from envs.mission.world import World, as_world
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
@@ -64,9 +65,9 @@ def _times(plan: "Plan", n_points: int, first: int = 0) -> np.ndarray:
     return (plan.step_offset + first + np.arange(n_points)) * plan.dt_s
 
 
-def _nodes(plan: "Plan", scenario: "Scenario", positions: np.ndarray) -> np.ndarray:
+def _nodes(plan: "Plan", world: "World", positions: np.ndarray) -> np.ndarray:
     """``(T, n_p + 2, 3)`` base, UAVs, target at steps 1..T."""
-    st = scenario.station_positions_m()
+    st = world.stations_m
     p = positions[1:]
     t = p.shape[0]
     return np.concatenate((np.broadcast_to(st[0], (t, 1, 3)), p, np.broadcast_to(st[1], (t, 1, 3))), axis=1)
@@ -77,11 +78,11 @@ def _nodes(plan: "Plan", scenario: "Scenario", positions: np.ndarray) -> np.ndar
 # --------------------------------------------------------------------------------------------
 
 
-def _background(ax: "Axes", scenario: "Scenario", *, tin: bool = True) -> None:
+def _background(ax: "Axes", world: "World", *, tin: bool = True) -> None:
     """Terrain hillshade and contours, TIN, area, no-fly boxes, stations, UAV starts (km)."""
     from matplotlib.patches import Rectangle
 
-    terrain = scenario.terrain_grid()
+    terrain = world.terrain
     x_km, y_km = terrain.x_m / 1e3, terrain.y_m / 1e3
     extent = (x_km[0], x_km[-1], y_km[0], y_km[-1])
     ax.imshow(terrain.hillshade(), origin="lower", extent=extent, cmap="gray", alpha=0.6, zorder=0)
@@ -89,18 +90,18 @@ def _background(ax: "Axes", scenario: "Scenario", *, tin: bool = True) -> None:
     cs = ax.contour(x_km, y_km, terrain.elevation_m, levels=8, colors="k", linewidths=0.25, zorder=2)
     ax.clabel(cs, fontsize=5, fmt="%.0f")
     if tin:
-        t = scenario.tin()
+        t = world.tin
         v = t.vertices_m
         ax.triplot(v[:, 0] / 1e3, v[:, 1] / 1e3, t.triangles, color="0.35", lw=0.5, zorder=3)
-    a = scenario.area
+    a = world.scenario.area
     ax.add_patch(Rectangle((a.x_min / 1e3, a.y_min / 1e3), (a.x_max - a.x_min) / 1e3, (a.y_max - a.y_min) / 1e3,
                            fill=False, ec="k", lw=0.8, ls="--", zorder=3))
-    for b in scenario.no_fly:
+    for b in world.scenario.no_fly:
         ax.add_patch(Rectangle((b.x_min / 1e3, b.y_min / 1e3), (b.x_max - b.x_min) / 1e3, (b.y_max - b.y_min) / 1e3,
                                fc="k", alpha=0.55, ec="k", zorder=4))
-    st = scenario.station_positions_m()
+    st = world.stations_m
     ax.scatter(st[:, 0] / 1e3, st[:, 1] / 1e3, marker="D", s=45, c="k", zorder=6)
-    s = scenario.starts_m
+    s = world.scenario.starts_m
     ax.scatter(s[:, 0] / 1e3, s[:, 1] / 1e3, marker="D", s=22, c="tab:red", ec="k", lw=0.4, zorder=6)
     ax.set_xlim(a.x_min / 1e3, a.x_max / 1e3)
     ax.set_ylim(a.y_min / 1e3, a.y_max / 1e3)
@@ -134,12 +135,13 @@ def _draw_paths(ax: "Axes", positions: np.ndarray, b_chain: np.ndarray, chain_it
         ax.plot(xy[1:][bad, 0], xy[1:][bad, 1], "x", color="tab:red", ms=3, mew=0.6, zorder=8)
 
 
-def fig5_paths(plan: "Plan", scenario: "Scenario", iterations: Sequence[int] | None = None) -> "Figure":
+def fig5_paths(plan: "Plan", world: "World | Scenario", iterations: Sequence[int] | None = None) -> "Figure":
     """Fig. 5: top views of the planned paths at a few iterations (first, intermediate, final).
 
     Green circles: steps where the MILP claims the chain and ITM confirms it; red crosses: claimed
     but failing ITM. Black diamonds: base (lower right in the paper) and target; red diamonds: starts.
     """
+    world = as_world(world)
     its = list(iterations) if iterations is not None else _pick_iterations(plan, 4)
     n = max(1, len(its))
     cols = 2 if n > 1 else 1
@@ -148,7 +150,7 @@ def fig5_paths(plan: "Plan", scenario: "Scenario", iterations: Sequence[int] | N
     recs = {r.index: r for r in plan.history}
     for j, it in enumerate(its):
         ax = fig.add_subplot(rows, cols, j + 1)
-        _background(ax, scenario)
+        _background(ax, world)
         r = recs[it]
         chain_itm = np.all(r.hop_up_itm, axis=0)
         _draw_paths(ax, r.positions_m, r.b_chain, chain_itm)
@@ -172,15 +174,16 @@ def fig5_paths(plan: "Plan", scenario: "Scenario", iterations: Sequence[int] | N
 # --------------------------------------------------------------------------------------------
 
 
-def fig6a_speed(plan: "Plan", scenario: "Scenario") -> "Figure":
+def fig6a_speed(plan: "Plan", world: "World | Scenario") -> "Figure":
     """Fig. 6(a): ``V_approx`` (polyhedral, black) and ``|v|`` (blue) against ``V_min``, ``V_max`` (red)."""
+    world = as_world(world)
     from envs.mission.cost import speed_approx
     from envs.core.polyhedral import direction_set
 
     v = plan.velocities_mps
     n_p = v.shape[1]
-    vmin, vmax = scenario.uav_array("v_min_mps"), scenario.uav_array("v_max_mps")
-    va = speed_approx(v, vmin, direction_set(scenario.milp.d_vel))
+    vmin, vmax = world.scenario.uav_array("v_min_mps"), world.scenario.uav_array("v_max_mps")
+    va = speed_approx(v, vmin, direction_set(world.scenario.milp.d_vel))
     sp = np.linalg.norm(v, axis=2)
     t = _times(plan, v.shape[0])
     fig = _figure(7.0, 2.0 * n_p + 0.6)
@@ -200,9 +203,10 @@ def fig6a_speed(plan: "Plan", scenario: "Scenario") -> "Figure":
     return fig
 
 
-def fig6b_connectivity(plan: "Plan", scenario: "Scenario") -> "Figure":
+def fig6b_connectivity(plan: "Plan", world: "World | Scenario") -> "Figure":
     """Fig. 6(b): ``b~`` per undirected hop (dashed: towards the target, dotted: back), the ITM
     verdict of each direction, and ``b_chain`` with the ITM chain (bottom)."""
+    world = as_world(world)
     n_p = plan.n_uavs
     hops = directed_hops(n_p)
     t = _times(plan, plan.n_steps, first=1)
@@ -235,15 +239,16 @@ def fig6b_connectivity(plan: "Plan", scenario: "Scenario") -> "Figure":
     return fig
 
 
-def fig6c_distances(plan: "Plan", scenario: "Scenario") -> "Figure":
+def fig6c_distances(plan: "Plan", world: "World | Scenario") -> "Figure":
     """Fig. 6(c): hop distances (Euclidean, blue; polyhedral, cyan) against ``R`` of both directions
     (red dotted: towards the base, dashed: towards the target) and the initial radius (grey)."""
+    world = as_world(world)
     n_p = plan.n_uavs
-    nodes = _nodes(plan, scenario, plan.positions_m)
+    nodes = _nodes(plan, world, plan.positions_m)
     t = _times(plan, plan.n_steps, first=1)
     from envs.core.polyhedral import direction_set, polyhedral_norm
 
-    dirs = direction_set(scenario.milp.d_con)
+    dirs = direction_set(world.scenario.milp.d_con)
     r0 = plan.history[0].r_con_m if plan.history else plan.r_con_m
     fig = _figure(7.0, 1.9 * (n_p + 1) + 0.6)
     for h in range(n_p + 1):
@@ -262,14 +267,15 @@ def fig6c_distances(plan: "Plan", scenario: "Scenario") -> "Figure":
     return fig
 
 
-def fig6d_altitude(plan: "Plan", scenario: "Scenario") -> "Figure":
+def fig6d_altitude(plan: "Plan", world: "World | Scenario") -> "Figure":
     """Fig. 6(d): flight altitude (blue) over the real terrain below (black), the TIN below (grey),
     the d_TIN clearance over the TIN (red dashed, the MILP's floor (41)) and z_min / z_max (red)."""
+    world = as_world(world)
     p = plan.positions_m
     n_p = p.shape[1]
-    terrain = scenario.terrain_grid()
-    tin = scenario.tin()
-    d_tin = scenario.safety.d_tin_m
+    terrain = world.terrain
+    tin = world.tin
+    d_tin = world.scenario.safety.d_tin_m
     t = _times(plan, p.shape[0])
     fig = _figure(7.0, 2.1 * n_p + 0.6)
     for k in range(n_p):
@@ -281,7 +287,7 @@ def fig6d_altitude(plan: "Plan", scenario: "Scenario") -> "Figure":
         ax.plot(t, g, color="k", lw=1.0, label="terrain below")
         ax.plot(t, th, color="0.45", lw=0.8, label="TIN below")
         ax.plot(t, th + d_tin, color="tab:red", ls="--", lw=0.9, label="TIN + d_TIN (41)")
-        ax.axhline(scenario.area.z_max, color="tab:red", lw=0.8, label="z_max")
+        ax.axhline(world.scenario.area.z_max, color="tab:red", lw=0.8, label="z_max")
         ax.plot(t, p[:, k, 2], color="tab:blue", lw=1.3, label="altitude")
         clear = p[1:, k, 2] - g[1:]
         ax.set_ylabel(f"uav_{k} [m]", fontsize=8)
@@ -335,19 +341,20 @@ def _write_png(fig: "Figure", path: Path, dpi: int) -> None:
     write_atomic(path, lambda fh: fig.savefig(fh, dpi=dpi, format="png"))
 
 
-def write_figures(plan: "Plan", scenario: "Scenario", out_dir: str | Path, *, dpi: int = 110) -> dict[str, Path]:
+def write_figures(plan: "Plan", world: "World | Scenario", out_dir: str | Path, *, dpi: int = 110) -> dict[str, Path]:
     """Render every figure and write it into ``out_dir`` (names in :data:`FIGURE_FILES`).
 
     All figures are rendered before the first file is written, so a rendering error writes none.
     """
+    world = as_world(world)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     figs = {
-        "fig5": fig5_paths(plan, scenario),
-        "fig6a": fig6a_speed(plan, scenario),
-        "fig6b": fig6b_connectivity(plan, scenario),
-        "fig6c": fig6c_distances(plan, scenario),
-        "fig6d": fig6d_altitude(plan, scenario),
+        "fig5": fig5_paths(plan, world),
+        "fig6a": fig6a_speed(plan, world),
+        "fig6b": fig6b_connectivity(plan, world),
+        "fig6c": fig6c_distances(plan, world),
+        "fig6d": fig6d_altitude(plan, world),
         "convergence": fig_convergence(plan),
     }
     # draw everything first (a rendering error surfaces here, before any file is replaced)

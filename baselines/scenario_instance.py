@@ -3,8 +3,8 @@
 Everything the MILP needs from a scenario is read here and nowhere else:
 
 - the station antenna positions (ground height under the station + mast,
-  :meth:`Scenario.station_positions_m`), nodes 0 and ``n_p + 1`` of the chain;
-- the TIN of constraints (35)-(41) (:meth:`Scenario.tin`);
+  :attr:`World.stations_m`), nodes 0 and ``n_p + 1`` of the chain;
+- the TIN of constraints (35)-(41) (:attr:`World.tin`);
 - Table I values (speeds, weights, boxes, clearance, discretisation levels, gamma_chain);
 - the radii ``R_pqi`` (default: ``milp.r_con_init_m`` for every directed hop and step);
 - for the receding-horizon planner, a start state: the UAV positions and the velocity flown
@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from envs.core.chain import n_directed_hops
+from envs.mission.world import World, as_world
 
 if TYPE_CHECKING:  # pragma: no cover
     from baselines.milp.instance import MILPInstance
@@ -98,7 +99,7 @@ def radius_window(r_con_m: Any, n_hops: int, n_total: int, i0: int, n_steps: int
 
 
 def instance_from_scenario(
-    scenario: "Scenario",
+    world: "World | Scenario",
     *,
     r_con_m: Any = None,
     n_steps: int | None = None,
@@ -108,7 +109,8 @@ def instance_from_scenario(
     """The MILP instance of a scenario (Table I values, stations, TIN, radii, start state).
 
     Args:
-        scenario: a validated scenario (its terrain and TIN are built on first use).
+        world: the scenario's :class:`~envs.mission.world.World` (stations, TIN), or the scenario
+            itself (a world is then built for it).
         r_con_m: radii ``R_pqi``; see :func:`radius_window` for the accepted shapes. Default
             ``scenario.milp.r_con_init_m`` everywhere.
         n_steps: horizon of this instance; default the rest of the mission,
@@ -125,6 +127,8 @@ def instance_from_scenario(
     """
     from baselines.milp.instance import MILPInstance
 
+    world = as_world(world)
+    scenario = world.scenario
     n_p = scenario.n_uavs
     n_total = scenario.n_steps
     if start_state is None:
@@ -141,7 +145,7 @@ def instance_from_scenario(
         raise ValueError(f"the horizon {i0} + {n} steps runs past the mission's end (N = {n_total})")
     n_h = n_directed_hops(n_p)
     radii = radius_window(r_con_m, n_h, n_total, i0, n, scenario.milp.r_con_init_m)
-    stations = scenario.station_positions_m()
+    stations = world.stations_m
     a = scenario.area
     m = scenario.milp
     return MILPInstance(
@@ -161,7 +165,7 @@ def instance_from_scenario(
         d_tin_m=float(scenario.safety.d_tin_m),
         base_m=stations[0],
         target_m=stations[1],
-        tin=scenario.tin(),
+        tin=world.tin,
         r_con_m=radii,
         gamma_chain=float(m.gamma_chain),
         d_vel=int(m.d_vel),

@@ -31,15 +31,16 @@ if str(ROOT) not in sys.path:
 from bench._machine import cpu_model, loadavg  # noqa: E402
 
 from envs.radio.itm import itm_p2p_batch  # noqa: E402
-from envs.mission.rules import build_link_model
+from envs.mission.world import World  # noqa: E402
 from envs.radio.link import LinkModel  # noqa: E402
-from envs.scenario.model import Scenario, load_scenario  # noqa: E402
+from envs.scenario.model import load_scenario  # noqa: E402
 
 
-def random_nodes(sc: Scenario, rng: np.random.Generator, t: int) -> np.ndarray:
+def random_nodes(world: World, rng: np.random.Generator, t: int) -> np.ndarray:
     """(t, n_nodes, 3): stations fixed, UAVs uniform over the area at 100 m AGL .. ceiling."""
-    terrain = sc.terrain_grid()
-    st = sc.station_positions_m()
+    sc = world.scenario
+    terrain = world.terrain
+    st = world.stations_m
     n_p = sc.n_uavs
     a = sc.area
     out = np.empty((t, n_p + 2, 3))
@@ -66,8 +67,8 @@ def time_calls(fn, n_calls: int, repeats: int) -> list[float]:
     return out
 
 
-def bench_evaluate(sc: Scenario, lm: LinkModel, t: int, repeats: int, rng) -> tuple[float, float, int]:
-    pool = [random_nodes(sc, rng, t) for _ in range(16 if t == 1 else 4)]
+def bench_evaluate(world: World, lm: LinkModel, t: int, repeats: int, rng) -> tuple[float, float, int]:
+    pool = [random_nodes(world, rng, t) for _ in range(16 if t == 1 else 4)]
     lm.evaluate(pool[0])  # compile / warm up
     it = iter(range(10**12))
 
@@ -80,9 +81,9 @@ def bench_evaluate(sc: Scenario, lm: LinkModel, t: int, repeats: int, rng) -> tu
     return statistics.median(per_hop), min(per_hop), t * lm.n_hops
 
 
-def bench_profiles_itm(sc: Scenario, lm: LinkModel, n_points: int, n_links: int, repeats: int, rng):
-    terrain = sc.terrain_grid()
-    a = sc.area
+def bench_profiles_itm(world: World, lm: LinkModel, n_points: int, n_links: int, repeats: int, rng):
+    terrain = world.terrain
+    a = world.scenario.area
     lo = np.array([a.x_min, a.y_min])
     hi = np.array([a.x_max, a.y_max])
     a_xy = rng.uniform(lo, hi, (n_links, 2))
@@ -124,18 +125,18 @@ def main(argv: list[str] | None = None) -> int:
     rng = np.random.default_rng(20240924)
     load0 = loadavg()
 
-    sc = load_scenario(args.scenario)
-    lm = build_link_model(sc)
+    world = World(load_scenario(args.scenario, check_terrain=False))
+    sc, lm = world.scenario, world.link_model
 
     print(f"# bench_link: {Path(args.scenario).name}, {sc.n_uavs} UAVs, {lm.n_hops} directed hops, "
           f"profile step {lm.profile_step_m:g} m, f = {lm.f_mhz:g} MHz\n")
     print("| what | batch | median us | min us | per |")
     print("|---|---|---:|---:|---|")
     for t in (1, 1000):
-        med, mn, n = bench_evaluate(sc, lm, t, args.repeats, rng)
+        med, mn, n = bench_evaluate(world, lm, t, args.repeats, rng)
         print(f"| LinkModel.evaluate, random UAVs | T = {t} ({n} directed hops) | {med:.2f} | {mn:.2f} | directed hop |")
     for n_points in (100, 300, 600):
-        prof, full, serial, n = bench_profiles_itm(sc, lm, n_points, 1000, args.repeats, rng)
+        prof, full, serial, n = bench_profiles_itm(world, lm, n_points, 1000, args.repeats, rng)
         print(f"| Terrain.profiles, {n_points} points | {n} links | {prof:.2f} | | link |")
         print(f"| Terrain.profiles + itm_p2p_batch (default: threaded), {n_points} points | {n} links | {full:.2f} | | link |")
         print(f"| Terrain.profiles + itm_p2p_batch(parallel=False), {n_points} points | {n} links | {serial:.2f} | | link |")

@@ -168,10 +168,9 @@ from envs.mission.rules import (
     _poly_norm3,
     _rules_kernel,
     chain_rules,
-    link_model_for,
     resolve_r_con,
-    scenario_arrays,
 )
+from envs.mission.world import World, as_world
 from envs.scenario.model import Scenario, load_scenario
 from envs.mission.trajectory import Trajectory
 
@@ -190,14 +189,16 @@ def _default_scenario() -> Scenario:
     return default_scenario()
 
 
-def _as_scenario(s: Scenario | str | Path | None) -> Scenario:
+def _as_world(s: World | Scenario | str | Path | None) -> World:
+    """The world of a scenario given as a :class:`World`, a :class:`Scenario`, a YAML path or None
+    (the paper's scenario)."""
     if s is None:
-        return _default_scenario()
-    if isinstance(s, Scenario):
-        return s
+        return World(_default_scenario())
+    if isinstance(s, (World, Scenario)):
+        return as_world(s)
     if isinstance(s, (str, Path)):
-        return load_scenario(s)
-    raise TypeError(f"scenario must be a Scenario or a path, got {type(s).__name__}")
+        return World(load_scenario(s, check_terrain=False))
+    raise TypeError(f"scenario must be a World, a Scenario or a path, got {type(s).__name__}")
 
 
 def observation_size(n_uavs: int, n_lookahead: int) -> int:
@@ -343,7 +344,7 @@ class RelayEnv(ParallelEnv):
 
     def __init__(
         self,
-        scenario: Scenario | str | Path | None = None,
+        scenario: World | Scenario | str | Path | None = None,
         *,
         link_mode: str = "itm",
         render_mode: str | None = None,
@@ -387,12 +388,12 @@ class RelayEnv(ParallelEnv):
         self._link_factory = link_model_factory
         self._link_cache: dict[int, tuple[Scenario, Any]] = {}
 
-        sc = _as_scenario(scenario)
-        self._n = sc.n_uavs
+        world = _as_world(scenario)
+        self._n = world.scenario.n_uavs
         self._accel_arg = max_accel_mps2
         self.possible_agents = [f"uav_{k}" for k in range(self._n)]
         self.agents: list[str] = []
-        self._load(sc)
+        self._load(world)
 
         # Spaces: declared once, one object per agent.
         n, kk = self._n, look.size
@@ -462,6 +463,11 @@ class RelayEnv(ParallelEnv):
         return self._sc
 
     @property
+    def world(self) -> World:
+        """The derived objects of the scenario in use (terrain, TIN, arrays, link model)."""
+        return self._world
+
+    @property
     def n_steps(self) -> int:
         """The horizon ``N`` of the scenario in use."""
         return self._N
@@ -480,7 +486,9 @@ class RelayEnv(ParallelEnv):
         new_sc = None
         sampler = options.get("sampler", self._sampler)
         if "scenario" in options and options["scenario"] is not None:
-            new_sc = _as_scenario(options["scenario"])
+            new_sc = options["scenario"]
+            if not isinstance(new_sc, World) and new_sc is self._sc:
+                new_sc = None  # the scenario in use: keep its world
         elif sampler is not None:
             if not callable(getattr(sampler, "sample", None)):
                 raise TypeError("options['sampler'] must have a sample(seed) -> Scenario method")
@@ -488,13 +496,15 @@ class RelayEnv(ParallelEnv):
             new_sc = sampler.sample(s)
             if not isinstance(new_sc, Scenario):
                 raise TypeError(f"sampler.sample returned {type(new_sc).__name__}, not a Scenario")
-        if new_sc is not None and new_sc is not self._sc:
-            if new_sc.n_uavs != self._n:
+        if new_sc is not None and new_sc is not self._sc and new_sc is not self._world:
+            new_world = _as_world(new_sc)
+            if new_world.scenario.n_uavs != self._n:
                 raise ValueError(
                     f"this environment has {self._n} UAV(s) (its spaces are fixed); the new scenario "
-                    f"{new_sc.name!r} has {new_sc.n_uavs}. Make a new environment for a different UAV count."
+                    f"{new_world.scenario.name!r} has {new_world.scenario.n_uavs}. Make a new environment for a "
+                    "different UAV count."
                 )
-            self._load(new_sc)
+            self._load(new_world)
         radius = float(options.get("randomize_starts", self._randomize))
         if not (radius >= 0 and math.isfinite(radius)):
             raise ValueError(f"randomize_starts must be a radius >= 0 in metres, got {radius}")
@@ -673,10 +683,11 @@ class RelayEnv(ParallelEnv):
         }
 
     # ------------------------------------------------------------------ internals
-    def _load(self, sc: Scenario) -> None:
-        """Extract the scenario's numbers into arrays (no pydantic access after this)."""
+    def _load(self, world: World) -> None:
+        """Take the world's arrays (no pydantic access after this)."""
         # Everything that can fail comes first, so that a failed swap leaves the env as it was.
-        w: ScenarioArrays = scenario_arrays(sc)
+        sc = world.scenario
+        w: ScenarioArrays = world.arrays
         r_con = resolve_r_con(self._r_con_arg, w.n_hops, w.n_steps, w.r_con_default)
         no_lim = np.full(self._n, -1.0)
         if self._accel_arg is None:
@@ -686,7 +697,8 @@ class RelayEnv(ParallelEnv):
             if not np.all(np.isfinite(a)) or np.any(a <= 0):
                 raise ValueError(f"max_accel_mps2 must be positive, got {self._accel_arg}")
             lim = np.ascontiguousarray(a * w.dt_s)
-        link = self._link_model(sc) if self._use_itm else None
+        link = self._link_model(world) if self._use_itm else None
+        self._world = world
         self._sc = sc
         self._w = w
         self._N = w.n_steps
@@ -711,9 +723,10 @@ class RelayEnv(ParallelEnv):
         self._P = self._pos[0]
         self._V = np.zeros((self._n, 3))
 
-    def _link_model(self, sc: Scenario):
+    def _link_model(self, world: World):
         if self._link_factory is None:
-            return link_model_for(sc)
+            return world.link_model
+        sc = world.scenario
         hit = self._link_cache.get(id(sc))
         if hit is None or hit[0] is not sc:
             if len(self._link_cache) >= 8:

@@ -15,6 +15,7 @@ from pettingzoo.test.state_test import state_test
 
 from envs.relay_env import RelayEnv, env, observation_size, parallel_env
 from envs.scenario.model import default_scenario, scenario_from_dict
+from envs.mission.world import World
 
 
 @pytest.fixture(scope="module")
@@ -122,7 +123,7 @@ def test_observation_fields_decode(paper):
         obs, _, _, _, infos = e.step(_random_actions(e, rng))
     p = infos["uav_0"]["positions_m"]
     v = infos["uav_0"]["velocities_mps"]
-    st = paper.station_positions_m()
+    st = World(paper).stations_m
     vmax = paper.uav_array("v_max_mps")
     for k, a in enumerate(e.possible_agents):
         o = obs[a]
@@ -142,7 +143,7 @@ def test_observation_fields_decode(paper):
         assert o[lay["chain_index"]][0] == k
         t_look = np.array([3.0, 9.0, 27.0])
         ahead = p[k, :2] + t_look[:, None] * v[k, :2]
-        g = paper.terrain_grid().height(ahead[:, 0], ahead[:, 1])
+        g = World(paper).terrain.height(ahead[:, 0], ahead[:, 1])
         np.testing.assert_allclose(o[lay["lookahead"]], np.clip((g - p[k, 2]) / ext[2], -2, 2), atol=1e-6)
 
 
@@ -343,9 +344,7 @@ def test_nan_inf_actions_raise_and_do_not_corrupt_state():
 
 
 def test_link_error_mid_step_leaves_the_episode_unchanged(paper):
-    from envs.mission.rules import link_model_for
-
-    real = link_model_for(paper)
+    real = World(paper).link_model
 
     class Flaky:
         l_max_db = real.l_max_db

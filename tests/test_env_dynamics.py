@@ -15,6 +15,7 @@ from envs.core.polyhedral import direction_set, polyhedral_norm
 from envs.relay_env import parallel_env, project_to_speed_set
 from envs.scenario.model import default_scenario, scenario_from_dict
 from envs.mission.trajectory import integrate_positions
+from envs.mission.world import World
 
 DIRS8 = direction_set(8)
 
@@ -232,9 +233,9 @@ def test_no_fly_penalty_face_is_outside(paper):
     # box x, y in [3500, 5000]: uav_0 from x = 3401 east: x = 3500 (on the face: outside), then 3599 (inside).
     # Altitude: 150 m above the highest ground on the way (inside the box's 0-500 m and the area).
     xs = np.linspace(3401.0, 3599.0, 50)
-    z = float(np.max(paper.terrain_grid().height(xs, np.full(50, 4000.0)))) + 150.0
+    z = float(np.max(World(paper).terrain.height(xs, np.full(50, 4000.0)))) + 150.0
     assert z < 500.0
-    z1 = float(paper.terrain_grid().height(3000.0, 6100.0)) + 150.0
+    z1 = float(World(paper).terrain.height(3000.0, 6100.0)) + 150.0
     sc = _edit(paper, starts=[(3401.0, 4000.0, z), (3000.0, 6000.0, z1)])
     e = _fast_env(sc)
     e.reset(seed=0)
@@ -265,7 +266,7 @@ def test_collision_penalty_is_per_uav_and_strict(paper):
 def test_ground_crash_and_termination(paper):
     # over the sea (ground 0 m): descend at 33 m/s from 250 m: 151 (clear), 52 (< d_TIN), -47 (crash).
     sc = _edit(paper, starts=[(6000.0, 6000.0, 250.0), (5000.0, 6500.0, 300.0)])
-    ground = float(sc.terrain_grid().height(6000.0, 6000.0))
+    ground = float(World(sc).terrain.height(6000.0, 6000.0))
     e = _fast_env(sc)
     e.reset(seed=0)
     act = [[0.0, 0.0, -1.0], [0.1, 0.0, 0.0]]

@@ -24,10 +24,10 @@ from envs.mission.rules import (
     proxy_hop_norms,
     proxy_margin_db,
     resolve_r_con,
-    scenario_arrays,
 )
 from envs.scenario.model import default_scenario, scenario_from_dict
 from envs.mission.trajectory import Trajectory
+from envs.mission.world import World
 
 
 @pytest.fixture(scope="module")
@@ -226,7 +226,7 @@ def test_proxy_j_is_the_milp_objective(paper):
     tr = e.trajectory()
     big_n = tr.n_steps
     assert big_n == paper.n_steps
-    st = paper.station_positions_m()
+    st = World(paper).stations_m
     nodes = np.concatenate(
         (np.broadcast_to(st[0], (big_n, 1, 3)), tr.positions_m[1:], np.broadcast_to(st[1], (big_n, 1, 3))), axis=1
     )
@@ -276,7 +276,7 @@ def test_custom_link_model_in_env_and_score(paper):
 
 
 def test_compiled_rules_equal_reference_forms(paper):
-    arr = scenario_arrays(paper)
+    arr = World(paper).arrays
     rng = np.random.default_rng(0)
     t, n = 400, 2
     p = rng.uniform([-200, -200, -50], [7200, 7200, 550], size=(t, n, 3))
@@ -286,7 +286,7 @@ def test_compiled_rules_equal_reference_forms(paper):
     p[2] = [[1000.0, 1000.0, 300.0], [1150.0, 1000.0, 300.0]]
     p[3] = [[1000.0, 1000.0, 300.0], [1149.999, 1000.0, 449.999]]
     p[4] = [[3500.0 + 1e-9, 4000.0, 250.0], [4000.0, 4999.999999, 1e-9]]
-    ground = paper.terrain_grid().height(p[..., 0], p[..., 1])
+    ground = World(paper).terrain.height(p[..., 0], p[..., 1])
     r = rng.uniform(0, 6000, size=(t, 6))
     r[5] = 0.0
     r[6:10] = 1e5  # every hop up: the chain is up (random radii almost never allow all six hops)
@@ -406,7 +406,7 @@ def test_window_terms_equal_cost_terms_by_hand(paper, paper_sign, sign, t_win):
     pw, vw, vp = tr.positions_m[i0 : i0 + t + 1], tr.velocities_mps[i0 : i0 + t], tr.velocities_mps[i0 - 1]
     s = score(sc, pw, vw, r_con_m=r, step_offset=i0, v_prev_mps=vp)
 
-    arr = scenario_arrays(sc)
+    arr = World(sc).arrays
     drag = drag_per_step(speed_approx(vw, arr.v_min, arr.vel_dirs), arr.v_cruise, arr.t_p)
     acc = acceleration_per_step(np.concatenate((vp[None], vw)), arr.r_acc)  # v_prev -> v_0 first
     if sign == "climb" or i0 + t == big_n:
@@ -571,7 +571,7 @@ def test_window_j_is_the_milp_objective_of_the_window(paper, paper_sign, sign):
     r = _mission_radii(sc)
     tr, _ = _flown(sc, _wavy_policy, r)
     p, v = tr.positions_m, tr.velocities_mps
-    arr = scenario_arrays(sc)
+    arr = World(sc).arrays
     i0 = 9
     for t in (12, sc.n_steps - i0):
         pw, vw = p[i0 : i0 + t + 1], v[i0 : i0 + t]

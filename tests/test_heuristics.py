@@ -10,8 +10,8 @@ import yaml
 
 from baselines.heuristics import HoverPolicy, StraightLineRelayPolicy, min_loiter_speed, run_episode
 from envs.relay_env import parallel_env
-from envs.mission.rules import scenario_arrays
 from envs.scenario.model import default_scenario, default_scenario_path, scenario_from_dict
+from envs.mission.world import World
 
 SAFETY = ("no_fly", "ground", "crash", "area")
 
@@ -36,7 +36,7 @@ def line_run(itm_env):
 def test_hover_stays_in_area_and_near_start(hover_run, itm_env):
     pol, res = hover_run
     traj, total, sc = res
-    w = scenario_arrays(itm_env.scenario)
+    w = World(itm_env.scenario).arrays
     p = traj.positions_m
     assert sc.n_steps == itm_env.n_steps  # a whole episode
     assert np.all((p >= w.area_lo) & (p <= w.area_hi))
@@ -60,7 +60,7 @@ def test_straight_line_reaches_relay_points(line_run, itm_env):
     traj, _, sc = res
     p = traj.positions_m
     n = itm_env.scenario.n_uavs
-    st = scenario_arrays(itm_env.scenario).stations
+    st = World(itm_env.scenario).arrays.stations
     # the points: equally spaced on the base-target line (none pushed on the paper scenario)
     frac = np.arange(1, n + 1) / (n + 1)
     np.testing.assert_allclose(pol.relay_points_m[:, :2], st[0, :2] + frac[:, None] * (st[1, :2] - st[0, :2]))
@@ -72,7 +72,7 @@ def test_straight_line_reaches_relay_points(line_run, itm_env):
     np.testing.assert_allclose(d, r, atol=2.0)
     np.testing.assert_allclose(p[-1, :, 2], pol.z_relay_m, atol=1e-6)
     # the relay altitude clears the terrain under the line by d_TIN and is below the ceiling
-    w = scenario_arrays(itm_env.scenario)
+    w = World(itm_env.scenario).arrays
     s = np.linspace(0, 1, 400)
     line = st[0, :2] + s[:, None] * (st[1, :2] - st[0, :2])
     assert pol.z_relay_m >= float(np.max(w.terrain.height(line[:, 0], line[:, 1]))) + w.d_tin
@@ -97,7 +97,7 @@ def test_no_safety_violation_on_paper_scenario(name, hover_run, line_run):
     for k in SAFETY + ("collision",):
         assert sc.violation_counts[k] == 0, (k, sc.violation_counts)
     assert sc.terminated_at is None and sc.complete
-    assert sc.min_clearance_m >= scenario_arrays(default_scenario()).d_tin
+    assert sc.min_clearance_m >= World(default_scenario()).arrays.d_tin
 
 
 def test_run_episode_total_reward_matches_score(hover_run, line_run):

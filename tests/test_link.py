@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from envs.core.chain import directed_hops
 from envs.radio.itm import itm_p2p
-from envs.mission.rules import build_link_model
+from envs.mission.world import World, build_link_model
 from envs.radio.link import (
     FLAG_FREE_SPACE,
     FLAG_FREE_SPACE_FLOOR,
@@ -387,14 +387,14 @@ def test_never_nan(model, xy, z):
 @pytest.fixture(scope="module")
 def paper():
     sc = load_scenario(PAPER)
-    return sc, build_link_model(sc)
+    return sc, build_link_model(World(sc))
 
 
 def test_paper_model_basics(paper):
     sc, lm = paper
     np.testing.assert_allclose(lm.l_max_db, hop_budgets_from_radios(sc.radio, sc.radios))
-    assert lm.profile_step_m == sc.terrain_grid().resolution_m
-    st_m = sc.station_positions_m()
+    assert lm.profile_step_m == World(sc).terrain.resolution_m
+    st_m = World(sc).stations_m
     # The antenna heights ITM sees at the stations are exactly the masts.
     nodes = np.vstack([st_m[0], sc.starts_m, st_m[1]])
     pfl = lm.terrain.profile(nodes[0, :2], nodes[1, :2], lm.profile_step_m)
@@ -424,7 +424,7 @@ def test_paper_direct_link_fails(paper):
     )
     assert not np.any(link.up)
     assert np.all(link.loss_db > fs + 6.0)  # the terrain, not the distance, breaks it
-    s = sc.station_positions_m()
+    s = World(sc).stations_m
     loss, _, _ = lm.evaluate_pairs(s, s[::-1])
     np.testing.assert_array_equal(loss, link.loss_db)
 
@@ -435,8 +435,8 @@ def _chain_search(sc, n_along=15, n_across=13, z_levels=(300.0, 350.0, 400.0, 45
     at the given altitudes, UAV 2 at least 10 % further along than UAV 1. Every candidate respects
     the area, the no-fly box (x, y in [3500, 5000]), d_TIN = 100 m of ground clearance and the
     150 m collision box. Returns (n, 4, 3) node positions."""
-    t = sc.terrain_grid()
-    s = sc.station_positions_m()
+    t = World(sc).terrain
+    s = World(sc).stations_m
     base, target = s[0, :2], s[1, :2]
     line = target - base
     length = float(np.linalg.norm(line))
@@ -480,7 +480,7 @@ def _check_chain_search(sc, lm, nodes):
         f"{rep.margin_db[best].round(2)}, modes {rep.mode[best]}"
     )
     assert n_up >= 1
-    t = sc.terrain_grid()
+    t = World(sc).terrain
     for p in nodes[best, 1:3]:
         assert not any(b.contains(p, strict=False) for b in sc.no_fly)
         assert p[2] >= float(t.height(p[0], p[1])) + sc.safety.d_tin_m

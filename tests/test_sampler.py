@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from envs.scenario.sampler import SamplerConfig, ScenarioSampler
 from envs.scenario.model import ScenarioError, scenario_from_dict
 from envs.terrain.dem import embedded_terrain_names
+from envs.mission.world import World
 
 
 @pytest.fixture(scope="module")
@@ -21,7 +22,7 @@ def _check_valid(sc) -> None:
     # The full model validation passes again on plain data, and the terrain checks hold.
     again = scenario_from_dict(sc.to_dict())
     assert again.to_dict() == sc.to_dict()
-    t = sc.terrain_grid()
+    t = World(sc).terrain
     for u in sc.uavs:
         g = float(t.height(np.array(u.start_m[0]), np.array(u.start_m[1])))
         assert u.start_m[2] >= g + sc.safety.d_tin_m

@@ -17,6 +17,7 @@ from envs.scenario.model import (
     load_scenario,
     scenario_from_dict,
 )
+from envs.mission.world import World, as_world
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -56,8 +57,8 @@ def test_paper_scenario_values(paper_dict: dict) -> None:
 
 def test_paper_scenario_loads_on_real_terrain() -> None:
     sc = default_scenario()
-    t = sc.terrain_grid()
-    st = sc.station_positions_m()
+    world = World(sc)
+    t, st = world.terrain, world.stations_m
     # stations stand on the ground with their masts
     for k, station in enumerate((sc.base, sc.target)):
         g = float(t.height(np.array(st[k, 0]), np.array(st[k, 1])))
@@ -67,7 +68,7 @@ def test_paper_scenario_loads_on_real_terrain() -> None:
     for u in sc.uavs:
         g = float(t.height(np.array(u.start_m[0]), np.array(u.start_m[1])))
         assert u.start_m[2] - g >= sc.safety.d_tin_m
-    assert sc.terrain_grid() is t, "terrain is built once per scenario"
+    assert world.tin is world.tin and world.arrays is world.arrays, "derived objects are built once per world"
 
 
 def test_round_trip_through_dict(paper_dict: dict) -> None:
@@ -155,7 +156,7 @@ def test_missing_dem_file(tmp_path: Path, paper_dict: dict) -> None:
 
 def test_uav_start_below_ground_or_clearance(tmp_path: Path, paper_dict: dict) -> None:
     sc = default_scenario()
-    g = float(sc.terrain_grid().height(np.array(6000.0), np.array(5500.0)))
+    g = float(World(sc).terrain.height(np.array(6000.0), np.array(5500.0)))
     for z, needle in ((max(g - 5.0, 0.0), "below ground"), (g + 50.0, "less than safety.d_tin_m")):
         if z < 0:
             continue
@@ -181,19 +182,19 @@ def test_scenario_is_immutable(paper_dict: dict) -> None:
     assert isinstance(sc, Scenario)
 
 
-def test_equality_ignores_derived_objects_and_copies_rebuild_them():
-    from envs.mission.rules import link_model_for, scenario_arrays
-
+def test_scenario_is_plain_data_and_the_world_holds_what_is_derived():
     a, b = default_scenario(), default_scenario()
-    a.terrain_grid()
-    scenario_arrays(a)
-    assert a == b and hash(a) == hash(b)  # the terrain and caches built on a do not count
-    assert scenario_arrays(a) is scenario_arrays(a) and link_model_for(a) is link_model_for(a)
-    assert scenario_arrays(a) is not scenario_arrays(b)  # memoised per object, nothing shared
+    wa = World(a)
+    wa.arrays, wa.link_model  # derived objects live on the world, not on the scenario
+    assert a == b and hash(a) == hash(b)
+    assert set(a.__dict__) == set(Scenario.model_fields)  # no cache attributes on the scenario
+    assert wa.arrays is wa.arrays and wa.link_model is wa.link_model  # built once per world
+    assert World(b).arrays is not wa.arrays  # one world per scenario object, nothing shared
+    assert as_world(wa) is wa and as_world(a) is not wa
     d = a.to_dict()
     d["name"] = "other"
     assert scenario_from_dict(d, source_dir=a.source_dir) != a
-    c = a.model_copy(update={"name": "copy"})
-    assert c != a and c.name == "copy"
-    assert scenario_arrays(c) is not scenario_arrays(a)  # a copy rebuilds what it derives
+    assert a.model_copy(update={"name": "copy"}) != a
     assert a != "not a scenario"
+    with pytest.raises(TypeError, match="World needs a Scenario"):
+        World(d)  # type: ignore[arg-type]

@@ -45,13 +45,12 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from envs.mission.cost import CostTerms, GravitySign, acceleration_per_step, step_costs, total_costs
+from envs.mission.world import World, as_world
 from envs.mission.rules import (
     PENALISED_VIOLATIONS,
     VIOLATIONS,
     chain_rules,
-    link_model_for,
     resolve_r_con,
-    scenario_arrays,
     speed_feasible,
 )
 
@@ -241,7 +240,7 @@ class Score:
 
 
 def score(
-    scenario: "Scenario",
+    scenario: "Scenario | World",
     positions_m: np.ndarray,
     velocities_mps: np.ndarray,
     *,
@@ -261,12 +260,13 @@ def score(
     are the costs of the whole trajectory.
 
     Args:
-        scenario: the scenario flown.
+        scenario: the scenario flown, or its :class:`~envs.mission.world.World` (pass the world
+            when scoring many trajectories of one scenario: it is built once).
         positions_m: ``(T+1, n_p, 3)`` positions ``p_0..p_T``, metres; ``p_0`` is at mission step
             ``step_offset`` (``1 <= T <= N - step_offset``).
         velocities_mps: ``(T, n_p, 3)`` velocities ``v_0..v_{T-1}``, m/s.
         link_model: an object with ``evaluate(nodes (T, n_nodes, 3)) -> LinkReport`` and
-            ``l_max_db``; default :func:`link_model_for` (``envs.mission.rules.build_link_model``, cached).
+            ``l_max_db``; default the world's :attr:`~envs.mission.world.World.link_model`.
         r_con_m: the proxy radii, metres (see :func:`resolve_r_con`): a scalar, ``(n_hops,)``,
             the whole mission's ``(n_hops, N)`` (the window's columns ``i0 .. i0 + T - 1`` are
             used) or the window's ``(n_hops, T)``; default ``milp.r_con_init_m``.
@@ -291,7 +291,8 @@ def score(
             ``(n_p, 3)`` array, radii of another shape, or positions that do not follow eq. (2)
             from the velocities.
     """
-    arr = scenario_arrays(scenario)
+    world = as_world(scenario)
+    arr = world.arrays
     p = np.asarray(positions_m, dtype=np.float64)
     v = np.asarray(velocities_mps, dtype=np.float64)
     n, big_n = arr.n_uavs, arr.n_steps
@@ -338,7 +339,7 @@ def score(
     nodes = arr.nodes(arrived)  # (T, n_nodes, 3)
 
     # ITM, every hop of every step in one call
-    lm = link_model_for(scenario) if link_model is None else link_model
+    lm = world.link_model if link_model is None else link_model
     rep = lm.evaluate(nodes)
     loss = np.asarray(rep.loss_db, dtype=np.float64).reshape(t, arr.n_hops)
     l_max = np.asarray(rep.l_max_db, dtype=np.float64).reshape(arr.n_hops)
@@ -385,7 +386,7 @@ def score(
     penalties["early_end"] = arr.gamma_chain * left if early else 0.0
 
     return Score(
-        scenario_name=scenario.name,
+        scenario_name=world.scenario.name,
         n_steps=t,
         horizon_steps=big_n,
         gravity_sign=sign,
@@ -417,8 +418,10 @@ def score(
     )
 
 
-def score_trajectory(scenario: "Scenario", trajectory: "Trajectory", **kwargs: Any) -> Score:
+def score_trajectory(scenario: "Scenario | World", trajectory: "Trajectory", **kwargs: Any) -> Score:
     """:func:`score` of a :class:`envs.mission.trajectory.Trajectory`."""
-    if abs(trajectory.dt_s - float(scenario.time.dt_s)) > 1e-12:
-        raise ValueError(f"trajectory dt_s = {trajectory.dt_s} s differs from the scenario's {scenario.time.dt_s} s")
-    return score(scenario, trajectory.positions_m, trajectory.velocities_mps, **kwargs)
+    world = as_world(scenario)
+    dt_s = float(world.scenario.time.dt_s)
+    if abs(trajectory.dt_s - dt_s) > 1e-12:
+        raise ValueError(f"trajectory dt_s = {trajectory.dt_s} s differs from the scenario's {dt_s} s")
+    return score(world, trajectory.positions_m, trajectory.velocities_mps, **kwargs)

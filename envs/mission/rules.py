@@ -13,7 +13,7 @@ position, the evaluator at ``p_1..p_T``, as the MILP constrains ``i = 1..N``):
   up iff ``polyhedral_norm(p_p - p_q; D_con) <= R_pqi`` (metres; radii from
   :func:`resolve_r_con`); the chain is up iff every hop is. The margin is reported on the dB scale,
   ``20 log10(R / N)`` (:func:`proxy_margin_db`). The ITM chain (47) is
-  :class:`envs.radio.link.LinkModel`'s (:func:`link_model_for`).
+  :class:`envs.radio.link.LinkModel`'s (:attr:`envs.mission.world.World.link_model`).
 * **Area** (13)-(15): outside the box ``[lower, upper]`` (the boundary is inside).
 * **No-fly** (16)-(19): strictly inside a box (a point on a face is outside, as in the MILP).
 * **Collision** (31)-(34): ``|dx| < d_x and |dy| < d_y and |dz| < d_z`` with any other UAV; counted
@@ -24,9 +24,8 @@ position, the evaluator at ``p_1..p_T``, as the MILP constrains ``i = 1..N``):
 * **Speed set** (4)-(7), (20): :func:`speed_feasible` (reported by the evaluator, not penalised:
   the environment projects every command into the set).
 
-The scenario's numbers are extracted once per scenario into a :class:`ScenarioArrays`
-(:func:`scenario_arrays`, cached per scenario object, as is :func:`link_model_for`), so that no hot
-loop touches the pydantic model. :func:`chain_rules` is the compiled form used by both callers;
+The scenario's numbers are extracted once per :class:`envs.mission.world.World` into a
+:class:`ScenarioArrays`, so that no hot loop touches the pydantic model. :func:`chain_rules` is the compiled form used by both callers;
 :func:`area_violation`, :func:`no_fly_violation`, :func:`collision_violation`,
 :func:`violation_flags`, :func:`proxy_hop_norms` and :func:`proxy_margin_db` are NumPy reference
 forms that the tests hold it to.
@@ -44,7 +43,6 @@ import numpy as np
 from envs.core.chain import directed_hops, n_directed_hops
 from envs.mission.cost import GravitySign
 from envs.core.polyhedral import direction_set, polyhedral_norm
-from envs.radio.link import LinkModel
 
 if TYPE_CHECKING:  # pragma: no cover
     from envs.scenario.model import Scenario
@@ -55,9 +53,6 @@ __all__ = [
     "PENALISED_VIOLATIONS",
     "MARGIN_CLIP_DB",
     "ScenarioArrays",
-    "scenario_arrays",
-    "build_link_model",
-    "link_model_for",
     "resolve_r_con",
     "proxy_hop_norms",
     "proxy_margin_db",
@@ -90,7 +85,7 @@ class ScenarioArrays:
     """Everything numeric the rules need, as NumPy arrays (built once per scenario; read-only).
 
     Attributes:
-        scenario, terrain: the scenario and its real-terrain grid (:meth:`Scenario.terrain_grid`).
+        scenario, terrain: the scenario and its real-terrain grid (:attr:`envs.mission.world.World.terrain`).
         n_uavs: ``n_p``. n_hops: directed hops ``2 (n_p + 1)``. n_steps: the mission's ``N``.
         dt_s: time step, s.
         v_min, v_max, v_cruise: ``(n_p,)`` speeds, m/s. t_p, g_p: ``(n_p,)`` drag (3) and gravity
@@ -142,8 +137,9 @@ class ScenarioArrays:
     r_con_default: float
 
     @classmethod
-    def from_scenario(cls, sc: "Scenario") -> "ScenarioArrays":
-        """Extract the arrays of ``sc`` (prefer :func:`scenario_arrays`, which caches them)."""
+    def build(cls, sc: "Scenario", terrain: "Terrain", stations_m: np.ndarray) -> "ScenarioArrays":
+        """Extract the arrays of ``sc`` on its ``terrain`` with station antennas ``stations_m``
+        ``(2, 3)`` (:attr:`envs.mission.world.World.arrays` builds them once per world)."""
         n = sc.n_uavs
         hops = directed_hops(n)
         pen = sc.penalties
@@ -161,7 +157,7 @@ class ScenarioArrays:
             no_fly=sc.no_fly_array,
             collision_box=np.asarray(sc.safety.collision_box_m, dtype=np.float64),
             weights=np.array([getattr(pen, k) for k in PENALISED_VIOLATIONS], dtype=np.float64),
-            stations=np.asarray(sc.station_positions_m(), dtype=np.float64),
+            stations=np.array(stations_m, dtype=np.float64),
             starts=sc.starts_m,
             hop_p=np.array([p for p, _ in hops], dtype=np.int64),
             hop_q=np.array([q for _, q in hops], dtype=np.int64),
@@ -170,7 +166,7 @@ class ScenarioArrays:
             a.flags.writeable = False
         return cls(
             scenario=sc,
-            terrain=sc.terrain_grid(),
+            terrain=terrain,
             n_uavs=n,
             n_hops=n_directed_hops(n),
             n_steps=sc.n_steps,
@@ -192,29 +188,6 @@ class ScenarioArrays:
         base = np.broadcast_to(self.stations[0], (*lead, 1, 3))
         target = np.broadcast_to(self.stations[1], (*lead, 1, 3))
         return np.concatenate((base, p, target), axis=-2)
-
-
-def scenario_arrays(sc: "Scenario") -> ScenarioArrays:
-    """:class:`ScenarioArrays` of ``sc`` (built once per scenario object, :meth:`Scenario.derived`)."""
-    return sc.derived("scenario_arrays", ScenarioArrays.from_scenario)
-
-
-def build_link_model(sc: "Scenario", *, free_space_floor: bool = False) -> LinkModel:
-    """The link model of a scenario: its terrain grid, radio block, node radios and stations."""
-    return LinkModel(
-        sc.terrain_grid(),
-        sc.radio,
-        sc.radios,
-        profile_step_m=sc.radio.profile_step_m,
-        stations_m=sc.station_positions_m(),
-        free_space_floor=free_space_floor,
-    )
-
-
-def link_model_for(sc: "Scenario") -> LinkModel:
-    """:func:`build_link_model` of ``sc``, cached per scenario object (a link model is immutable)."""
-    return sc.derived("link_model", build_link_model)
-
 
 
 # --------------------------------------------------------------------------------------------

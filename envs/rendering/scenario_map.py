@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from envs.core.fileio import write_atomic
+from envs.mission.world import World, as_world
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
@@ -19,11 +20,13 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["draw_scenario", "write_scenario_map"]
 
 
-def draw_scenario(ax: "Axes", scenario: "Scenario", *, tin: bool = False) -> None:
+def draw_scenario(ax: "Axes", world: "World | Scenario", *, tin: bool = False) -> None:
     """Draw the scenario's terrain and features on ``ax`` (axes in km east / north)."""
+    world = as_world(world)
+    scenario = world.scenario
     from matplotlib.patches import Rectangle
 
-    terrain = scenario.terrain_grid()
+    terrain = world.terrain
     x_km, y_km = terrain.x_m / 1000.0, terrain.y_m / 1000.0
     extent = (x_km[0], x_km[-1], y_km[0], y_km[-1])
     ax.imshow(terrain.hillshade(), origin="lower", extent=extent, cmap="gray", alpha=0.55, zorder=0)
@@ -43,11 +46,11 @@ def draw_scenario(ax: "Axes", scenario: "Scenario", *, tin: bool = False) -> Non
                       fc="k", alpha=0.35, ec="k", zorder=3, label="no-fly (16)-(19)" if j == 0 else None)
         )
     if tin:
-        t = scenario.tin()
+        t = world.tin
         v = t.vertices_m
         ax.triplot(v[:, 0] / 1e3, v[:, 1] / 1e3, t.triangles, color="tab:blue", lw=0.6, zorder=4,
                    label=f"TIN ({t.n_vertices} v, {t.n_triangles} t)")
-    st = scenario.station_positions_m()
+    st = world.stations_m
     ax.plot(*(st[[0, 1], :2].T / 1e3), color="tab:red", lw=0.8, ls=":", zorder=4, label="direct link")
     ax.scatter(st[:, 0] / 1e3, st[:, 1] / 1e3, marker="D", s=60, c="k", zorder=5, label="base / target")
     ax.annotate(scenario.base.name, st[0, :2] / 1e3, xytext=(4, 4), textcoords="offset points", fontsize=8)
@@ -62,7 +65,7 @@ def draw_scenario(ax: "Axes", scenario: "Scenario", *, tin: bool = False) -> Non
     ax.figure.colorbar(im, ax=ax, shrink=0.8, label="elevation [m]")
 
 
-def write_scenario_map(scenario: "Scenario", path: str | Path, *, tin: bool = True, dpi: int = 120) -> Path:
+def write_scenario_map(world: "World | Scenario", path: str | Path, *, tin: bool = True, dpi: int = 120) -> Path:
     """Write the scenario's map to ``path`` (PNG) and return the path.
 
     The file is written to a temporary name first and renamed, so a failure never leaves a
@@ -70,11 +73,13 @@ def write_scenario_map(scenario: "Scenario", path: str | Path, *, tin: bool = Tr
     """
     from matplotlib.figure import Figure
 
+    world = as_world(world)
+    scenario = world.scenario
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig = Figure(figsize=(7.5, 6.5))
     ax = fig.add_subplot(1, 1, 1)
-    draw_scenario(ax, scenario, tin=tin)
+    draw_scenario(ax, world, tin=tin)
     o = scenario.terrain.origin
     lat = f"{abs(o.lat_deg):.4f} {'N' if o.lat_deg >= 0 else 'S'}"
     lon = f"{abs(o.lon_deg):.4f} {'E' if o.lon_deg >= 0 else 'W'}"

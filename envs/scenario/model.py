@@ -13,21 +13,19 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, ClassVar, Literal, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 import yaml
-from pydantic import Field, PrivateAttr, ValidationError, field_validator, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 
 from envs.core.fileio import read_yaml, validation_message
 from envs.core.spec import SpecModel
 from envs.radio.spec import NodeRadio, RadioSpec
 
-_T = TypeVar("_T")
 
 if TYPE_CHECKING:  # pragma: no cover
     from envs.terrain.grid import Terrain
-    from envs.terrain.tin import TIN
 
 __all__ = [
     "ScenarioError",
@@ -44,6 +42,9 @@ __all__ = [
     "PenaltySpec",
     "Scenario",
     "load_scenario",
+    "build_terrain",
+    "check_against_terrain",
+    "station_antennas_m",
     "scenario_from_dict",
     "default_scenario",
     "default_scenario_path",
@@ -275,37 +276,6 @@ class Scenario(SpecModel):
     penalties: PenaltySpec = PenaltySpec()
     source_dir: str | None = Field(None, description="folder that relative DEM paths are resolved against")
 
-    # Objects derived from the scenario, built once per scenario object (never shared between
-    # objects, never part of equality or copies): the terrain grid, the TIN, and what
-    # :meth:`derived` memoises for other modules (the evaluator's arrays, the link model).
-    _terrain: Any = PrivateAttr(default=None)
-    _tin: Any = PrivateAttr(default=None)
-    _derived: dict = PrivateAttr(default_factory=dict)
-
-    def __eq__(self, other: object) -> bool:
-        """Equal when every field is equal (derived caches do not count)."""
-        if not isinstance(other, Scenario):
-            return NotImplemented
-        return type(self) is type(other) and self.__dict__ == other.__dict__
-
-    def __hash__(self) -> int:
-        return hash(tuple(self.__dict__.values()))
-
-    def model_copy(self, *, update: dict[str, Any] | None = None, deep: bool = False) -> "Scenario":
-        """A copy whose derived objects are rebuilt on use (a changed field may change them).
-
-        ``update`` is not validated (pydantic's semantics); use :func:`scenario_from_dict` for
-        validated changes."""
-        new = super().model_copy(update=update, deep=deep)
-        new._terrain, new._tin, new._derived = None, None, {}
-        return new
-
-    def derived(self, key: str, build: Callable[["Scenario"], _T]) -> _T:
-        """``build(self)``, memoised on this scenario object under ``key``."""
-        if key not in self._derived:
-            self._derived[key] = build(self)
-        return self._derived[key]
-
     @model_validator(mode="after")
     def _geometry(self) -> "Scenario":
         names = [u.name for u in self.uavs]
@@ -376,37 +346,6 @@ class Scenario(SpecModel):
         base = Path(self.source_dir) if self.source_dir else Path.cwd()
         return [p if p.is_absolute() else base / p for p in map(Path, items)]
 
-    def terrain_grid(self) -> "Terrain":
-        """The terrain on the local ENU grid (built once per scenario object), after checking
-        that the stations and UAV starts sit correctly on it."""
-        if self._terrain is None:
-            self._terrain = _build_terrain(self)
-            _check_against_terrain(self, self._terrain)
-        return self._terrain
-
-    def station_positions_m(self) -> np.ndarray:
-        """``(2, 3)`` antenna positions of base and target: ground height + mast."""
-        t = self.terrain_grid()
-        out = np.zeros((2, 3))
-        for k, st in enumerate((self.base, self.target)):
-            x, y = st.position_m
-            out[k] = (x, y, float(t.height(np.array(x), np.array(y))) + st.antenna_height_m)
-        return out
-
-    def tin(self) -> "TIN":
-        """The MILP's TIN (built once per scenario object) per ``milp.tin``."""
-        if self._tin is None:
-            from envs.terrain.tin import build_tin
-
-            spec = self.milp.tin
-            self._tin = build_tin(
-                self.terrain_grid(),
-                tolerance_m=spec.tolerance_m,
-                max_vertices=spec.max_vertices,
-                bound=spec.bound,
-            )
-        return self._tin
-
     # ----------------------------------------------------------------- I/O
     def to_dict(self) -> dict[str, Any]:
         """Plain data (the YAML layout)."""
@@ -417,7 +356,12 @@ class Scenario(SpecModel):
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
 
 
-def _build_terrain(sc: Scenario) -> "Terrain":
+def build_terrain(sc: Scenario) -> "Terrain":
+    """The scenario's terrain on its local ENU grid (DEM read, resampled to ``terrain.resolution_m``).
+
+    Raises:
+        ScenarioError: a DEM file is missing, or the area does not fit the DEM.
+    """
     from envs.terrain.geodesy import Origin
     from envs.terrain.grid import Terrain
     from envs.terrain.dem import load_embedded_dem, mosaic_hgt, read_geotiff
@@ -449,7 +393,9 @@ def _build_terrain(sc: Scenario) -> "Terrain":
         raise ScenarioError(f"terrain: the area does not fit the DEM ({exc})") from exc
 
 
-def _check_against_terrain(sc: Scenario, terrain: "Terrain") -> None:
+def check_against_terrain(sc: Scenario, terrain: "Terrain") -> None:
+    """Check that every UAV starts at least ``d_TIN`` above the real terrain and under the
+    ceiling, and that the stations have a terrain height; :class:`ScenarioError` otherwise."""
     d_tin = sc.safety.d_tin_m
     for i, u in enumerate(sc.uavs):
         x, y, z = u.start_m
@@ -502,10 +448,19 @@ def load_scenario(path: str | Path, *, check_terrain: bool = True) -> Scenario:
     try:
         sc = scenario_from_dict(data, source_dir=path.parent.resolve())
         if check_terrain:
-            sc.terrain_grid()
+            check_against_terrain(sc, build_terrain(sc))
     except ScenarioError as exc:
         raise ScenarioError(f"{path}: {exc}") from None
     return sc
+
+
+def station_antennas_m(sc: Scenario, terrain: "Terrain") -> np.ndarray:
+    """``(2, 3)`` antenna positions of base and target, metres: ground height + mast."""
+    out = np.zeros((2, 3))
+    for k, st in enumerate((sc.base, sc.target)):
+        x, y = st.position_m
+        out[k] = (x, y, float(terrain.height(np.array(x), np.array(y))) + st.antenna_height_m)
+    return out
 
 
 def default_scenario_path() -> Path:

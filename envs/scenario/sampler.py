@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from envs.terrain.geodesy import Origin
-from envs.scenario.model import Scenario, ScenarioError, default_scenario, scenario_from_dict
+from envs.scenario.model import Scenario, ScenarioError, check_against_terrain, default_scenario, scenario_from_dict
 from envs.terrain.grid import Terrain
 from envs.terrain.dem import DEM, embedded_crop_info, embedded_terrain_names, load_embedded_dem
 
@@ -115,10 +115,7 @@ class ScenarioSampler:
             try:
                 data, terrain = self._draw(rng, seed, attempt)
                 sc = scenario_from_dict(data)
-                sc._terrain = terrain  # the grid it was drawn on; the checks below still run
-                from envs.scenario.model import _check_against_terrain
-
-                _check_against_terrain(sc, terrain)
+                check_against_terrain(sc, terrain)
                 return sc
             except (ScenarioError, _Reject) as exc:
                 last = exc
