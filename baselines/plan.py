@@ -26,7 +26,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 import uuid
 import zipfile
 from dataclasses import dataclass, field, fields
@@ -34,6 +33,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from envs.core.fileio import write_temp
 
 if TYPE_CHECKING:  # pragma: no cover
     from envs.scenario.model import Scenario
@@ -340,16 +341,8 @@ class Plan:
         npz, js = d / PLAN_NPZ, d / PLAN_JSON
         tmp_npz = tmp_json = backup = None
         try:
-            fd, tmp_npz = tempfile.mkstemp(prefix=".plan-", suffix=".npz.tmp", dir=d)
-            with os.fdopen(fd, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
-                fh.flush()
-                os.fsync(fh.fileno())
-            fd, tmp_json = tempfile.mkstemp(prefix=".plan-", suffix=".json.tmp", dir=d)
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(text)
-                fh.flush()
-                os.fsync(fh.fileno())
+            tmp_npz = write_temp(d, lambda fh: np.savez_compressed(fh, **arrays), prefix=".plan-", suffix=".npz.tmp")
+            tmp_json = write_temp(d, lambda fh: fh.write(text.encode("utf-8")), prefix=".plan-", suffix=".json.tmp")
             # Both files are complete. Keep the old plan.npz reachable until plan.json is in place.
             if npz.exists():
                 backup = str(d / f".plan-{save_id}.npz.bak")

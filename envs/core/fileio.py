@@ -1,31 +1,80 @@
 """Reading configuration files and writing result files safely; shared by every package.
 
 - :func:`read_yaml`: a YAML file's data, or an error of the caller's class that names the file and
-  what went wrong (unreadable, malformed); never a raw ``OSError`` / ``YAMLError`` traceback.
+  what went wrong (unreadable, malformed, a key given twice); never a raw ``OSError`` /
+  ``YAMLError`` traceback.
 - :func:`validation_message`: a pydantic ``ValidationError`` as one message listing every field
   that failed (dotted path) and why.
-- :func:`write_atomic`: write to a temporary file in the target's folder, then rename it over the
-  target: a failure part-way leaves the previous file (if any) untouched and no partial file behind.
+- :func:`write_temp` / :func:`write_atomic`: write to a temporary file in the target's folder
+  (then rename it over the target): a failure part-way leaves the previous file (if any)
+  untouched and no partial file behind. Files get the permissions the process umask gives a new
+  file (``0o666 & ~umask``), not ``mkstemp``'s ``0o600``.
+- :class:`RunFolder`: a folder of results written as one unit: everything goes into a hidden
+  staging folder beside the target, a manifest naming the files is written last, and the staging
+  folder is renamed into place, so a reader sees the previous run or the new one, never a mix.
+- :func:`check_output_folder`: whether a folder can be created and written, before any work.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import shutil
 import tempfile
+import uuid
 from pathlib import Path
 from typing import Any, BinaryIO, Callable
 
 import yaml
 from pydantic import ValidationError
 
-__all__ = ["read_yaml", "validation_message", "write_atomic"]
+__all__ = [
+    "OutputError",
+    "read_yaml",
+    "validation_message",
+    "current_umask",
+    "new_file_mode",
+    "write_temp",
+    "write_atomic",
+    "check_output_folder",
+    "RunFolder",
+    "MANIFEST",
+]
+
+MANIFEST = "manifest.json"
+"""File name of a :class:`RunFolder`'s manifest (written last)."""
+
+
+class OutputError(ValueError):
+    """An output location that cannot be used; the message names the path and the reason."""
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, refusing a mapping that gives one key twice."""
+
+
+def _unique_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+    seen: dict[Any, int] = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        line = key_node.start_mark.line + 1
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"key {key!r} appears twice (lines {seen[key]} and {line})", key_node.start_mark
+            )
+        seen[key] = line
+    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _unique_mapping)
 
 
 def read_yaml(path: str | Path, *, what: str, error: type[Exception] = ValueError) -> Any:
     """The data of the YAML file ``path`` (``what`` names it in messages, e.g. "scenario file").
 
     Raises:
-        error: the file cannot be read or is not valid YAML; the message starts with the path.
+        error: the file cannot be read, is not valid YAML or gives a key twice in one mapping;
+            the message starts with the path.
     """
     p = Path(path)
     try:
@@ -35,7 +84,7 @@ def read_yaml(path: str | Path, *, what: str, error: type[Exception] = ValueErro
     except UnicodeDecodeError as exc:
         raise error(f"{p}: {what} is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader subclass)
     except yaml.YAMLError as exc:
         raise error(f"{p}: malformed YAML: {exc}") from None
 
@@ -49,19 +98,193 @@ def validation_message(exc: ValidationError, *, title: str, root: str = "(top le
     return title + ":\n" + "\n".join(lines)
 
 
+def current_umask() -> int:
+    """The process's file-mode creation mask (read from ``/proc`` where possible, else by setting
+    and restoring it)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def new_file_mode(base: int = 0o666) -> int:
+    """The permission bits a newly created file (``0o666``) or folder (``0o777``) gets under the umask."""
+    return base & ~current_umask()
+
+
+def _unlink_quietly(path: str | Path | None) -> None:
+    if path is not None:
+        try:
+            os.unlink(path)
+        except OSError:
+            pass
+
+
+def write_temp(directory: str | Path, write: Callable[[BinaryIO], None], *, prefix: str, suffix: str = ".tmp") -> Path:
+    """Call ``write(fh)`` on a new binary temporary file in ``directory``, flush it to disk and give
+    it the umask's permissions; return its path. On any failure the file is removed."""
+    tmp: str | None = None
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=suffix, dir=directory)
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+            os.fchmod(fh.fileno(), new_file_mode())
+        done, tmp = Path(tmp), None
+        return done
+    finally:
+        _unlink_quietly(tmp)
+
+
 def write_atomic(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
     """Call ``write(fh)`` on a binary temporary file next to ``path``, then rename it to ``path``."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix="." + path.name + "-", suffix=".tmp", dir=path.parent)
+    tmp: Path | None = None
     try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
+        tmp = write_temp(path.parent, write, prefix="." + path.name + "-")
         os.replace(tmp, path)
         tmp = None
     finally:
-        if tmp is not None:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
+        _unlink_quietly(tmp)
     return path
+
+
+def _nearest_existing(path: Path) -> Path:
+    p = path.absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def check_output_folder(path: str | Path, *, what: str = "output folder") -> None:
+    """Check that ``path`` is, or can be created as, a folder this process can write into.
+
+    Raises:
+        OutputError: ``path`` (or a parent of it) is a file, or the folder (or the nearest
+            existing parent, where it would be created) is not writable.
+    """
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise OutputError(f"{what} {p} exists and is not a folder")
+    base = _nearest_existing(p)
+    if not base.is_dir():
+        raise OutputError(f"{what} {p}: {base} is a file, so no folder can be made below it")
+    if not os.access(base, os.W_OK | os.X_OK):
+        where = "" if base == p.absolute() else f" (its parent {base}, where it would be created, is not)"
+        raise OutputError(f"{what} {p} is not writable{where}")
+
+
+class RunFolder:
+    """The outputs of one run, made visible at ``target`` all at once.
+
+    :meth:`open` checks the target (a folder that does not exist, is empty, or holds only files
+    ``is_run_file`` accepts: a previous run's) and creates a hidden staging folder beside it;
+    write the run's files into :attr:`staging`; :meth:`commit` writes the manifest
+    (:data:`MANIFEST`: every file's name and size, plus ``meta``) last and renames the staging folder
+    to ``target`` (a previous run there is moved aside first and then deleted, file by file, so
+    nothing that is not a run file is ever deleted). :meth:`discard` (also on leaving a ``with``
+    block without a commit) removes the staging folder and any parent folders :meth:`open` created.
+    """
+
+    def __init__(self, target: str | Path, is_run_file: Callable[[str], bool]) -> None:
+        self.target = Path(target)
+        self._is_run_file = is_run_file
+        self.staging: Path | None = None
+        self._made_parents: list[Path] = []
+        self.committed = False
+
+    def open(self) -> Path:
+        """Check the target and create the staging folder; returns its path.
+
+        Raises:
+            OutputError: the target cannot be written, or it holds files that are not a run's.
+        """
+        check_output_folder(self.target, what="--out")
+        if self.target.is_dir():
+            try:
+                foreign = sorted(e.name for e in self.target.iterdir() if not self._is_run_file(e.name))
+            except OSError as exc:
+                raise OutputError(f"--out {self.target}: cannot list it ({exc.strerror or exc})") from None
+            if foreign:
+                raise OutputError(
+                    f"--out {self.target} holds files that are not a previous run's ({', '.join(foreign[:5])}"
+                    f"{', ...' if len(foreign) > 5 else ''}); choose a new or empty folder"
+                )
+        parent = self.target.absolute().parent
+        missing = []
+        p = parent
+        while not p.exists():
+            missing.append(p)
+            p = p.parent
+        try:
+            for m in reversed(missing):
+                m.mkdir()
+                self._made_parents.append(m)
+            self.staging = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.partial-", dir=parent))
+        except OSError as exc:
+            self.discard()
+            raise OutputError(f"--out {self.target}: cannot create a folder there ({exc.strerror or exc})") from None
+        return self.staging
+
+    def commit(self, meta: dict[str, Any] | None = None) -> Path:
+        """Write the manifest and move the staging folder to the target; returns the target."""
+        if self.staging is None:
+            raise RuntimeError("RunFolder.commit before open")
+        files = sorted(
+            (e for e in self.staging.iterdir() if e.is_file() and e.name != MANIFEST and not e.name.startswith(".")),
+            key=lambda e: e.name,
+        )
+        manifest = {"files": {e.name: e.stat().st_size for e in files}, **(meta or {})}
+        text = json.dumps(manifest, indent=1).encode("utf-8")
+        write_atomic(self.staging / MANIFEST, lambda fh: fh.write(text))
+        os.chmod(self.staging, new_file_mode(0o777))
+        old: Path | None = None
+        if self.target.exists():
+            old = self.target.with_name(f".{self.target.name}.old-{uuid.uuid4().hex[:12]}")
+            os.rename(self.target, old)
+        try:
+            os.rename(self.staging, self.target)
+        except BaseException:
+            if old is not None:
+                os.rename(old, self.target)
+            raise
+        self.staging, self.committed = None, True
+        if old is not None:
+            self._remove_old_run(old)
+        return self.target
+
+    def _remove_old_run(self, old: Path) -> None:
+        for e in old.iterdir():
+            if self._is_run_file(e.name) and e.is_file():
+                _unlink_quietly(e)
+        try:
+            old.rmdir()
+        except OSError:
+            pass  # something that is not a run file appeared there meanwhile: keep it
+
+    def discard(self) -> None:
+        """Remove the staging folder (if any) and the parent folders :meth:`open` created."""
+        if self.staging is not None:
+            shutil.rmtree(self.staging, ignore_errors=True)
+            self.staging = None
+        for m in reversed(self._made_parents):
+            try:
+                m.rmdir()
+            except OSError:
+                break
+        self._made_parents = []
+
+    def __enter__(self) -> "RunFolder":
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if not self.committed:
+            self.discard()

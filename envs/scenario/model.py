@@ -11,7 +11,10 @@ vertical datum (see :mod:`envs.terrain.grid`). Speeds are m/s, powers dBm, gains
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, ClassVar, Literal, TypeVar
 
@@ -31,6 +34,8 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = [
     "ScenarioError",
+    "ScenarioWarning",
+    "scenario_fingerprint",
     "Origin3",
     "TerrainSpec",
     "AreaBounds",
@@ -54,6 +59,22 @@ class ScenarioError(ValueError):
     """A scenario that cannot be used; the message names the field and the reason."""
 
 
+class ScenarioWarning(UserWarning):
+    """A scenario that can be used but is probably not what was meant (the message says why)."""
+
+
+MAX_EXTENT_M: float = 1.0e6
+"""Largest horizontal coordinate (|x|, |y|) and box size of a scenario, metres (local ENU is a
+local frame: 1000 km from the origin is far beyond its use)."""
+
+MAX_ALTITUDE_M: float = 20000.0
+"""Largest |z| of a scenario's boxes, metres."""
+
+MAX_SPEED_MPS: float = 200.0
+"""Largest UAV speed limit, m/s."""
+
+MAX_STEPS: int = 100_000
+"""Largest number of time steps N."""
 
 
 class Origin3(SpecModel):
@@ -61,7 +82,7 @@ class Origin3(SpecModel):
 
     lat_deg: float = Field(ge=-90.0, le=90.0)
     lon_deg: float = Field(ge=-180.0, le=180.0)
-    h_m: float = 0.0
+    h_m: float = Field(0.0, ge=-1000.0, le=10000.0)
 
 
 class TerrainSpec(SpecModel):
@@ -74,7 +95,7 @@ class TerrainSpec(SpecModel):
 
     dem: str | list[str]
     origin: Origin3
-    resolution_m: float = Field(30.0, gt=0.0, le=500.0)
+    resolution_m: float = Field(30.0, ge=1.0, le=500.0)
     margin_m: float = Field(300.0, ge=0.0, le=5000.0)
 
 
@@ -83,12 +104,12 @@ class _AxisBox(SpecModel):
 
     _prefix: ClassVar[str] = "box: "
 
-    x_min: float
-    x_max: float
-    y_min: float
-    y_max: float
-    z_min: float
-    z_max: float
+    x_min: float = Field(ge=-MAX_EXTENT_M, le=MAX_EXTENT_M)
+    x_max: float = Field(ge=-MAX_EXTENT_M, le=MAX_EXTENT_M)
+    y_min: float = Field(ge=-MAX_EXTENT_M, le=MAX_EXTENT_M)
+    y_max: float = Field(ge=-MAX_EXTENT_M, le=MAX_EXTENT_M)
+    z_min: float = Field(ge=-MAX_ALTITUDE_M, le=MAX_ALTITUDE_M)
+    z_max: float = Field(ge=-MAX_ALTITUDE_M, le=MAX_ALTITUDE_M)
 
     @model_validator(mode="after")
     def _ordered(self) -> "_AxisBox":
@@ -124,7 +145,7 @@ class AreaBounds(_AxisBox):
 class TimeSpec(SpecModel):
     """Sample time ``dt`` and horizon ``T``; ``N = T / dt`` steps."""
 
-    dt_s: float = Field(gt=0.0)
+    dt_s: float = Field(gt=0.0, le=3600.0)
     horizon_s: float = Field(gt=0.0)
 
     @model_validator(mode="after")
@@ -134,6 +155,8 @@ class TimeSpec(SpecModel):
             raise ValueError(
                 f"time.horizon_s ({self.horizon_s}) must be a positive multiple of time.dt_s ({self.dt_s})"
             )
+        if round(n) > MAX_STEPS:
+            raise ValueError(f"time: N = horizon_s / dt_s = {round(n)} steps, more than the {MAX_STEPS} allowed")
         return self
 
     @property
@@ -156,12 +179,12 @@ class UAVSpec(SpecModel):
 
     name: str
     start_m: tuple[float, float, float]
-    v_min_mps: float = Field(gt=0.0)
-    v_max_mps: float = Field(gt=0.0)
-    v_cruise_mps: float = Field(gt=0.0)
-    t_p: float = Field(0.1, ge=0.0)
+    v_min_mps: float = Field(gt=0.0, le=MAX_SPEED_MPS)
+    v_max_mps: float = Field(gt=0.0, le=MAX_SPEED_MPS)
+    v_cruise_mps: float = Field(gt=0.0, le=MAX_SPEED_MPS)
+    t_p: float = Field(0.1, ge=0.0, le=1e6)
     r_acc: tuple[float, float, float] = (0.01, 0.01, 0.01)
-    g_p: float = Field(0.01, ge=0.0)
+    g_p: float = Field(0.01, ge=0.0, le=1e6)
     radio: NodeRadio
 
     @model_validator(mode="after")
@@ -202,13 +225,13 @@ class SafetySpec(SpecModel):
     """Collision box ``(d_x, d_y, d_z)`` of (31)-(33) and ground clearance ``d_TIN`` of (41), metres."""
 
     collision_box_m: tuple[float, float, float] = (150.0, 150.0, 150.0)
-    d_tin_m: float = Field(100.0, ge=0.0)
+    d_tin_m: float = Field(100.0, ge=0.0, le=5000.0)
 
     @field_validator("collision_box_m")
     @classmethod
     def _positive(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
-        if min(v) < 0:
-            raise ValueError(f"collision_box_m must be non-negative, got {v}")
+        if min(v) < 0 or max(v) > MAX_EXTENT_M:
+            raise ValueError(f"collision_box_m must lie in [0, {MAX_EXTENT_M:g}] m, got {v}")
         return v
 
 
@@ -226,9 +249,9 @@ class MILPSpec(SpecModel):
     d_vel: int = 8
     d_con: int = 8
     alpha_vel: float = Field(1.05, gt=1.0, le=2.0)
-    gamma_chain: float = Field(60.0, ge=0.0)
-    r_con_init_m: float = Field(4500.0, gt=0.0)
-    r_con_step_m: float = Field(100.0, gt=0.0)
+    gamma_chain: float = Field(60.0, ge=0.0, le=1e9)
+    r_con_init_m: float = Field(4500.0, gt=0.0, le=2 * MAX_EXTENT_M)
+    r_con_step_m: float = Field(100.0, gt=0.0, le=2 * MAX_EXTENT_M)
     eps_con_m: float = Field(1e-3, gt=0.0)
     epsilon_chain: int | None = Field(None, ge=0)
     gravity_sign: Literal["climb", "paper"] = "climb"
@@ -422,18 +445,23 @@ def _build_terrain(sc: Scenario) -> "Terrain":
     from envs.terrain.grid import Terrain
     from envs.terrain.dem import load_embedded_dem, mosaic_hgt, read_geotiff
 
+    from envs.terrain.dem import TerrainError
+
     spec = sc.terrain
     paths = sc.dem_paths()
-    if paths is None:
-        dem = load_embedded_dem(str(spec.dem).split(":", 1)[1])
-    else:
-        for p in paths:
-            if not p.exists():
-                raise ScenarioError(f"terrain.dem: file {p} does not exist")
-        if len(paths) == 1 and paths[0].suffix.lower() in (".tif", ".tiff"):
-            dem = read_geotiff(paths[0])
+    try:
+        if paths is None:
+            dem = load_embedded_dem(str(spec.dem).split(":", 1)[1])
         else:
-            dem = mosaic_hgt(paths)
+            for p in paths:
+                if not p.exists():
+                    raise ScenarioError(f"terrain.dem: file {p} does not exist")
+            if len(paths) == 1 and paths[0].suffix.lower() in (".tif", ".tiff"):
+                dem = read_geotiff(paths[0])
+            else:
+                dem = mosaic_hgt(paths)
+    except TerrainError as exc:
+        raise ScenarioError(f"terrain.dem: {exc}") from None
     origin = Origin(spec.origin.lat_deg, spec.origin.lon_deg, spec.origin.h_m)
     a = sc.area
     try:
@@ -446,7 +474,7 @@ def _build_terrain(sc: Scenario) -> "Terrain":
             margin_m=spec.margin_m,
         )
     except ValueError as exc:
-        raise ScenarioError(f"terrain: the area does not fit the DEM ({exc})") from exc
+        raise ScenarioError(f"terrain: {exc}") from None
 
 
 def _check_against_terrain(sc: Scenario, terrain: "Terrain") -> None:
@@ -470,6 +498,27 @@ def _check_against_terrain(sc: Scenario, terrain: "Terrain") -> None:
         g = float(terrain.height(np.array(x), np.array(y)))
         if not math.isfinite(g):
             raise ScenarioError(f"{label} station {st.name!r}: no terrain height at ({x}, {y})")
+    _warn_low_ceiling(sc, terrain)
+
+
+def _warn_low_ceiling(sc: Scenario, terrain: "Terrain") -> None:
+    """Warn (:class:`ScenarioWarning`) when ``area.z_max`` lies below the highest terrain of the area
+    plus ``d_TIN``: there the MILP's clearance (41) cannot be met and a UAV cannot pass."""
+    a = sc.area
+    ix = (terrain.x_m >= a.x_min) & (terrain.x_m <= a.x_max)
+    iy = (terrain.y_m >= a.y_min) & (terrain.y_m <= a.y_max)
+    if not (ix.any() and iy.any()):
+        return
+    top = float(np.max(terrain.elevation_m[np.ix_(iy, ix)]))
+    d_tin = sc.safety.d_tin_m
+    if a.z_max < top + d_tin:
+        where = "below the highest terrain" if a.z_max < top else "below the highest terrain + safety.d_tin_m"
+        warnings.warn(
+            f"scenario {sc.name!r}: area.z_max = {a.z_max:g} m is {where} of the area ({top:.1f} m + "
+            f"{d_tin:g} m): no UAV can fly over that terrain",
+            ScenarioWarning,
+            stacklevel=3,
+        )
 
 
 def scenario_from_dict(data: dict[str, Any], *, source_dir: str | Path | None = None) -> Scenario:
@@ -506,6 +555,14 @@ def load_scenario(path: str | Path, *, check_terrain: bool = True) -> Scenario:
     except ScenarioError as exc:
         raise ScenarioError(f"{path}: {exc}") from None
     return sc
+
+
+def scenario_fingerprint(scenario: "Scenario | dict[str, Any]") -> str:
+    """A short hash (16 hex digits) of a scenario's data (:meth:`Scenario.to_dict`, or that dict):
+    equal for equal scenarios, different when any field differs."""
+    data = scenario.to_dict() if isinstance(scenario, Scenario) else scenario
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=True)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
 
 
 def default_scenario_path() -> Path:

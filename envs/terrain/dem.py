@@ -44,8 +44,12 @@ from envs.terrain.geodesy import meridian_radius_m, prime_vertical_radius_m
 
 __all__ = [
     "TerrainError",
+    "MissingDependencyError",
     "DEM",
     "HGT_VOID",
+    "HEIGHT_MIN_M",
+    "HEIGHT_MAX_M",
+    "check_heights",
     "LAPLACE_MAX_VOID_CELLS",
     "fill_voids",
     "parse_hgt_name",
@@ -67,6 +71,12 @@ LAPLACE_MAX_VOID_CELLS: int = 250_000
 """Void regions larger than this many samples are filled with the nearest valid sample instead
 of by Laplace interpolation (keeps filling SRTM1 ocean voids fast)."""
 
+HEIGHT_MIN_M: float = -500.0
+"""Lowest plausible height of a DEM sample, metres (the Dead Sea shore is at -430 m)."""
+
+HEIGHT_MAX_M: float = 9000.0
+"""Highest plausible height of a DEM sample, metres (Everest is at 8849 m)."""
+
 _HGT_SIZES: dict[int, tuple[int, str, float]] = {
     2 * 1201 * 1201: (1201, "SRTM3", 3.0),
     2 * 3601 * 3601: (3601, "SRTM1", 1.0),
@@ -77,6 +87,10 @@ _EMBEDDED_PACKAGE = "envs.data.terrain"
 
 class TerrainError(ValueError):
     """Bad elevation data or a bad request on it (the message names the file and the problem)."""
+
+
+class MissingDependencyError(TerrainError, ImportError):
+    """An optional package needed to read a format is not installed (the message says which and how)."""
 
 
 def readonly_array(a: object, dtype: type | np.dtype, copy: bool | None = None) -> np.ndarray:
@@ -281,6 +295,42 @@ def _bilinear_grid(z: np.ndarray, r: np.ndarray, c: np.ndarray) -> np.ndarray:
     return (z00 * (1 - tc) + z01 * tc) * (1 - tr) + (z10 * (1 - tc) + z11 * tc) * tr
 
 
+def check_heights(values: np.ndarray, *, what: str, void_value: float | None = HGT_VOID) -> None:
+    """Refuse elevation data with samples outside [:data:`HEIGHT_MIN_M`, :data:`HEIGHT_MAX_M`]
+    (voids, ``== void_value`` or non-finite, excepted).
+
+    Args:
+        values: raw samples of any numeric dtype and shape, metres.
+        what: the data's name for the message (e.g. the file name).
+        void_value: the void marker (None: only NaN/inf are voids).
+
+    Raises:
+        TerrainError: naming how many samples are implausible, their range, and, for 16-bit
+            data that becomes plausible with the other byte order, that the byte order is wrong.
+    """
+    z = np.asarray(values)
+    valid = np.isfinite(z) if z.dtype.kind == "f" else np.ones(z.shape, dtype=bool)
+    if void_value is not None:
+        valid &= z != void_value
+    zv = z[valid]
+    bad = (zv < HEIGHT_MIN_M) | (zv > HEIGHT_MAX_M)
+    n_bad = int(bad.sum())
+    if n_bad == 0:
+        return
+    hint = ""
+    if z.dtype.kind in "iu" and z.dtype.itemsize == 2:
+        swapped = z.byteswap()
+        sv = swapped[swapped != void_value] if void_value is not None else swapped.ravel()
+        if sv.size and HEIGHT_MIN_M <= sv.min() and sv.max() <= HEIGHT_MAX_M:
+            hint = "; byte order? the samples are plausible heights read with the other byte order (SRTM .hgt is big-endian)"
+    if not hint:
+        hint = "; is this elevation data (byte order? scale? a void value other than the format's?)"
+    raise TerrainError(
+        f"{what}: {n_bad:,} of {zv.size:,} samples lie outside the plausible heights "
+        f"{HEIGHT_MIN_M:g}..{HEIGHT_MAX_M:g} m (they span {float(zv[bad].min()):g}..{float(zv[bad].max()):g} m){hint}"
+    )
+
+
 # --------------------------------------------------------------------------------------------
 # Void filling
 # --------------------------------------------------------------------------------------------
@@ -393,8 +443,10 @@ def parse_hgt_name(path: str | os.PathLike[str]) -> tuple[int, int]:
 
 def _read_hgt_bytes(path: Path) -> tuple[bytes, str]:
     """The raw bytes of a .hgt file (or the single .hgt inside a .hgt.zip) and its display name."""
-    if not path.is_file():
+    if not path.exists():
         raise TerrainError(f"{path}: no such file")
+    if not path.is_file():
+        raise TerrainError(f"{path}: not a file")
     if path.name.lower().endswith(".zip"):
         try:
             with zipfile.ZipFile(path) as zf:
@@ -404,7 +456,12 @@ def _read_hgt_bytes(path: Path) -> tuple[bytes, str]:
                 return zf.read(members[0]), f"{path}!{members[0]}"
         except zipfile.BadZipFile as exc:
             raise TerrainError(f"{path}: not a valid zip file ({exc})") from exc
-    return path.read_bytes(), str(path)
+        except OSError as exc:
+            raise TerrainError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    try:
+        return path.read_bytes(), str(path)
+    except OSError as exc:
+        raise TerrainError(f"{path}: cannot read ({exc.strerror or exc})") from None
 
 
 def _check_hgt_size(size: int, what: str) -> tuple[int, str, float]:
@@ -442,6 +499,7 @@ def _read_hgt_checked(p: Path) -> tuple[np.ndarray, int, int, float, bytes]:
     data, what = _read_hgt_bytes(p)
     n, _, arcsec = _check_hgt_size(len(data), what)
     raw = np.frombuffer(data, dtype=">i2").reshape(n, n).astype(np.int16)
+    check_heights(raw, what=what)
     return raw, lat, lon, arcsec, data
 
 
@@ -612,19 +670,24 @@ def read_geotiff(path: str | os.PathLike[str], band: int = 1) -> DEM:
     taken at the pixel centres; the raster's nodata value (and NaN) marks voids.
 
     Raises:
-        ImportError: if rasterio is not installed.
-        TerrainError: missing file, non-geographic CRS, rotated raster, or all voids.
+        TerrainError: missing or unreadable file, non-geographic CRS, rotated raster, implausible
+            heights, or all voids; :class:`MissingDependencyError` (also an ``ImportError``) if
+            rasterio is not installed.
     """
+    p = Path(path)
+    if not p.exists():
+        raise TerrainError(f"{p}: no such file")
+    if not p.is_file():
+        raise TerrainError(f"{p}: not a file")
+    if not os.access(p, os.R_OK):
+        raise TerrainError(f"{p}: cannot read (permission denied)")
     try:
         import rasterio  # type: ignore[import-not-found]
-    except ImportError as exc:
-        raise ImportError(
-            "reading GeoTIFF DEMs needs the optional dependency 'rasterio': "
+    except ImportError:
+        raise MissingDependencyError(
+            f"{p}: reading GeoTIFF DEMs needs the optional dependency 'rasterio': "
             "install it with `pip install skyrelay[geotiff]` (or `pip install rasterio`)"
-        ) from exc
-    p = Path(path)
-    if not p.is_file():
-        raise TerrainError(f"{p}: no such file")
+        ) from None
     try:
         with rasterio.open(p) as ds:
             if ds.crs is None or not ds.crs.is_geographic:
@@ -639,6 +702,7 @@ def read_geotiff(path: str | os.PathLike[str], band: int = 1) -> DEM:
     except rasterio.errors.RasterioIOError as exc:
         raise TerrainError(f"{p}: cannot read as GeoTIFF ({exc})") from exc
     void_value = None if nodata is None or not math.isfinite(nodata) else float(nodata)
+    check_heights(data, what=str(p), void_value=void_value)
     filled, void = fill_voids(data, void_value, what=str(p))
     dlon, dlat = float(t.a), float(-t.e)
     lat_top = float(t.f) + 0.5 * float(t.e)
@@ -710,6 +774,7 @@ def load_embedded_dem(name: str) -> DEM:
     """
     d = _load_embedded_npz(name)
     raw = d["elevation_raw"]
+    check_heights(raw, what=f"embedded terrain {name}")
     filled, void = fill_voids(raw, HGT_VOID, what=f"embedded terrain {name}")
     rows = tuple(int(v) for v in d["rows"])
     cols = tuple(int(v) for v in d["cols"])

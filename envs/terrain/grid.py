@@ -24,7 +24,7 @@ import numpy as np
 from envs.terrain.dem import DEM, TerrainError, load_embedded_dem
 from envs.terrain.geodesy import Origin, enu_to_geodetic
 
-__all__ = ["Terrain", "load_default_terrain", "default_window"]
+__all__ = ["Terrain", "load_default_terrain", "default_window", "MAX_GRID_SAMPLES"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -37,6 +37,10 @@ __all__ = ["Terrain", "load_default_terrain", "default_window"]
 # (1 - t) * a + t * b is exactly a at t = 0 and b at t = 1, and the interpolant is exact at
 # grid points. Inputs are checked to be finite beforehand.
 _FASTMATH = {"nsz"}
+
+MAX_GRID_SAMPLES: int = 16_000_000
+"""Most samples a terrain grid may have (4000 x 4000, 128 MB of float64): a larger request is
+refused before anything is allocated."""
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
@@ -309,11 +313,19 @@ class Terrain:
             raise TerrainError(f"margin_m must be >= 0, got {margin_m}")
         nx = int(math.ceil((x_hi - x_lo + 2 * margin_m) / res - 1e-9)) + 1
         ny = int(math.ceil((y_hi - y_lo + 2 * margin_m) / res - 1e-9)) + 1
+        if nx * ny > MAX_GRID_SAMPLES:
+            raise TerrainError(
+                f"a grid of x {x_lo - margin_m:.0f}..{x_hi + margin_m:.0f} m, y {y_lo - margin_m:.0f}..{y_hi + margin_m:.0f} m "
+                f"at resolution_m = {res:g} m has {nx:,} x {ny:,} samples, more than the {MAX_GRID_SAMPLES:,} allowed; "
+                f"use a coarser resolution or a smaller area"
+            )
         x = (x_lo - margin_m) + np.arange(nx) * res
         y = (y_lo - margin_m) + np.arange(ny) * res
-        xx, yy = np.meshgrid(x, y)
-        lat, lon, _ = enu_to_geodetic(xx, yy, 0.0, origin)
-        box = (float(lat.min()), float(lat.max()), float(lon.min()), float(lon.max()))
+        # the window's edges first: a window outside the DEM is refused before the full grid exists
+        ex = np.concatenate([x, x, np.full(ny, x[0]), np.full(ny, x[-1])])
+        ey = np.concatenate([np.full(nx, y[0]), np.full(nx, y[-1]), y, y])
+        lat_e, lon_e, _ = enu_to_geodetic(ex, ey, 0.0, origin)
+        box = (float(lat_e.min()), float(lat_e.max()), float(lon_e.min()), float(lon_e.max()))
         s, n, w, e = dem.bounds_deg
         if box[0] < s or box[1] > n or box[2] < w or box[3] > e:
             raise TerrainError(
@@ -322,6 +334,9 @@ class Terrain:
                 f"lon {box[2]:.5f}..{box[3]:.5f}, which is outside the DEM (lat {s:.5f}..{n:.5f}, "
                 f"lon {w:.5f}..{e:.5f}; {', '.join(dem.sources) or 'unknown source'})"
             )
+        xx, yy = np.meshgrid(x, y)
+        lat, lon, _ = enu_to_geodetic(xx, yy, 0.0, origin)
+        box = (float(lat.min()), float(lat.max()), float(lon.min()), float(lon.max()))
         under = dem.crop(*box)
         if under.n_voids_filled == under.elevation_m.size:
             raise TerrainError(
