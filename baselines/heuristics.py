@@ -628,5 +628,5 @@ def run_episode(env: Any, policy: Policy, seed: int | None = None, *, keep_infos
     r = np.stack(r_cols, axis=1)  # (n_hops, T)
     if r.shape[1] < big_n:
         r = np.concatenate([r, np.repeat(r[:, -1:], big_n - r.shape[1], axis=1)], axis=1)
-    sc = score(u.scenario, traj.positions_m, traj.velocities_mps, r_con_m=r)
+    sc = score(u.scenario, traj.positions_m, traj.velocities_mps, r_con_m=r, start_tol_m=None)  # the env's own starts
     return EpisodeResult(traj, total, sc, n_proj, kept)

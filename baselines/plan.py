@@ -39,7 +39,7 @@ from envs.core.fileio import write_temp
 if TYPE_CHECKING:  # pragma: no cover
     from envs.scenario.model import Scenario
 
-__all__ = ["PlanError", "IterationRecord", "Plan", "PLAN_JSON", "PLAN_NPZ", "FORMAT_VERSION"]
+__all__ = ["PlanError", "IterationRecord", "Plan", "validate_plan_arrays", "PLAN_JSON", "PLAN_NPZ", "FORMAT_VERSION"]
 
 PLAN_JSON = "plan.json"
 PLAN_NPZ = "plan.npz"
@@ -167,7 +167,7 @@ class Plan:
         history: one :class:`IterationRecord` per MILP solve.
         selected_iteration: which record the plan is.
         termination: reason code (converged, radius_exhausted, iteration_cap, time_budget,
-            solver_failure); ``message``: the reason in words.
+            solver_failure, interrupted); ``message``: the reason in words.
         converged: every hop of every step with a claimed chain meets its budget under ITM.
         flags: what a user must know (not converged, solver failure, time limit hit, ...).
         solver: solver facts (name, formulation, settings, status, gap, bound, times).
@@ -239,6 +239,42 @@ class Plan:
         """Steps where the MILP claims the chain and ITM confirms it."""
         return int(np.sum((self.b_chain > 0.5) & np.all(self.hop_up_itm, axis=0)))
 
+    @property
+    def scenario_fingerprint(self) -> str:
+        """:func:`envs.scenario.model.scenario_fingerprint` of the scenario this plan was made for."""
+        from envs.scenario.model import scenario_fingerprint
+
+        return scenario_fingerprint(self.scenario)
+
+    def check_scenario(self, scenario: "Scenario") -> None:
+        """Refuse to use this plan with a scenario it was not made for.
+
+        Raises:
+            PlanError: a different scenario (fingerprint), UAV count, sample time, a step window
+                beyond the scenario's N, starts (for a plan from step 0) other than the
+                scenario's, or arrays of the wrong shape or with NaN / inf.
+        """
+        validate_plan_arrays(self, where="plan")
+        from envs.scenario.model import scenario_fingerprint
+
+        fp = scenario_fingerprint(scenario)
+        if fp != self.scenario_fingerprint:
+            raise PlanError(
+                f"the plan was made for scenario {self.scenario_name!r} (fingerprint {self.scenario_fingerprint}), "
+                f"not for {scenario.name!r} (fingerprint {fp}): a field differs"
+            )
+        if scenario.n_uavs != self.n_uavs:
+            raise PlanError(f"the scenario has {scenario.n_uavs} UAVs, the plan {self.n_uavs}")
+        if abs(float(scenario.time.dt_s) - self.dt_s) > 1e-12:
+            raise PlanError(f"the scenario's dt is {scenario.time.dt_s} s, the plan's {self.dt_s} s")
+        if self.step_offset + self.n_steps > scenario.n_steps:
+            raise PlanError(
+                f"the plan covers steps {self.step_offset}..{self.step_offset + self.n_steps}, beyond the "
+                f"scenario's N = {scenario.n_steps}"
+            )
+        if self.step_offset == 0 and not np.allclose(self.positions_m[0], scenario.starts_m, rtol=0.0, atol=1e-6):
+            raise PlanError("the plan's start positions differ from the scenario's starts")
+
     def scenario_object(self) -> "Scenario":
         """The scenario this plan was made for, rebuilt from :attr:`scenario`."""
         from envs.scenario.model import scenario_from_dict
@@ -249,6 +285,10 @@ class Plan:
     def to_actions(self, scenario: "Scenario | None" = None, *, dtype: Any = np.float64) -> list[dict[str, np.ndarray]]:
         """Environment actions that replay the plan: one dict per step, ``{agent: v / V_max}``.
 
+        One action per planned step (steps ``step_offset .. step_offset + n_steps - 1`` of the
+        mission). Raises :class:`PlanError` (a ``ValueError``) when the scenario is not the one
+        the plan was made for (:meth:`check_scenario`).
+
         Agents are the environment's ``uav_0 .. uav_{n_p-1}`` in chain order. Use the
         default float64 (the environment's Box is float32, but it accepts float64 arrays and
         keeps their precision; float32 actions carry a relative rounding of 6e-8, about 5e-5 m
@@ -256,8 +296,7 @@ class Plan:
         the solver's tolerance only).
         """
         sc = scenario if scenario is not None else self.scenario_object()
-        if sc.n_uavs != self.n_uavs:
-            raise ValueError(f"the scenario has {sc.n_uavs} UAVs, the plan {self.n_uavs}")
+        self.check_scenario(sc)
         vmax = sc.uav_array("v_max_mps")
         names = [f"uav_{k}" for k in range(self.n_uavs)]
         a = np.clip(self.velocities_mps / vmax[None, :, None], -1.0, 1.0).astype(dtype)
@@ -318,6 +357,7 @@ class Plan:
             "format_version": FORMAT_VERSION,
             "save_id": save_id,
             "scenario_name": self.scenario_name,
+            "scenario_fingerprint": self.scenario_fingerprint,
             "dt_s": self.dt_s,
             "step_offset": self.step_offset,
             "selected_iteration": self.selected_iteration,
@@ -439,10 +479,51 @@ class Plan:
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise PlanError(f"{d}: incomplete plan ({type(exc).__name__}: {exc})") from None
-        n, n_p = plan.velocities_mps.shape[:2]
-        if plan.positions_m.shape != (n + 1, n_p, 3) or plan.b_chain.shape != (n,) or plan.r_con_m.shape[1] != n:
-            raise PlanError(f"{npath}: inconsistent array shapes")
+        validate_plan_arrays(plan, where=str(d))
+        stored = meta.get("scenario_fingerprint")
+        if stored is not None and stored != plan.scenario_fingerprint:
+            raise PlanError(f"{jpath}: the scenario stored in the plan does not match its fingerprint (edited?)")
         return plan
+
+
+def validate_plan_arrays(plan: Plan, *, where: str) -> None:
+    """Check a plan's arrays: shapes (``positions (N+1, n_p, 3)``, ``velocities (N, n_p, 3)``,
+    ``b_chain (N,)``, per-hop arrays ``(n_hops, N)``), finite positions, velocities and radii, and
+    positions that follow eq. (2) from the velocities (to 1e-6 m plus 1e-12 relative).
+
+    Raises:
+        PlanError: naming ``where`` (a folder, or "plan") and the problem.
+    """
+    from envs.core.chain import n_directed_hops
+    from envs.mission.trajectory import integrate_positions
+
+    v, p = np.asarray(plan.velocities_mps), np.asarray(plan.positions_m)
+    if v.ndim != 3 or v.shape[2] != 3 or v.shape[0] < 1:
+        raise PlanError(f"{where}: velocities_mps must be (N, n_p, 3) with N >= 1, got shape {v.shape}")
+    n, n_p = v.shape[:2]
+    n_h = n_directed_hops(n_p)
+    shapes = {
+        "positions_m": (p.shape, (n + 1, n_p, 3)),
+        "b_chain": (np.shape(plan.b_chain), (n,)),
+        "b_con": (np.shape(plan.b_con), (n_h, n)),
+        "r_con_m": (np.shape(plan.r_con_m), (n_h, n)),
+        "hop_up_itm": (np.shape(plan.hop_up_itm), (n_h, n)),
+    }
+    for name, (got, want) in shapes.items():
+        if got != want:
+            raise PlanError(f"{where}: {name} has shape {got}, expected {want} (inconsistent arrays)")
+    for name in ("positions_m", "velocities_mps", "r_con_m", "b_chain", "b_con"):
+        a = np.asarray(getattr(plan, name))
+        if a.dtype.kind not in "biuf" or not np.all(np.isfinite(a)):
+            raise PlanError(f"{where}: {name} holds NaN, inf or non-numbers")
+    if not (math.isfinite(plan.dt_s) and plan.dt_s > 0):
+        raise PlanError(f"{where}: dt_s = {plan.dt_s} is not a positive number")
+    again = integrate_positions(p[0], v, plan.dt_s)
+    off = float(np.max(np.abs(again - p)))
+    if off > 1e-6 + 1e-12 * float(np.max(np.abs(p))):
+        raise PlanError(
+            f"{where}: positions_m do not follow eq. (2) from velocities_mps (off by up to {off:.3g} m)"
+        )
 
 
 def _plain(obj: Any) -> Any:

@@ -103,7 +103,7 @@ __all__ = [
     "TERMINATIONS",
 ]
 
-TERMINATIONS = ("converged", "radius_exhausted", "iteration_cap", "time_budget", "solver_failure")
+TERMINATIONS = ("converged", "radius_exhausted", "iteration_cap", "time_budget", "solver_failure", "interrupted")
 """Reason codes of :attr:`Plan.termination`."""
 
 
@@ -377,6 +377,7 @@ def plan(
     link_model: Any = None,
     on_solve_start: Callable[[int, np.ndarray], None] | None = None,
     on_iteration: Callable[[IterationRecord], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> Plan:
     """Run Algorithm 3 on a scenario and return the plan (see the module docstring).
 
@@ -391,9 +392,12 @@ def plan(
         link_model: the ITM link model (default ``envs.mission.rules.build_link_model``).
         on_solve_start: called as ``f(iteration, R)`` before each solve (progress display).
         on_iteration: called with each :class:`IterationRecord` once its ITM check is done.
+        should_stop: asked before each solve; True ends the loop with termination
+            ``interrupted`` (as does a solve that SCIP stopped on Ctrl-C), returning the best plan so far.
 
     Raises:
         NoPlanError: the first solve gave no plan (status in the message).
+        KeyboardInterrupt: interrupted before any plan existed.
         ValueError: a bad start state or radius array.
     """
     from baselines.milp.model import build_model
@@ -431,6 +435,9 @@ def plan(
     r_next = R.copy()
 
     for k in range(s.max_iterations):
+        if should_stop is not None and should_stop():
+            termination, message = "interrupted", f"interrupted after {k} iteration(s)"
+            break
         # ---- time budget ---------------------------------------------------------------
         elapsed = time.perf_counter() - t_start
         if s.total_time_limit_s is not None and k > 0 and elapsed >= s.total_time_limit_s:
@@ -456,6 +463,9 @@ def plan(
             build_s += build_s2
             note = f"{first}; retried without (46)" + (f"; {note2}" if note2 else "")
             j_bound = None
+        if sol.solver_status == "userinterrupt":  # SCIP caught a Ctrl-C itself and cut the solve short
+            termination, message = "interrupted", f"interrupted (Ctrl-C) during the solve of iteration {k}"
+            break
         rec = IterationRecord(
             index=k,
             r_con_m=R.copy(),
@@ -554,6 +564,8 @@ def plan(
 
     # ---- choose the plan ----------------------------------------------------------------------
     good = [j for j, v in enumerate(verdicts) if v is not None]
+    if not good and termination == "interrupted":
+        raise KeyboardInterrupt(message)
     if not good:
         raise NoPlanError(f"no plan: {message}", history)
     if termination == "converged":

@@ -339,7 +339,9 @@ def write_figures(plan: "Plan", scenario: "Scenario", out_dir: str | Path, *, dp
     """Render every figure and write it into ``out_dir`` (names in :data:`FIGURE_FILES`).
 
     All figures are rendered before the first file is written, so a rendering error writes none.
+    Raises :class:`baselines.plan.PlanError` if the plan was not made for ``scenario``.
     """
+    plan.check_scenario(scenario)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     figs = {

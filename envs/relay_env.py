@@ -62,7 +62,9 @@ Actions
 ``Box(-1, 1, (3,), float32)`` per agent: the commanded velocity is ``a * V_max`` (per axis, the
 UAV's own ``V_max``). Policy for bad actions: finite values outside ``[-1, 1]`` are clipped; NaN or
 inf raise :class:`ValueError` naming the agent before any state changes; a missing or unknown agent,
-or a shape other than 3 values, raises :class:`ValueError`. Actions are used in float64 (pass float64
+or a shape other than 3 values, and actions that are not a dict or values that are not real numbers
+(strings, booleans, complex) raise :class:`envs.mission.actions.ActionError` (a ``ValueError`` and a
+``TypeError``). Actions are used in float64 (pass float64
 to replay plans exactly). The command is then **projected onto the MILP's speed set**: the MILP
 bounds ``V_approx`` with ``N(v) <= V_approx <= alpha_vel N(v)`` and ``V_min <= V_approx <= V_max``,
 where ``N(v) = max_kl v . xi_kl`` over the ``D_vel`` directions (eqs. 4-7, 20), so the feasible
@@ -159,6 +161,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
+from envs.mission.actions import validate_actions
 from envs.mission.cost import acceleration_per_step, chain_per_step, drag_per_step, gravity_per_step, speed_approx
 from envs.mission.rules import (
     MARGIN_CLIP_DB,
@@ -523,15 +526,7 @@ class RelayEnv(ParallelEnv):
         agents = self.possible_agents
 
         # 1. Validate every action before touching any state.
-        try:
-            a_all = np.array([actions[a] for a in agents], dtype=np.float64)
-        except (KeyError, ValueError, TypeError):
-            a_all = self._actions_slow(actions)
-        if a_all.shape != (n, 3):
-            a_all = self._actions_slow(actions)
-        if len(actions) != n:
-            extra = sorted(set(actions) - set(agents), key=str)
-            raise ValueError(f"step(): actions for unknown or finished agent(s) {extra}")
+        a_all = validate_actions(actions, agents)
 
         # 2. Clip, command a * V_max, optional acceleration limit, projection onto the speed set, eq. (2).
         cmd = np.empty((n, 3))
@@ -625,21 +620,6 @@ class RelayEnv(ParallelEnv):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-
-    def _actions_slow(self, actions: dict[str, Any]) -> np.ndarray:
-        """Per-agent validation with a precise message (the fast path failed)."""
-        out = np.empty((self._n, 3))
-        for k, agent in enumerate(self.possible_agents):
-            if agent not in actions:
-                raise ValueError(f"step(): no action for live agent {agent!r}")
-            try:
-                a = np.asarray(actions[agent], dtype=np.float64)
-            except (TypeError, ValueError) as exc:
-                raise ValueError(f"step(): action of {agent!r} is not numeric ({exc})") from None
-            if a.size != 3:
-                raise ValueError(f"step(): action of {agent!r} must have 3 values, got shape {a.shape}")
-            out[k] = a.reshape(3)
-        return out
 
     # ------------------------------------------------------------------ public helpers
     def trajectory(self) -> Trajectory:

@@ -64,6 +64,7 @@ __all__ = [
     "LinkMode",
     "Score",
     "score",
+    "check_starts",
     "score_trajectory",
 ]
 
@@ -240,6 +241,24 @@ class Score:
         return d
 
 
+def check_starts(scenario: "Scenario", p0: np.ndarray, step_offset: int, tol_m: float | None) -> None:
+    """Refuse a trajectory from mission step 0 (``step_offset == 0``) whose first positions ``p0``
+    ``(n_p, 3)`` differ from ``scenario.starts_m`` by more than ``tol_m`` metres (None: no check).
+
+    Raises:
+        ValueError: naming the UAV and both positions.
+    """
+    if tol_m is None or step_offset != 0:
+        return
+    off = np.max(np.abs(np.asarray(p0, dtype=np.float64) - scenario.starts_m), axis=1)
+    if np.any(off > tol_m):
+        k = int(np.argmax(off))
+        raise ValueError(
+            f"positions_m[0] is not the scenario's start: UAV {k} starts at {tuple(np.round(p0[k], 3))}, the "
+            f"scenario at {tuple(scenario.starts_m[k])} (pass start_tol_m=None for randomised starts)"
+        )
+
+
 def score(
     scenario: "Scenario",
     positions_m: np.ndarray,
@@ -252,6 +271,7 @@ def score(
     dynamics_tol_m: float | None = 1e-3,
     step_offset: int = 0,
     v_prev_mps: np.ndarray | None = None,
+    start_tol_m: float | None = 1e-6,
 ) -> Score:
     """Score a trajectory, or a receding-horizon window of one, by every rule of the benchmark.
 
@@ -285,6 +305,10 @@ def score(
             mission step 0, whose previous velocity is zero and not charged; for a window with
             ``i0 > 0`` the step into it is then left out).
 
+        start_tol_m: reject a trajectory from mission step 0 whose ``p_0`` lies farther than this
+            (metres, any axis) from the scenario's starts; None accepts any start (an episode
+            with randomised starts).
+
     Raises:
         ValueError: wrong shapes, non-finite values, ``step_offset`` not an int in ``0..N-1``,
             ``T`` outside ``1..N - step_offset``, a ``v_prev_mps`` that is not a finite
@@ -315,6 +339,7 @@ def score(
         )
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
         raise ValueError("positions_m and velocities_mps must be finite")
+    check_starts(scenario, p[0], i0, start_tol_m)
     vp = None
     if v_prev_mps is not None:
         vp = np.asarray(v_prev_mps, dtype=np.float64)
