@@ -9,8 +9,11 @@ Subcommands:
 - ``skyrelay plan CONFIG --out DIR``: the paper's iterative planner (Algorithm 3).
 - ``skyrelay train [--config configs/ppo.yaml ...]``: shared-parameter PPO (``agents.train_ppo``).
 
-Errors in the user's input (a missing file, a broken tile, an invalid scenario) print one clear
-message to stderr and exit with status 2; nothing already written is touched.
+Errors in the user's input (a missing or unreadable file, a broken or implausible tile, an invalid
+scenario, an output that cannot be written) print one clear message to stderr and exit with status
+2; nothing already written is touched. Warnings (e.g. a scenario whose ceiling lies below its
+terrain) print as ``skyrelay: warning: ...``. ``skyrelay plan`` exits 130 / 143 after SIGINT /
+SIGTERM (see :mod:`agents.plan_cmd`).
 """
 
 from __future__ import annotations
@@ -18,17 +21,23 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from pathlib import Path
-from typing import Sequence
+from typing import Sequence, TextIO
 
 __all__ = ["main", "build_parser"]
 
 
 def _cmd_scenario_show(args: argparse.Namespace) -> int:
+    from envs.core.fileio import check_output_folder
     from envs.scenario.model import load_scenario
     from envs.rendering.scenario_map import write_scenario_map
 
+    if args.map is not None:
+        check_output_folder(Path(args.map).parent, what="--map folder")
     sc = load_scenario(args.config)
+    out = Path(args.map) if args.map else Path("runs") / f"{sc.name}_map.png"
+    check_output_folder(out.parent, what="map folder")
     terrain = sc.terrain_grid()
     print(sc.to_yaml().rstrip())
     print("---")
@@ -49,7 +58,6 @@ def _cmd_scenario_show(args: argparse.Namespace) -> int:
           f"ITM loss {direct.loss_db[0]:.1f} / {direct.loss_db[1]:.1f} dB against budgets "
           f"{direct.l_max_db[0]:.1f} / {direct.l_max_db[1]:.1f} dB (eq. 47): "
           f"{'up' if bool(direct.up.all()) else 'DOWN'}")
-    out = Path(args.map) if args.map else Path("runs") / f"{sc.name}_map.png"
     write_scenario_map(sc, out)
     print(f"map: {out}")
     return 0
@@ -93,9 +101,9 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from agents.train_ppo import main as train_main
+    from agents.train_ppo import run
 
-    return int(train_main(args.train_args) or 0)
+    return int(run(args) or 0)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -127,36 +135,49 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--rule", default=None, choices=["fixed", "adaptive"], help="radius update rule")
     pl.set_defaults(func=_cmd_plan)
 
+    from agents.train_ppo import DESCRIPTION, add_arguments
+
     tr = sub.add_parser("train", help="shared-parameter PPO on the relay environment (agents/train_ppo.py)",
-                        add_help=False)
-    tr.add_argument("train_args", nargs=argparse.REMAINDER, help="arguments of agents.train_ppo (see --help)")
+                        description=DESCRIPTION)
+    add_arguments(tr)
     tr.set_defaults(func=_cmd_train)
     return p
 
 
+def user_error_message(exc: BaseException) -> str | None:
+    """The one-line message for an error in the user's input, or None for anything else (a bug)."""
+    from baselines.plan import PlanError
+    from baselines.planner import PlannerConfigError
+    from envs.core.fileio import OutputError
+    from envs.scenario.model import ScenarioError
+    from envs.terrain.dem import TerrainError
+
+    if isinstance(exc, (ScenarioError, TerrainError, PlanError, OutputError, PlannerConfigError)):
+        return str(exc)
+    if isinstance(exc, OSError):
+        where = f"{exc.filename}: " if exc.filename else ""
+        return f"{where}{exc.strerror or exc}"
+    return None
+
+
+def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                  file: TextIO | None = None, line: str | None = None) -> None:
+    print(f"skyrelay: warning: {message}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``skyrelay`` console script."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["train"]:  # its own parser (agents.train_ppo), --help included
-        from agents.train_ppo import main as train_main
-
-        return int(train_main(argv[1:]) or 0)
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    from envs.scenario.model import ScenarioError
-
-    user_errors: tuple[type[BaseException], ...] = (ScenarioError, FileNotFoundError, IsADirectoryError)
-    try:
-        from envs.terrain.dem import TerrainError
-
-        user_errors = user_errors + (TerrainError,)
-    except ImportError:  # pragma: no cover - terrain always ships
-        pass
-    try:
-        return int(args.func(args) or 0)
-    except user_errors as exc:
-        print(f"skyrelay: error: {exc}", file=sys.stderr)
-        return 2
+    args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        try:
+            return int(args.func(args) or 0)
+        except Exception as exc:
+            msg = user_error_message(exc)
+            if msg is None:
+                raise
+            print(f"skyrelay: error: {msg}", file=sys.stderr)
+            return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -9,26 +9,49 @@ and a summary of the plan, and writes into ``--out``:
 - the figures of :func:`baselines.plots.write_figures` (Fig. 5, Fig. 6 (a)-(d), convergence),
 - ``report.md``: the printed tables.
 
+- ``manifest.json``, written last: the run's files with their sizes, its status (``complete`` or
+  ``interrupted``), the termination and the scenario's fingerprint.
+
+The run is one unit (:class:`envs.core.fileio.RunFolder`): it is written into a hidden staging
+folder beside ``--out`` and renamed into place at the end, so ``--out`` holds the previous run or
+this one, never a mix, and no temporary file survives any exit (a previous run there is replaced;
+a folder holding other files is refused). ``--out`` is checked for writability before anything
+is solved.
+
+Signals. SIGINT (Ctrl-C) or SIGTERM while the planner runs stops it before its next MILP solve (a
+solve in progress runs to its end, at most ``--time-limit``; SCIP ends its search at once on
+Ctrl-C); the best plan so far is written, flagged ``interrupted``, without figures. A second
+signal, or one before the planner started, stops at once and writes nothing. A signal while the
+figures are drawn skips the figures and writes the rest, flagged; while the plan and the report
+are saved it waits until the run is in place.
+
 Exit status: 0 with a plan (also a flagged, non-converged one: the flags are printed), 2 for a
-user error (bad scenario or planner settings, an --out that is a file), 1 when the solver produced
-no plan at all. Nothing is written before the plan exists, and every file is written to a
-temporary name and renamed, so an interrupted run never leaves a half-written file.
+user error (bad scenario or planner settings, an --out that cannot be written), 1 when the solver
+produced no plan at all, 130 after SIGINT and 143 after SIGTERM (whatever was written).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from types import FrameType
+from typing import TYPE_CHECKING, Any, Iterator, Literal, Sequence
 
 import numpy as np
 
-from envs.core.fileio import write_atomic
+from envs.core.fileio import MANIFEST, RunFolder, check_output_folder, write_atomic
 
-__all__ = ["run_plan", "iteration_table", "summary_lines"]
+if TYPE_CHECKING:  # pragma: no cover
+    from baselines.plan import IterationRecord, Plan
+    from baselines.planner import PlannerSettings
+    from envs.scenario.model import Scenario
+
+__all__ = ["run_plan", "iteration_table", "summary_lines", "StopSignals", "Interrupted", "is_run_file"]
 
 
 def _fmt(x: Any, spec: str = ".2f", none: str = "-") -> str:
@@ -43,18 +66,18 @@ def _fmt(x: Any, spec: str = ".2f", none: str = "-") -> str:
     return format(xf, spec)
 
 
-def iteration_table(plan: Any) -> list[str]:
-    """The per-iteration table (Markdown)."""
+def iteration_table(records: "Sequence[IterationRecord]") -> list[str]:
+    """The per-iteration table (Markdown) of a plan's history."""
     lines = [
         "| it | R min..max [m] | R cut after it: pairs (max dR m) x cuts | status | gap | time [s] (limit) | J solver | J ITM | failing hops (chain) | chain steps claimed / ITM / verified | warm start |",
         "|---:|---|---|---|---:|---:|---:|---:|---|---|---|",
     ]
-    for r in plan.history if hasattr(plan, "history") else plan:
+    for r in records:
         rr = r.r_con_m
         t = r.build_time_s + r.solve_time_s + r.itm_time_s
         j_sol = r.cost_solver.get("total") if r.cost_solver else r.objective
         lines.append(
-            f"| {r.index} | {rr.min():.0f}..{rr.max():.0f} | {r.n_r_changed} ({_fmt(r.r_shrink_max_m, '.0f')}) x {getattr(r, 'rule_steps', 1)} | {r.status} "
+            f"| {r.index} | {rr.min():.0f}..{rr.max():.0f} | {r.n_r_changed} ({_fmt(r.r_shrink_max_m, '.0f')}) x {r.rule_steps} | {r.status} "
             f"| {_fmt(r.gap, '.2e')} | {t:.1f} ({_fmt(r.time_limit_s, 'g')}) | {_fmt(j_sol)} | {_fmt(r.j_itm)} "
             f"| {r.n_failing} ({r.n_failing_chain}) | {r.claimed_chain_steps} / {r.itm_chain_steps} / {r.verified_chain_steps} "
             f"| {r.warm_start} |"
@@ -62,7 +85,7 @@ def iteration_table(plan: Any) -> list[str]:
     return lines
 
 
-def summary_lines(plan: Any) -> list[str]:
+def summary_lines(plan: "Plan") -> list[str]:
     """The final summary (Markdown)."""
     s = plan.solver
     vio = plan.score_itm.get("violation_counts", {})
@@ -98,7 +121,7 @@ def summary_lines(plan: Any) -> list[str]:
     return lines
 
 
-def _settings_lines(sc: Any, settings: Any) -> list[str]:
+def _settings_lines(sc: "Scenario", settings: "PlannerSettings") -> list[str]:
     r = settings.resolved(sc)
     return [
         f"scenario {sc.name}: {sc.n_uavs} UAVs, N = {sc.n_steps} steps of {sc.time.dt_s:g} s",
@@ -115,30 +138,123 @@ def _write_text(path: Path, text: str) -> None:
     write_atomic(path, lambda fh: fh.write(text.encode("utf-8")))
 
 
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM arrived; :attr:`signum` says which."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class StopSignals:
+    """SIGINT and SIGTERM handlers for one command run (a context manager; the previous handlers
+    come back on exit, and a signal the process ignores stays ignored).
+
+    ``mode``: ``"raise"`` (the default): a signal raises :class:`Interrupted`; ``"soft"``: the
+    first signal is only recorded (the planner's ``should_stop`` polls :attr:`signum`), a second
+    one raises; ``"hold"``: signals are only recorded (while files are renamed into place).
+    """
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.mode: Literal["raise", "soft", "hold"] = "raise"
+        self._old: dict[int, Any] = {}
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        first = self.signum is None
+        if first:
+            self.signum = signum
+        if self.mode == "raise" or (self.mode == "soft" and not first):
+            raise Interrupted(signum)
+        if first and self.mode == "soft":
+            print(f"\nskyrelay: {signal.Signals(signum).name}: stopping before the next solve and keeping the best "
+                  "plan so far (once more to stop at once without writing)", file=sys.stderr)
+
+    @property
+    def exit_code(self) -> int:
+        """128 + the signal's number (130 for SIGINT, 143 for SIGTERM); 130 if none was recorded."""
+        return 128 + (self.signum if self.signum is not None else int(signal.SIGINT))
+
+    @contextmanager
+    def in_mode(self, mode: Literal["raise", "soft", "hold"]) -> Iterator[None]:
+        old, self.mode = self.mode, mode
+        try:
+            yield
+        finally:
+            self.mode = old
+
+    def __enter__(self) -> "StopSignals":
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                old = signal.getsignal(sig)
+                if old is not signal.SIG_IGN:
+                    self._old[sig] = signal.signal(sig, self._handle)
+            except ValueError:  # not the main thread: leave signals alone
+                pass
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old = {}
+
+
+def is_run_file(name: str) -> bool:
+    """Whether a file name in an output folder belongs to a ``skyrelay plan`` run (its outputs, or
+    a temporary file of one)."""
+    from baselines.plan import PLAN_JSON, PLAN_NPZ
+    from baselines.plots import FIGURE_FILES
+
+    outputs = {PLAN_JSON, PLAN_NPZ, "report.md", MANIFEST, *FIGURE_FILES.values()}
+    return name in outputs or (name.startswith(".") and name.endswith((".tmp", ".bak")))
+
+
+def _load_inputs(args: argparse.Namespace) -> "tuple[Scenario, PlannerSettings]":
+    from baselines.planner import load_planner_settings
+    from envs.scenario.model import load_scenario
+
+    settings = load_planner_settings(args.planner).with_overrides(
+        solver=args.solver, time_limit_s=args.time_limit, max_iterations=args.max_iterations, rule=args.rule
+    )
+    sc = load_scenario(args.config)
+    sc.tin()  # a TIN that cannot be built is the scenario's problem: report it before solving
+    return sc, settings
+
+
 def run_plan(args: argparse.Namespace) -> int:
     """The ``plan`` subcommand (see the module docstring). Returns the exit status."""
-    from baselines.planner import NoPlanError, PlannerConfigError, load_planner_settings, plan
-    from envs.scenario.model import ScenarioError, load_scenario
+    from agents.cli import user_error_message
+
+    out = Path(args.out)
+    with StopSignals() as stop:
+        try:
+            check_output_folder(out, what="--out")
+            sc, settings = _load_inputs(args)
+            with RunFolder(out, is_run_file) as run:
+                return _plan_into(run, sc, settings, stop)
+        except Interrupted as exc:
+            stop.signum = exc.signum
+        except KeyboardInterrupt:  # SCIP stopped on Ctrl-C before any plan existed
+            pass
+        except Exception as exc:
+            msg = user_error_message(exc)
+            if msg is None:
+                raise
+            print(f"skyrelay: error: {msg}", file=sys.stderr)
+            return 2
+    name = signal.Signals(stop.exit_code - 128).name
+    print(f"skyrelay: {name}: stopped; nothing written ({out} is as it was)", file=sys.stderr)
+    return stop.exit_code
+
+
+def _plan_into(run: RunFolder, sc: "Scenario", settings: "PlannerSettings", stop: StopSignals) -> int:
+    """Plan, write the run into ``run``'s staging folder and commit it; the exit status."""
+    from baselines.planner import NoPlanError, plan
+    from baselines.plots import FIGURE_FILES, write_figures
 
     err = sys.stderr
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        print(f"skyrelay: error: --out {out} exists and is not a folder", file=err)
-        return 2
-    try:
-        settings = load_planner_settings(getattr(args, "planner", None))
-        settings = settings.with_overrides(
-            solver=getattr(args, "solver", None),
-            time_limit_s=getattr(args, "time_limit", None),
-            max_iterations=getattr(args, "max_iterations", None),
-            rule=getattr(args, "rule", None),
-        )
-        sc = load_scenario(args.config)
-        sc.tin()  # a TIN that cannot be built is the scenario's problem: report it before solving
-    except (PlannerConfigError, ScenarioError, FileNotFoundError) as exc:
-        print(f"skyrelay: error: {exc}", file=err)
-        return 2
-
+    staging = run.staging
+    assert staging is not None
     for line in _settings_lines(sc, settings):
         print(line)
     sys.stdout.flush()
@@ -150,7 +266,7 @@ def run_plan(args: argparse.Namespace) -> int:
     def on_start(k: int, R: np.ndarray) -> None:
         bar.set_description(f"it {k}: solving (R {R.min():.0f}..{R.max():.0f} m, limit {settings.time_limit_s:g} s)")
 
-    def on_iteration(rec: Any) -> None:
+    def on_iteration(rec: "IterationRecord") -> None:
         bar.update(1)
         bar.set_description(f"it {rec.index}: {rec.status}")
         bar.set_postfix(
@@ -163,7 +279,9 @@ def run_plan(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     try:
-        result = plan(sc, settings, on_solve_start=on_start, on_iteration=on_iteration)
+        with stop.in_mode("soft"):
+            result = plan(sc, settings, on_solve_start=on_start, on_iteration=on_iteration,
+                          should_stop=lambda: stop.signum is not None)
     except NoPlanError as exc:
         bar.close()
         print(f"skyrelay: the solver produced no plan: {exc}", file=err)
@@ -173,27 +291,45 @@ def run_plan(args: argparse.Namespace) -> int:
         return 1
     finally:
         bar.close()
-    wall = time.perf_counter() - t0
-
-    table = iteration_table(result)
-    summ = summary_lines(result)
-    print()
-    print("\n".join(table))
-    print()
-    print("\n".join(summ))
-
-    from baselines.plots import write_figures
-
-    out.mkdir(parents=True, exist_ok=True)
-    result.save(out)
-    figs = write_figures(result, sc, out)
-    report = "\n".join(
-        [f"# skyrelay plan: {sc.name}", "", *(f"    {x}" for x in _settings_lines(sc, settings)), "", "## Iterations", "",
-         *table, "", "## Plan", "", *summ, "", f"wall time of the command's planning: {wall:.1f} s", ""]
-    )
-    _write_text(out / "report.md", report)
+    with stop.in_mode("hold"):  # from here the plan exists: a signal no longer discards it
+        wall = time.perf_counter() - t0
+        interrupted = result.termination == "interrupted"
+        if interrupted and stop.signum is None:
+            stop.signum = int(signal.SIGINT)  # SCIP took the Ctrl-C itself
+        table = iteration_table(result.history)
+        summ = summary_lines(result)
+        print()
+        print("\n".join(table))
+        print()
+        print("\n".join(summ))
+        result.save(staging)
+    figs: dict[str, Path] = {}
+    if stop.signum is None:
+        try:
+            figs = write_figures(result, sc, staging)
+        except Interrupted:
+            for name in FIGURE_FILES.values():
+                (staging / name).unlink(missing_ok=True)
+    status = "complete" if stop.signum is None else "interrupted"
+    with stop.in_mode("hold"):
+        notes = [] if figs else [f"figures not drawn: the run was interrupted ({signal.Signals(stop.exit_code - 128).name})"]
+        report = "\n".join(
+            [f"# skyrelay plan: {sc.name}", "", *(f"    {x}" for x in _settings_lines(sc, settings)), "", "## Iterations", "",
+             *table, "", "## Plan", "", *summ, *(f"- {n}" for n in notes), "",
+             f"wall time of the command's planning: {wall:.1f} s", ""]
+        )
+        _write_text(staging / "report.md", report)
+        out = run.commit({"format": "skyrelay-run", "status": status, "termination": result.termination,
+                          "scenario": sc.name, "scenario_fingerprint": result.scenario_fingerprint,
+                          "figures": sorted(p.name for p in figs.values())})
     print()
     print(f"plan: {out / 'plan.json'} + {out / 'plan.npz'}")
-    print(f"figures: {', '.join(str(p) for p in figs.values())}")
+    if figs:
+        print(f"figures: {', '.join(str(out / p.name) for p in figs.values())}")
     print(f"report: {out / 'report.md'}")
+    if stop.signum is not None:
+        name = signal.Signals(stop.exit_code - 128).name
+        print(f"skyrelay: {name}: interrupted; {out} holds the {'best plan so far' if interrupted else 'plan'}, "
+              f"flagged in {MANIFEST} ({'no figures' if not figs else 'with figures'})", file=err)
+        return stop.exit_code
     return 0

@@ -55,7 +55,10 @@ __all__ = [
     "SharedPolicy",
     "evaluate_policy_on_scenario",
     "train",
+    "add_arguments",
+    "build_parser",
     "main",
+    "run",
 ]
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "ppo.yaml"
@@ -399,8 +402,11 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="skyrelay train", description="Shared-parameter PPO on the relay environment.")
+DESCRIPTION = "Shared-parameter PPO on the relay environment."
+
+
+def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Add the ``skyrelay train`` options to ``p`` (the ``skyrelay`` sub-parser, or a parser of its own)."""
     p.add_argument("--config", default=None, help=f"YAML config (default {DEFAULT_CONFIG.relative_to(DEFAULT_CONFIG.parents[1])})")
     p.add_argument("--total-timesteps", type=int, default=None, help="SB3 timesteps (env steps x n_p)")
     p.add_argument("--n-envs", type=int, default=None)
@@ -412,11 +418,20 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of ``python -m agents.train_ppo`` (the same options as ``skyrelay train``)."""
+    return add_arguments(argparse.ArgumentParser(prog="skyrelay train", description=DESCRIPTION))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m agents.train_ppo [options]``: :func:`run` on the parsed options."""
+    return run(build_parser().parse_args(argv))
+
+
+def run(args: argparse.Namespace) -> int:
     """``skyrelay train``: a bad config or scenario is reported in one line (exit status 2)."""
     from envs.scenario.model import ScenarioError
 
-    args = build_parser().parse_args(argv)
     try:
         cfg = load_config(
             args.config,

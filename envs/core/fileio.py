@@ -84,7 +84,7 @@ def read_yaml(path: str | Path, *, what: str, error: type[Exception] = ValueErro
     except UnicodeDecodeError as exc:
         raise error(f"{p}: {what} is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     try:
-        return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader subclass)
+        return yaml.load(text, Loader=_UniqueKeyLoader)  # a SafeLoader subclass
     except yaml.YAMLError as exc:
         raise error(f"{p}: malformed YAML: {exc}") from None
 
