@@ -249,8 +249,11 @@ def test_mosaic_errors_and_mismatch_warning(tmp_path: Path) -> None:
 
 def test_geotiff_without_rasterio_names_the_extra(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     monkeypatch.setitem(sys.modules, "rasterio", None)
-    with pytest.raises(ImportError, match=r"skyrelay\[geotiff\]"):
+    (tmp_path / "x.tif").write_bytes(b"II*\x00")
+    with pytest.raises(ImportError, match=r"x\.tif: .*skyrelay\[geotiff\]"):
         read_geotiff(tmp_path / "x.tif")
+    with pytest.raises(TerrainError, match=r"missing\.tif: no such file"):
+        read_geotiff(tmp_path / "missing.tif")
 
 
 @pytest.mark.skipif(not HAS_RASTERIO, reason="rasterio not installed (optional 'geotiff' extra)")
