@@ -222,9 +222,8 @@ def _load_inputs(args: argparse.Namespace) -> "tuple[Scenario, PlannerSettings]"
 
 
 def run_plan(args: argparse.Namespace) -> int:
-    """The ``plan`` subcommand (see the module docstring). Returns the exit status."""
-    from agents.cli import user_error_message
-
+    """The ``plan`` subcommand (see the module docstring). Returns the exit status; a user error
+    (bad input, an unusable --out) is raised for :func:`agents.cli.main` to report."""
     out = Path(args.out)
     with StopSignals() as stop:
         try:
@@ -236,12 +235,6 @@ def run_plan(args: argparse.Namespace) -> int:
             stop.signum = exc.signum
         except KeyboardInterrupt:  # SCIP stopped on Ctrl-C before any plan existed
             pass
-        except Exception as exc:
-            msg = user_error_message(exc)
-            if msg is None:
-                raise
-            print(f"skyrelay: error: {msg}", file=sys.stderr)
-            return 2
     name = signal.Signals(stop.exit_code - 128).name
     print(f"skyrelay: {name}: stopped; nothing written ({out} is as it was)", file=sys.stderr)
     return stop.exit_code

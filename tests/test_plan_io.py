@@ -123,9 +123,14 @@ def test_failing_save_leaves_no_partial_files_and_keeps_the_old_plan(a_plan, tmp
                 self.fh.write(text[: len(text) // 3])
                 raise OSError("disk full (simulated)")
 
+        opened = []
+
         def fdopen(fd, mode="r", *args, **kwargs):
             fh = real_fdopen(fd, mode, *args, **kwargs)
-            return _Bad(fh) if "w" in mode and "b" not in mode else fh
+            if "w" in mode:
+                opened.append(mode)
+            # plan.npz is written first, plan.json second: the second file written per save fails
+            return _Bad(fh) if "w" in mode and len(opened) % 2 == 0 else fh
 
         monkeypatch.setattr(plan_mod.os, "fdopen", fdopen)
     else:
