@@ -149,10 +149,11 @@ def user_error_message(exc: BaseException) -> str | None:
     from baselines.plan import PlanError
     from baselines.planner import PlannerConfigError
     from envs.core.fileio import OutputError
+    from envs.radio.link import LinkError
     from envs.scenario.model import ScenarioError
     from envs.terrain.dem import TerrainError
 
-    if isinstance(exc, (ScenarioError, TerrainError, PlanError, OutputError, PlannerConfigError)):
+    if isinstance(exc, (ScenarioError, TerrainError, LinkError, PlanError, OutputError, PlannerConfigError)):
         return str(exc)
     if isinstance(exc, OSError):
         where = f"{exc.filename}: " if exc.filename else ""

@@ -43,9 +43,10 @@ from typing import Any, Literal, Sequence
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import Field, ValidationError, field_validator
 
 from envs.core.fileio import read_yaml, validation_message
+from envs.core.spec import SpecModel
 
 __all__ = [
     "PPOHyperparameters",
@@ -69,10 +70,8 @@ DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "ppo.yaml"
 # --------------------------------------------------------------------------------------------
 
 
-class PPOHyperparameters(BaseModel):
+class PPOHyperparameters(SpecModel):
     """Arguments of ``stable_baselines3.PPO`` (same names and meaning)."""
-
-    model_config = ConfigDict(extra="forbid")
 
     learning_rate: float = Field(3e-4, gt=0)
     n_steps: int = Field(256, ge=1, description="steps per slot per rollout")
@@ -89,10 +88,8 @@ class PPOHyperparameters(BaseModel):
     log_std_init: float = 0.0
 
 
-class TrainConfig(BaseModel):
+class TrainConfig(SpecModel):
     """Everything a training run needs (``configs/ppo.yaml``)."""
-
-    model_config = ConfigDict(extra="forbid")
 
     total_timesteps: int = Field(200_000, ge=1, description="SB3 timesteps = env steps x n_p")
     n_envs: int = Field(4, ge=1, description="parallel env copies (slots = n_envs x n_p)")

@@ -622,3 +622,17 @@ def test_permission_errors_simulated(tmp_path, monkeypatch, capsys):
     err = capsys.readouterr().err
     assert err.startswith("skyrelay: error: --out ") and "is not writable" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["N10E020.hgt"]
+
+
+def test_training_config_types_are_strict():
+    from pydantic import ValidationError
+
+    from agents.train_ppo import TrainConfig
+
+    for bad, needle in (({"total_timesteps": True}, "expected a number, got the boolean True"),
+                        ({"eval_seeds": [0, "1"]}, "eval_seeds: item 1: expected a number"),
+                        ({"progress": "yes"}, "progress: expected true or false"),
+                        ({"ppo": {"learning_rate": "3e-4"}}, "learning_rate: expected a number")):
+        with pytest.raises(ValidationError, match=needle):
+            TrainConfig.model_validate(bad)
+    assert TrainConfig.model_validate({"total_timesteps": 64, "eval_seeds": [0, 1]}).total_timesteps == 64

@@ -32,7 +32,7 @@ def _kinds(annotation: Any) -> set[str]:
         for a in typing.get_args(annotation):
             out |= _kinds(a)
         return out
-    if origin is tuple:
+    if origin in (tuple, list):
         args = [a for a in typing.get_args(annotation) if a is not Ellipsis]
         inner: set[str] = set()
         for a in args:
