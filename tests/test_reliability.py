@@ -636,3 +636,32 @@ def test_training_config_types_are_strict():
         with pytest.raises(ValidationError, match=needle):
             TrainConfig.model_validate(bad)
     assert TrainConfig.model_validate({"total_timesteps": 64, "eval_seeds": [0, 1]}).total_timesteps == 64
+
+
+def test_planner_stops_when_asked(short_scenario, monkeypatch):
+    from baselines.planner import TERMINATIONS
+
+    settings = PlannerSettings(rule="fixed", fast_forward=False, carry_over_s=0.0, time_limit_s=20.0, rel_gap=1e-3,
+                               max_iterations=4)
+    with pytest.raises(KeyboardInterrupt, match="interrupted after 0 iteration"):
+        plan(short_scenario, settings, should_stop=lambda: True)
+    done: list[int] = []
+    p = plan(short_scenario, settings, on_iteration=lambda rec: done.append(rec.index), should_stop=lambda: bool(done))
+    assert p.termination == "interrupted" in TERMINATIONS and p.n_iterations == 1 and not p.converged
+    assert p.flags[0].startswith("not converged (interrupted)")
+
+    import baselines.milp.solve as solve_mod
+
+    real = solve_mod.solve
+    calls: list[int] = []
+
+    def scip_caught_ctrl_c(model, options=None, warm_start=None):
+        sol = real(model, options, warm_start)
+        calls.append(1)
+        if len(calls) == 2:
+            sol.solver_status = "userinterrupt"
+        return sol
+
+    monkeypatch.setattr(solve_mod, "solve", scip_caught_ctrl_c)
+    p = plan(short_scenario, settings)
+    assert p.termination == "interrupted" and "during the solve of iteration 1" in p.message and p.n_iterations == 1
