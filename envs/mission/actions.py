@@ -60,13 +60,18 @@ def validate_actions(actions: Any, agents: Sequence[str]) -> np.ndarray:
             agent has no action; an action has not 3 values; an action is given for an agent
             that is not in ``agents``.
     """
-    if not isinstance(actions, Mapping):
+    if not isinstance(actions, (dict, Mapping)):
         raise ActionError(f"step(): actions must be {ACTION_FORMAT}; got {type(actions).__name__}")
     out = np.empty((len(agents), 3))
     for k, agent in enumerate(agents):
-        if agent not in actions:
-            raise ActionError(f"step(): no action for live agent {agent!r} (actions must be {ACTION_FORMAT})")
-        out[k] = _one_action(agent, actions[agent])
+        try:
+            a = actions[agent]
+        except KeyError:
+            raise ActionError(f"step(): no action for live agent {agent!r} (actions must be {ACTION_FORMAT})") from None
+        if type(a) is np.ndarray and a.shape == (3,) and a.dtype.kind in _REAL_KINDS:
+            out[k] = a  # the common case, checked without a call
+        else:
+            out[k] = _one_action(agent, a)
     if len(actions) != len(agents):
         extra = sorted((str(a) for a in actions if a not in set(agents)))
         raise ActionError(f"step(): actions for unknown or finished agent(s) {extra}")
