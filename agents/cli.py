@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import warnings
 from pathlib import Path
@@ -168,11 +169,17 @@ def _show_warning(message: Warning | str, category: type[Warning], filename: str
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``skyrelay`` console script."""
+    from agents.plan_cmd import Interrupted, StopSignals
+
     args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), StopSignals():
         warnings.showwarning = _show_warning
         try:
             return int(args.func(args) or 0)
+        except KeyboardInterrupt as exc:
+            signum = exc.signum if isinstance(exc, Interrupted) else int(signal.SIGINT)
+            print(f"skyrelay: {signal.Signals(signum).name}: interrupted", file=sys.stderr)
+            return 128 + signum
         except Exception as exc:
             msg = user_error_message(exc)
             if msg is None:

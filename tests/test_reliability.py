@@ -665,3 +665,16 @@ def test_planner_stops_when_asked(short_scenario, monkeypatch):
     monkeypatch.setattr(solve_mod, "solve", scip_caught_ctrl_c)
     p = plan(short_scenario, settings)
     assert p.termination == "interrupted" and "during the solve of iteration 1" in p.message and p.n_iterations == 1
+
+
+def test_other_commands_stop_cleanly_on_a_signal(monkeypatch, capsys):
+    import agents.cli as cli
+
+    def slow(args):
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.5)
+        return 0
+
+    monkeypatch.setattr(cli, "_cmd_terrain_info", slow)
+    assert cli.main(["terrain", "info", "x.hgt"]) == 143
+    assert capsys.readouterr().err.strip() == "skyrelay: SIGTERM: interrupted"
