@@ -7,8 +7,7 @@ and a summary of the plan, and writes into ``--out``:
 
 - ``plan.json`` + ``plan.npz`` (:meth:`baselines.plan.Plan.save`, atomic),
 - the figures of :func:`baselines.plots.write_figures` (Fig. 5, Fig. 6 (a)-(d), convergence),
-- ``report.md``: the printed tables.
-
+- ``report.md``: the printed tables,
 - ``manifest.json``, written last: the run's files with their sizes, its status (``complete`` or
   ``interrupted``), the termination and the scenario's fingerprint.
 
@@ -242,18 +241,27 @@ def run_plan(args: argparse.Namespace) -> int:
 
 def _plan_into(run: RunFolder, sc: "Scenario", settings: "PlannerSettings", stop: StopSignals) -> int:
     """Plan, write the run into ``run``'s staging folder and commit it; the exit status."""
-    from baselines.planner import NoPlanError, plan
-    from baselines.plots import FIGURE_FILES, write_figures
-
-    err = sys.stderr
-    staging = run.staging
-    assert staging is not None
     for line in _settings_lines(sc, settings):
         print(line)
     sys.stdout.flush()
+    t0 = time.perf_counter()
+    result = _run_planner(sc, settings, stop)
+    if result is None:
+        return 1
+    with stop.in_mode("hold"):  # from here the plan exists: a signal no longer discards it
+        if result.termination == "interrupted" and stop.signum is None:
+            stop.signum = int(signal.SIGINT)  # SCIP took the Ctrl-C itself
+        return _write_run(run, result, sc, settings, stop, wall_s=time.perf_counter() - t0)
 
+
+def _run_planner(sc: "Scenario", settings: "PlannerSettings", stop: StopSignals) -> "Plan | None":
+    """:func:`baselines.planner.plan` with a progress bar, stopping softly on a signal; None (after
+    saying why) when the solver produced no plan."""
     from tqdm import tqdm
 
+    from baselines.planner import NoPlanError, plan
+
+    err = sys.stderr
     bar = tqdm(total=settings.max_iterations, desc="Algorithm 3", unit="it", file=err, leave=True, dynamic_ncols=True)
 
     def on_start(k: int, R: np.ndarray) -> None:
@@ -270,59 +278,65 @@ def _plan_into(run: RunFolder, sc: "Scenario", settings: "PlannerSettings", stop
             refresh=True,
         )
 
-    t0 = time.perf_counter()
     try:
         with stop.in_mode("soft"):
-            result = plan(sc, settings, on_solve_start=on_start, on_iteration=on_iteration,
-                          should_stop=lambda: stop.signum is not None)
+            return plan(sc, settings, on_solve_start=on_start, on_iteration=on_iteration,
+                        should_stop=lambda: stop.signum is not None)
     except NoPlanError as exc:
         bar.close()
         print(f"skyrelay: the solver produced no plan: {exc}", file=err)
         if exc.history:
             print("\n".join(iteration_table(exc.history)), file=err)
         print("nothing written; try a longer --time-limit or the constructive warm start (warm_start: true)", file=err)
-        return 1
+        return None
     finally:
         bar.close()
-    with stop.in_mode("hold"):  # from here the plan exists: a signal no longer discards it
-        wall = time.perf_counter() - t0
-        interrupted = result.termination == "interrupted"
-        if interrupted and stop.signum is None:
-            stop.signum = int(signal.SIGINT)  # SCIP took the Ctrl-C itself
-        table = iteration_table(result.history)
-        summ = summary_lines(result)
-        print()
-        print("\n".join(table))
-        print()
-        print("\n".join(summ))
-        result.save(staging)
+
+
+def _write_run(run: RunFolder, result: "Plan", sc: "Scenario", settings: "PlannerSettings", stop: StopSignals,
+               *, wall_s: float) -> int:
+    """Print the tables, write plan, figures (unless a signal came), report and manifest, and put the
+    run in place; called in ``hold`` mode. Returns the exit status."""
+    from baselines.plots import FIGURE_FILES, write_figures
+
+    staging = run.staging
+    assert staging is not None
+    table = iteration_table(result.history)
+    summ = summary_lines(result)
+    print()
+    print("\n".join(table))
+    print()
+    print("\n".join(summ))
+    result.save(staging)
     figs: dict[str, Path] = {}
     if stop.signum is None:
         try:
-            figs = write_figures(result, sc, staging)
+            with stop.in_mode("raise"):
+                figs = write_figures(result, sc, staging)
         except Interrupted:
+            figs = {}
             for name in FIGURE_FILES.values():
                 (staging / name).unlink(missing_ok=True)
-    status = "complete" if stop.signum is None else "interrupted"
-    with stop.in_mode("hold"):
-        notes = [] if figs else [f"figures not drawn: the run was interrupted ({signal.Signals(stop.exit_code - 128).name})"]
-        report = "\n".join(
-            [f"# skyrelay plan: {sc.name}", "", *(f"    {x}" for x in _settings_lines(sc, settings)), "", "## Iterations", "",
-             *table, "", "## Plan", "", *summ, *(f"- {n}" for n in notes), "",
-             f"wall time of the command's planning: {wall:.1f} s", ""]
-        )
-        _write_text(staging / "report.md", report)
-        out = run.commit({"format": "skyrelay-run", "status": status, "termination": result.termination,
-                          "scenario": sc.name, "scenario_fingerprint": result.scenario_fingerprint,
-                          "figures": sorted(p.name for p in figs.values())})
+    signame = None if stop.signum is None else signal.Signals(stop.signum).name
+    notes = [] if signame is None else [f"figures not drawn: the run was interrupted ({signame})"]
+    report = "\n".join(
+        [f"# skyrelay plan: {sc.name}", "", *(f"    {x}" for x in _settings_lines(sc, settings)), "", "## Iterations", "",
+         *table, "", "## Plan", "", *summ, *(f"- {n}" for n in notes), "",
+         f"wall time of the command's planning: {wall_s:.1f} s", ""]
+    )
+    _write_text(staging / "report.md", report)
+    out = run.commit({"format": "skyrelay-run", "status": "complete" if signame is None else "interrupted",
+                      "termination": result.termination, "scenario": sc.name,
+                      "scenario_fingerprint": result.scenario_fingerprint,
+                      "figures": sorted(p.name for p in figs.values())})
     print()
     print(f"plan: {out / 'plan.json'} + {out / 'plan.npz'}")
     if figs:
         print(f"figures: {', '.join(str(out / p.name) for p in figs.values())}")
     print(f"report: {out / 'report.md'}")
-    if stop.signum is not None:
-        name = signal.Signals(stop.exit_code - 128).name
-        print(f"skyrelay: {name}: interrupted; {out} holds the {'best plan so far' if interrupted else 'plan'}, "
-              f"flagged in {MANIFEST} ({'no figures' if not figs else 'with figures'})", file=err)
-        return stop.exit_code
-    return 0
+    if signame is None:
+        return 0
+    what = "best plan so far" if result.termination == "interrupted" else "plan"
+    print(f"skyrelay: {signame}: interrupted; {out} holds the {what}, flagged in {MANIFEST} (no figures)",
+          file=sys.stderr)
+    return stop.exit_code
