@@ -228,7 +228,7 @@ def run_plan(args: argparse.Namespace) -> int:
         try:
             check_output_folder(out, what="--out")
             sc, settings = _load_inputs(args)
-            with RunFolder(out, is_run_file) as run:
+            with RunFolder(out, is_run_file, what="--out") as run:
                 return _plan_into(run, sc, settings, stop)
         except Interrupted as exc:
             stop.signum = exc.signum

@@ -12,7 +12,13 @@ temporary files in that folder and then renamed over the old ones, ``plan.npz`` 
 ``plan.json`` last; both carry the same random ``save_id``, which :meth:`Plan.load` checks, so an
 interrupted save can never be loaded as a plan (and a failure before the renames leaves the
 previous plan untouched and no temporary file behind). Floats round-trip exactly (arrays in
-``.npz``; JSON floats written with Python's shortest round-trip ``repr``).
+``.npz``; JSON floats written with Python's shortest round-trip ``repr``). ``plan.json`` also
+carries the fingerprint of the plan's scenario (:func:`envs.scenario.model.scenario_fingerprint`).
+
+Checks. :meth:`Plan.load` refuses arrays of the wrong shape, NaN / inf, positions that do not
+follow eq. (2) from the velocities (:func:`validate_plan_arrays`) and a stored scenario that does
+not match its fingerprint; :meth:`Plan.check_scenario` (used by :meth:`Plan.to_actions` and
+:func:`baselines.plots.write_figures`) refuses a scenario the plan was not made for.
 
 Replay. :meth:`Plan.to_actions` gives the environment actions ``a = v / V_max`` that replay the
 plan; :attr:`Plan.positions_m` are the positions of eq. (2) integrated from the velocities in the

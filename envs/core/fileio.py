@@ -193,8 +193,9 @@ class RunFolder:
     block without a commit) removes the staging folder and any parent folders :meth:`open` created.
     """
 
-    def __init__(self, target: str | Path, is_run_file: Callable[[str], bool]) -> None:
+    def __init__(self, target: str | Path, is_run_file: Callable[[str], bool], *, what: str = "output folder") -> None:
         self.target = Path(target)
+        self.what = what
         self._is_run_file = is_run_file
         self.staging: Path | None = None
         self._made_parents: list[Path] = []
@@ -206,15 +207,15 @@ class RunFolder:
         Raises:
             OutputError: the target cannot be written, or it holds files that are not a run's.
         """
-        check_output_folder(self.target, what="--out")
+        check_output_folder(self.target, what=self.what)
         if self.target.is_dir():
             try:
                 foreign = sorted(e.name for e in self.target.iterdir() if not self._is_run_file(e.name))
             except OSError as exc:
-                raise OutputError(f"--out {self.target}: cannot list it ({exc.strerror or exc})") from None
+                raise OutputError(f"{self.what} {self.target}: cannot list it ({exc.strerror or exc})") from None
             if foreign:
                 raise OutputError(
-                    f"--out {self.target} holds files that are not a previous run's ({', '.join(foreign[:5])}"
+                    f"{self.what} {self.target} holds files that are not a previous run's ({', '.join(foreign[:5])}"
                     f"{', ...' if len(foreign) > 5 else ''}); choose a new or empty folder"
                 )
         parent = self.target.absolute().parent
@@ -230,7 +231,7 @@ class RunFolder:
             self.staging = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.partial-", dir=parent))
         except OSError as exc:
             self.discard()
-            raise OutputError(f"--out {self.target}: cannot create a folder there ({exc.strerror or exc})") from None
+            raise OutputError(f"{self.what} {self.target}: cannot create a folder there ({exc.strerror or exc})") from None
         return self.staging
 
     def commit(self, meta: dict[str, Any] | None = None) -> Path:
