@@ -43,9 +43,10 @@ from typing import Any, Literal, Sequence
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import Field, ValidationError, field_validator
 
 from envs.core.fileio import read_yaml, validation_message
+from envs.core.spec import SpecModel
 
 __all__ = [
     "PPOHyperparameters",
@@ -55,7 +56,10 @@ __all__ = [
     "SharedPolicy",
     "evaluate_policy_on_scenario",
     "train",
+    "add_arguments",
+    "build_parser",
     "main",
+    "run",
 ]
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "ppo.yaml"
@@ -66,10 +70,8 @@ DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "ppo.yaml"
 # --------------------------------------------------------------------------------------------
 
 
-class PPOHyperparameters(BaseModel):
+class PPOHyperparameters(SpecModel):
     """Arguments of ``stable_baselines3.PPO`` (same names and meaning)."""
-
-    model_config = ConfigDict(extra="forbid")
 
     learning_rate: float = Field(3e-4, gt=0)
     n_steps: int = Field(256, ge=1, description="steps per slot per rollout")
@@ -86,10 +88,8 @@ class PPOHyperparameters(BaseModel):
     log_std_init: float = 0.0
 
 
-class TrainConfig(BaseModel):
+class TrainConfig(SpecModel):
     """Everything a training run needs (``configs/ppo.yaml``)."""
-
-    model_config = ConfigDict(extra="forbid")
 
     total_timesteps: int = Field(200_000, ge=1, description="SB3 timesteps = env steps x n_p")
     n_envs: int = Field(4, ge=1, description="parallel env copies (slots = n_envs x n_p)")
@@ -399,8 +399,11 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="skyrelay train", description="Shared-parameter PPO on the relay environment.")
+DESCRIPTION = "Shared-parameter PPO on the relay environment."
+
+
+def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Add the ``skyrelay train`` options to ``p`` (the ``skyrelay`` sub-parser, or a parser of its own)."""
     p.add_argument("--config", default=None, help=f"YAML config (default {DEFAULT_CONFIG.relative_to(DEFAULT_CONFIG.parents[1])})")
     p.add_argument("--total-timesteps", type=int, default=None, help="SB3 timesteps (env steps x n_p)")
     p.add_argument("--n-envs", type=int, default=None)
@@ -412,11 +415,20 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of ``python -m agents.train_ppo`` (the same options as ``skyrelay train``)."""
+    return add_arguments(argparse.ArgumentParser(prog="skyrelay train", description=DESCRIPTION))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m agents.train_ppo [options]``: :func:`run` on the parsed options."""
+    return run(build_parser().parse_args(argv))
+
+
+def run(args: argparse.Namespace) -> int:
     """``skyrelay train``: a bad config or scenario is reported in one line (exit status 2)."""
     from envs.scenario.model import ScenarioError
 
-    args = build_parser().parse_args(argv)
     try:
         cfg = load_config(
             args.config,

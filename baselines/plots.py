@@ -345,8 +345,10 @@ def write_figures(plan: "Plan", world: "World | Scenario", out_dir: str | Path, 
     """Render every figure and write it into ``out_dir`` (names in :data:`FIGURE_FILES`).
 
     All figures are rendered before the first file is written, so a rendering error writes none.
+    Raises :class:`baselines.plan.PlanError` if the plan was not made for ``scenario``.
     """
     world = as_world(world)
+    plan.check_scenario(world.scenario)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     figs = {
