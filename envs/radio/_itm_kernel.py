@@ -62,14 +62,30 @@ A_0 = 6370e3                # m, earth radius a_0 in Vogler's C_0     [Vogler 19
 DELTA_H_SCALE = 50e3        # m, in Delta_h(d) = (1 - 0.8 exp(-d/D1)) dh [Alg §3]
 WORK_SIZE = 768             # scratch: 245 dlthx samples + 2 x 245 selection buffers
 
-# Return codes (NTIA ERRORS_AND_WARNINGS.md)
+# Return codes (NTIA ERRORS_AND_WARNINGS.md), defined here once; envs.radio.itm imports them
 SUCCESS = 0
 SUCCESS_WITH_WARNINGS = 1
 ERROR__NONFINITE_PROFILE = -1      # internal: NaN/inf elevation (mapped by itm.py)
+ERROR__TX_TERMINAL_HEIGHT = 1000
+ERROR__RX_TERMINAL_HEIGHT = 1001
+ERROR__INVALID_RADIO_CLIMATE = 1002
+ERROR__INVALID_TIME = 1003
+ERROR__INVALID_LOCATION = 1004
+ERROR__INVALID_SITUATION = 1005
+ERROR__REFRACTIVITY = 1008
+ERROR__FREQUENCY = 1009
+ERROR__POLARIZATION = 1010
+ERROR__EPSILON = 1011
+ERROR__SIGMA = 1012
 ERROR__GROUND_IMPEDANCE = 1013
+ERROR__MDVAR = 1014
 ERROR__EFFECTIVE_EARTH = 1016
+ERROR__PATH_DISTANCE = 1017
 ERROR__SURFACE_REFRACTIVITY_SMALL = 1021
 ERROR__SURFACE_REFRACTIVITY_LARGE = 1022
+# skyrelay extension (not an NTIA code): malformed terrain profile
+# (non-finite elevations, wrong length, non-integer point count ...).
+ERROR__TERRAIN_PROFILE = 1900
 
 # Warning bits (NTIA ERRORS_AND_WARNINGS.md)
 WARN__TX_TERMINAL_HEIGHT = 0x0001

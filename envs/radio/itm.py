@@ -52,6 +52,28 @@ from typing import Sequence
 import numpy as np
 
 from envs.radio import _itm_kernel as _k
+from envs.radio._itm_kernel import (  # the codes are defined once, in the kernel
+    SUCCESS,
+    SUCCESS_WITH_WARNINGS,
+    ERROR__TX_TERMINAL_HEIGHT,
+    ERROR__RX_TERMINAL_HEIGHT,
+    ERROR__INVALID_RADIO_CLIMATE,
+    ERROR__INVALID_TIME,
+    ERROR__INVALID_LOCATION,
+    ERROR__INVALID_SITUATION,
+    ERROR__REFRACTIVITY,
+    ERROR__FREQUENCY,
+    ERROR__POLARIZATION,
+    ERROR__EPSILON,
+    ERROR__SIGMA,
+    ERROR__GROUND_IMPEDANCE,
+    ERROR__MDVAR,
+    ERROR__EFFECTIVE_EARTH,
+    ERROR__PATH_DISTANCE,
+    ERROR__SURFACE_REFRACTIVITY_SMALL,
+    ERROR__SURFACE_REFRACTIVITY_LARGE,
+    ERROR__TERRAIN_PROFILE,
+)
 
 __all__ = [
     "ITMInputError",
@@ -130,28 +152,7 @@ MODE_TROPOSCATTER = _k.MODE_TROPOSCATTER
 # --------------------------------------------------------------------------- #
 # Return codes (NTIA ERRORS_AND_WARNINGS.md)
 # --------------------------------------------------------------------------- #
-SUCCESS = 0
-SUCCESS_WITH_WARNINGS = 1
-ERROR__TX_TERMINAL_HEIGHT = 1000
-ERROR__RX_TERMINAL_HEIGHT = 1001
-ERROR__INVALID_RADIO_CLIMATE = 1002
-ERROR__INVALID_TIME = 1003
-ERROR__INVALID_LOCATION = 1004
-ERROR__INVALID_SITUATION = 1005
-ERROR__REFRACTIVITY = 1008
-ERROR__FREQUENCY = 1009
-ERROR__POLARIZATION = 1010
-ERROR__EPSILON = 1011
-ERROR__SIGMA = 1012
-ERROR__GROUND_IMPEDANCE = 1013
-ERROR__MDVAR = 1014
-ERROR__EFFECTIVE_EARTH = 1016
-ERROR__PATH_DISTANCE = 1017
-ERROR__SURFACE_REFRACTIVITY_SMALL = 1021
-ERROR__SURFACE_REFRACTIVITY_LARGE = 1022
-#: skyrelay extension (not an NTIA code): malformed terrain profile
-#: (non-finite elevations, wrong length, non-integer point count ...).
-ERROR__TERRAIN_PROFILE = 1900
+# (defined in envs.radio._itm_kernel, imported above)
 
 ERROR_CODES: dict[int, str] = {
     ERROR__TX_TERMINAL_HEIGHT: "TX terminal height is out of range",
@@ -177,24 +178,24 @@ ERROR_CODES: dict[int, str] = {
 # --------------------------------------------------------------------------- #
 # Warning flags (NTIA ERRORS_AND_WARNINGS.md)
 # --------------------------------------------------------------------------- #
-WARNING_NAMES: dict[int, str] = {
-    0x0001: "WARN__TX_TERMINAL_HEIGHT",
-    0x0002: "WARN__RX_TERMINAL_HEIGHT",
-    0x0004: "WARN__FREQUENCY",
-    0x0008: "WARN__PATH_DISTANCE_TOO_BIG_1",
-    0x0010: "WARN__PATH_DISTANCE_TOO_BIG_2",
-    0x0020: "WARN__PATH_DISTANCE_TOO_SMALL_1",
-    0x0040: "WARN__PATH_DISTANCE_TOO_SMALL_2",
-    0x0080: "WARN__TX_HORIZON_ANGLE",
-    0x0100: "WARN__RX_HORIZON_ANGLE",
-    0x0200: "WARN__TX_HORIZON_DISTANCE_1",
-    0x0400: "WARN__RX_HORIZON_DISTANCE_1",
-    0x0800: "WARN__TX_HORIZON_DISTANCE_2",
-    0x1000: "WARN__RX_HORIZON_DISTANCE_2",
-    0x2000: "WARN__EXTREME_VARIABILITIES",
-    0x4000: "WARN__SURFACE_REFRACTIVITY",
-    0x8000: "WARN__ROUNDED_EARTH_UNDEFINED",
-}
+WARNING_NAMES: dict[int, str] = {getattr(_k, name): name for name in (
+    "WARN__TX_TERMINAL_HEIGHT",
+    "WARN__RX_TERMINAL_HEIGHT",
+    "WARN__FREQUENCY",
+    "WARN__PATH_DISTANCE_TOO_BIG_1",
+    "WARN__PATH_DISTANCE_TOO_BIG_2",
+    "WARN__PATH_DISTANCE_TOO_SMALL_1",
+    "WARN__PATH_DISTANCE_TOO_SMALL_2",
+    "WARN__TX_HORIZON_ANGLE",
+    "WARN__RX_HORIZON_ANGLE",
+    "WARN__TX_HORIZON_DISTANCE_1",
+    "WARN__RX_HORIZON_DISTANCE_1",
+    "WARN__TX_HORIZON_DISTANCE_2",
+    "WARN__RX_HORIZON_DISTANCE_2",
+    "WARN__EXTREME_VARIABILITIES",
+    "WARN__SURFACE_REFRACTIVITY",
+    "WARN__ROUNDED_EARTH_UNDEFINED",
+)}
 WARNING_FLAGS: dict[int, str] = {
     0x0001: "TX terminal height is near its limits (outside 1..1000 m)",
     0x0002: "RX terminal height is near its limits (outside 1..1000 m)",
