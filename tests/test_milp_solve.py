@@ -190,9 +190,58 @@ def test_bad_warm_start_is_an_error_not_a_crash(inst):
 def test_solver_options_validated():
     with pytest.raises(ValueError, match="solver"):
         SolverOptions(solver="GUROBI")
-    with pytest.raises(ValueError, match="time_limit"):
-        SolverOptions(time_limit_s=0)
+    for bad in (0, -1.0, float("inf"), float("nan"), True, "30"):
+        with pytest.raises(ValueError, match="time_limit"):
+            SolverOptions(time_limit_s=bad)
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="threads"):
+            SolverOptions(threads=bad)
     assert SolverOptions(solver="highs").solver == "HIGHS"
+    assert SolverOptions(time_limit_s=None).time_limit_s is None
+    assert SolverOptions(time_limit_s=np.float32(2.5)).time_limit_s == 2.5
+
+
+def _default_options(solver: str) -> SolverOptions:
+    """The planner's default solver settings (configs/planner.yaml) with another solver."""
+    from baselines.planner import load_planner_settings
+
+    s = load_planner_settings()
+    assert (s.time_limit_s, s.rel_gap, s.threads) == (30.0, 0.01, 1)
+    return SolverOptions(solver=solver, time_limit_s=s.time_limit_s, rel_gap=s.rel_gap, threads=s.threads, seed=s.seed)
+
+
+def _start_highs_with_two_threads(inst) -> None:
+    """HiGHS's process-wide thread pool created with 2 threads by a MIP solve."""
+    import highspy
+
+    highspy.Highs.resetGlobalScheduler(True)
+    m = build_model(inst)
+    m.problem.solve(pulp.HiGHS(msg=False, threads=2, timeLimit=5))
+    assert m.problem.solverModel.getModelStatus() != highspy.HighsModelStatus.kNotset
+
+
+@pytest.mark.parametrize("solver", ["SCIP", "HIGHS", "CBC"])
+def test_each_solver_runs_with_the_default_settings(inst, start, solver):
+    # HiGHS has already run in this process with its default thread count (the constructive start's
+    # LP polish); a HiGHS solve with threads = 1 used to fail on that ("scheduler already initialized")
+    _start_highs_with_two_threads(inst)
+    sol = solve(build_model(inst), _default_options(solver), warm_start=start)
+    assert sol.status in ("optimal", "feasible"), (sol.status, sol.message)
+    ref = _solve(inst, start)
+    assert sol.objective == pytest.approx(ref.objective, rel=0.011, abs=1e-6)
+    assert sol.objective >= ref.objective - 1e-6
+
+
+def test_a_solver_error_is_reported_in_the_solvers_words(inst, start, monkeypatch):
+    # without the thread-pool reset HiGHS refuses the threads option: the message says so, not "time limit"
+    import highspy
+
+    _start_highs_with_two_threads(inst)
+    monkeypatch.setattr(highspy.Highs, "resetGlobalScheduler", staticmethod(lambda blocking: None))
+    sol = solve(build_model(inst), _default_options("HIGHS"), warm_start=start)
+    assert sol.status == "error"
+    assert "HiGHS error" in sol.message and "threads" in sol.message, sol.message
+    assert "time limit" not in sol.message
 
 
 def test_to_dict_is_json(inst, start):

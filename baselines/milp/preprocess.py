@@ -119,7 +119,7 @@ def reach_bounds(instance: MILPInstance, *, use_derived: bool = True) -> tuple[n
     some interval is empty (the instance is infeasible); the returned intervals then fall back to
     the area bounds where empty, so that big-M values stay finite and the solver proves it.
     """
-    n, n_p = instance.n_steps, instance.n_uav
+    n = instance.n_steps
     poly = speed_polytope(instance.d_vel)
     steps = np.arange(n + 1, dtype=float)[:, None, None]
     vbox = instance.v_max_mps[None, :, None] * poly.axis_extent[None, None, :]

@@ -20,6 +20,11 @@ objective's constant sits on a variable fixed at 1 (see :mod:`.model`), so the s
 are J's. ``gap = (objective - bound) / max(1, |objective|)``
 (one definition for all solvers; the solver's native figure is kept in ``solver_gap``).
 
+Solver errors. A solver that fails (an option it rejects, a crash) gives ``error`` with the
+solver's own words in ``message`` (HiGHS's log is read for its ERROR lines); ``error`` never
+says "time limit". Every solver runs with the planner's default options (``configs/planner.yaml``:
+30 s, 1 % gap, one thread).
+
 CBC runs with ``timeMode="cpu"``: PuLP's default ``"elapsed"`` makes the bundled CBC 2.10 segfault
 when a short time limit meets a MIP start. (CBC is single-threaded by default, so CPU time is
 close to wall time.)
@@ -33,6 +38,7 @@ Integer values are rounded and every value clipped to its bounds.
 from __future__ import annotations
 
 import math
+import numbers
 import os
 import re
 import tempfile
@@ -61,6 +67,7 @@ __all__ = [
 
 SolveStatus = Literal["optimal", "feasible", "infeasible", "no_solution", "solver_unavailable", "error"]
 SolverName = Literal["SCIP", "HIGHS", "CBC"]
+SOLVERS: tuple[SolverName, ...] = ("SCIP", "HIGHS", "CBC")
 
 
 @dataclass(frozen=True)
@@ -69,9 +76,13 @@ class SolverOptions:
 
     Attributes:
         solver: ``"SCIP"`` (default; by far the best at finding plans here), ``"HIGHS"`` or ``"CBC"``.
-        time_limit_s: wall-clock limit (None: none).
+        time_limit_s: wall-clock limit per solve, seconds: a finite number > 0, or None for no limit
+            (``inf`` is rejected rather than passed on: SCIP and CBC take no infinite limit, and
+            None says "no limit" in one way only).
         rel_gap: relative optimality gap at which the solver may stop (reported as ``optimal``).
-        threads: thread count (PuLP's SCIP_PY is single-threaded; ignored there).
+        threads: thread count, an integer >= 1 or None for the solver's default (PuLP's SCIP_PY is
+            single-threaded and ignores it; for HiGHS it re-creates HiGHS's process-wide thread
+            pool, see :class:`_HiGHSWarm`).
         msg: show the solver log.
         seed: random seed passed to the solver (None: solver default).
     """
@@ -85,13 +96,21 @@ class SolverOptions:
 
     def __post_init__(self) -> None:
         s = str(self.solver).upper()
-        if s not in ("SCIP", "HIGHS", "CBC"):
+        if s not in SOLVERS:
             raise ValueError(f"solver must be SCIP, HIGHS or CBC, got {self.solver!r}")
         object.__setattr__(self, "solver", s)
-        if self.time_limit_s is not None and not (self.time_limit_s > 0):
-            raise ValueError(f"time_limit_s must be > 0, got {self.time_limit_s!r}")
+        t = self.time_limit_s
+        if t is not None:
+            if isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t) or not t > 0:
+                raise ValueError(
+                    f"time_limit_s must be a finite number of seconds > 0, or None for no limit; got {t!r}"
+                )
+            object.__setattr__(self, "time_limit_s", float(t))
         if not (self.rel_gap >= 0):
             raise ValueError(f"rel_gap must be >= 0, got {self.rel_gap!r}")
+        th = self.threads
+        if th is not None and (isinstance(th, bool) or not isinstance(th, numbers.Integral) or th < 1):
+            raise ValueError(f"threads must be an integer >= 1 or None, got {th!r}")
 
 
 @dataclass
@@ -144,7 +163,7 @@ class MILPSolution:
 def available_solvers() -> dict[str, bool]:
     """Which of the three solvers PuLP can run here."""
     out = {}
-    for name in ("SCIP", "HIGHS", "CBC"):
+    for name in SOLVERS:
         try:
             out[name] = _is_available(name)
         except Exception:  # noqa: BLE001 - a broken install counts as unavailable
@@ -158,49 +177,102 @@ def _is_available(name: str) -> bool:
         return bool(_solver_class(name)(msg=False).available())
 
 
-def _solver_class(name: str):
+def _solver_class(name: str) -> type:
     return {"SCIP": pulp.SCIP_PY, "HIGHS": _HiGHSWarm, "CBC": pulp.PULP_CBC_CMD}[name]
 
 
 class _HiGHSWarm(pulp.HiGHS):
-    """PuLP's HiGHS interface plus a MIP start through ``highspy.Highs.setSolution``."""
+    """PuLP's HiGHS interface plus a MIP start, a log file and a working ``threads`` option.
 
-    def __init__(self, *args: Any, start: dict[pulp.LpVariable, float] | None = None, **kwargs: Any) -> None:
+    - MIP start: the values go to ``highspy.Highs.setSolution`` before ``run()``.
+    - Log: HiGHS writes its log to ``log_path`` (also to the console with ``msg``), so that an
+      error HiGHS reports (e.g. a rejected option) reaches :attr:`MILPSolution.message`.
+    - Threads: HiGHS runs every solve of the process on one thread pool, created by the first
+      solve; a later solve that asks for another ``threads`` value fails ("the scheduler has
+      already been initialized"). With ``threads`` given, the pool is reset before the solve so
+      that the value takes effect (solves of this module run one at a time).
+    """
+
+    def __init__(
+        self,
+        *args: Any,
+        start: dict[pulp.LpVariable, float] | None = None,
+        log_path: str | None = None,
+        **kwargs: Any,
+    ) -> None:
         super().__init__(*args, **kwargs)
         self._start = start
+        self._log_path = log_path
+        self.run_status: Any = None
+
+    def createAndConfigureSolver(self, lp: pulp.LpProblem) -> None:  # noqa: N802 (PuLP's name)
+        super().createAndConfigureSolver(lp)
+        if self._log_path is not None:
+            h = lp.solverModel
+            h.setOptionValue("output_flag", True)
+            h.setOptionValue("log_to_console", bool(self.msg))
+            h.setOptionValue("log_file", self._log_path)
 
     def callSolver(self, lp: pulp.LpProblem) -> None:  # noqa: N802 (PuLP's name)
+        import highspy
+
+        if self.threads is not None:
+            highspy.Highs.resetGlobalScheduler(True)
         if self._start:
             idx = np.array([v.index for v in self._start], dtype=np.int32)
             vals = np.array(list(self._start.values()), dtype=np.float64)
             lp.solverModel.setSolution(int(idx.size), idx, vals)
-        lp.solverModel.run()
+        self.run_status = lp.solverModel.run()
 
 
-def _clean_start(model: MILPModel, values: dict[pulp.LpVariable, float]) -> dict[pulp.LpVariable, float]:
-    return {var: clean_start_value(var, x) for var, x in values.items()}
+@dataclass
+class _Outcome:
+    """What one solver run reports, read from the solver's own state (see the module docstring).
+
+    ``objective`` and ``bound`` are J values (the objective constant is inside the model);
+    ``solver_gap`` is the solver's native gap figure.
+    """
+
+    status: SolveStatus
+    solver_status: str
+    objective: float | None = None
+    bound: float | None = None
+    solver_gap: float | None = None
+    message: str = ""
+
+    def finished(self) -> "_Outcome":
+        """The outcome with the rule every solver shares: a solution needs an objective value."""
+        if self.status in ("optimal", "feasible") and self.objective is None:
+            self.status = "error"
+            self.message = _join(self.message, "solver reported a solution without an objective value")
+        return self
+
+
+@dataclass(frozen=True)
+class _CBCLog:
+    """The figures CBC prints at the end of its log (NaN / None where absent)."""
+
+    objective: float | None
+    bound: float | None
+    gap: float | None
+    result: str | None
 
 
 _CBC_NUM = r"([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|-?inf|nan)"
 
 
-def _parse_cbc_log(text: str) -> dict[str, float]:
-    out: dict[str, float] = {}
-    for key, pat in (
-        ("objective", r"Objective value:\s+" + _CBC_NUM),
-        ("bound", r"Lower bound:\s+" + _CBC_NUM),
-        ("gap", r"Gap:\s+" + _CBC_NUM),
-    ):
-        m = re.findall(pat, text)
-        if m:
-            try:
-                out[key] = float(m[-1])
-            except ValueError:
-                pass
+def _parse_cbc_log(text: str) -> _CBCLog:
+    def last(label: str) -> float | None:
+        found = re.findall(label + r":\s+" + _CBC_NUM, text)
+        return _finite(found[-1]) if found else None
+
     m = re.search(r"Result - (.*)", text)
-    if m:
-        out["result"] = m.group(1).strip()  # type: ignore[assignment]
-    return out
+    return _CBCLog(
+        objective=last("Objective value"),
+        bound=last("Lower bound"),
+        gap=last("Gap"),
+        result=m.group(1).strip() if m else None,
+    )
 
 
 def solve(
@@ -210,6 +282,10 @@ def solve(
 ) -> MILPSolution:
     """Solve ``model``; never raises for solver trouble (see the module docstring for statuses).
 
+    Steps: check that the solver runs here; turn the warm start into values of every variable;
+    run the solver and read its own status; check the values it returns against every row; read
+    the plan off the variables.
+
     Args:
         warm_start: None; a ``(positions (N+1, n_p, 3), velocities (N, n_p, 3))`` trajectory (the
             auxiliaries are completed with :meth:`MILPModel.start_values`); a previous
@@ -217,7 +293,39 @@ def solve(
             e.g. after R changed); or a dict ``{LpVariable: value}``.
     """
     opts = options or SolverOptions()
-    sol = MILPSolution(
+    sol = _empty_solution(model, opts)
+    unavailable = _unavailable_reason(opts.solver)
+    if unavailable:
+        sol.status, sol.message = "solver_unavailable", unavailable
+        return sol
+    for var in model.problem.variables():
+        var.varValue = None
+    try:
+        start = _start_assignment(model, warm_start)
+    except Exception as exc:  # noqa: BLE001
+        sol.message = f"warm start rejected: {type(exc).__name__}: {exc}"
+        return sol
+    if start is not None:
+        sol.warm_start = True
+        sol.warm_start_objective = model.objective_of(start)
+        sol.warm_start_violations = len(model.start_violations(start))
+        for var, x in start.items():
+            var.setInitialValue(x)
+    t0 = time.perf_counter()
+    try:
+        outcome = _run_solver(model, opts, start)
+    except Exception as exc:  # noqa: BLE001
+        outcome = _Outcome("error", "", message=f"{opts.solver} failed: {type(exc).__name__}: {exc}")
+    sol.solve_time_s = time.perf_counter() - t0
+    _record_outcome(sol, outcome)
+    if sol.has_solution:
+        _accept_values(model, opts, sol)
+    return sol
+
+
+def _empty_solution(model: MILPModel, opts: SolverOptions) -> MILPSolution:
+    """The result record before the solve: status ``error`` until the solver says otherwise."""
+    return MILPSolution(
         status="error",
         solver=opts.solver,
         formulation=model.formulation,
@@ -228,126 +336,235 @@ def solve(
         n_variables=model.n_variables,
         options=asdict(opts),
     )
-    try:
-        if not _is_available(opts.solver):
-            sol.status = "solver_unavailable"
-            sol.message = f"{opts.solver} is not available to PuLP here (missing package or binary)"
-            return sol
-    except Exception as exc:  # noqa: BLE001
-        sol.status = "solver_unavailable"
-        sol.message = f"{opts.solver} cannot be set up: {type(exc).__name__}: {exc}"
-        return sol
 
+
+def _unavailable_reason(name: str) -> str:
+    """Why ``name`` cannot run here ("" if it can)."""
+    try:
+        if _is_available(name):
+            return ""
+        return f"{name} is not available to PuLP here (missing package or binary)"
+    except Exception as exc:  # noqa: BLE001
+        return f"{name} cannot be set up: {type(exc).__name__}: {exc}"
+
+
+def _start_assignment(model: MILPModel, warm_start: Any) -> dict[pulp.LpVariable, float] | None:
+    """Values of every variable from a warm start (see :func:`solve`), cleaned for the solver."""
+    if warm_start is None:
+        return None
+    if isinstance(warm_start, MILPSolution):
+        if not warm_start.has_solution:
+            raise ValueError(f"warm start solution has status {warm_start.status!r} and no plan")
+        values = model.start_values(warm_start.positions_m, warm_start.velocities_mps)
+    elif isinstance(warm_start, dict):
+        values = dict(warm_start)
+    else:
+        pos, vel = warm_start
+        values = model.start_values(pos, vel)
+    return {var: clean_start_value(var, x) for var, x in values.items()}
+
+
+def _run_solver(model: MILPModel, opts: SolverOptions, start: dict[pulp.LpVariable, float] | None) -> _Outcome:
+    """One solve with the chosen solver; its log goes to a temporary file (printed with ``msg``
+    for CBC, whose log file replaces the console) and is read for what the solver reports."""
     prob = model.problem
-    for var in prob.variables():
-        var.varValue = None
-    start: dict[pulp.LpVariable, float] | None = None
+    if opts.solver == "SCIP":
+        prob.solve(_scip_solver(opts, warm=start is not None))
+        return _classify_scip(prob)
+    fd, log_path = tempfile.mkstemp(prefix=f"skyrelay_{opts.solver.lower()}_", suffix=".log")
+    os.close(fd)
     try:
-        if warm_start is not None:
-            if isinstance(warm_start, MILPSolution):
-                if not warm_start.has_solution:
-                    raise ValueError(f"warm start solution has status {warm_start.status!r} and no plan")
-                values = model.start_values(warm_start.positions_m, warm_start.velocities_mps)
-            elif isinstance(warm_start, dict):
-                values = dict(warm_start)
-            else:
-                pos, vel = warm_start
-                values = model.start_values(pos, vel)
-            start = _clean_start(model, values)
-            sol.warm_start = True
-            sol.warm_start_objective = model.objective_of(start)
-            sol.warm_start_violations = len(model.start_violations(start))
-            for var, x in start.items():
-                var.setInitialValue(x)
-    except Exception as exc:  # noqa: BLE001
-        sol.status = "error"
-        sol.message = f"warm start rejected: {type(exc).__name__}: {exc}"
-        return sol
-
-    t0 = time.perf_counter()
-    log_path = None
-    try:
-        if opts.solver == "SCIP":
-            scip_opts = []
-            if opts.seed is not None:
-                scip_opts.append(f"randomization/randomseedshift={int(opts.seed)}")
-            solver = pulp.SCIP_PY(
-                msg=opts.msg,
-                timeLimit=opts.time_limit_s,
-                gapRel=opts.rel_gap,
-                warmStart=start is not None,
-                options=scip_opts,
-            )
-        elif opts.solver == "HIGHS":
-            extra = {}
-            if opts.seed is not None:
-                extra["random_seed"] = int(opts.seed)
-            solver = _HiGHSWarm(
-                msg=opts.msg,
-                timeLimit=opts.time_limit_s,
-                gapRel=opts.rel_gap,
-                threads=opts.threads,
-                start=start,
-                **extra,
-            )
-        else:
-            fd, log_path = tempfile.mkstemp(prefix="skyrelay_cbc_", suffix=".log")
-            os.close(fd)
-            cbc_opts = []
-            if opts.seed is not None:
-                cbc_opts.append(f"randomCbcSeed {int(opts.seed)}")
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", DeprecationWarning)  # PULP_CBC_CMD: PuLP 4.0 notice
-                solver = pulp.PULP_CBC_CMD(
-                    msg=False,
-                    timeLimit=opts.time_limit_s,
-                    gapRel=opts.rel_gap,
-                    threads=opts.threads,
-                    warmStart=start is not None,
-                    logPath=log_path,
-                    options=cbc_opts,
-                    # the bundled CBC 2.10 segfaults with "-timeMode elapsed" when a short time
-                    # limit meets a MIP start (reproduced at 0.5-1 s); CPU time avoids it
-                    timeMode="cpu",
-                )
-        prob.solve(solver)
-        sol.solve_time_s = time.perf_counter() - t0
-        _classify(model, opts, sol, log_path)
-    except Exception as exc:  # noqa: BLE001
-        sol.solve_time_s = time.perf_counter() - t0
-        sol.status = "error"
-        sol.message = f"{opts.solver} failed: {type(exc).__name__}: {exc}"
-        return sol
+        if opts.solver == "HIGHS":
+            solver = _highs_solver(opts, start, log_path)
+            prob.solve(solver)
+            return _classify_highs(prob, solver.run_status, _read_text(log_path))
+        prob.solve(_cbc_solver(opts, warm=start is not None, log_path=log_path))
+        text = _read_text(log_path)
+        if opts.msg:
+            print(text)
+        return _classify_cbc(prob, text)
     finally:
-        if log_path is not None:
-            try:
-                if opts.msg:
-                    with open(log_path) as f:
-                        print(f.read())
-                os.unlink(log_path)
-            except OSError:
-                pass
-
-    if sol.has_solution:
-        bad = _verify(model)
-        if bad:
-            worst = max(bad, key=lambda b: b[1])
-            sol.status = "error"
-            sol.message = (
-                f"{opts.solver} returned values that violate {len(bad)} rows of the model (worst "
-                f"{worst[0]} by {worst[1]:.3g}); not a usable plan"
-                + (" (CBC postsolve failure)" if opts.solver == "CBC" else "")
-            )
-            sol.objective = None
-            return sol
         try:
-            _extract(model, sol)
-        except Exception as exc:  # noqa: BLE001
-            sol.status = "error"
-            sol.message = f"solver reported a solution but its values are unusable: {exc}"
-            for k in ("positions_m", "velocities_mps", "V_approx", "b_con", "b_chain", "cost_terms"):
-                setattr(sol, k, None)
-    return sol
+            os.unlink(log_path)
+        except OSError:
+            pass
+
+
+def _scip_solver(opts: SolverOptions, *, warm: bool) -> pulp.SCIP_PY:
+    scip_opts = [] if opts.seed is None else [f"randomization/randomseedshift={int(opts.seed)}"]
+    return pulp.SCIP_PY(msg=opts.msg, timeLimit=opts.time_limit_s, gapRel=opts.rel_gap, warmStart=warm, options=scip_opts)
+
+
+def _highs_solver(opts: SolverOptions, start: dict[pulp.LpVariable, float] | None, log_path: str) -> _HiGHSWarm:
+    extra = {} if opts.seed is None else {"random_seed": int(opts.seed)}
+    return _HiGHSWarm(
+        msg=opts.msg,
+        timeLimit=opts.time_limit_s,
+        gapRel=opts.rel_gap,
+        threads=opts.threads,
+        start=start,
+        log_path=log_path,
+        **extra,
+    )
+
+
+def _cbc_solver(opts: SolverOptions, *, warm: bool, log_path: str) -> pulp.PULP_CBC_CMD:
+    cbc_opts = [] if opts.seed is None else [f"randomCbcSeed {int(opts.seed)}"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # PULP_CBC_CMD: PuLP 4.0 notice
+        return pulp.PULP_CBC_CMD(
+            msg=False,
+            timeLimit=opts.time_limit_s,
+            gapRel=opts.rel_gap,
+            threads=opts.threads,
+            warmStart=warm,
+            logPath=log_path,
+            options=cbc_opts,
+            # the bundled CBC 2.10 segfaults with "-timeMode elapsed" when a short time
+            # limit meets a MIP start (reproduced at 0.5-1 s); CPU time avoids it
+            timeMode="cpu",
+        )
+
+
+def _read_text(path: str) -> str:
+    try:
+        with open(path) as f:
+            return f.read()
+    except OSError:
+        return ""
+
+
+def _classify_scip(prob: pulp.LpProblem) -> _Outcome:
+    """SCIP's status, primal and dual bound and gap (pyscipopt)."""
+    m = prob.solverModel
+    st = str(m.getStatus())
+    has = m.getNSols() > 0
+    out = _Outcome("error", st, message="")
+    if st in ("optimal", "gaplimit"):
+        out.status = "optimal" if has else "error"
+    elif st == "infeasible":
+        out.status = "infeasible"
+    elif st in ("unbounded", "inforunbd"):
+        out.message = f"SCIP reports {st}: the model should be bounded"
+    else:
+        out.status = "feasible" if has else "no_solution"
+    out.objective = _finite(m.getPrimalbound()) if has else None
+    out.bound = _finite(m.getDualbound())
+    out.solver_gap = _finite(m.getGap())
+    return out.finished()
+
+
+def _highs_errors(log_text: str) -> str:
+    """The ERROR lines of a HiGHS log, joined (what HiGHS says went wrong)."""
+    lines = [ln.split("ERROR:", 1)[1].strip() for ln in log_text.splitlines() if "ERROR:" in ln]
+    return "; ".join(lines)
+
+
+def _classify_highs(prob: pulp.LpProblem, run_status: Any, log_text: str) -> _Outcome:
+    """HiGHS's model status, objective, MIP dual bound and gap (highspy); a failed ``run()`` is
+    reported with HiGHS's own error text."""
+    import highspy
+
+    h = prob.solverModel
+    S = highspy.HighsModelStatus
+    ms = h.getModelStatus()
+    info = h.getInfo()
+    out = _Outcome("error", str(h.modelStatusToString(ms)))
+    has = int(info.primal_solution_status) == 2  # kSolutionStatusFeasible
+    stopped = (
+        S.kTimeLimit, S.kIterationLimit, S.kInterrupt, S.kHighsInterrupt,
+        S.kSolutionLimit, S.kObjectiveBound, S.kObjectiveTarget, S.kMemoryLimit,
+    )  # fmt: skip
+    if run_status == highspy.HighsStatus.kError:
+        out.message = f"HiGHS error: {_highs_errors(log_text) or 'run() failed (no message in its log)'}"
+        return out
+    if ms == S.kOptimal:
+        out.status = "optimal" if has else "error"
+    elif ms in (S.kInfeasible, S.kUnboundedOrInfeasible):
+        # the model is bounded (all variables are boxed), so "unbounded or infeasible" is infeasible
+        out.status = "infeasible"
+    elif ms in stopped:
+        out.status = "feasible" if has else "no_solution"
+    else:
+        out.message = f"HiGHS model status {out.solver_status}"
+    out.objective = _finite(info.objective_function_value) if has else None
+    out.bound = _finite(info.mip_dual_bound)
+    out.solver_gap = _finite(info.mip_gap)
+    return out.finished()
+
+
+def _classify_cbc(prob: pulp.LpProblem, log_text: str) -> _Outcome:
+    """CBC's status from PuLP's status pair; objective from the solution file, bound and gap from
+    the log. A log objective that disagrees with the solution file is CBC's postsolve failure."""
+    st, ss = prob.status, prob.sol_status
+    log = _parse_cbc_log(log_text)
+    out = _Outcome("error", log.result or f"pulp status {st}, sol_status {ss}")
+    if st == pulp.LpStatusOptimal and ss == pulp.LpSolutionOptimal:
+        out.status = "optimal"
+    elif st == pulp.LpStatusOptimal and ss == pulp.LpSolutionIntegerFeasible:
+        out.status = "feasible"
+    elif st == pulp.LpStatusInfeasible:
+        out.status = "infeasible"
+    elif st == pulp.LpStatusNotSolved:
+        out.status = "no_solution"
+    else:
+        out.message = f"CBC: pulp status {pulp.LpStatus.get(st, st)}, solution status {ss}"
+    if out.status not in ("optimal", "feasible"):
+        return out
+    out.objective = _finite(pulp.value(prob.objective))
+    if out.objective is not None and log.objective is not None and (
+        abs(log.objective - out.objective) > 1e-6 * max(1.0, abs(log.objective))
+    ):
+        out.status = "error"
+        out.message = (
+            f"CBC's log reports objective {log.objective:.9g} but its solution file gives "
+            f"{out.objective:.9g} (postsolve failure); not a usable plan"
+        )
+        out.objective = None
+        return out
+    if log.bound is not None:
+        out.bound = log.bound
+    elif out.status == "optimal":
+        out.bound = out.objective
+    else:
+        out.message = "CBC log had no bound"
+    out.solver_gap = log.gap
+    return out.finished()
+
+
+def _record_outcome(sol: MILPSolution, out: _Outcome) -> None:
+    """Copy a solver outcome into the result; ``gap`` in the one definition of the module docstring."""
+    sol.status, sol.solver_status, sol.message = out.status, out.solver_status, out.message
+    sol.objective, sol.bound, sol.solver_gap = out.objective, out.bound, out.solver_gap
+    if sol.has_solution and sol.objective is not None and sol.bound is not None:
+        sol.gap = max(0.0, (sol.objective - sol.bound) / max(1.0, abs(sol.objective)))
+
+
+def _accept_values(model: MILPModel, opts: SolverOptions, sol: MILPSolution) -> None:
+    """Check the solver's values against every row (:func:`_verify`) and read the plan off them;
+    a solution that fails either becomes an ``error`` without values."""
+    bad = _verify(model)
+    if bad:
+        worst = max(bad, key=lambda b: b[1])
+        sol.status = "error"
+        sol.message = (
+            f"{opts.solver} returned values that violate {len(bad)} rows of the model (worst "
+            f"{worst[0]} by {worst[1]:.3g}); not a usable plan"
+            + (" (CBC postsolve failure)" if opts.solver == "CBC" else "")
+        )
+        sol.objective = None
+        return
+    try:
+        _extract(model, sol)
+    except Exception as exc:  # noqa: BLE001
+        sol.status = "error"
+        sol.message = f"solver reported a solution but its values are unusable: {exc}"
+        for k in ("positions_m", "velocities_mps", "V_approx", "b_con", "b_chain", "cost_terms"):
+            setattr(sol, k, None)
+
+
+def _join(*parts: str) -> str:
+    return " ".join(p for p in parts if p).strip()
 
 
 def _verify(model: MILPModel, tol: float = 1e-5) -> list[tuple[str, float]]:
@@ -487,113 +704,6 @@ def _finite(x: Any) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def _classify(model: MILPModel, opts: SolverOptions, sol: MILPSolution, log_path: str | None) -> None:
-    """Set status, objective, bound and gaps from the solver's own state."""
-    prob = model.problem
-    c = 0.0  # the constant is inside the solver's objective (fixed variable)
-    if opts.solver == "SCIP":
-        m = prob.solverModel
-        st = str(m.getStatus())
-        sol.solver_status = st
-        nsols = m.getNSols()
-        if st in ("optimal", "gaplimit"):
-            sol.status = "optimal" if nsols > 0 else "error"
-        elif st == "infeasible":
-            sol.status = "infeasible"
-        elif st in ("unbounded", "inforunbd"):
-            sol.status = "error"
-            sol.message = f"SCIP reports {st}: the model should be bounded"
-        else:
-            sol.status = "feasible" if nsols > 0 else "no_solution"
-        if nsols > 0:
-            sol.objective = _finite(m.getPrimalbound())
-            sol.objective = None if sol.objective is None else sol.objective + c
-        db = _finite(m.getDualbound())
-        sol.bound = None if db is None else db + c
-        sol.solver_gap = _finite(m.getGap())
-    elif opts.solver == "HIGHS":
-        import highspy
-
-        h = prob.solverModel
-        ms = h.getModelStatus()
-        info = h.getInfo()
-        sol.solver_status = str(h.modelStatusToString(ms))
-        has = int(info.primal_solution_status) == 2  # kSolutionStatusFeasible
-        S = highspy.HighsModelStatus
-        if ms == S.kOptimal:
-            sol.status = "optimal" if has else "error"
-        elif ms == S.kInfeasible:
-            sol.status = "infeasible"
-        elif ms in (S.kUnbounded, S.kUnboundedOrInfeasible):
-            # the model is bounded (all variables are boxed), so this means infeasible
-            sol.status = "infeasible" if ms == S.kUnboundedOrInfeasible else "error"
-        elif ms in (
-            S.kTimeLimit,
-            S.kIterationLimit,
-            S.kInterrupt,
-            S.kHighsInterrupt,
-            S.kSolutionLimit,
-            S.kObjectiveBound,
-            S.kObjectiveTarget,
-            S.kMemoryLimit,
-        ):
-            sol.status = "feasible" if has else "no_solution"
-        else:
-            sol.status = "error"
-            sol.message = f"HiGHS model status {sol.solver_status}"
-        if has:
-            sol.objective = _finite(info.objective_function_value)
-            sol.objective = None if sol.objective is None else sol.objective + c
-        db = _finite(info.mip_dual_bound)
-        sol.bound = None if db is None else db + c
-        sol.solver_gap = _finite(info.mip_gap)
-    else:
-        st, ss = prob.status, prob.sol_status
-        text = ""
-        if log_path is not None:
-            try:
-                with open(log_path) as f:
-                    text = f.read()
-            except OSError:
-                text = ""
-        parsed = _parse_cbc_log(text)
-        sol.solver_status = str(parsed.get("result", f"pulp status {st}, sol_status {ss}"))
-        if st == pulp.LpStatusOptimal and ss == pulp.LpSolutionOptimal:
-            sol.status = "optimal"
-        elif st == pulp.LpStatusOptimal and ss == pulp.LpSolutionIntegerFeasible:
-            sol.status = "feasible"
-        elif st == pulp.LpStatusInfeasible:
-            sol.status = "infeasible"
-        elif st == pulp.LpStatusNotSolved:
-            sol.status = "no_solution"
-        else:
-            sol.status = "error"
-            sol.message = f"CBC: pulp status {pulp.LpStatus.get(st, st)}, solution status {ss}"
-        if sol.has_solution:
-            sol.objective = _finite(pulp.value(prob.objective))
-            lo = _finite(parsed.get("objective"))
-            if sol.objective is not None and lo is not None and abs(lo - sol.objective) > 1e-6 * max(1.0, abs(lo)):
-                sol.status = "error"
-                sol.message = (
-                    f"CBC's log reports objective {lo:.9g} but its solution file gives {sol.objective:.9g} "
-                    "(postsolve failure); not a usable plan"
-                )
-                sol.objective = None
-                return
-            if sol.status == "optimal":
-                sol.bound = sol.objective if "bound" not in parsed else _finite(parsed["bound"]) + c  # type: ignore[operator]
-            elif "bound" in parsed:
-                sol.bound = _finite(parsed["bound"] + c)  # type: ignore[operator]
-            else:
-                sol.message = (sol.message + " CBC log had no bound").strip()
-            sol.solver_gap = _finite(parsed.get("gap"))
-    if sol.has_solution and sol.objective is not None and sol.bound is not None:
-        sol.gap = max(0.0, (sol.objective - sol.bound) / max(1.0, abs(sol.objective)))
-    if sol.has_solution and sol.objective is None:
-        sol.status = "error"
-        sol.message = (sol.message + " solver reported a solution without an objective value").strip()
-
-
 def _val(x: Any) -> float:
     if isinstance(x, pulp.LpVariable):
         v = x.varValue
@@ -604,8 +714,8 @@ def _val(x: Any) -> float:
 
 
 def _extract(model: MILPModel, sol: MILPSolution) -> None:
+    """Arrays of the plan and its cost terms from the variables' values."""
     inst = model.instance
-    n, n_p = inst.n_steps, inst.n_uav
     vec = np.vectorize(_val, otypes=[float])
     P = vec(model.p)
     V = vec(model.v)
