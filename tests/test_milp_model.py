@@ -58,24 +58,27 @@ def test_no_tiny_coefficients(inst):
 
 
 def test_compact_drops_impossible_disjuncts():
-    """The no-fly box top is at the ceiling (kept: flying at exactly 500 m is feasible); its floor
-    at z = 0 is below every admissible z (dropped); far from the box no group at all."""
+    """The no-fly box top is at the ceiling (kept without a tolerance margin: flying at exactly
+    500 m is feasible; with the margin the box top lies 2 cm above the tightened ceiling, so the
+    side is impossible and dropped); its floor at z = 0 is below every admissible z (dropped); far
+    from the box no group at all."""
     inst = synthetic_instance(40, 4500.0)
-    m = build_model(inst, formulation="compact")
-    obs = [g for g in m.groups if g.kind == "obs"]
-    assert obs, "the box is reachable within 40 steps"
-    assert min(g.step for g in obs) > 5  # out of reach for the first steps
-    for g in obs:
-        kinds = {(d.axis, d.sign) for d in g.disjuncts}
-        assert (2, -1) not in kinds  # z <= 0 impossible (TIN clearance)
-        assert (2, +1) in kinds  # z >= 500 kept (boundary)
+    for margin, over_the_top in ((0.0, True), (0.01, False)):
+        m = build_model(inst, formulation="compact", tolerance_margin_m=margin)
+        obs = [g for g in m.groups if g.kind == "obs"]
+        assert obs, "the box is reachable within 40 steps"
+        assert min(g.step for g in obs) > 5  # out of reach for the first steps
+        for g in obs:
+            kinds = {(d.axis, d.sign) for d in g.disjuncts}
+            assert (2, -1) not in kinds  # z <= 0 impossible (TIN clearance)
+            assert ((2, +1) in kinds) == over_the_top  # z >= 500 only on the boundary
     p = build_model(inst, formulation="paper")
     assert all(len(g.disjuncts) == 6 for g in p.groups if g.kind == "obs")
     assert sum(g.kind == "obs" for g in p.groups) == inst.n_steps * inst.n_uav
 
 
 def test_big_m_values_are_the_derived_ones(inst):
-    p = build_model(inst, formulation="paper")
+    p = build_model(inst, formulation="paper", tolerance_margin_m=0.0)
     alpha = inst.alpha_vel
     assert np.allclose(p.big_m["vel"], (1 + alpha) * inst.v_max_mps)
     # no-fly: x >= x_o_max - M b with M = x_o_max - x_min (area), not x_o_max - x_o_min
@@ -128,7 +131,8 @@ _BOX_INST = small_instance(
     eps_con=1e-3,
 )
 _MODELS = {
-    (form, pre): build_model(_BOX_INST, formulation=form, preprocess_comm=pre, preprocess_tin=pre)
+    # the rows as given (no tolerance margin): the trajectories are feasible for the instance itself
+    (form, pre): build_model(_BOX_INST, formulation=form, preprocess_comm=pre, preprocess_tin=pre, tolerance_margin_m=0.0)
     for form in ("compact", "paper")
     for pre in (False, True)
 }
@@ -208,3 +212,54 @@ def test_objective_constant_on_fixed_variable(inst):
     assert m.problem.objective.get(one) == pytest.approx(m.objective_constant)
     assert m.problem.objective.constant == 0
     assert isinstance(m.problem, pulp.LpProblem)
+
+
+def _rows(m, prefix):
+    return [c for c in m.problem.constraints() if c.name.startswith(prefix)]
+
+
+def test_rows_are_tightened_by_the_tolerance_margin():
+    """Every set the evaluator checks exactly is TOLERANCE_MARGIN_M inside in the model's rows."""
+    from baselines.milp.instance import TOLERANCE_MARGIN_M as M
+
+    inst = synthetic_instance(40, 4500.0)
+    loose = build_model(inst, formulation="paper", tolerance_margin_m=0.0)
+    tight = build_model(inst, formulation="paper")
+    assert M == 0.01 and tight.tolerance_margin_m == M and tight.instance is inst
+    n = inst.n_steps
+    for m, d in ((loose, 0.0), (tight, M)):
+        # (13)-(15) area box as variable bounds, i = 1..N
+        lb = np.array([[[m.p[i, q, j].lowBound for j in range(3)] for q in range(inst.n_uav)] for i in range(1, n + 1)])
+        ub = np.array([[[m.p[i, q, j].upBound for j in range(3)] for q in range(inst.n_uav)] for i in range(1, n + 1)])
+        np.testing.assert_allclose(lb.min(axis=(0, 1)), inst.area_min_m + d, atol=1e-12)
+        np.testing.assert_allclose(ub.max(axis=(0, 1)), inst.area_max_m - d, atol=1e-12)
+        # (20) speed set
+        va = m.V_approx[0, 0]
+        assert va.lowBound == pytest.approx(inst.v_min_mps[0] + d / inst.dt_s, abs=1e-12)
+        assert va.upBound == pytest.approx(inst.v_max_mps[0] - d / inst.dt_s, abs=1e-12)
+        # (41) clearance over the TIN
+        np.testing.assert_allclose([c.constant for c in _rows(m, "tin41_")], -(inst.d_tin_m + d), atol=1e-12)
+        # (16)-(18) no-fly box sides and (31)-(33) collision box sides
+        box = inst.no_fly_m[0]
+        grown = box + d * np.array([-1, 1, -1, 1, -1, 1])
+        for g in m.groups:
+            for s_ in g.disjuncts:
+                if g.kind == "obs":
+                    k = 2 * s_.axis + (1 if s_.sign > 0 else 0)
+                    assert s_.bound == pytest.approx(grown[k], abs=1e-12)
+                else:
+                    assert abs(s_.bound) == pytest.approx(inst.d_col_m[s_.axis] + d, abs=1e-12)
+
+
+def test_tightened_instance():
+    inst = small_instance(6, 1950.0)
+    assert inst.tightened(0.0) is inst
+    t = inst.tightened(0.5)
+    np.testing.assert_allclose(t.area_min_m, inst.area_min_m + 0.5)
+    np.testing.assert_allclose(t.d_col_m, inst.d_col_m + 0.5)
+    assert t.d_tin_m == inst.d_tin_m + 0.5
+    np.testing.assert_allclose(t.v_max_mps, inst.v_max_mps - 0.5 / inst.dt_s)
+    np.testing.assert_array_equal(t.r_con_m, inst.r_con_m)
+    np.testing.assert_array_equal(t.p0_m, inst.p0_m)
+    with pytest.raises(ValueError, match="margin_m"):
+        inst.tightened(-1.0)

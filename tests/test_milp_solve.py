@@ -284,3 +284,42 @@ def test_carry_over_keeps_the_motion_pattern_and_never_loses_to_the_repair(inst,
     assert lp is not None
     assert all(lp[0][v] == round(repaired[v]) for v in free)
     assert lp[1] >= j - 1e-6
+
+
+@pytest.mark.parametrize("formulation, pre", [("compact", True), ("paper", False)])
+def test_a_model_updated_in_place_has_the_optimum_of_a_fresh_build(formulation, pre):
+    """set_radii / set_chain_bound (the planner's model reuse) give the optimum of build_model."""
+    inst = small_instance(4, 1950.0)
+    start = constructive_start(inst)
+    opts = SolverOptions(solver="SCIP", rel_gap=GAP, time_limit_s=60)
+    kw = dict(formulation=formulation, preprocess_comm=pre, preprocess_tin=pre)
+    m = build_model(inst, **kw)
+    assert solve(m, opts, warm_start=start).status == "optimal"
+    # Algorithm 3's kind of change: one direction of some hops cut (unshares b~), others both ways;
+    # then one radius grows back (rows that were dropped or fixed return)
+    steps = []
+    for change in ("cut", "grow"):
+        R = m.instance.r_con_m.copy()
+        if change == "cut":
+            R[1, 2:] -= 300.0
+            R[4:, :3] -= 200.0
+            j46 = 400.0
+        else:
+            R[1, 3] += 600.0
+            j46 = None
+        steps.append(m.set_radii(R))
+        m.set_chain_bound(j46)
+        got = solve(m, opts, warm_start=start)
+        ref = solve(build_model(inst.replace(r_con_m=R, j_chain_max=j46), **kw), opts, warm_start=start)
+        assert got.status == ref.status == "optimal", (got.message, ref.message)
+        assert got.objective == pytest.approx(ref.objective, rel=REL, abs=1e-6)
+        np.testing.assert_array_equal(m.instance.r_con_m, R)
+        assert m.instance.j_chain_max == j46 and m.solver_instance.j_chain_max == j46
+    np.testing.assert_array_equal(steps[0], np.arange(1, inst.n_steps + 1))
+    np.testing.assert_array_equal(steps[1], [4])
+    assert m.n_travel_cuts == (0 if formulation == "paper" else len(_rows_named(m, "travel_")))
+    assert m.set_radii(m.instance.r_con_m).size == 0  # nothing changed, nothing rebuilt
+
+
+def _rows_named(m, prefix: str) -> list:
+    return [c for c in m.problem.constraints() if c.name.startswith(prefix)]

@@ -84,3 +84,17 @@ def test_impossible_chain_steps_include_algorithm_1s():
     # an unreachable chain step cannot be forced: with R tiny no step can connect
     tiny = chain_travel_bounds(inst.with_radius(50.0))
     assert tiny.chain_impossible.all()
+
+
+def test_travel_bounds_of_some_steps_match_a_full_computation(inst):
+    full = chain_travel_bounds(inst)
+    R = inst.r_con_m.copy()
+    R[:, [1, 4]] -= 400.0
+    new = inst.replace(r_con_m=R)
+    part = chain_travel_bounds(new, steps=[2, 5], previous=full)
+    ref = chain_travel_bounds(new)
+    np.testing.assert_array_equal(part.delta_m, ref.delta_m)
+    np.testing.assert_array_equal(part.chain_impossible, ref.chain_impossible)
+    assert not np.array_equal(ref.delta_m, full.delta_m)  # the change matters
+    with pytest.raises(ValueError, match="both"):
+        chain_travel_bounds(new, steps=[2])

@@ -487,13 +487,18 @@ def _loiter_from(inst: MILPInstance, P: np.ndarray, s: int, u: np.ndarray) -> np
     return out
 
 
-def _polish(inst: MILPInstance, plans: list[ConstructivePlan], max_candidates: int) -> list[ConstructivePlan]:
+def _polish(
+    instance: MILPInstance, inst: MILPInstance, plans: list[ConstructivePlan], max_candidates: int
+) -> list[ConstructivePlan]:
     """LP polish (binaries fixed, continuous part re-optimised) of the best few distinct plans;
-    a polished plan replaces its original only if the checker passes it and J drops."""
+    a polished plan replaces its original only if the checker passes it and J drops.
+
+    ``instance`` is the instance as given (the model tightens it itself), ``inst`` the tightened
+    one the plans are checked against."""
     from .model import build_model
     from .solve import polish_starts
 
-    model = build_model(inst, formulation="compact")
+    model = build_model(instance, formulation="compact")
     order: list[int] = []
     seen: list[float] = []
     for k, pl in sorted(enumerate(plans), key=lambda t: t[1].check.objective):
@@ -523,6 +528,183 @@ def _polish(inst: MILPInstance, plans: list[ConstructivePlan], max_candidates: i
     return out
 
 
+@dataclass(frozen=True)
+class _Layout:
+    """The constructive plan's distances (metres) and loiter direction, from one instance.
+
+    Attributes:
+        margin: clearance kept from boxes, the TIN and the area's faces.
+        cell: side of the routing grid's cells.
+        loiter_dir: ``(3,)`` the horizontal direction of the speed set the UAVs loiter along.
+        z_lo_area, z_top: lowest and highest altitudes flown (area floor / ceiling with the margin).
+        h_all: an altitude above the whole TIN with d_TIN and the margin.
+        spacing: vertical separation of altitude layers (d_z of the collision box plus the margin).
+        hop_margin: slack left inside each radius (the loiter's reach plus 1 m).
+    """
+
+    margin: float
+    cell: float
+    loiter_dir: np.ndarray
+    z_lo_area: float
+    z_top: float
+    h_all: float
+    spacing: float
+    hop_margin: float
+
+
+def _layout(inst: MILPInstance, margin_m: float | None) -> _Layout:
+    loiter_amp = float(np.max(inst.v_min_mps)) * inst.dt_s
+    margin = margin_m if margin_m is not None else max(10.0, 1.5 * loiter_amp)
+    extent = float(np.max(inst.area_max_m[:2] - inst.area_min_m[:2]))
+    return _Layout(
+        margin=margin,
+        cell=max(20.0, extent / 70.0),
+        loiter_dir=_loiter_dir(inst),
+        z_lo_area=float(inst.area_min_m[2]) + margin,
+        z_top=float(inst.area_max_m[2]) - margin,
+        h_all=float(inst.tin_data.vertices_m[:, 2].max()) + inst.d_tin_m + margin,
+        spacing=float(inst.d_col_m[2]) + margin,
+        hop_margin=2.0 * loiter_amp + 1.0,
+    )
+
+
+def _candidate(inst: MILPInstance, P: np.ndarray, layers: Any, relays: Any, label: str) -> ConstructivePlan:
+    """A raw plan with its velocities (by (2)) and its check."""
+    V = (P[1:] - P[:-1]) / inst.dt_s
+    return ConstructivePlan(P, V, check_plan(inst, P, V), np.asarray(layers, float), np.asarray(relays, float), label)
+
+
+def _loiter_at_start(inst: MILPInstance) -> ConstructivePlan:
+    """Candidate 1: every UAV stays at its start."""
+    P0 = np.broadcast_to(inst.p0_m, (inst.n_steps + 1, inst.n_uav, 3)).copy()
+    return _candidate(inst, P0, inst.p0_m[:, 2], inst.p0_m, "loiter-at-start")
+
+
+def _lp_relay_candidates(inst: MILPInstance, lay: _Layout) -> list[ConstructivePlan]:
+    """Candidates 2: LP relays at free altitudes (above the TIN along the straight line), for the
+    best few choices of no-fly faces: straight flights when they stay on the start's side of every
+    box, else grid routes at the relay's altitude; collisions repaired by departure delays."""
+    n, n_p = inst.n_steps, inst.n_uav
+    u, margin, cell = lay.loiter_dir, lay.margin, lay.cell
+    out: list[ConstructivePlan] = []
+    for _, r, same in _lp_relays_best(
+        inst, np.full(n_p, lay.z_lo_area), np.full(n_p, lay.z_top), lay.hop_margin, margin + cell, margin, margin
+    ):
+        kinds = (["direct"] if same else []) + ["routed"]
+        best_c: ConstructivePlan | None = None
+        for kind in kinds:
+            rr = _routes(inst, r[:, 2], r[:, :2], margin, cell, "diagonal") if kind == "routed" else None
+            if kind == "routed" and rr is None:
+                continue
+            for delays in itertools.islice(_delay_variants(n_p, tuple(range(n_p))), 12):
+                if kind == "direct":
+                    P = _direct(inst, r, u, delays)
+                else:
+                    P = np.zeros((n + 1, n_p, 3))
+                    for q in range(n_p):
+                        wps, _ = rr[0][q]
+                        P[:, q] = _trajectory(inst, q, wps, delays[q], 0, u)
+                cand = _candidate(inst, P, r[:, 2], r, f"relays=lp-{kind} delays={delays}")
+                if best_c is None or len(cand.check.violations) < len(best_c.check.violations):
+                    best_c = cand
+                if cand.check.ok or (cand.check.chain_up is not None and _ok_until_chain(cand)):
+                    break
+            if best_c is not None and best_c.check.ok:
+                break
+        if best_c is not None:
+            out.append(best_c)
+    return out
+
+
+def _layer_sets(inst: MILPInstance, lay: _Layout) -> list[np.ndarray]:
+    """Altitude layers, one per UAV: above all terrain when that fits, from the ceiling down, and
+    spread between the ceiling and the lowest admissible altitude."""
+    n_p = inst.n_uav
+    sets: list[np.ndarray] = []
+    if max(lay.h_all, lay.z_lo_area) + (n_p - 1) * lay.spacing <= lay.z_top:
+        sets.append(max(lay.h_all, lay.z_lo_area) + lay.spacing * np.arange(n_p))
+    sets.append(lay.z_top - lay.spacing * np.arange(n_p))
+    if n_p > 1:
+        zmin = max(lay.z_lo_area, float(inst.tin_data.vertices_m[:, 2].min()) + inst.d_tin_m + lay.margin)
+        if lay.z_top > zmin:
+            sets.append(np.linspace(lay.z_top, zmin, n_p))
+    return sets
+
+
+def _layer_orders(inst: MILPInstance) -> list[tuple[int, ...]]:
+    """Which UAV takes which layer: by start altitude, its reverse, and by index."""
+    n_p = inst.n_uav
+    orders = [tuple(int(k) for k in np.argsort(inst.p0_m[:, 2], kind="stable"))]
+    if n_p > 1:
+        orders.append(tuple(reversed(orders[0])))
+        orders.append(tuple(range(n_p)))
+    return list(dict.fromkeys(orders))
+
+
+def _layered_candidates(inst: MILPInstance, lay: _Layout) -> list[ConstructivePlan]:
+    """Candidates 3: altitude layers with grid routes around obstacles, to LP relays and to relays
+    equally spaced on the base-target segment; per relay mode the first variant that passes the
+    checker, else the one with the fewest violations."""
+    n_p = inst.n_uav
+    fracs = (np.arange(n_p) + 1.0) / (n_p + 1.0)
+    seg_xy = inst.base_m[None, :2] + fracs[:, None] * (inst.target_m[:2] - inst.base_m[:2])[None, :]
+    layer_sets, orders = _layer_sets(inst, lay), _layer_orders(inst)
+    out: list[ConstructivePlan] = []
+    for relay_mode in ("lp", "segment"):
+        good: ConstructivePlan | None = None
+        bad: ConstructivePlan | None = None
+        for layers, order in itertools.product(layer_sets, orders):
+            z_of = np.empty(n_p)
+            for rank, q in enumerate(order):
+                z_of[q] = layers[rank]
+            if relay_mode == "lp":
+                best_lp = _lp_relays_best(
+                    inst, z_of, z_of, lay.hop_margin, lay.margin + lay.cell, lay.margin + lay.cell, lay.margin, n_best=1
+                )
+                if not best_lp:
+                    continue
+                relay_xy = best_lp[0][1][:, :2]
+            else:
+                relay_xy = seg_xy
+            label = f"relays={relay_mode} layers={np.round(layers, 1).tolist()} order={order}"
+            good, bad = _route_variants(inst, lay, z_of, relay_xy, order, label, bad)
+            if good is not None:
+                break
+        if good is not None or bad is not None:
+            out.append(good if good is not None else bad)  # type: ignore[arg-type]
+    return out
+
+
+def _route_variants(
+    inst: MILPInstance,
+    lay: _Layout,
+    z_of: np.ndarray,
+    relay_xy: np.ndarray,
+    order: tuple[int, ...],
+    label: str,
+    bad: ConstructivePlan | None,
+) -> tuple[ConstructivePlan | None, ConstructivePlan | None]:
+    """Grid routes to ``relay_xy`` at altitudes ``z_of`` for each climb mode and departure-delay
+    variant: ``(the first that passes the checker or None, the one with the fewest violations so far)``."""
+    n, n_p = inst.n_steps, inst.n_uav
+    for climb in ("diagonal", "vertical"):
+        rr = _routes(inst, z_of, relay_xy, lay.margin, lay.cell, climb)
+        if rr is None:
+            continue
+        routes, relays = rr
+        for delays in _delay_variants(n_p, order):
+            P = np.zeros((n + 1, n_p, 3))
+            for q in range(n_p):
+                wps, delay_at = routes[q]
+                P[:, q] = _trajectory(inst, q, wps, delays[q], delay_at, lay.loiter_dir)
+            cand = _candidate(inst, P, z_of, relays, f"{label} climb={climb} delays={delays}")
+            if cand.check.ok:
+                return cand, bad
+            if bad is None or len(cand.check.violations) < len(bad.check.violations):
+                bad = cand
+    return None, bad
+
+
 def constructive_plan(
     instance: MILPInstance,
     *,
@@ -541,132 +723,21 @@ def constructive_plan(
     the best ``polish_candidates`` are then re-optimised by an LP with their binaries fixed
     (:func:`baselines.milp.solve.polish_start`; a plan at full speed keeps its route but sheds most
     of its excess drag), and re-checked. The lowest J wins.
+
+    Plans are built and checked on ``instance.tightened()`` (the sets the MILP's rows describe,
+    :data:`~baselines.milp.instance.TOLERANCE_MARGIN_M` inside the instance's), so that the plan
+    is a start without violated rows for :func:`~baselines.milp.model.build_model`'s model.
     """
-    inst = instance
-    n, n_p = inst.n_steps, inst.n_uav
-    tin = inst.tin_data
-    dz = float(inst.d_col_m[2])
-    loiter_amp = float(np.max(inst.v_min_mps)) * inst.dt_s
-    margin = margin_m if margin_m is not None else max(10.0, 1.5 * loiter_amp)
-    extent = float(np.max(inst.area_max_m[:2] - inst.area_min_m[:2]))
-    cell = max(20.0, extent / 70.0)
-    u = _loiter_dir(inst)
-    z_lo_area = float(inst.area_min_m[2]) + margin
-    z_top = float(inst.area_max_m[2]) - margin
-    h_all = float(tin.vertices_m[:, 2].max()) + inst.d_tin_m + margin
-    spacing = dz + margin
-    hop_margin = 2.0 * loiter_amp + 1.0
-
-    def make(P: np.ndarray, layers, relays, label: str) -> ConstructivePlan:
-        V = (P[1:] - P[:-1]) / inst.dt_s
-        return ConstructivePlan(P, V, check_plan(inst, P, V), np.asarray(layers, float), np.asarray(relays, float), label)
-
-    raw: list[ConstructivePlan] = []
-    # 0: loiter at the start
-    P0 = np.broadcast_to(inst.p0_m, (n + 1, n_p, 3)).copy()
-    raw.append(make(P0, inst.p0_m[:, 2], inst.p0_m, "loiter-at-start"))
-
-    # 1: LP relays at free altitudes (above the TIN along the straight line), for the best few
-    # choices of no-fly faces: straight flights when they stay on the start's side of every box,
-    # else grid routes at the relay's altitude; collisions repaired by departure delays
-    for _, r, same in _lp_relays_best(
-        inst, np.full(n_p, z_lo_area), np.full(n_p, z_top), hop_margin, margin + cell, margin, margin
-    ):
-        trials: list[tuple[str, Any]] = []
-        if same:
-            trials.append(("direct", None))
-        trials.append(("routed", None))
-        best_c: ConstructivePlan | None = None
-        for kind, _x in trials:
-            rr = _routes(inst, r[:, 2], r[:, :2], margin, cell, "diagonal") if kind == "routed" else None
-            if kind == "routed" and rr is None:
-                continue
-            for delays in itertools.islice(_delay_variants(n_p, tuple(range(n_p))), 12):
-                if kind == "direct":
-                    P = _direct(inst, r, u, delays)
-                else:
-                    P = np.zeros((n + 1, n_p, 3))
-                    for q in range(n_p):
-                        wps, _ = rr[0][q]
-                        P[:, q] = _trajectory(inst, q, wps, delays[q], 0, u)
-                cand = make(P, r[:, 2], r, f"relays=lp-{kind} delays={delays}")
-                if best_c is None or len(cand.check.violations) < len(best_c.check.violations):
-                    best_c = cand
-                if cand.check.ok or (cand.check.chain_up is not None and _ok_until_chain(cand)):
-                    break
-            if best_c is not None and best_c.check.ok:
-                break
-        if best_c is not None:
-            raw.append(best_c)
-
-    # 2, 3: altitude layers with grid routes around obstacles, to LP relays / to segment relays
-    layer_sets: list[np.ndarray] = []
-    if max(h_all, z_lo_area) + (n_p - 1) * spacing <= z_top:
-        layer_sets.append(max(h_all, z_lo_area) + spacing * np.arange(n_p))
-    layer_sets.append(z_top - spacing * np.arange(n_p))
-    if n_p > 1:
-        zmin = max(z_lo_area, float(tin.vertices_m[:, 2].min()) + inst.d_tin_m + margin)
-        if z_top > zmin:
-            layer_sets.append(np.linspace(z_top, zmin, n_p))
-    base, target = inst.base_m, inst.target_m
-    fracs = (np.arange(n_p) + 1.0) / (n_p + 1.0)
-    seg_xy = base[None, :2] + fracs[:, None] * (target[:2] - base[:2])[None, :]
-    orders = [tuple(int(k) for k in np.argsort(inst.p0_m[:, 2], kind="stable"))]
-    if n_p > 1:
-        orders.append(tuple(reversed(orders[0])))
-        orders.append(tuple(range(n_p)))
-    orders = list(dict.fromkeys(orders))
-    for relay_mode in ("lp", "segment"):
-        good: ConstructivePlan | None = None
-        bad: ConstructivePlan | None = None
-        for layers in layer_sets:
-            for order in orders:
-                z_of = np.empty(n_p)
-                for rank, q in enumerate(order):
-                    z_of[q] = layers[rank]
-                if relay_mode == "lp":
-                    best_lp = _lp_relays_best(inst, z_of, z_of, hop_margin, margin + cell, margin + cell, margin, n_best=1)
-                    if not best_lp:
-                        continue
-                    relay_xy = best_lp[0][1][:, :2]
-                else:
-                    relay_xy = seg_xy
-                for climb in ("diagonal", "vertical"):
-                    rr = _routes(inst, z_of, relay_xy, margin, cell, climb)
-                    if rr is None:
-                        continue
-                    routes, relays = rr
-                    for delays in _delay_variants(n_p, order):
-                        P = np.zeros((n + 1, n_p, 3))
-                        for q in range(n_p):
-                            wps, delay_at = routes[q]
-                            P[:, q] = _trajectory(inst, q, wps, delays[q], delay_at, u)
-                        label = (
-                            f"relays={relay_mode} layers={np.round(layers, 1).tolist()} order={order} "
-                            f"climb={climb} delays={delays}"
-                        )
-                        cand = make(P, z_of, relays, label)
-                        if cand.check.ok:
-                            good = cand
-                            break
-                        if bad is None or len(cand.check.violations) < len(bad.check.violations):
-                            bad = cand
-                    if good is not None:
-                        break
-                if good is not None:
-                    break
-            if good is not None:
-                break
-        if good is not None or bad is not None:
-            raw.append(good if good is not None else bad)  # type: ignore[arg-type]
-
+    inst = instance.tightened()
+    lay = _layout(inst, margin_m)
+    raw = [_loiter_at_start(inst)] + _lp_relay_candidates(inst, lay) + _layered_candidates(inst, lay)
     found = []
     for cand in raw:
-        b = _best_stop(inst, cand, u)
+        b = _best_stop(inst, cand, lay.loiter_dir)
         if b is not None:
             found.append(_straighten_loiter(inst, b))
     if found and polish:
-        found = _polish(inst, found, max_candidates=polish_candidates)
+        found = _polish(instance, inst, found, max_candidates=polish_candidates)
     if found:
         return min(found, key=lambda pl: pl.check.objective)
     worst = min(raw, key=lambda pl: len(pl.check.violations))

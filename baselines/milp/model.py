@@ -59,9 +59,15 @@ import pulp
 
 from envs.core.chain import directed_hops
 
-from .instance import MILPInstance
+from .instance import TOLERANCE_MARGIN_M, MILPInstance
 from .model_base import Builder, DisjunctionGroup, Formulation, affine
-from .model_connectivity import ChainReverse, build_connectivity
+from .model_connectivity import (
+    ChainReverse,
+    Connectivity,
+    add_connectivity_step,
+    build_connectivity,
+    remove_connectivity_step,
+)
 from .model_dynamics import build_acceleration, build_positions, build_speed
 from .model_safety import build_collision, build_no_fly, build_terrain
 from .preprocess import (
@@ -86,7 +92,15 @@ class StartViolation:
 
 @dataclass
 class MILPModel:
-    """A built MILP: the PuLP problem, variable handles and bookkeeping."""
+    """A built MILP: the PuLP problem, variable handles and bookkeeping.
+
+    ``instance`` is the instance as given; ``solver_instance`` the one the rows are built from
+    (``instance.tightened(tolerance_margin_m)``, see :func:`build_model`). Between the solves of
+    Algorithm 3 one model can be kept and changed in place with :meth:`set_radii` (the radii
+    ``R_pqi``) and :meth:`set_chain_bound` (the bound (46)); a warm start is passed to
+    :func:`baselines.milp.solve.solve` per solve. Everything else (vehicle, boxes, terrain,
+    objective) is fixed at build time.
+    """
 
     instance: MILPInstance
     formulation: Formulation
@@ -120,6 +134,68 @@ class MILPModel:
     bounds_consistent: bool
     build_time_s: float
     notes: list[str] = field(default_factory=list)
+    solver_instance: MILPInstance | None = None
+    tolerance_margin_m: float = 0.0
+    _builder: Builder | None = field(default=None, repr=False)
+    _connectivity: Connectivity | None = field(default=None, repr=False)
+    _travel_rows: list[list[str]] = field(default_factory=list, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.solver_instance is None:
+            self.solver_instance = self.instance
+
+    # ------------------------------------------------------------------ changes between solves
+    def set_radii(self, r_con_m: Any) -> np.ndarray:
+        """Change the radii ``R_pqi`` in place, for the next solve of this model.
+
+        ``r_con_m``: metres, a scalar, ``(n_hops,)`` per directed hop or ``(n_hops, N)`` (hop order
+        of :func:`envs.core.chain.directed_hops`, column ``i - 1`` for step i): the radii the solver
+        is to use (the planner passes its ``R - radius_margin_m``). Only the steps whose radii
+        change are rebuilt: their rows (22)-(29), big-M values, Algorithm 1 fixings (if the model
+        has them) and travel cuts (with their LPs); every other row, the variables and the
+        objective stay. The result has the same optimum as :func:`build_model` on
+        ``instance.with_radius(r_con_m)`` with the same options; it may differ from it in row
+        order and in keeping two ``b~`` of a symmetric hop apart once their radii have differed.
+        :attr:`instance` and :attr:`solver_instance` carry the new radii afterwards.
+
+        Returns the 1-based steps that were rebuilt.
+        """
+        new = self.instance.with_radius(r_con_m)
+        changed = np.nonzero(np.any(new.r_con_m != self.instance.r_con_m, axis=0))[0] + 1
+        self.instance = new
+        assert self.solver_instance is not None and self._builder is not None and self._connectivity is not None
+        self.solver_instance = self.solver_instance.replace(r_con_m=new.r_con_m)
+        if changed.size == 0:
+            return changed
+        b, con = self._builder, self._connectivity
+        b.instance = self.solver_instance
+        if self.comm_fixings is not None:
+            self.comm_fixings = preprocess_communication(self.solver_instance)
+        for i in changed:
+            for name in self._travel_rows[i - 1]:
+                b.remove(name)
+            self._travel_rows[i - 1] = []
+            remove_connectivity_step(b, con, int(i))
+            add_connectivity_step(b, self.p, con, self.comm_fixings, int(i))
+        if self.travel is not None:
+            self.travel = chain_travel_bounds(self.solver_instance, steps=changed, previous=self.travel)
+            rows = build_travel_cuts(b, self.V_approx, self.b_chain, self.travel, steps=changed)
+            for i, names in enumerate(_rows_by_step(rows, self.instance.n_steps)):
+                self._travel_rows[i].extend(names)
+            self.n_travel_cuts = sum(len(r) for r in self._travel_rows)
+        return changed
+
+    def set_chain_bound(self, j_chain_max: float | None) -> None:
+        """Set the bound (46) ``J_chain <= j_chain_max`` (J's units; None: no bound) in place, for
+        the next solve; :attr:`instance` and :attr:`solver_instance` carry it afterwards."""
+        assert self.solver_instance is not None and self._builder is not None
+        self.instance = self.instance.replace(j_chain_max=j_chain_max)
+        self.solver_instance = self.solver_instance.replace(j_chain_max=j_chain_max)
+        b = self._builder
+        b.instance = self.solver_instance
+        if self.problem.get_constraint_by_name(_CHAIN_BOUND_ROW) is not None:
+            b.remove(_CHAIN_BOUND_ROW)
+        _add_chain_bound(b, self.b_chain, self.solver_instance.j_chain_max)
 
     # ------------------------------------------------------------------ sizes
     @property
@@ -173,7 +249,8 @@ class MILPModel:
         ``b_chain`` = all hops up. Binaries fixed by preprocessing keep their fixed values. If the
         trajectory is feasible, so is the assignment (check with :meth:`start_violations`).
         """
-        inst = self.instance
+        inst = self.solver_instance
+        assert inst is not None
         n, n_p = inst.n_steps, inst.n_uav
         P = np.asarray(positions_m, dtype=float)
         Vv = np.asarray(velocities_mps, dtype=float)
@@ -338,6 +415,14 @@ def _locate(tin, x: float, y: float, allowed: list[bool]) -> tuple[int, np.ndarr
     return t, bary
 
 
+@dataclass
+class _Objective:
+    """The objective (45) as ``sum c * var + constant``: ``terms`` ``[(c, var)]``, ``constant`` in J's units."""
+
+    terms: list[tuple[float, pulp.LpVariable]]
+    constant: float
+
+
 def build_model(
     instance: MILPInstance,
     *,
@@ -346,9 +431,14 @@ def build_model(
     preprocess_tin: bool = False,
     chain_reverse: ChainReverse = "combined",
     travel_cuts: bool | None = None,
+    tolerance_margin_m: float = TOLERANCE_MARGIN_M,
     name: str = "skyrelay_milp",
 ) -> MILPModel:
     """Build the MILP of ``instance``.
+
+    Steps, top to bottom: the instance tightened by ``tolerance_margin_m``; the position bounds
+    that big-M values derive from; the optional Algorithm 1 / 2 fixings; one constraint family after
+    another in the paper's order; the travel cuts; the objective (45); the bound (46).
 
     Args:
         formulation: ``"compact"`` (default) or ``"paper"``; same optimum (see module docstring).
@@ -358,24 +448,17 @@ def build_model(
             ``"printed"`` (26)-(27) as printed; see :mod:`.model_connectivity`.
         travel_cuts: add the valid travel cuts of :mod:`.travel` (chain reward needs the drag of the
             flight to the chain); None: on for ``compact``, off for ``paper`` (the model as printed).
+        tolerance_margin_m: the rows are those of ``instance.tightened(tolerance_margin_m)``
+            (:data:`~baselines.milp.instance.TOLERANCE_MARGIN_M`, 1 cm: area, no-fly and collision
+            boxes, d_TIN and the speed set moved inward) so that a plan the solver accepts within
+            its feasibility tolerance still passes the evaluator's exact checks; 0: the rows as
+            given.
     """
     if formulation not in ("compact", "paper"):
         raise ValueError(f"formulation must be 'compact' or 'paper', got {formulation!r}")
     t0 = time.perf_counter()
-    inst = instance
-    prob = pulp.LpProblem(name, pulp.LpMinimize)
-    if formulation == "compact":
-        lo, hi, ok = reach_bounds(inst, use_derived=True)
-    else:
-        # paper: area bounds (13)-(15) for i >= 1, p_p0 at i = 0
-        n = inst.n_steps
-        lo = np.broadcast_to(inst.area_min_m, (n + 1, inst.n_uav, 3)).copy()
-        hi = np.broadcast_to(inst.area_max_m, (n + 1, inst.n_uav, 3)).copy()
-        lo[0] = hi[0] = inst.p0_m
-        ok = True
-    b = Builder(instance=inst, formulation=formulation, problem=prob, lo=lo, hi=hi, bounds_ok=ok)
-    if not ok:
-        b.notes.append("reach bounds empty somewhere: the instance is infeasible")
+    inst = instance.tightened(tolerance_margin_m)
+    b = _builder(inst, formulation, name)
     comm_fix = preprocess_communication(inst) if preprocess_comm else None
     tin_fix = preprocess_terrain(inst) if preprocess_tin else None
 
@@ -392,13 +475,88 @@ def build_model(
     # (35)-(41)
     lam, btin, h = build_terrain(b, p, tin_fix)
     # (21)-(29)
-    bt, bkl, bc, xi_con = build_connectivity(b, p, comm_fix, chain_reverse)
+    con = build_connectivity(b, p, comm_fix, chain_reverse)
     # valid cuts (not in the paper): chain at step i => the drag of the flight to the chain
     use_travel = (formulation == "compact") if travel_cuts is None else bool(travel_cuts)
     travel = chain_travel_bounds(inst) if use_travel else None
-    n_travel = build_travel_cuts(b, V, bc, travel) if travel is not None else 0
-
+    travel_rows = build_travel_cuts(b, V, con.b_chain, travel) if travel is not None else []
     # (45) objective: J = J_drag + J_acc + J_gravity + J_chain
+    obj = _objective(inst, p, V, w, w_prev, con.b_chain)
+    # The constant goes on a variable fixed at 1 so that every solver sees the true J (PuLP's
+    # interfaces drop an objective constant): reported objectives, bounds and relative gaps are J's.
+    one = b.problem.add_variable("objective_constant_one", 1, 1)
+    b.problem.setObjective(affine(obj.terms + [(obj.constant, one)]))
+    # (46) J_chain <= J_chain_prev + gamma eps_chain (given as j_chain_max)
+    _add_chain_bound(b, con.b_chain, inst.j_chain_max)
+
+    return MILPModel(
+        instance=instance,
+        formulation=formulation,
+        problem=b.problem,
+        objective_constant=float(obj.constant),
+        objective_one=one,
+        p=p,
+        v=v,
+        V_approx=V,
+        b_vel=bvel,
+        w_acc=w,
+        w_acc_prev=w_prev,
+        b_obs=b_obs,
+        b_col=b_col,
+        col_pairs=pairs,
+        lam_tin=lam,
+        b_tin=btin,
+        h_tin=h,
+        b_con_tilde=con.b_con_tilde,
+        b_con=con.b_con,
+        b_chain=con.b_chain,
+        vel_directions=xi_vel,
+        con_directions=con.directions,
+        groups=b.groups,
+        big_m=b.big_m,
+        comm_fixings=comm_fix,
+        terrain_fixings=tin_fix,
+        travel=travel,
+        n_travel_cuts=len(travel_rows),
+        chain_reverse=chain_reverse if formulation == "paper" else "n/a",
+        bounds_consistent=b.bounds_ok,
+        build_time_s=time.perf_counter() - t0,
+        notes=b.notes,
+        solver_instance=inst,
+        tolerance_margin_m=float(tolerance_margin_m),
+        _builder=b,
+        _connectivity=con,
+        _travel_rows=_rows_by_step(travel_rows, inst.n_steps),
+    )
+
+
+def _builder(inst: MILPInstance, formulation: Formulation, name: str) -> Builder:
+    """The builder state: an empty problem and the position bounds the big-M values derive from
+    (``compact``: per-step reach; ``paper``: the area (13)-(15) for i >= 1, ``p_p0`` at i = 0)."""
+    prob = pulp.LpProblem(name, pulp.LpMinimize)
+    if formulation == "compact":
+        lo, hi, ok = reach_bounds(inst, use_derived=True)
+    else:
+        n = inst.n_steps
+        lo = np.broadcast_to(inst.area_min_m, (n + 1, inst.n_uav, 3)).copy()
+        hi = np.broadcast_to(inst.area_max_m, (n + 1, inst.n_uav, 3)).copy()
+        lo[0] = hi[0] = inst.p0_m
+        ok = True
+    b = Builder(instance=inst, formulation=formulation, problem=prob, lo=lo, hi=hi, bounds_ok=ok)
+    if not ok:
+        b.notes.append("reach bounds empty somewhere: the instance is infeasible")
+    return b
+
+
+def _objective(
+    inst: MILPInstance,
+    p: np.ndarray,
+    V: np.ndarray,
+    w: np.ndarray,
+    w_prev: np.ndarray | None,
+    bc: np.ndarray,
+) -> _Objective:
+    """(45): the terms of (3), (9), (12) per UAV and of (30), with J's constant part."""
     n, n_p = inst.n_steps, inst.n_uav
     terms: list = []
     const = 0.0
@@ -430,47 +588,23 @@ def build_model(
     gam = inst.gamma_chain
     terms.extend((-gam, bc[r]) for r in range(n))
     const += gam * n
-    # The constant goes on a variable fixed at 1 so that every solver sees the true J (PuLP's
-    # interfaces drop an objective constant): reported objectives, bounds and relative gaps are J's.
-    one = prob.add_variable("objective_constant_one", 1, 1)
-    terms.append((const, one))
-    obj = affine(terms)
-    prob.setObjective(obj)
-    if inst.j_chain_max is not None:
-        # (46) J_chain <= J_chain_prev + gamma eps_chain (given as j_chain_max)
-        b.add(affine([(-gam, bc[r]) for r in range(n)]), pulp.LpConstraintLE, inst.j_chain_max - gam * n, "jchain46")
+    return _Objective(terms=terms, constant=const)
 
-    return MILPModel(
-        instance=inst,
-        formulation=formulation,
-        problem=prob,
-        objective_constant=float(const),
-        objective_one=one,
-        p=p,
-        v=v,
-        V_approx=V,
-        b_vel=bvel,
-        w_acc=w,
-        w_acc_prev=w_prev,
-        b_obs=b_obs,
-        b_col=b_col,
-        col_pairs=pairs,
-        lam_tin=lam,
-        b_tin=btin,
-        h_tin=h,
-        b_con_tilde=bt,
-        b_con=bkl,
-        b_chain=bc,
-        vel_directions=xi_vel,
-        con_directions=xi_con,
-        groups=b.groups,
-        big_m=b.big_m,
-        comm_fixings=comm_fix,
-        terrain_fixings=tin_fix,
-        travel=travel,
-        n_travel_cuts=n_travel,
-        chain_reverse=chain_reverse if formulation == "paper" else "n/a",
-        bounds_consistent=ok,
-        build_time_s=time.perf_counter() - t0,
-        notes=b.notes,
-    )
+
+_CHAIN_BOUND_ROW = "jchain46"
+
+
+def _add_chain_bound(b: Builder, bc: np.ndarray, j_chain_max: float | None) -> None:
+    """(46) ``J_chain = gamma sum_i (1 - b_chain_i) <= j_chain_max`` (nothing for None)."""
+    if j_chain_max is None:
+        return
+    gam, n = b.instance.gamma_chain, b.instance.n_steps
+    b.add(affine([(-gam, bc[r]) for r in range(n)]), pulp.LpConstraintLE, j_chain_max - gam * n, _CHAIN_BOUND_ROW)
+
+
+def _rows_by_step(names: list[str], n_steps: int) -> list[list[str]]:
+    """Travel-cut row names ``travel_{q}_{i}`` grouped by step (row ``i - 1``)."""
+    out: list[list[str]] = [[] for _ in range(n_steps)]
+    for nm in names:
+        out[int(nm.rsplit("_", 1)[1]) - 1].append(nm)
+    return out

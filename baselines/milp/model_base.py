@@ -84,13 +84,19 @@ class Builder:
     def compact(self) -> bool:
         return self.formulation == "compact"
 
-    def add(self, expr: pulp.LpAffineExpression, sense: int, rhs: float, name: str) -> None:
-        """Add ``expr (sense) rhs``; sense is pulp.LpConstraintLE / GE / EQ."""
+    def add(self, expr: pulp.LpAffineExpression, sense: int, rhs: float, name: str) -> str:
+        """Add ``expr (sense) rhs``; sense is pulp.LpConstraintLE / GE / EQ. Returns the row's name."""
         rhs = float(rhs)
         if abs(rhs) < COEF_TOL:
             rhs = 0.0
         self.problem.addConstraint(pulp.LpConstraint(expr, sense, name=name, rhs=rhs))
         self._n_rows += 1
+        return name
+
+    def remove(self, name: str) -> None:
+        """Delete the row ``name`` (PuLP 3.3 has no public call for it: its row dict is edited)."""
+        self.problem._constraints.pop(name, None)
+        self._n_rows -= 1
 
     def var(self, name: str, lb: float | None, ub: float | None, binary: bool = False) -> pulp.LpVariable:
         if binary:

@@ -45,6 +45,7 @@ must be decided:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -81,102 +82,178 @@ def _chi_bounds(b: Builder, a: int, c: int, i: int) -> tuple[np.ndarray, np.ndar
     return lo_a - hi_c, hi_a - lo_c
 
 
+@dataclass
+class Connectivity:
+    """The variables of (21)-(30) and the rows of each step, so that a step can be rebuilt.
+
+    Attributes:
+        b_con_tilde: ``(n_hops, N)`` object array of ``b~`` (two entries may hold one shared variable).
+        b_con: ``(n_hops, N, K)`` object array of ``b_pqikl`` (paper) or None (compact).
+        b_chain: ``(N,)`` object array of ``b_chain``.
+        directions: ``(K, 3)`` the D_con direction set.
+        big_m, small_m: ``(n_hops, N, K)`` the big-M values ``M_pqkl`` and ``m_pqkl`` of (22)-(23), m.
+        rows: per step (row ``i - 1``), the names of the rows of that step.
+        chain_reverse: how the paper formulation writes (26)-(27).
+    """
+
+    b_con_tilde: np.ndarray
+    b_con: np.ndarray | None
+    b_chain: np.ndarray
+    directions: np.ndarray
+    big_m: np.ndarray
+    small_m: np.ndarray
+    rows: list[list[str]]
+    chain_reverse: ChainReverse
+
+
 def build_connectivity(
     b: Builder,
     p: np.ndarray,
     fix: CommFixings | None,
     chain_reverse: ChainReverse = "combined",
-) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray]:
-    """Returns ``b_con_tilde (n_hops, N)``, ``b_con (n_hops, N, K)`` (paper) or None, ``b_chain (N,)``, directions."""
+) -> Connectivity:
+    """The variables and rows of (21)-(29) for every step i = 1..N (see the module docstring)."""
     inst = b.instance
+    if chain_reverse not in ("combined", "printed"):
+        raise ValueError(f"chain_reverse must be 'combined' or 'printed', got {chain_reverse!r}")
     n, n_p = inst.n_steps, inst.n_uav
     hops = directed_hops(n_p)
     xi = direction_set(inst.d_con, unique=b.compact)
     K = xi.shape[0]
-    bt = np.empty((len(hops), n), dtype=object)
-    bkl = np.empty((len(hops), n, K), dtype=object) if not b.compact else None
-    bc = np.empty(n, dtype=object)
-    eps = inst.eps_con
-    big_m = np.zeros((len(hops), n, K))
-    small_m = np.zeros((len(hops), n, K))
-
+    con = Connectivity(
+        b_con_tilde=np.empty((len(hops), n), dtype=object),
+        b_con=None if b.compact else np.empty((len(hops), n, K), dtype=object),
+        b_chain=np.empty(n, dtype=object),
+        directions=xi,
+        big_m=np.zeros((len(hops), n, K)),
+        small_m=np.zeros((len(hops), n, K)),
+        rows=[[] for _ in range(n)],
+        chain_reverse=chain_reverse,
+    )
     for i in range(1, n + 1):
-        r = i - 1
-        bc[r] = b.var(f"b_chain_{i}", None, None, binary=True)
-        if fix is not None and fix.b_chain_zero[r]:
-            bc[r].upBound = 0  # Algorithm 1: some hop certainly out
+        con.b_chain[i - 1] = b.var(f"b_chain_{i}", None, None, binary=True)
         for h, (a, c) in enumerate(hops):
-            R = float(inst.r_con_m[h, r])
-            clo, chi_hi = _chi_bounds(b, a, c, i)
-            mx = np.sum(np.maximum(xi * clo, xi * chi_hi), axis=1) - R
-            mn = np.sum(np.minimum(xi * clo, xi * chi_hi), axis=1) - R
-            big_m[h, r], small_m[h, r] = mx, mn
-            shared = (
-                b.compact and h % 2 == 1 and float(inst.r_con_m[h - 1, r]) == R
-            )
+            shared = b.compact and h % 2 == 1 and float(inst.r_con_m[h - 1, i - 1]) == float(inst.r_con_m[h, i - 1])
             if shared:
-                bt[h, r] = bt[h - 1, r]  # symmetric hop, same radius: one binary (see docstring)
-                continue
+                con.b_con_tilde[h, i - 1] = con.b_con_tilde[h - 1, i - 1]  # symmetric hop, same radius
+            else:
+                con.b_con_tilde[h, i - 1] = b.var(f"b_con_tilde_{a}_{c}_{i}", None, None, binary=True)
+            if con.b_con is not None:
+                for k in range(K):
+                    con.b_con[h, i - 1, k] = b.var(f"b_con_{a}_{c}_{i}_{k}", None, None, binary=True)
+        add_connectivity_step(b, p, con, fix, i)
+    b.big_m["con_M"] = con.big_m
+    b.big_m["con_m"] = con.small_m
+    return con
+
+
+def remove_connectivity_step(b: Builder, con: Connectivity, i: int) -> None:
+    """Delete the rows of step ``i`` (the variables stay), before :func:`add_connectivity_step`."""
+    for name in con.rows[i - 1]:
+        b.remove(name)
+    con.rows[i - 1] = []
+
+
+def add_connectivity_step(b: Builder, p: np.ndarray, con: Connectivity, fix: CommFixings | None, i: int) -> None:
+    """The rows (22)-(29) of step ``i`` for the radii of ``b.instance``, with the variables of ``con``.
+
+    Bounds of the step's binaries are reset to [0, 1] first and then fixed from ``fix``
+    (Algorithm 1) and from the big-M values, so the step can be rebuilt after the radii change. A
+    ``b~`` shared by a symmetric hop whose two radii now differ gets a variable of its own; one
+    that is already separate stays separate (exact either way, see the module docstring).
+    """
+    inst = b.instance
+    hops = directed_hops(inst.n_uav)
+    xi = con.directions
+    K = xi.shape[0]
+    r = i - 1
+    bt, bkl, bc = con.b_con_tilde, con.b_con, con.b_chain
+    rows = con.rows[r]
+    bc[r].lowBound, bc[r].upBound = 0, 1
+    if fix is not None and fix.b_chain_zero[r]:
+        bc[r].upBound = 0  # Algorithm 1: some hop certainly out
+    for h, (a, c) in enumerate(hops):
+        R = float(inst.r_con_m[h, r])
+        clo, chi_hi = _chi_bounds(b, a, c, i)
+        mx = np.sum(np.maximum(xi * clo, xi * chi_hi), axis=1) - R
+        mn = np.sum(np.minimum(xi * clo, xi * chi_hi), axis=1) - R
+        con.big_m[h, r], con.small_m[h, r] = mx, mn
+        if h % 2 == 1 and bt[h, r] is bt[h - 1, r]:
+            if float(inst.r_con_m[h - 1, r]) == R:
+                continue  # shared: the rows of hop h - 1 are this hop's rows (see docstring)
             bt[h, r] = b.var(f"b_con_tilde_{a}_{c}_{i}", None, None, binary=True)
-            if fix is not None and fix.b_con[h, r] >= 0:
-                bt[h, r].lowBound = bt[h, r].upBound = int(fix.b_con[h, r])  # Algorithm 1
-            nm = f"{a}_{c}_{i}"
-            if b.compact:
-                if np.any(mn > 0):
-                    bt[h, r].upBound = 0  # out for every admissible chi
-                    if bt[h, r].lowBound == 1:
-                        bt[h, r].lowBound = 0  # cannot happen with valid fixings; let the rows decide
-                    continue
-                for k in range(K):
-                    if mx[k] <= 0:
-                        continue  # holds for every admissible chi
-                    terms, const = _hop_terms(b, p, a, c, i, xi[k])
-                    # (22) with b~ in place of b_pqikl: chi . xi - R <= M (1 - b~)
-                    b.add(affine(terms + [(mx[k], bt[h, r])], const), pulp.LpConstraintLE, R + mx[k], f"con22_{nm}_{k}")
-            else:
-                for k in range(K):
-                    v = b.var(f"b_con_{a}_{c}_{i}_{k}", None, None, binary=True)
-                    bkl[h, r, k] = v
-                    if fix is not None and fix.b_con[h, r] == 1:
-                        v.lowBound = 1  # certainly in: every direction holds
-                    terms, const = _hop_terms(b, p, a, c, i, xi[k])
-                    # (22) chi . xi - R <= M (1 - b_pqikl)
-                    b.add(affine(terms + [(mx[k], v)], const), pulp.LpConstraintLE, R + mx[k], f"con22_{nm}_{k}")
-                    # (23) chi . xi - R >= eps + (m - eps) b_pqikl
-                    b.add(affine(terms + [(-(mn[k] - eps), v)], const), pulp.LpConstraintGE, R + eps, f"con23_{nm}_{k}")
-                    # (24) b~ <= b_pqikl
-                    b.add(affine([(1.0, bt[h, r]), (-1.0, v)]), pulp.LpConstraintLE, 0.0, f"con24_{nm}_{k}")
-                # (25) sum_kl b_pqikl - b~ <= K - 1
-                b.add(
-                    affine([(1.0, bkl[h, r, k]) for k in range(K)] + [(-1.0, bt[h, r])]),
-                    pulp.LpConstraintLE,
-                    K - 1,
-                    f"con25_{nm}",
-                )
-        # (28), (29) b_chain <= b~ for every directed hop (once per shared binary)
-        seen: set[int] = set()
-        for h, (a, c) in enumerate(hops):
-            if id(bt[h, r]) in seen:
+        var = bt[h, r]
+        var.lowBound, var.upBound = 0, 1
+        if fix is not None and fix.b_con[h, r] >= 0:
+            var.lowBound = var.upBound = int(fix.b_con[h, r])  # Algorithm 1
+        nm = f"{a}_{c}_{i}"
+        if b.compact:
+            if np.any(mn > 0):
+                var.upBound = 0  # out for every admissible chi
+                if var.lowBound == 1:
+                    var.lowBound = 0  # cannot happen with valid fixings; let the rows decide
                 continue
-            seen.add(id(bt[h, r]))
-            b.add(affine([(1.0, bc[r]), (-1.0, bt[h, r])]), pulp.LpConstraintLE, 0.0, f"chain28_{a}_{c}_{i}")
-        if not b.compact:
-            if chain_reverse == "printed":
-                # (26) forward hops (q = p + 1), (27) backward hops (q = p - 1), as printed
-                fwd = [bt[h, r] for h in range(0, len(hops), 2)]
-                bwd = [bt[h, r] for h in range(1, len(hops), 2)]
-                b.add(affine([(1.0, x) for x in fwd] + [(-1.0, bc[r])]), pulp.LpConstraintLE, len(fwd) - 1, f"chain26_{i}")
-                b.add(affine([(1.0, x) for x in bwd] + [(-1.0, bc[r])]), pulp.LpConstraintLE, len(bwd) - 1, f"chain27_{i}")
-            elif chain_reverse == "combined":
-                # (26)+(27) as intended: all directed hops up => b_chain = 1
-                b.add(
-                    affine([(1.0, bt[h, r]) for h in range(len(hops))] + [(-1.0, bc[r])]),
-                    pulp.LpConstraintLE,
-                    len(hops) - 1,
-                    f"chain2627_{i}",
-                )
-            else:
-                raise ValueError(f"chain_reverse must be 'combined' or 'printed', got {chain_reverse!r}")
-    b.big_m["con_M"] = big_m
-    b.big_m["con_m"] = small_m
-    return bt, bkl, bc, xi
+            for k in range(K):
+                if mx[k] <= 0:
+                    continue  # holds for every admissible chi
+                terms, const = _hop_terms(b, p, a, c, i, xi[k])
+                # (22) with b~ in place of b_pqikl: chi . xi - R <= M (1 - b~)
+                rows.append(b.add(affine(terms + [(mx[k], var)], const), pulp.LpConstraintLE, R + mx[k], f"con22_{nm}_{k}"))
+            continue
+        assert bkl is not None
+        for k in range(K):
+            v = bkl[h, r, k]
+            v.lowBound, v.upBound = 0, 1
+            if fix is not None and fix.b_con[h, r] == 1:
+                v.lowBound = 1  # certainly in: every direction holds
+            terms, const = _hop_terms(b, p, a, c, i, xi[k])
+            # (22) chi . xi - R <= M (1 - b_pqikl)
+            rows.append(b.add(affine(terms + [(mx[k], v)], const), pulp.LpConstraintLE, R + mx[k], f"con22_{nm}_{k}"))
+            # (23) chi . xi - R >= eps + (m - eps) b_pqikl
+            eps = inst.eps_con
+            rows.append(
+                b.add(affine(terms + [(-(mn[k] - eps), v)], const), pulp.LpConstraintGE, R + eps, f"con23_{nm}_{k}")
+            )
+            # (24) b~ <= b_pqikl
+            rows.append(b.add(affine([(1.0, var), (-1.0, v)]), pulp.LpConstraintLE, 0.0, f"con24_{nm}_{k}"))
+        # (25) sum_kl b_pqikl - b~ <= K - 1
+        rows.append(
+            b.add(
+                affine([(1.0, bkl[h, r, k]) for k in range(K)] + [(-1.0, var)]),
+                pulp.LpConstraintLE,
+                K - 1,
+                f"con25_{nm}",
+            )
+        )
+    _add_chain_rows(b, con, i)
+
+
+def _add_chain_rows(b: Builder, con: Connectivity, i: int) -> None:
+    """(28), (29) ``b_chain <= b~`` for every directed hop (once per shared binary); paper: (26)-(27)."""
+    hops = directed_hops(b.instance.n_uav)
+    r = i - 1
+    bt, bc, rows = con.b_con_tilde, con.b_chain, con.rows[r]
+    seen: set[int] = set()
+    for h, (a, c) in enumerate(hops):
+        if id(bt[h, r]) in seen:
+            continue
+        seen.add(id(bt[h, r]))
+        rows.append(b.add(affine([(1.0, bc[r]), (-1.0, bt[h, r])]), pulp.LpConstraintLE, 0.0, f"chain28_{a}_{c}_{i}"))
+    if b.compact:
+        return
+    if con.chain_reverse == "printed":
+        # (26) forward hops (q = p + 1), (27) backward hops (q = p - 1), as printed
+        fwd = [bt[h, r] for h in range(0, len(hops), 2)]
+        bwd = [bt[h, r] for h in range(1, len(hops), 2)]
+        rows.append(b.add(affine([(1.0, x) for x in fwd] + [(-1.0, bc[r])]), pulp.LpConstraintLE, len(fwd) - 1, f"chain26_{i}"))
+        rows.append(b.add(affine([(1.0, x) for x in bwd] + [(-1.0, bc[r])]), pulp.LpConstraintLE, len(bwd) - 1, f"chain27_{i}"))
+    else:
+        # (26)+(27) as intended: all directed hops up => b_chain = 1
+        rows.append(
+            b.add(
+                affine([(1.0, bt[h, r]) for h in range(len(hops))] + [(-1.0, bc[r])]),
+                pulp.LpConstraintLE,
+                len(hops) - 1,
+                f"chain2627_{i}",
+            )
+        )

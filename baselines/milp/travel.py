@@ -37,6 +37,7 @@ goes from 0.3 s to 0.7 s (bench/results/lp_bound.md).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Iterable
 
 import numpy as np
 import pulp
@@ -73,9 +74,18 @@ class TravelBounds:
         return int(np.sum(np.isfinite(self.delta_m) & (self.delta_m > 0)))
 
 
-def chain_travel_bounds(instance: MILPInstance) -> TravelBounds:
-    """``delta_qi`` for every UAV and step (module docstring): ``N x n_p`` LPs in 3 n_p + 1 variables."""
+def chain_travel_bounds(
+    instance: MILPInstance, *, steps: Iterable[int] | None = None, previous: TravelBounds | None = None
+) -> TravelBounds:
+    """``delta_qi`` for every UAV and step (module docstring): ``N x n_p`` LPs in 3 n_p + 1 variables.
+
+    ``delta`` at step i depends only on the radii of step i, so after a radius change only the
+    steps whose radii changed need their LPs: ``steps`` (1-based) with ``previous`` (the bounds
+    of the other steps) computes those alone.
+    """
     inst = instance
+    if (steps is None) != (previous is None):
+        raise ValueError("chain_travel_bounds: give both steps and previous, or neither")
     n, n_p = inst.n_steps, inst.n_uav
     xc = direction_set(inst.d_con, unique=True)
     xv = direction_set(inst.d_vel, unique=True)
@@ -112,7 +122,14 @@ def chain_travel_bounds(instance: MILPInstance) -> TravelBounds:
     cost[-1] = 1.0
     delta = np.full((n, n_p), np.inf)
     impossible = np.zeros(n, dtype=bool)
-    for i in range(1, n + 1):
+    todo = range(1, n + 1) if steps is None else sorted(set(int(i) for i in steps))
+    if previous is not None:
+        delta[:] = previous.delta_m
+        impossible[:] = previous.chain_impossible
+        for i in todo:
+            delta[i - 1] = np.inf
+            impossible[i - 1] = False
+    for i in todo:
         R = inst.r_con_m[:, i - 1]
         b_hop = (R[:, None] - c_hop + _REL * (np.abs(R[:, None]) + np.abs(c_hop)) + _ABS).ravel()
         reach = i * inst.dt_s * inst.v_max_mps * (1 + _REL) + _ABS  # (n_p,)
@@ -135,14 +152,16 @@ def chain_travel_bounds(instance: MILPInstance) -> TravelBounds:
     return TravelBounds(delta_m=delta, chain_impossible=impossible)
 
 
-def build_travel_cuts(b: Builder, V_approx: np.ndarray, b_chain: np.ndarray, travel: TravelBounds) -> int:
+def build_travel_cuts(
+    b: Builder, V_approx: np.ndarray, b_chain: np.ndarray, travel: TravelBounds, steps: Iterable[int] | None = None
+) -> list[str]:
     """Add ``delta_qi b_chain_i <= dt sum_{j<i} V_approx_qj`` and fix ``b_chain_i = 0`` where no chain
-    is possible. Returns the number of rows added."""
+    is possible, for every step (or the 1-based ``steps``). Returns the names of the rows added."""
     inst = b.instance
     n, n_p = inst.n_steps, inst.n_uav
     dt = float(inst.dt_s)
-    added = 0
-    for i in range(1, n + 1):
+    added: list[str] = []
+    for i in range(1, n + 1) if steps is None else sorted(set(int(i) for i in steps)):
         bc = b_chain[i - 1]
         if travel.chain_impossible[i - 1]:
             bc.upBound = 0
@@ -155,6 +174,5 @@ def build_travel_cuts(b: Builder, V_approx: np.ndarray, b_chain: np.ndarray, tra
                 continue
             # (cut) delta_qi b_chain_i - dt sum_{j<i} V_approx_qj <= 0
             terms = [(d, bc)] + [(-dt, V_approx[j, q]) for j in range(i)]
-            b.add(affine(terms), pulp.LpConstraintLE, 0.0, f"travel_{q + 1}_{i}")
-            added += 1
+            added.append(b.add(affine(terms), pulp.LpConstraintLE, 0.0, f"travel_{q + 1}_{i}"))
     return added
