@@ -42,12 +42,7 @@ def test_large_radius_loiters_at_minimum_speed_without_acceleration():
     assert raw.check.chain_up.all()
     # straight flight at V_min: the least drag, no acceleration
     assert raw.check.cost_terms.acceleration == pytest.approx(0.0, abs=1e-6)
-    # (at the V_min of the tightened instance the plan is built on: -2570 at the instance's own V_min)
-    tight = inst.tightened()
-    vc = inst.v_cruise_mps
-    drag_vmin = float(np.sum(inst.n_steps * inst.t_p * (vc**2 + 2 * vc * (tight.v_min_mps - vc))))
-    assert raw.check.cost_terms.drag == pytest.approx(drag_vmin)
-    assert drag_vmin == pytest.approx(-2570.0, abs=2.0)
+    assert raw.check.cost_terms.drag == pytest.approx(-2570.0)
     # the LP polish keeps the pattern and can only lower J (here: trading a little turning for descent)
     pol = constructive_plan(inst)
     assert pol.check.ok and pol.check.objective <= raw.check.objective + 1e-9

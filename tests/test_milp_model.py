@@ -233,10 +233,9 @@ def test_rows_are_tightened_by_the_tolerance_margin():
         ub = np.array([[[m.p[i, q, j].upBound for j in range(3)] for q in range(inst.n_uav)] for i in range(1, n + 1)])
         np.testing.assert_allclose(lb.min(axis=(0, 1)), inst.area_min_m + d, atol=1e-12)
         np.testing.assert_allclose(ub.max(axis=(0, 1)), inst.area_max_m - d, atol=1e-12)
-        # (20) speed set
+        # (20) speed set: not tightened (see TOLERANCE_MARGIN_M)
         va = m.V_approx[0, 0]
-        assert va.lowBound == pytest.approx(inst.v_min_mps[0] + d / inst.dt_s, abs=1e-12)
-        assert va.upBound == pytest.approx(inst.v_max_mps[0] - d / inst.dt_s, abs=1e-12)
+        assert (va.lowBound, va.upBound) == (inst.v_min_mps[0], inst.v_max_mps[0])
         # (41) clearance over the TIN
         np.testing.assert_allclose([c.constant for c in _rows(m, "tin41_")], -(inst.d_tin_m + d), atol=1e-12)
         # (16)-(18) no-fly box sides and (31)-(33) collision box sides
@@ -258,7 +257,7 @@ def test_tightened_instance():
     np.testing.assert_allclose(t.area_min_m, inst.area_min_m + 0.5)
     np.testing.assert_allclose(t.d_col_m, inst.d_col_m + 0.5)
     assert t.d_tin_m == inst.d_tin_m + 0.5
-    np.testing.assert_allclose(t.v_max_mps, inst.v_max_mps - 0.5 / inst.dt_s)
+    np.testing.assert_array_equal(t.v_max_mps, inst.v_max_mps)
     np.testing.assert_array_equal(t.r_con_m, inst.r_con_m)
     np.testing.assert_array_equal(t.p0_m, inst.p0_m)
     with pytest.raises(ValueError, match="margin_m"):

@@ -26,12 +26,16 @@ __all__ = ["MILPInstance", "InstanceError", "TINArrays", "tin_arrays", "TOLERANC
 
 #: Metres by which the MILP's own constraints are moved inside the sets the evaluator checks
 #: exactly (``envs.mission.evaluate.score``: the area box, the no-fly and collision boxes, the
-#: clearance d_TIN; and the speed set, by ``TOLERANCE_MARGIN_M / dt_s``), see
-#: :meth:`MILPInstance.tightened`. Why 1 cm: a solver accepts a row violated by its feasibility
-#: tolerance, 1e-6 relative to the row's size for SCIP (1e-7 absolute for HiGHS and CBC), and the
-#: bounds here are coordinates up to about 1e4 m (areas up to 9 km a side, altitudes to a few km),
-#: so a returned plan may lie up to 1 cm outside a set it was asked to keep. The planner gives
-#: the radii the same 1 cm (``radius_margin_m``).
+#: clearance d_TIN), see :meth:`MILPInstance.tightened`. Why 1 cm: a solver accepts a row violated
+#: by its feasibility tolerance, 1e-6 relative to the row's size for SCIP (1e-7 absolute for HiGHS
+#: and CBC), and these bounds are coordinates up to about 1e4 m (areas up to 9 km a side,
+#: altitudes to a few km), so a returned plan may lie up to 1 cm outside a set it was asked to
+#: keep. The planner gives the radii the same 1 cm (``radius_margin_m``). The speed set (20) is
+#: not tightened: the planner projects the solver's velocities onto the environment's speed set
+#: before it integrates and scores them (so the returned plan meets it exactly, and the position
+#: change is far inside the 1 cm), while a lower V_max would cost reach wherever a plan flies at
+#: full speed to connect the chain (even at 2e-6 relative it delays the chain by a step on
+#: :func:`baselines.milp.synthetic.small_instance`).
 TOLERANCE_MARGIN_M = 0.01
 
 _GRAVITY_SIGNS = ("climb", "paper")
@@ -322,9 +326,8 @@ class MILPInstance:
     def tightened(self, margin_m: float = TOLERANCE_MARGIN_M) -> "MILPInstance":
         """The instance whose feasible set lies ``margin_m`` metres inside this one's (see
         :data:`TOLERANCE_MARGIN_M`): area box shrunk by ``margin_m`` on every side, no-fly boxes
-        grown by it, collision half-sizes and d_TIN increased by it, speed bounds ``V_min`` (when
-        > 0) and ``V_max`` moved inward by ``margin_m / dt_s`` (m/s). Starts, radii and weights are
-        unchanged, so J is the same function. ``margin_m = 0`` returns ``self``.
+        grown by it, collision half-sizes and d_TIN increased by it. Starts, speeds, radii and
+        weights are unchanged, so J is the same function. ``margin_m = 0`` returns ``self``.
         """
         m = float(margin_m)
         if not (np.isfinite(m) and m >= 0):
@@ -332,17 +335,12 @@ class MILPInstance:
         if m == 0.0:
             return self
         grow = np.array([-m, m, -m, m, -m, m])
-        dv = m / self.dt_s
-        v_max = self.v_max_mps - dv
-        v_min = np.where(self.v_min_mps > 0, np.minimum(self.v_min_mps + dv, v_max), 0.0)
         return self.replace(
             area_min_m=self.area_min_m + m,
             area_max_m=self.area_max_m - m,
             no_fly_m=self.no_fly_m + grow[None, :] if self.n_obstacles else self.no_fly_m,
             d_col_m=self.d_col_m + m,
             d_tin_m=self.d_tin_m + m,
-            v_min_mps=v_min,
-            v_max_mps=v_max,
         )
 
     def with_radius(self, r_con_m: Any) -> "MILPInstance":

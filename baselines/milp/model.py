@@ -450,7 +450,7 @@ def build_model(
             flight to the chain); None: on for ``compact``, off for ``paper`` (the model as printed).
         tolerance_margin_m: the rows are those of ``instance.tightened(tolerance_margin_m)``
             (:data:`~baselines.milp.instance.TOLERANCE_MARGIN_M`, 1 cm: area, no-fly and collision
-            boxes, d_TIN and the speed set moved inward) so that a plan the solver accepts within
+            boxes and d_TIN moved inward) so that a plan the solver accepts within
             its feasibility tolerance still passes the evaluator's exact checks; 0: the rows as
             given.
     """
