@@ -2,7 +2,7 @@
 read top to bottom).
 
 One policy network flies every UAV: each agent is one slot of the vec env
-(:func:`envs.wrappers.sb3_vec_env`), and tells itself apart by the ``chain_index`` feature of its
+(:func:`agents.vec_env.sb3_vec_env`), and tells itself apart by the ``chain_index`` feature of its
 observation. The team reward is the same in every slot of an env copy.
 
 Usage::
@@ -163,7 +163,7 @@ def _scenario(cfg: TrainConfig):
 
 def make_vec_env(cfg: TrainConfig, scenario=None):
     """``VecMonitor(sb3_vec_env(...))`` for the config, seeded with ``cfg.seed``."""
-    from envs.wrappers import sb3_vec_env
+    from agents.vec_env import sb3_vec_env
 
     sc = scenario if scenario is not None else _scenario(cfg)
     kw: dict[str, Any] = dict(scenario=sc, link_mode=cfg.link_mode, randomize_starts=cfg.randomize_starts)

@@ -7,7 +7,7 @@ link_mode: proxy            # "proxy": the MILP's distance model (fast); "itm": 
 scenario: null              # scenario YAML; null = the paper's (configs/paper.yaml)
 itm_diagnostics: false      # proxy mode only: also run ITM every step for the infos (slower)
 randomize_starts: 0.0       # radius (m) of seeded start perturbations; 0 = the scenario's starts
-vec_backend: native         # "native" (envs.wrappers.RelayVecEnv) or "supersuit"
+vec_backend: native         # "native" (agents.vec_env.RelayVecEnv) or "supersuit"
 normalize_reward: true      # train on VecNormalize-scaled rewards (observations untouched)
 ppo:                        # stable_baselines3.PPO arguments
   learning_rate: 3.0e-4

@@ -100,3 +100,19 @@ def test_the_check_catches_an_upward_import(tmp_path):
     mods = [m for _, m in imported_modules(fake, "envs.terrain.probe")]
     assert max(layer_of(m) for m in mods if layer_of(m) is not None) > layer_of("envs.terrain.probe")
     assert "baselines.milp.model" in [m for _, m in imported_modules(fake, "baselines.milp.probe")]
+
+
+TRAINING_ONLY = ("stable_baselines3", "torch", "supersuit")
+"""Third-party packages that only the training code (``agents``) may import."""
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "envs").rglob("*.py")), ids=lambda p: str(p.relative_to(ROOT)))
+def test_the_environment_does_not_import_training_libraries(path):
+    bad = [f"line {line}: {mod}" for line, mod in imported_modules(path) if mod.split(".")[0] in TRAINING_ONLY]
+    assert not bad, "\n".join(bad)
+
+
+def test_the_training_library_check_catches_an_import(tmp_path):
+    fake = tmp_path / "probe.py"
+    fake.write_text("def f():\n    from stable_baselines3.common.vec_env import VecEnv\n")
+    assert any(m.split(".")[0] in TRAINING_ONLY for _, m in imported_modules(fake, "envs.probe"))
