@@ -137,93 +137,158 @@ def check_plan(
 ) -> PlanCheck:
     """Check a plan against every rule; optionally compare J with a solver's ``objective``.
 
+    Steps: shapes; the start and the dynamics (2); the area (13)-(15); the speed set (4)-(7), (20);
+    the no-fly boxes (16)-(19); the collision boxes (31)-(34); the clearance over the TIN (35)-(41)
+    and, separately, over the real terrain; the chain (21)-(29) from the geometry; J (45) with
+    :mod:`envs.mission.cost`, and its comparison with the solver's.
+
     Args:
         positions_m: ``(N+1, n_p, 3)``; velocities_mps: ``(N, n_p, 3)``.
         terrain: object with ``height(x, y)`` (vectorised), the real terrain; optional.
+        tol: relative tolerance; lengths are compared to ``tol`` times the area's size (m) and
+            speeds to ``tol`` times the largest V_max.
         objective: the solver's J for this plan; ``optimal`` says whether it was proved optimal.
     """
     inst = instance
-    n, n_p = inst.n_steps, inst.n_uav
     res = PlanCheck(solver_objective=objective)
     P = np.asarray(positions_m, dtype=float)
     V = np.asarray(velocities_mps, dtype=float)
-    if P.shape != (n + 1, n_p, 3) or V.shape != (n, n_p, 3):
-        res.violations.append(
-            Violation("shape", None, None, float("nan"), f"positions {P.shape} / velocities {V.shape}, expected {(n + 1, n_p, 3)} / {(n, n_p, 3)}")
-        )
-        return res
-    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(V))):
-        res.violations.append(Violation("shape", None, None, float("nan"), "non-finite values"))
+    bad_shape = _shape_violation(inst, P, V)
+    if bad_shape is not None:
+        res.violations.append(bad_shape)
         return res
     L = float(max(np.max(np.abs(inst.area_min_m)), np.max(np.abs(inst.area_max_m)), np.max(inst.area_max_m - inst.area_min_m)))
     tp = tol * L
-    add = res.violations.append
+    res.violations += _start_and_dynamics(inst, P, V, tp)
+    res.violations += _area(inst, P, tp)
+    res.violations += _speeds(inst, V, tol * float(np.max(inst.v_max_mps)))
+    res.violations += _no_fly(inst, P, tp)
+    res.violations += _collisions(inst, P, tp)
+    over_tin = _tin_clearance(inst, P, tol, tp)
+    res.violations += over_tin.violations
+    res.min_tin_clearance_m = over_tin.min_clearance_m
+    if terrain is not None:
+        over_terrain = _terrain_clearance(inst, P, terrain, tp)
+        res.real_terrain_violations += over_terrain.violations
+        res.min_terrain_clearance_m = over_terrain.min_clearance_m
+    res.hop_up = _hops_up(inst, P, tp)
+    res.chain_up = _chain_up(res.hop_up.T)
+    res.cost_terms = _costs(inst, P, V, res.chain_up)
+    res.objective = res.cost_terms.total
+    res.violations += _objective_violations(res.objective, objective, optimal)
+    return res
 
-    # initial position
+
+@dataclass(frozen=True)
+class _Clearance:
+    """Clearance violations and the least clearance found (m; None where nothing was measured)."""
+
+    violations: list[Violation]
+    min_clearance_m: float | None
+
+
+def _shape_violation(inst: MILPInstance, P: np.ndarray, V: np.ndarray) -> Violation | None:
+    n, n_p = inst.n_steps, inst.n_uav
+    if P.shape != (n + 1, n_p, 3) or V.shape != (n, n_p, 3):
+        return Violation(
+            "shape", None, None, float("nan"), f"positions {P.shape} / velocities {V.shape}, expected {(n + 1, n_p, 3)} / {(n, n_p, 3)}"
+        )
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(V))):
+        return Violation("shape", None, None, float("nan"), "non-finite values")
+    return None
+
+
+def _start_and_dynamics(inst: MILPInstance, P: np.ndarray, V: np.ndarray, tp: float) -> list[Violation]:
+    """The initial position ``p_p0`` and (2) ``p_{i+1} = p_i + dt v_i``."""
+    out = []
     d0 = np.max(np.abs(P[0] - inst.p0_m), axis=1)
     for q in np.nonzero(d0 > tp)[0]:
-        add(Violation("initial_position", 0, int(q), float(d0[q])))
-    # (2) dynamics
+        out.append(Violation("initial_position", 0, int(q), float(d0[q])))
     err = np.max(np.abs(P[1:] - P[:-1] - inst.dt_s * V), axis=2)  # (N, n_p)
     for i, q in zip(*np.nonzero(err > tp)):
-        add(Violation("dynamics", int(i), int(q), float(err[i, q])))
-    # (13)-(15) bounds at i = 1..N
+        out.append(Violation("dynamics", int(i), int(q), float(err[i, q])))
+    return out
+
+
+def _area(inst: MILPInstance, P: np.ndarray, tp: float) -> list[Violation]:
+    """(13)-(15) at i = 1..N."""
     below = inst.area_min_m[None, None] - P[1:]
     above = P[1:] - inst.area_max_m[None, None]
     out = np.maximum(below, above).max(axis=2)
-    for i, q in zip(*np.nonzero(out > tp)):
-        add(Violation("bounds", int(i) + 1, int(q), float(out[i, q])))
-    # speeds through the polyhedral approximation (4)-(7), (20)
-    xi_v = direction_set(inst.d_vel)
-    nv = polyhedral_norm(V, xi_v)  # (N, n_p)
-    tv = tol * float(np.max(inst.v_max_mps))
+    return [Violation("bounds", int(i) + 1, int(q), float(out[i, q])) for i, q in zip(*np.nonzero(out > tp))]
+
+
+def _speeds(inst: MILPInstance, V: np.ndarray, tv: float) -> list[Violation]:
+    """The speed set through the polyhedral norm: ``N(v) <= V_max`` and ``alpha N(v) >= V_min``."""
+    nv = polyhedral_norm(V, direction_set(inst.d_vel))  # (N, n_p)
+    out = []
     hi = nv - inst.v_max_mps[None]
     for i, q in zip(*np.nonzero(hi > tv)):
-        add(Violation("speed_max", int(i), int(q), float(hi[i, q]), f"N(v) = {nv[i, q]:.6g}"))
+        out.append(Violation("speed_max", int(i), int(q), float(hi[i, q]), f"N(v) = {nv[i, q]:.6g}"))
     lo = inst.v_min_mps[None] - inst.alpha_vel * nv
     for i, q in zip(*np.nonzero(lo > tv)):
-        add(Violation("speed_min", int(i), int(q), float(lo[i, q]), f"N(v) = {nv[i, q]:.6g}"))
-    # (16)-(19) no-fly boxes: violation when strictly inside by more than tp on every axis
+        out.append(Violation("speed_min", int(i), int(q), float(lo[i, q]), f"N(v) = {nv[i, q]:.6g}"))
+    return out
+
+
+def _no_fly(inst: MILPInstance, P: np.ndarray, tp: float) -> list[Violation]:
+    """(16)-(19): a violation when strictly inside a box by more than ``tp`` on every axis."""
+    out = []
     for o, box in enumerate(inst.no_fly_m):
         bmin, bmax = box[0::2], box[1::2]
         depth = np.minimum(P[1:] - bmin[None, None], bmax[None, None] - P[1:]).min(axis=2)  # (N, n_p)
         for i, q in zip(*np.nonzero(depth > tp)):
-            add(Violation("no_fly", int(i) + 1, int(q), float(depth[i, q]), f"box {o}"))
-    # (31)-(34) collision boxes
-    for a in range(n_p):
-        for b in range(a + 1, n_p):
+            out.append(Violation("no_fly", int(i) + 1, int(q), float(depth[i, q]), f"box {o}"))
+    return out
+
+
+def _collisions(inst: MILPInstance, P: np.ndarray, tp: float) -> list[Violation]:
+    """(31)-(34) for every pair of UAVs."""
+    out = []
+    for a in range(inst.n_uav):
+        for b in range(a + 1, inst.n_uav):
             d = np.abs(P[1:, a] - P[1:, b])  # (N, 3)
             depth = (inst.d_col_m[None] - d).min(axis=1)
             for i in np.nonzero(depth > tp)[0]:
-                add(Violation("collision", int(i) + 1, (a, b), float(depth[i])))
-    # (35)-(41) over the TIN
-    tin = inst.tin_data
+                out.append(Violation("collision", int(i) + 1, (a, b), float(depth[i])))
+    return out
+
+
+def _tin_clearance(inst: MILPInstance, P: np.ndarray, tol: float, tp: float) -> _Clearance:
+    """(35)-(41): every UAV above the TIN's footprint, ``d_TIN`` over its surface."""
+    n, n_p = inst.n_steps, inst.n_uav
     xy = P[1:, :, :2].reshape(-1, 2)
-    h, inside = tin_height(tin, xy[:, 0], xy[:, 1], tol=tol)
+    h, inside = tin_height(inst.tin_data, xy[:, 0], xy[:, 1], tol=tol)
     h = h.reshape(n, n_p)
     inside = inside.reshape(n, n_p)
-    for i, q in zip(*np.nonzero(~inside)):
-        add(Violation("tin_footprint", int(i) + 1, int(q), float("nan"), "outside the TIN"))
+    out = [Violation("tin_footprint", int(i) + 1, int(q), float("nan"), "outside the TIN") for i, q in zip(*np.nonzero(~inside))]
     clear = P[1:, :, 2] - h
-    if np.any(inside):
-        res.min_tin_clearance_m = float(np.nanmin(np.where(inside, clear, np.nan)))
+    least = float(np.nanmin(np.where(inside, clear, np.nan))) if np.any(inside) else None
     short = inst.d_tin_m - clear
     for i, q in zip(*np.nonzero(inside & (short > tp))):
-        add(Violation("tin_clearance", int(i) + 1, int(q), float(short[i, q]), f"clearance {clear[i, q]:.3f} m"))
-    # the real terrain, reported separately
-    if terrain is not None:
-        ht = np.asarray(terrain.height(P[1:, :, 0], P[1:, :, 1]), dtype=float).reshape(n, n_p)
-        ct = P[1:, :, 2] - ht
-        res.min_terrain_clearance_m = float(np.nanmin(ct)) if np.any(np.isfinite(ct)) else None
-        st = inst.d_tin_m - ct
-        for i, q in zip(*np.nonzero(np.isfinite(st) & (st > tp))):
-            res.real_terrain_violations.append(
-                Violation("terrain_clearance", int(i) + 1, int(q), float(st[i, q]), f"clearance {ct[i, q]:.3f} m")
-            )
+        out.append(Violation("tin_clearance", int(i) + 1, int(q), float(short[i, q]), f"clearance {clear[i, q]:.3f} m"))
+    return _Clearance(out, least)
 
-    # the chain from geometry (21)-(29) and J (45) recomputed with envs.mission.cost
+
+def _terrain_clearance(inst: MILPInstance, P: np.ndarray, terrain: Any, tp: float) -> _Clearance:
+    """``d_TIN`` over the real terrain (reported apart from the MILP's rules)."""
+    n, n_p = inst.n_steps, inst.n_uav
+    ht = np.asarray(terrain.height(P[1:, :, 0], P[1:, :, 1]), dtype=float).reshape(n, n_p)
+    ct = P[1:, :, 2] - ht
+    least = float(np.nanmin(ct)) if np.any(np.isfinite(ct)) else None
+    st = inst.d_tin_m - ct
+    out = [
+        Violation("terrain_clearance", int(i) + 1, int(q), float(st[i, q]), f"clearance {ct[i, q]:.3f} m")
+        for i, q in zip(*np.nonzero(np.isfinite(st) & (st > tp)))
+    ]
+    return _Clearance(out, least)
+
+
+def _hops_up(inst: MILPInstance, P: np.ndarray, tp: float) -> np.ndarray:
+    """(21)-(22) from the geometry: ``(n_hops, N)`` bool, hop inside its radius (to ``tp``)."""
+    n = inst.n_steps
     xi_c = direction_set(inst.d_con)
-    hops = directed_hops(n_p)
+    hops = directed_hops(inst.n_uav)
     hop_up = np.zeros((len(hops), n), dtype=bool)
 
     def node(k: int) -> np.ndarray:
@@ -233,19 +298,22 @@ def check_plan(
     for hh, (a, b) in enumerate(hops):
         nc = polyhedral_norm(node(a) - node(b), xi_c)
         hop_up[hh] = nc <= inst.r_con_m[hh] + tp
-    res.hop_up = hop_up
-    res.chain_up = _chain_up(hop_up.T)
+    return hop_up
+
+
+def _costs(inst: MILPInstance, P: np.ndarray, V: np.ndarray, chain_up: np.ndarray) -> CostTerms:
+    """J (45) recomputed with :mod:`envs.mission.cost` (plus the step from ``v_prev``, if any)."""
     per = step_costs(
         P,
         V,
-        res.chain_up,
+        chain_up,
         v_min_mps=inst.v_min_mps,
         v_cruise_mps=inst.v_cruise_mps,
         t_p=inst.t_p,
         r_acc=inst.r_acc,
         g_p=inst.g_p,
         gamma_chain=inst.gamma_chain,
-        vel_directions=xi_v,
+        vel_directions=direction_set(inst.d_vel),
         gravity_sign=inst.gravity_sign,  # type: ignore[arg-type]
     )
     ct_ = total_costs(per)
@@ -253,15 +321,20 @@ def check_plan(
         # receding horizon: the step from the previous velocity counts in J_acc
         prev = float(np.sum(np.abs(V[0] - inst.v_prev_mps) * inst.r_acc))
         ct_ = CostTerms(drag=ct_.drag, acceleration=ct_.acceleration + prev, gravity=ct_.gravity, chain=ct_.chain)
-    res.cost_terms = ct_
-    res.objective = ct_.total
-    if objective is not None:
-        tj = 1e-6 * max(1.0, abs(objective))
-        if optimal and abs(res.objective - objective) > tj:
-            add(Violation("objective_mismatch", None, None, res.objective - objective, f"recomputed {res.objective:.9g} vs solver {objective:.9g}"))
-        elif not optimal and res.objective > objective + tj:
-            add(Violation("objective_above", None, None, res.objective - objective, f"recomputed {res.objective:.9g} vs solver {objective:.9g}"))
-    return res
+    return ct_
+
+
+def _objective_violations(recomputed: float, objective: float | None, optimal: bool) -> list[Violation]:
+    """The solver's J against the recomputed one: equal for a proved optimum, not below otherwise."""
+    if objective is None:
+        return []
+    tj = 1e-6 * max(1.0, abs(objective))
+    detail = f"recomputed {recomputed:.9g} vs solver {objective:.9g}"
+    if optimal and abs(recomputed - objective) > tj:
+        return [Violation("objective_mismatch", None, None, recomputed - objective, detail)]
+    if not optimal and recomputed > objective + tj:
+        return [Violation("objective_above", None, None, recomputed - objective, detail)]
+    return []
 
 
 def check_solution(instance: MILPInstance, solution: Any, *, terrain: Any = None, tol: float = 1e-6) -> PlanCheck:
