@@ -55,11 +55,10 @@ class World:
 
     @cached_property
     def tin(self) -> "TIN":
-        """The MILP's TIN per ``scenario.milp.tin`` (paper Fig. 3)."""
-        from envs.terrain.tin import build_tin
-
-        spec = self.scenario.milp.tin
-        return build_tin(self.terrain, tolerance_m=spec.tolerance_m, max_vertices=spec.max_vertices, bound=spec.bound)
+        """The MILP's TIN per ``scenario.milp.tin`` (paper Fig. 3), refined near the UAV starts
+        and along the base-target corridor (:meth:`~envs.scenario.model.TINSpec.build`)."""
+        sc = self.scenario
+        return sc.milp.tin.build(self.terrain, starts_xy_m=sc.starts_m[:, :2], stations_xy_m=self.stations_m[:, :2])
 
     @cached_property
     def arrays(self) -> ScenarioArrays:

@@ -26,6 +26,7 @@ from envs.radio.spec import NodeRadio, RadioSpec
 
 if TYPE_CHECKING:  # pragma: no cover
     from envs.terrain.grid import Terrain
+    from envs.terrain.tin import TIN
 
 __all__ = [
     "ScenarioError",
@@ -214,11 +215,44 @@ class SafetySpec(SpecModel):
 
 
 class TINSpec(SpecModel):
-    """The TIN of the MILP's terrain constraints (35)-(41) (paper Fig. 3)."""
+    """The TIN of the MILP's terrain constraints (35)-(41) (paper Fig. 3), metres.
 
-    max_vertices: int = Field(16, ge=4, le=2000)
-    tolerance_m: float | None = Field(None, gt=0.0)
+    Greedy refinement by vertical error (:func:`envs.terrain.tin.build_tin`) until the error is
+    within ``focus_tolerance_m`` near the UAV starts and along the corridor between the stations
+    (within ``focus_radius_m`` of a start or of the base-target segment) and within
+    ``tolerance_m`` elsewhere, or until ``max_vertices`` vertices (the MILP's terrain binaries
+    grow with the triangles, about ``2 max_vertices``, times the steps times the UAVs). With
+    ``bound="upper"`` the error is the TIN's height above the terrain, so constraint (41) keeps
+    the UAVs at least ``d_TIN`` above the real terrain and at most that error plus ``d_TIN``.
+    Both tolerances None: the budget alone (the paper's coarse 16-vertex TIN).
+    """
+
+    max_vertices: int = Field(64, ge=4, le=2000)
+    tolerance_m: float | None = Field(150.0, gt=0.0)
+    focus_tolerance_m: float | None = Field(40.0, gt=0.0)
+    focus_radius_m: float = Field(1000.0, ge=0.0)
     bound: Literal["none", "upper", "lower"] = "upper"
+
+    def build(self, terrain: "Terrain", *, starts_xy_m: np.ndarray, stations_xy_m: np.ndarray) -> "TIN":
+        """The TIN of this spec over ``terrain.area_m``.
+
+        Args:
+            terrain: the scenario's terrain grid.
+            starts_xy_m: ``(n_p, 2)`` UAV start positions ``(x, y)``, metres.
+            stations_xy_m: ``(2, 2)`` base and target positions ``(x, y)``, metres.
+        """
+        from envs.terrain.tin import build_tin, tolerance_grid
+
+        grid = tolerance_grid(
+            terrain,
+            self.tolerance_m,
+            focus_tolerance_m=self.focus_tolerance_m,
+            focus_points_m=np.asarray(starts_xy_m, dtype=np.float64).reshape(-1, 2),
+            focus_segments_m=np.asarray(stations_xy_m, dtype=np.float64).reshape(1, 2, 2),
+            focus_radius_m=self.focus_radius_m,
+        )
+        return build_tin(terrain, max_vertices=self.max_vertices, bound=self.bound, tolerance_grid_m=grid,
+                         tolerance_m=self.tolerance_m)
 
 
 class MILPSpec(SpecModel):

@@ -32,7 +32,7 @@ import scipy.spatial
 from envs.terrain.grid import Terrain
 from envs.terrain.dem import TerrainError
 
-__all__ = ["TIN", "build_tin"]
+__all__ = ["TIN", "build_tin", "tolerance_grid"]
 
 Bound = Literal["none", "upper", "lower"]
 
@@ -61,10 +61,12 @@ def _barycentric_setup(p: np.ndarray) -> tuple[float, float, float, float, float
 def _triangle_error(
     z: np.ndarray, gx0: float, gy0: float, res: float,
     i_lo: int, i_hi: int, j_lo: int, j_hi: int, p: np.ndarray, sign: float,
+    tol: np.ndarray, per_point: bool,
 ) -> tuple[float, int, int]:
     """Max of sign * (grid - interpolant) (sign 0: absolute error) over the grid points
-    (iy in [j_lo, j_hi], ix in [i_lo, i_hi]) inside triangle p (3, 3) = (x, y, h).
-    Returns (max error, iy, ix) of its location; (-inf, -1, -1) if no grid point is inside."""
+    (iy in [j_lo, j_hi], ix in [i_lo, i_hi]) inside triangle p (3, 3) = (x, y, h); with
+    ``per_point`` the excess over the grid's tolerance ``tol`` (ny, nx) instead.
+    Returns (max, iy, ix) of its location; (-inf, -1, -1) if no grid point is inside."""
     x0, y0, m00, m01, m10, m11, det = _barycentric_setup(p)
     best = -np.inf
     bi = -1
@@ -94,6 +96,8 @@ def _triangle_error(
                 e = abs(e)
             else:
                 e = sign * e
+            if per_point:
+                e -= tol[iy, ix]
             if e > best:
                 best = e
                 bi = iy
@@ -193,7 +197,9 @@ class TIN:
         mean_abs_error_m: mean ``|TIN - grid|`` over the grid points in the area.
         bound: "none", "upper" or "lower".
         area_m: ``(x_min, x_max, y_min, y_max)`` covered by the triangles, metres.
-        tolerance_m: the requested tolerance (None: vertex budget only).
+        tolerance_m: the requested tolerance (None: vertex budget only, or a tolerance grid).
+        within_tolerance: whether the one-sided error meets the requested tolerance (or
+            tolerance grid) at every grid point; None when no tolerance was asked for.
     """
 
     vertices_m: np.ndarray
@@ -204,6 +210,7 @@ class TIN:
     bound: str
     area_m: tuple[float, float, float, float]
     tolerance_m: float | None = None
+    within_tolerance: bool | None = None
     _affine: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -299,49 +306,39 @@ def _delaunay(points_xy: np.ndarray) -> np.ndarray:
     return s[np.abs(det) > 1e-9 * max(1.0, float(np.ptp(points_xy, axis=0).max()) ** 2)]
 
 
-def build_tin(
-    terrain: Terrain,
-    *,
-    tolerance_m: float | None = None,
-    max_vertices: int | None = 16,
-    bound: Bound = "none",
-    area_m: tuple[float, float, float, float] | None = None,
-) -> TIN:
-    """Greedy Delaunay TIN of ``terrain`` over ``area_m`` (default ``terrain.area_m``).
+@dataclass(frozen=True)
+class _Window:
+    """The grid points of the TIN's area: index box ``[j_lo, j_hi] x [i_lo, i_hi]`` of the grid."""
 
-    Starts from the area's four corners (heights from ``terrain.height``) and repeatedly inserts
-    the grid point (inside the area) with the largest absolute vertical error, at its grid height,
-    re-triangulating each time, until the max error is <= ``tolerance_m`` or ``max_vertices``
-    vertices are placed.
+    terrain: Terrain
+    area: tuple[float, float, float, float]
+    i_lo: int
+    i_hi: int
+    j_lo: int
+    j_hi: int
 
-    Args:
-        terrain: the terrain grid.
-        tolerance_m: stop when the max error at the grid points is at most this (metres). For a
-            bounded TIN the tolerance applies to the one-sided error after lifting: greedy
-            insertion continues in rounds of about 10 % more vertices (re-solving the LP) while
-            that error exceeds it and the budget allows, so it may stop a few vertices beyond
-            the minimum.
-        max_vertices: vertex budget (>= 4), None for no budget (then ``tolerance_m`` is needed).
-        bound: "none" (interpolating), "upper" (TIN >= grid at every grid point of the area) or
-            "lower" (TIN <= grid). Bounds are exact: vertex heights solve the LP "minimise the
-            summed over-estimate over all grid points (a weighted sum of vertex lifts) subject
-            to TIN >= grid at every grid point", with HiGHS.
-        area_m: ``(x_min, x_max, y_min, y_max)`` inside the terrain grid.
+    @property
+    def sub(self) -> tuple[slice, slice]:
+        return slice(self.j_lo, self.j_hi + 1), slice(self.i_lo, self.i_hi + 1)
 
-    Returns:
-        The :class:`TIN`. The paper's coarse TIN (Fig. 3b) has 16 vertices and 24 triangles.
+    @property
+    def n_points(self) -> int:
+        return max(0, self.i_hi - self.i_lo + 1) * max(0, self.j_hi - self.j_lo + 1)
 
-    Raises:
-        ValueError: bad arguments. TerrainError: area outside the grid or LP failure.
-    """
-    if bound not in ("none", "upper", "lower"):
-        raise ValueError(f"bound must be 'none', 'upper' or 'lower', got {bound!r}")
-    if max_vertices is None and tolerance_m is None:
-        raise ValueError("give tolerance_m, max_vertices or both")
-    if max_vertices is not None and max_vertices < 4:
-        raise ValueError(f"max_vertices must be >= 4 (the area corners), got {max_vertices}")
-    if tolerance_m is not None and not tolerance_m >= 0:
-        raise ValueError(f"tolerance_m must be >= 0, got {tolerance_m}")
+    def args(self) -> tuple[np.ndarray, float, float, float, int, int, int, int]:
+        """``(z, gx0, gy0, res, i_lo, i_hi, j_lo, j_hi)`` as the numba kernels take them."""
+        t = self.terrain
+        return t.elevation_m, t.bounds_m[0], t.bounds_m[2], t.resolution_m, self.i_lo, self.i_hi, self.j_lo, self.j_hi
+
+    def xy(self) -> np.ndarray:
+        """``(n_points, 2)`` positions of the window's grid points, row-major like ``z[sub]``."""
+        t = self.terrain
+        gy, gx = np.meshgrid(t.y_m[self.j_lo : self.j_hi + 1], t.x_m[self.i_lo : self.i_hi + 1], indexing="ij")
+        return np.column_stack([gx.ravel(), gy.ravel()])
+
+
+def _window(terrain: Terrain, area_m: tuple[float, float, float, float] | None) -> _Window:
+    """The area (default ``terrain.area_m``), checked to lie inside the grid, and its grid points."""
     area = tuple(float(v) for v in (area_m if area_m is not None else terrain.area_m))
     ax0, ax1, ay0, ay1 = area
     gx0, gx1, gy0, gy1 = terrain.bounds_m
@@ -350,102 +347,284 @@ def build_tin(
         raise ValueError(f"empty area {area}")
     if ax0 < gx0 - tol_xy or ax1 > gx1 + tol_xy or ay0 < gy0 - tol_xy or ay1 > gy1 + tol_xy:
         raise TerrainError(f"TIN area {area} is not inside the terrain grid {terrain.bounds_m}")
-
-    z = terrain.elevation_m
     res = terrain.resolution_m
+    ny, nx = terrain.elevation_m.shape
+    return _Window(
+        terrain=terrain,
+        area=area,  # type: ignore[arg-type]
+        i_lo=max(0, int(math.ceil((ax0 - gx0) / res - 1e-9))),
+        i_hi=min(nx - 1, int(math.floor((ax1 - gx0) / res + 1e-9))),
+        j_lo=max(0, int(math.ceil((ay0 - gy0) / res - 1e-9))),
+        j_hi=min(ny - 1, int(math.floor((ay1 - gy0) / res + 1e-9))),
+    )
+
+
+class _Greedy:
+    """Greedy insertion into a Delaunay triangulation: the vertices placed so far, the grid points
+    they occupy, and the per-triangle worst point (cached by vertex triple, since a triangle that
+    survives a re-triangulation keeps its grid points).
+
+    The worst point of a triangle is the one with the largest absolute interpolation error or,
+    with a tolerance grid, the largest excess of that error over the point's tolerance."""
+
+    def __init__(self, win: _Window, tol_grid: np.ndarray | None) -> None:
+        t = win.terrain
+        x0, x1, y0, y1 = win.area
+        corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+        self.win = win
+        self.vertices: list[np.ndarray] = list(np.column_stack([corners, t.height(corners[:, 0], corners[:, 1])]))
+        self.used: set[tuple[int, int]] = set()  # grid points already vertices (the corners may be)
+        gx0, gy0, res = t.bounds_m[0], t.bounds_m[2], t.resolution_m
+        for cx, cy in corners:
+            ix, iy = int(round((cx - gx0) / res)), int(round((cy - gy0) / res))
+            if abs(gx0 + ix * res - cx) <= 1e-6 * res and abs(gy0 + iy * res - cy) <= 1e-6 * res:
+                self.used.add((iy, ix))
+        # Errors at or below this are rounding noise of the interpolation, not terrain.
+        self.noise_m = 1e-9 * (1.0 + float(np.abs(t.elevation_m).max()))
+        self.per_point = tol_grid is not None
+        self.tol = np.maximum(tol_grid, self.noise_m) if tol_grid is not None else np.zeros((1, 1))
+        self._cache: dict[tuple[int, ...], tuple[float, int, int]] = {}
+
+    def __len__(self) -> int:
+        return len(self.vertices)
+
+    def triangulation(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(vertices (m, 3), triangles (T, 3))`` of the current vertex set."""
+        v = np.array(self.vertices)
+        return v, _delaunay(v[:, :2])
+
+    def _worst(self) -> tuple[float, int, int]:
+        """The worst grid point over all triangles (refreshing the cache)."""
+        v, tris = self.triangulation()
+        cache: dict[tuple[int, ...], tuple[float, int, int]] = {}
+        best = (-np.inf, -1, -1)
+        for s in tris:
+            key = tuple(sorted(int(k) for k in s))
+            hit = self._cache.get(key)
+            if hit is None:
+                hit = _triangle_error(*self.win.args(), v[s], 0.0, self.tol, self.per_point)
+            cache[key] = hit
+            if hit[0] > best[0]:
+                best = hit
+        self._cache = cache
+        return best
+
+    def insert(self, iy: int, ix: int) -> bool:
+        """Add grid point (iy, ix) at its grid height; False if it is a vertex already."""
+        if (iy, ix) in self.used:
+            return False
+        t = self.win.terrain
+        self.used.add((iy, ix))
+        self.vertices.append(np.array([t.x_m[ix], t.y_m[iy], t.elevation_m[iy, ix]]))
+        return True
+
+    def run(self, limit: int, tolerance_m: float | None) -> None:
+        """Insert worst points until ``limit`` vertices or no point is worse than the tolerance
+        (``tolerance_m``, or the tolerance grid; 0 with neither)."""
+        stop = 0.0 if self.per_point else max(self.noise_m, tolerance_m or 0.0)
+        while len(self) < limit:
+            err, iy, ix = self._worst()
+            if iy < 0 or err <= stop or not self.insert(iy, ix):
+                return
+
+
+@dataclass(frozen=True)
+class _Fit:
+    """Vertex heights of one triangulation and the errors at the window's grid points."""
+
+    vertices: np.ndarray  # (m, 3), heights after lifting / lowering
+    triangles: np.ndarray  # (T, 3)
+    tri_of: np.ndarray  # (n,) triangle of each grid point
+    interp0: np.ndarray  # (n,) interpolating TIN (grid heights at the vertices) at the grid points
+    diff: np.ndarray  # (n,) TIN - grid
+    one_sided: np.ndarray  # (n,) the error the bound is judged by (|diff|, TIN - grid, grid - TIN)
+
+
+def _fit(win: _Window, v: np.ndarray, tris: np.ndarray, bound: Bound) -> _Fit:
+    """Locate the grid points in ``tris`` and, for a bounded TIN, solve the bound LP."""
+    z, *rest = win.args()
     ny, nx = z.shape
-    i_lo = max(0, int(math.ceil((ax0 - gx0) / res - 1e-9)))
-    i_hi = min(nx - 1, int(math.floor((ax1 - gx0) / res + 1e-9)))
-    j_lo = max(0, int(math.ceil((ay0 - gy0) / res - 1e-9)))
-    j_hi = min(ny - 1, int(math.floor((ay1 - gy0) / res + 1e-9)))
-    n_grid = max(0, i_hi - i_lo + 1) * max(0, j_hi - j_lo + 1)
-    budget = max_vertices if max_vertices is not None else 4 + n_grid
+    tri_of, lam = _assign_grid(ny, nx, *rest, v, tris)
+    t_idx = tri_of[win.sub].ravel()
+    if np.any(t_idx < 0):
+        raise TerrainError("internal error: some grid points of the area are not covered by the TIN")
+    w = lam[win.sub].reshape(-1, 3)
+    zg = z[win.sub].ravel()
+    cols = tris[t_idx]
+    interp0 = np.sum(v[:, 2][cols] * w, axis=1)
+    v = v.copy()
+    if bound != "none":
+        v[:, 2] = _solve_bound(v[:, 2], cols, w, zg, win.xy(), t_idx, bound)
+    diff = np.sum(v[:, 2][cols] * w, axis=1) - zg
+    one_sided = np.abs(diff) if bound == "none" else (diff if bound == "upper" else -diff)
+    return _Fit(vertices=v, triangles=tris, tri_of=t_idx, interp0=interp0, diff=diff, one_sided=one_sided)
 
-    corners_xy = np.array([[ax0, ay0], [ax1, ay0], [ax1, ay1], [ax0, ay1]])
-    verts = np.column_stack([corners_xy, terrain.height(corners_xy[:, 0], corners_xy[:, 1])])
-    vert_list = [row for row in verts]
-    # Grid points already used as vertices (the corners may be grid points themselves).
-    used: set[tuple[int, int]] = set()
-    for cx, cy in corners_xy:
-        ix, iy = int(round((cx - gx0) / res)), int(round((cy - gy0) / res))
-        if abs(gx0 + ix * res - cx) <= tol_xy and abs(gy0 + iy * res - cy) <= tol_xy:
-            used.add((iy, ix))
-    # Errors at or below this are rounding noise of the interpolation, not terrain.
-    noise_m = 1e-9 * (1.0 + float(np.abs(z).max()))
-    cache: dict[tuple[int, int, int], tuple[float, int, int]] = {}
 
-    def greedy_until(limit: int, tol: float | None) -> None:
-        nonlocal cache
-        while True:
-            v = np.array(vert_list)
-            tris = _delaunay(v[:, :2])
-            new_cache: dict[tuple[int, int, int], tuple[float, int, int]] = {}
-            best = (-np.inf, -1, -1)
-            for s in tris:
-                key = tuple(sorted(int(k) for k in s))
-                hit = cache.get(key)  # type: ignore[arg-type]
-                if hit is None:
-                    hit = _triangle_error(z, gx0, gy0, res, i_lo, i_hi, j_lo, j_hi, v[s], 0.0)
-                new_cache[key] = hit  # type: ignore[index]
-                if hit[0] > best[0]:
-                    best = hit
-            cache = new_cache
-            err, iy, ix = best
-            if len(vert_list) >= limit or iy < 0 or err <= max(noise_m, tol if tol is not None else 0.0):
-                return
-            if (iy, ix) in used:  # cannot happen above the noise level (a vertex has no error)
-                return
-            used.add((iy, ix))
-            vert_list.append(np.array([terrain.x_m[ix], terrain.y_m[iy], z[iy, ix]]))
-
-    greedy_until(budget, tolerance_m)
-    while True:
-        v = np.array(vert_list)
-        tris = _delaunay(v[:, :2])
-        tri_of, lam = _assign_grid(ny, nx, gx0, gy0, res, i_lo, i_hi, j_lo, j_hi, v, tris)
-        sub = (slice(j_lo, j_hi + 1), slice(i_lo, i_hi + 1))
-        t_idx = tri_of[sub].ravel()
-        if np.any(t_idx < 0):
-            raise TerrainError("internal error: some grid points of the area are not covered by the TIN")
-        w = lam[sub].reshape(-1, 3)
-        zg = z[sub].ravel()
-        cols = tris[t_idx]  # (N, 3) vertex ids
-        if bound != "none":
-            gy, gx = np.meshgrid(terrain.y_m[j_lo : j_hi + 1], terrain.x_m[i_lo : i_hi + 1], indexing="ij")
-            xy = np.column_stack([gx.ravel(), gy.ravel()])
-            v[:, 2] = _solve_bound(v[:, 2], cols, w, zg, xy, t_idx, bound)
-        interp = np.sum(v[:, 2][cols] * w, axis=1)
-        diff = interp - zg
-        if bound == "none":
-            max_err = float(np.abs(diff).max(initial=0.0))
-        elif bound == "upper":
-            max_err = float(diff.max(initial=0.0))
-        else:
-            max_err = float((-diff).max(initial=0.0))
-        if tolerance_m is None or max_err <= tolerance_m or len(vert_list) >= budget or bound == "none":
+def _refinement_points(win: _Window, fit: _Fit, tol: np.ndarray, room: int) -> list[tuple[int, int]]:
+    """For each triangle whose one-sided error exceeds the tolerance somewhere (worst first, at
+    most ``room``), its grid point of largest interpolation error (where a vertex helps most)."""
+    excess = fit.one_sided - tol
+    n_t = fit.triangles.shape[0]
+    tri_excess = np.full(n_t, -np.inf)
+    np.maximum.at(tri_excess, fit.tri_of, excess)
+    z = win.terrain.elevation_m[win.sub].ravel()
+    err0 = np.abs(z - fit.interp0)
+    order = np.lexsort((-err0, fit.tri_of))  # by triangle, then largest interpolation error
+    first = order[np.r_[0, np.flatnonzero(np.diff(fit.tri_of[order])) + 1]]
+    ncols = win.i_hi - win.i_lo + 1
+    out = []
+    for t in np.argsort(-tri_excess, kind="stable"):
+        if tri_excess[t] <= 0 or len(out) >= room:
             break
-        # Bounded TIN still above tolerance: continue the greedy insertion (by about 10 % more
-        # vertices per round) and re-solve the LP. The lifted error vanishes with the
-        # interpolation error, so this terminates.
-        n_before = len(vert_list)
-        greedy_until(min(budget, n_before + max(1, n_before // 10)), None)
-        if len(vert_list) == n_before:
-            break
+        k = first[np.searchsorted(fit.tri_of[first], t)]
+        if fit.tri_of[k] == t and err0[k] > 0:
+            out.append((win.j_lo + int(k) // ncols, win.i_lo + int(k) % ncols))
+    return out
 
-    vt: list[list[int]] = [[] for _ in range(v.shape[0])]
-    for t, s in enumerate(tris):
+
+def _assemble(win: _Window, fit: _Fit, bound: Bound, tolerance_m: float | None, met: bool | None) -> TIN:
+    vt: list[list[int]] = [[] for _ in range(fit.vertices.shape[0])]
+    for t, s in enumerate(fit.triangles):
         for k in s:
             vt[int(k)].append(t)
     return TIN(
-        vertices_m=v,
-        triangles=tris,
+        vertices_m=fit.vertices,
+        triangles=fit.triangles,
         vertex_triangles=tuple(np.array(sorted(x), dtype=np.int64) for x in vt),
-        max_error_m=max_err,
-        mean_abs_error_m=float(np.abs(diff).mean()) if diff.size else 0.0,
+        max_error_m=float(fit.one_sided.max(initial=0.0)),
+        mean_abs_error_m=float(np.abs(fit.diff).mean()) if fit.diff.size else 0.0,
         bound=bound,
-        area_m=area,  # type: ignore[arg-type]
+        area_m=win.area,
         tolerance_m=tolerance_m,
+        within_tolerance=met,
     )
+
+
+def build_tin(
+    terrain: Terrain,
+    *,
+    tolerance_m: float | None = None,
+    max_vertices: int | None = 16,
+    bound: Bound = "none",
+    area_m: tuple[float, float, float, float] | None = None,
+    tolerance_grid_m: np.ndarray | None = None,
+) -> TIN:
+    """Greedy Delaunay TIN of ``terrain`` over ``area_m`` (default ``terrain.area_m``).
+
+    Starts from the area's four corners (heights from ``terrain.height``) and repeatedly inserts
+    the grid point (inside the area) with the largest absolute vertical error, at its grid height,
+    re-triangulating each time, until the max error is <= the tolerance or ``max_vertices``
+    vertices are placed. With a tolerance grid the point inserted is the one whose error exceeds
+    its own tolerance the most, so that vertices go where the terrain is rough *and* accuracy is
+    asked for.
+
+    Args:
+        terrain: the terrain grid.
+        tolerance_m: stop when the max error at the grid points is at most this (metres). For a
+            bounded TIN the tolerance applies to the one-sided error after lifting: while it is
+            exceeded and the budget allows, each triangle where it is gets a vertex at its grid
+            point of largest interpolation error and the LP is solved again.
+        max_vertices: vertex budget (>= 4), None for no budget (then a tolerance is needed).
+        bound: "none" (interpolating), "upper" (TIN >= grid at every grid point of the area) or
+            "lower" (TIN <= grid). Bounds are exact: vertex heights solve the LP "minimise the
+            summed over-estimate over all grid points (a weighted sum of vertex lifts) subject
+            to TIN >= grid at every grid point", with HiGHS.
+        area_m: ``(x_min, x_max, y_min, y_max)`` inside the terrain grid.
+        tolerance_grid_m: optional tolerance per grid point, metres, shape of
+            ``terrain.elevation_m`` (``inf``: no requirement there); replaces ``tolerance_m``
+            (see :func:`tolerance_grid`).
+
+    Returns:
+        The :class:`TIN`. The paper's coarse TIN (Fig. 3b) has 16 vertices and 24 triangles.
+
+    Raises:
+        ValueError: bad arguments. TerrainError: area outside the grid or LP failure.
+    """
+    tol_grid = _check_build_args(terrain, tolerance_m, max_vertices, bound, tolerance_grid_m)
+    win = _window(terrain, area_m)
+    budget = max_vertices if max_vertices is not None else 4 + win.n_points
+    greedy = _Greedy(win, tol_grid)
+    greedy.run(budget, tolerance_m)
+    fit = _fit(win, *greedy.triangulation(), bound)
+    if tol_grid is None and tolerance_m is None:
+        return _assemble(win, fit, bound, tolerance_m, None)
+    tol = tol_grid[win.sub].ravel() if tol_grid is not None else np.full(fit.diff.size, float(tolerance_m))
+    # A bounded TIN can still exceed the tolerance after lifting (the lift spreads over whole
+    # triangles): refine the triangles where it does and lift again. Each round adds grid points
+    # that are not vertices yet, so this ends.
+    while bound != "none" and len(greedy) < budget:
+        pts = _refinement_points(win, fit, tol, budget - len(greedy))
+        if not [p for p in pts if greedy.insert(*p)]:
+            break
+        fit = _fit(win, *greedy.triangulation(), bound)
+    return _assemble(win, fit, bound, tolerance_m, bool(np.all(fit.one_sided <= tol + 1e-9)))
+
+
+def _check_build_args(
+    terrain: Terrain, tolerance_m: float | None, max_vertices: int | None, bound: str, tolerance_grid_m: np.ndarray | None
+) -> np.ndarray | None:
+    """Validate :func:`build_tin`'s arguments; the tolerance grid as float64 (or None)."""
+    if bound not in ("none", "upper", "lower"):
+        raise ValueError(f"bound must be 'none', 'upper' or 'lower', got {bound!r}")
+    if max_vertices is None and tolerance_m is None and tolerance_grid_m is None:
+        raise ValueError("give tolerance_m, tolerance_grid_m, max_vertices or more than one")
+    if max_vertices is not None and max_vertices < 4:
+        raise ValueError(f"max_vertices must be >= 4 (the area corners), got {max_vertices}")
+    if tolerance_m is not None and not tolerance_m >= 0:
+        raise ValueError(f"tolerance_m must be >= 0, got {tolerance_m}")
+    if tolerance_grid_m is None:
+        return None
+    grid = np.asarray(tolerance_grid_m, dtype=np.float64)
+    if grid.shape != terrain.elevation_m.shape or np.any(np.isnan(grid)) or np.any(grid < 0):
+        raise ValueError(
+            f"tolerance_grid_m must be a non-negative array of the grid's shape {terrain.elevation_m.shape}, "
+            f"got shape {grid.shape}"
+        )
+    if max_vertices is None and not np.all(np.isfinite(grid)):
+        raise ValueError("a tolerance grid with infinite entries needs max_vertices or tolerance limits everywhere")
+    return grid
+
+
+def tolerance_grid(
+    terrain: Terrain,
+    tolerance_m: float | None,
+    *,
+    focus_tolerance_m: float | None = None,
+    focus_points_m: np.ndarray | None = None,
+    focus_segments_m: np.ndarray | None = None,
+    focus_radius_m: float = 0.0,
+) -> np.ndarray | None:
+    """A tolerance per grid point for :func:`build_tin`: ``focus_tolerance_m`` within
+    ``focus_radius_m`` of a focus point or segment, ``tolerance_m`` elsewhere (``inf`` for None).
+
+    Args:
+        terrain: the grid the tolerances are for.
+        tolerance_m: the tolerance away from the focus, metres (None: none asked there).
+        focus_tolerance_m: the tolerance near the focus, metres (None: no focus).
+        focus_points_m: ``(k, 2)`` points ``(x, y)``, metres.
+        focus_segments_m: ``(s, 2, 2)`` segments (two ``(x, y)`` ends each), metres.
+        focus_radius_m: distance from a point or a segment that counts as near, metres.
+
+    Returns:
+        ``(ny, nx)`` tolerances in metres, or None when neither tolerance is given.
+    """
+    if tolerance_m is None and focus_tolerance_m is None:
+        return None
+    far = math.inf if tolerance_m is None else float(tolerance_m)
+    grid = np.full(terrain.elevation_m.shape, far)
+    if focus_tolerance_m is None:
+        return grid
+    gx, gy = np.meshgrid(terrain.x_m, terrain.y_m)
+    pts = np.zeros((0, 2)) if focus_points_m is None else np.asarray(focus_points_m, dtype=np.float64).reshape(-1, 2)
+    segs = np.zeros((0, 2, 2)) if focus_segments_m is None else np.asarray(focus_segments_m, np.float64).reshape(-1, 2, 2)
+    near = np.zeros(grid.shape, dtype=bool)
+    for a, b in [(p, p) for p in pts] + [(s[0], s[1]) for s in segs]:
+        d = b - a
+        length2 = float(d @ d)
+        u = np.zeros(grid.shape) if length2 == 0 else np.clip(((gx - a[0]) * d[0] + (gy - a[1]) * d[1]) / length2, 0, 1)
+        near |= np.hypot(gx - a[0] - u * d[0], gy - a[1] - u * d[1]) <= focus_radius_m
+    grid[near] = np.minimum(grid[near], float(focus_tolerance_m))
+    return grid
 
 
 def _upper_hull_rows(xy: np.ndarray, zs: np.ndarray, tri: np.ndarray) -> np.ndarray:

@@ -92,7 +92,9 @@ milp:                 # Table I and section V-C
   eps_con_m: 0.001
   epsilon_chain: null   # bound (46) off by default
   gravity_sign: climb   # charge for climbing, as the text means; "paper" reproduces eq. (12) as printed
-  tin: {max_vertices: 16, tolerance_m: null, bound: upper}
+  # The paper's coarse TIN (Fig. 3b), 16 vertices: an upper bound of this terrain that leaves both
+  # starts above TIN + d_TIN (tests/test_scenario.py), so it is kept and the plan stays the paper's.
+  tin: {max_vertices: 16, tolerance_m: null, focus_tolerance_m: null, bound: upper}
 penalties:            # environment only, per UAV and step; not part of J
   area: 100.0
   no_fly: 100.0
