@@ -50,11 +50,6 @@ def test_every_sample_is_valid(sampler: ScenarioSampler, seed: int) -> None:
     _check_valid(sampler.sample(seed))
 
 
-def test_samples_cover_every_shipped_terrain(sampler: ScenarioSampler) -> None:
-    seen = {sampler.sample(s).terrain.dem for s in range(40)}
-    assert seen == {f"embedded:{n}" for n in embedded_terrain_names()}
-
-
 def test_fixed_uav_count() -> None:
     s = ScenarioSampler(SamplerConfig(n_uavs=3))
     assert {s.sample(k).n_uavs for k in range(5)} == {3}
@@ -73,3 +68,50 @@ def test_impossible_ranges_give_a_clear_error() -> None:
     s = ScenarioSampler(SamplerConfig(area_size_m=(60000.0, 60000.0), max_tries=3))
     with pytest.raises(ScenarioError, match="no valid scenario for seed 1"):
         s.sample(1)
+
+
+# ------------------------------------------------------------------ the planner's terrain model
+ADMISSIBLE_SEEDS = range(34)  # x 3 UAV counts: 102 scenarios over every shipped terrain
+
+
+def _admissibility(sc, tin) -> tuple[np.ndarray, float]:
+    """Start altitude minus ``TIN + d_TIN`` per UAV, and the ceiling's room above the TIN's top + d_TIN."""
+    st = sc.starts_m
+    over = st[:, 2] - (tin.height(st[:, 0], st[:, 1]) + sc.safety.d_tin_m)
+    return over, sc.area.z_max - (float(tin.vertices_m[:, 2].max()) + sc.safety.d_tin_m)
+
+
+@pytest.mark.parametrize("n_uavs", [2, 3, 4])
+def test_every_start_satisfies_the_planners_terrain_model(n_uavs: int) -> None:
+    # Constraint (41) z >= TIN + d_TIN can hold at the first step: every start is at or above it
+    # (by the sampler's start clearance), under the ceiling, and the ceiling clears the whole TIN;
+    # the samples cover every shipped terrain.
+    cfg = SamplerConfig(n_uavs=n_uavs)
+    s = ScenarioSampler(cfg)
+    terrains = set()
+    for seed in ADMISSIBLE_SEEDS:
+        sc, tin = s.sample_with_tin(seed)
+        over, room = _admissibility(sc, tin)
+        assert np.all(over >= cfg.start_clearance_m[0] - 1e-6), (seed, over)
+        assert np.all(sc.starts_m[:, 2] <= sc.area.z_max), seed
+        assert room >= cfg.ceiling_headroom_m[0] - 1e-6, (seed, room)
+        assert sc.milp.tin == cfg.tin
+        terrains.add(sc.terrain.dem)
+    assert terrains == {f"embedded:{n}" for n in embedded_terrain_names()}
+
+
+@pytest.mark.parametrize(("n_uavs", "seed"), [(2, 1), (3, 1), (4, 5)])
+def test_the_samplers_tin_is_the_planners(n_uavs: int, seed: int) -> None:
+    # the TIN the starts were drawn above is the one World (and so the MILP instance) builds
+    sc, tin = ScenarioSampler(SamplerConfig(n_uavs=n_uavs)).sample_with_tin(seed)
+    np.testing.assert_array_equal(World(sc).tin.vertices_m, tin.vertices_m)
+    np.testing.assert_array_equal(World(sc).tin.triangles, tin.triangles)
+
+
+def test_the_template_tin_can_be_kept() -> None:
+    # tin=None: the template's TIN settings (the paper's 16 vertices), and the starts above that TIN
+    s = ScenarioSampler(SamplerConfig(n_uavs=2, tin=None))
+    sc, tin = s.sample_with_tin(1)
+    assert sc.milp.tin == s.template.milp.tin and tin.n_vertices == 16
+    over, room = _admissibility(sc, tin)
+    assert np.all(over >= 0.0) and room > 0.0

@@ -4,22 +4,40 @@
 high mountains with voids, coast and hills), base and target stations on land at a minimum
 separation, 0-3 no-fly boxes, 1-6 UAVs with their starts, and radio settings within ranges.
 Everything else (cost weights, MILP settings, penalties) comes from a template scenario, by
-default the paper's. The same seed gives the same scenario, and every sample passes the full
-validation of :mod:`envs.scenario.model`, terrain checks included.
+default the paper's, except the MILP's TIN settings (``SamplerConfig.tin``, by default
+:class:`~envs.scenario.model.TINSpec`'s defaults). The same seed gives the same scenario, and every
+sample passes the full validation of :mod:`envs.scenario.model`, terrain checks included.
+
+Every sample also satisfies the planner's own terrain model at the start: each UAV starts at
+``max(TIN, ground) + d_TIN + start_clearance_m`` (the TIN of the scenario's ``milp.tin``, built as
+:attr:`envs.mission.world.World.tin` builds it), so every start is at or above ``TIN(x, y) + d_TIN``
+and constraint (41) can hold from the first step; and the ceiling ``z_max`` lies
+``ceiling_headroom_m`` above the TIN's highest vertex + ``d_TIN``, so there is room to fly over
+the whole area. Start altitudes are drawn, never moved afterwards.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from envs.terrain.geodesy import Origin
-from envs.scenario.model import Scenario, ScenarioError, check_against_terrain, default_scenario, scenario_from_dict
+from envs.scenario.model import (
+    Scenario,
+    ScenarioError,
+    TINSpec,
+    check_against_terrain,
+    default_scenario,
+    scenario_from_dict,
+)
 from envs.terrain.grid import Terrain
 from envs.terrain.dem import DEM, embedded_crop_info, embedded_terrain_names, load_embedded_dem
+
+if TYPE_CHECKING:  # pragma: no cover
+    from envs.terrain.tin import TIN
 
 __all__ = ["SamplerConfig", "ScenarioSampler"]
 
@@ -36,8 +54,9 @@ class SamplerConfig:
         no_fly_size_m: side lengths of no-fly boxes, metres.
         min_station_separation_fraction: base-target distance, as a fraction of the area side.
         mast_height_m: station antenna heights above ground, metres.
-        start_clearance_m: UAV start altitude above ``ground + d_TIN``, metres.
-        ceiling_headroom_m: ``z_max`` above ``max ground + d_TIN`` in the area, metres.
+        start_clearance_m: UAV start altitude above ``max(TIN, ground) + d_TIN``, metres.
+        ceiling_headroom_m: ``z_max`` above ``max TIN + d_TIN`` (the TIN's highest vertex), metres.
+        tin: the MILP's TIN settings of every sample (None: the template's).
         f_mhz_choices: carrier frequencies, MHz.
         uav_tx_power_dbm, station_tx_power_dbm: transmit powers, dBm.
         max_tries: attempts per seed before giving up (each attempt is seeded from the seed).
@@ -53,6 +72,7 @@ class SamplerConfig:
     start_clearance_m: tuple[float, float] = (20.0, 150.0)
     ceiling_headroom_m: tuple[float, float] = (150.0, 400.0)
     f_mhz_choices: tuple[float, ...] = (433.0, 915.0, 1280.0, 2400.0)
+    tin: TINSpec | None = field(default_factory=TINSpec)
     uav_tx_power_dbm: tuple[float, float] = (20.0, 30.0)
     station_tx_power_dbm: tuple[float, float] = (30.0, 40.0)
     max_tries: int = 50
@@ -108,22 +128,31 @@ class ScenarioSampler:
             ScenarioError: if no valid scenario was found in ``config.max_tries`` attempts (the
                 ranges are then inconsistent, e.g. the ceiling cannot clear the terrain).
         """
+        return self.sample_with_tin(seed)[0]
+
+    def sample_with_tin(self, seed: int) -> tuple[Scenario, "TIN"]:
+        """:meth:`sample` and the MILP's TIN its starts were drawn above (the TIN that
+        :attr:`envs.mission.world.World.tin` builds for the scenario).
+
+        Raises:
+            ScenarioError: as :meth:`sample`.
+        """
         root = np.random.SeedSequence(int(seed))
         last: Exception | None = None
         for attempt, child in enumerate(root.spawn(self.config.max_tries)):
             rng = np.random.default_rng(child)
             try:
-                data, terrain = self._draw(rng, seed, attempt)
+                data, terrain, tin = self._draw(rng, seed, attempt)
                 sc = scenario_from_dict(data)
                 check_against_terrain(sc, terrain)
-                return sc
+                return sc, tin
             except (ScenarioError, _Reject) as exc:
                 last = exc
         raise ScenarioError(f"ScenarioSampler: no valid scenario for seed {seed} in "
                             f"{self.config.max_tries} attempts (last problem: {last})")
 
     # ------------------------------------------------------------------ the draw
-    def _draw(self, rng: np.random.Generator, seed: int, attempt: int) -> tuple[dict[str, Any], Terrain]:
+    def _draw(self, rng: np.random.Generator, seed: int, attempt: int) -> tuple[dict[str, Any], Terrain, "TIN"]:
         cfg = self.config
         tpl = self._template()
         name = self._names[int(rng.integers(len(self._names)))]
@@ -148,13 +177,7 @@ class ScenarioSampler:
         origin = Origin(lat0, lon0, 0.0)
         terrain = Terrain.from_dem(self._dem(name), origin, x_range_m=(0.0, side), y_range_m=(0.0, side),
                                    resolution_m=res, margin_m=margin)
-        inside = (terrain.x_m >= 0) & (terrain.x_m <= side)
-        inside_y = (terrain.y_m >= 0) & (terrain.y_m <= side)
-        ground_max = float(terrain.elevation_m[np.ix_(inside_y, inside)].max())
         d_tin = tpl.safety.d_tin_m
-        z_max = math.ceil(ground_max + d_tin + rng.uniform(*cfg.ceiling_headroom_m))
-        if ground_max + d_tin >= z_max:
-            raise _Reject("ceiling below terrain clearance")
 
         def ground(x: float, y: float) -> float:
             return float(terrain.height(np.array(x), np.array(y)))
@@ -169,7 +192,8 @@ class ScenarioSampler:
         else:
             raise _Reject("no land for the stations at the required separation")
 
-        # No-fly boxes that leave both stations and the straight line's ends free.
+        # No-fly boxes that leave both stations and the straight line's ends free (their top is
+        # the ceiling, set below).
         n_o = int(rng.integers(cfg.n_no_fly[0], cfg.n_no_fly[1] + 1))
         boxes: list[dict[str, float]] = []
         for _ in range(n_o):
@@ -177,34 +201,24 @@ class ScenarioSampler:
                 w, h = rng.uniform(*cfg.no_fly_size_m, size=2)
                 x0, y0 = rng.uniform(0.0, side - w), rng.uniform(0.0, side - h)
                 box = {"x_min": float(x0), "x_max": float(x0 + w), "y_min": float(y0), "y_max": float(y0 + h),
-                       "z_min": 0.0, "z_max": float(z_max)}
+                       "z_min": 0.0}
                 if not any(_near_box(p, box, 200.0) for p in (b, t)):
                     boxes.append(box)
                     break
 
-        # UAVs: starts scattered around the base, clear of boxes and of each other.
         n_lo, n_hi = (cfg.n_uavs, cfg.n_uavs) if isinstance(cfg.n_uavs, int) else cfg.n_uavs
-        n_p = int(rng.integers(n_lo, n_hi + 1))
-        d_col = np.asarray(tpl.safety.collision_box_m)
-        starts: list[np.ndarray] = []
-        tries = 0
-        while len(starts) < n_p:
-            tries += 1
-            if tries > 2000:
-                raise _Reject("could not place the UAV starts")
-            xy = b + rng.normal(scale=0.2 * side, size=2)
-            if not (0.0 <= xy[0] <= side and 0.0 <= xy[1] <= side):
-                continue
-            if any(_near_box(xy, box, 50.0) for box in boxes):
-                continue
-            g = ground(*xy)
-            z = min(g + d_tin + rng.uniform(*cfg.start_clearance_m), z_max - 1.0)
-            if z < g + d_tin + 1.0:
-                continue
-            p = np.array([xy[0], xy[1], z])
-            if any(np.all(np.abs(p - q) < d_col + 1.0) for q in starts):
-                continue
-            starts.append(p)
+        starts_xy = self._start_positions(rng, int(rng.integers(n_lo, n_hi + 1)), b, side, boxes)
+        # The MILP's terrain model at these starts, and the altitudes above it.
+        tin_spec = cfg.tin if cfg.tin is not None else tpl.milp.tin
+        tin = tin_spec.build(terrain, starts_xy_m=starts_xy, stations_xy_m=np.array([b, t]))
+        z_max = math.ceil(float(tin.vertices_m[:, 2].max()) + d_tin + rng.uniform(*cfg.ceiling_headroom_m))
+        for box in boxes:
+            box["z_max"] = float(z_max)
+        floor = np.maximum(tin.height(starts_xy[:, 0], starts_xy[:, 1]), terrain.height(starts_xy[:, 0], starts_xy[:, 1]))
+        z = np.minimum(floor + d_tin + rng.uniform(*cfg.start_clearance_m, size=len(starts_xy)), z_max - 1.0)
+        if np.any(z < floor + d_tin):
+            raise _Reject("a start has no room between TIN + d_TIN and the ceiling")
+        starts = [np.array([x, y, zz]) for (x, y), zz in zip(starts_xy, z)]
 
         # Speeds and radio within ranges; cost weights from the template.
         tpl_uav = tpl.uavs[0].model_dump(mode="json")
@@ -238,12 +252,36 @@ class ScenarioSampler:
             data[key] = st
         data["uavs"] = uavs
         data["no_fly"] = boxes
+        data["milp"] = {**data["milp"], "tin": tin_spec.model_dump(mode="json")}
         itm = dict(data["radio"]["itm"])
         itm["f_mhz"] = float(cfg.f_mhz_choices[int(rng.integers(len(cfg.f_mhz_choices)))])
         itm["climate"] = int(rng.integers(1, 8))
         itm["n_0"] = float(rng.uniform(280.0, 360.0))
         data["radio"] = {**data["radio"], "itm": itm}
-        return data, terrain
+        return data, terrain, tin
+
+    def _start_positions(
+        self, rng: np.random.Generator, n_p: int, base_xy: np.ndarray, side: float, boxes: list[dict[str, float]]
+    ) -> np.ndarray:
+        """``(n_p, 2)`` start positions scattered around the base: inside the area, 50 m clear of
+        the no-fly boxes, and horizontally clear of each other's collision box (so that no start
+        altitude can put two UAVs in collision)."""
+        d_col = np.asarray(self._template().safety.collision_box_m)[:2]
+        starts: list[np.ndarray] = []
+        tries = 0
+        while len(starts) < n_p:
+            tries += 1
+            if tries > 2000:
+                raise _Reject("could not place the UAV starts")
+            xy = base_xy + rng.normal(scale=0.2 * side, size=2)
+            if not (0.0 <= xy[0] <= side and 0.0 <= xy[1] <= side):
+                continue
+            if any(_near_box(xy, box, 50.0) for box in boxes):
+                continue
+            if any(np.all(np.abs(xy - q) < d_col + 1.0) for q in starts):
+                continue
+            starts.append(xy)
+        return np.array(starts)
 
 
 class _Reject(Exception):
