@@ -86,6 +86,7 @@ from .plan import IterationRecord, Plan
 from .scenario_instance import StartState, instance_from_scenario, radius_window
 
 if TYPE_CHECKING:  # pragma: no cover
+    from baselines.milp.diagnose import Diagnosis
     from envs.scenario.model import Scenario
 
 __all__ = [
@@ -117,11 +118,13 @@ class PlannerConfigError(ValueError):
 
 
 class NoPlanError(PlannerError):
-    """The solver produced no plan at all (first iteration failed). ``history`` holds the records."""
+    """The solver produced no plan at all (first iteration failed). ``history`` holds the records;
+    ``diagnosis`` says why, when the first solve was infeasible (None otherwise)."""
 
-    def __init__(self, message: str, history: list[IterationRecord]):
+    def __init__(self, message: str, history: list[IterationRecord], diagnosis: "Diagnosis | None" = None):
         super().__init__(message)
         self.history = history
+        self.diagnosis = diagnosis
 
 
 # --------------------------------------------------------------------------------------------
@@ -556,7 +559,9 @@ def plan(
     # ---- choose the plan ----------------------------------------------------------------------
     good = [j for j, v in enumerate(verdicts) if v is not None]
     if not good:
-        raise NoPlanError(f"no plan: {message}", history)
+        from baselines.milp.diagnose import diagnose
+        diag = diagnose(base_inst, uav_names=[u.name for u in scenario.uavs]) if history[0].status == "infeasible" else None
+        raise NoPlanError(f"no plan: {message}" + (f"; {diag.summary()}" if diag else ""), history, diag)
     if termination == "converged":
         sel = good[-1]
     else:
