@@ -12,6 +12,7 @@ import yaml
 from envs.scenario.model import (
     Scenario,
     ScenarioError,
+    TINSpec,
     default_scenario,
     default_scenario_path,
     load_scenario,
@@ -69,6 +70,35 @@ def test_paper_scenario_loads_on_real_terrain() -> None:
         g = float(t.height(np.array(u.start_m[0]), np.array(u.start_m[1])))
         assert u.start_m[2] - g >= sc.safety.d_tin_m
     assert world.tin is world.tin and world.arrays is world.arrays, "derived objects are built once per world"
+
+
+def test_paper_tin_is_the_coarse_one_and_admissible() -> None:
+    # The paper keeps its 16-vertex upper TIN (Fig. 3b): both starts lie above TIN + d_TIN and
+    # the ceiling above the TIN's top + d_TIN, so the planner's model admits them.
+    sc = default_scenario()
+    world = World(sc)
+    tin = world.tin
+    assert (tin.n_vertices, tin.bound, tin.within_tolerance) == (16, "upper", None)
+    st = sc.starts_m
+    assert np.all(st[:, 2] - (tin.height(st[:, 0], st[:, 1]) + sc.safety.d_tin_m) >= 50.0)
+    assert float(tin.vertices_m[:, 2].max()) + sc.safety.d_tin_m < sc.area.z_max
+
+
+def test_the_default_tin_spec_refines_near_the_starts_and_the_corridor(paper_dict: dict) -> None:
+    d = copy.deepcopy(paper_dict)
+    del d["milp"]["tin"]
+    sc = scenario_from_dict(d)
+    assert sc.milp.tin == TINSpec()
+    world = World(sc)
+    tin = world.tin
+    spec = TINSpec()
+    assert tin.n_vertices <= spec.max_vertices
+    # the same TIN from the spec directly, and a finer one near the starts than the paper's
+    again = spec.build(world.terrain, starts_xy_m=sc.starts_m[:, :2], stations_xy_m=world.stations_m[:, :2])
+    np.testing.assert_array_equal(again.vertices_m, tin.vertices_m)
+    st = sc.starts_m
+    coarse = World(default_scenario()).tin
+    assert np.all(tin.height(st[:, 0], st[:, 1]) < coarse.height(st[:, 0], st[:, 1]))
 
 
 def test_round_trip_through_dict(paper_dict: dict) -> None:

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from envs.terrain.grid import Terrain, load_default_terrain
 from envs.terrain.dem import TerrainError
-from envs.terrain.tin import TIN, build_tin
+from envs.terrain.tin import TIN, build_tin, tolerance_grid
 
 
 @pytest.fixture(scope="module")
@@ -166,3 +166,48 @@ def test_random_small_terrains(nx: int, ny: int, seed: int, budget: int, bound: 
     check_errors(tin, t)
     if bound == "none" and tin.n_vertices < budget:
         assert tin.max_error_m <= 1e-9  # stopped because the grid is reproduced exactly
+
+
+# ------------------------------------------------------------------ tolerance per grid point
+def test_tolerance_grid_near_points_and_segments(terrain: Terrain) -> None:
+    g = tolerance_grid(terrain, 120.0, focus_tolerance_m=30.0, focus_points_m=[[1000.0, 1000.0]],
+                       focus_segments_m=[[[2000.0, 6000.0], [6000.0, 6000.0]]], focus_radius_m=300.0)
+    assert g.shape == terrain.elevation_m.shape
+
+    def at(x: float, y: float) -> float:
+        return float(g[np.argmin(np.abs(terrain.y_m - y)), np.argmin(np.abs(terrain.x_m - x))])
+
+    assert at(1000.0, 1200.0) == 30.0 and at(1000.0, 1400.0) == 120.0  # the disk
+    assert at(4000.0, 6240.0) == 30.0 and at(4000.0, 6420.0) == 120.0  # along the segment
+    assert at(6240.0, 6000.0) == 30.0 and at(6420.0, 6000.0) == 120.0  # beyond its end: round cap
+    assert tolerance_grid(terrain, None) is None
+    only_focus = tolerance_grid(terrain, None, focus_tolerance_m=30.0, focus_points_m=[[0.0, 0.0]], focus_radius_m=100.0)
+    assert np.isinf(only_focus).any() and (only_focus == 30.0).any()
+
+
+def test_tolerance_grid_drives_the_refinement(terrain: Terrain) -> None:
+    # an upper TIN that meets 30 m near a point and 150 m elsewhere, with vertices crowding there
+    centre = np.array([[5000.0, 2000.0]])
+    g = tolerance_grid(terrain, 150.0, focus_tolerance_m=30.0, focus_points_m=centre, focus_radius_m=800.0)
+    tin = build_tin(terrain, max_vertices=None, bound="upper", tolerance_grid_m=g)
+    check_structure(tin)
+    check_errors(tin, terrain)
+    assert tin.within_tolerance is True
+    x, y, z = grid_points(terrain, tin.area_m)
+    ix = np.searchsorted(terrain.x_m, x)
+    iy = np.searchsorted(terrain.y_m, y)
+    assert np.all(tin.height(x, y) - z <= g[iy, ix] + 1e-6)
+    near = np.hypot(tin.vertices_m[:, 0] - 5000.0, tin.vertices_m[:, 1] - 2000.0) <= 800.0
+    # the focus disk is 4 % of the area and holds far more than 4 % of the vertices
+    assert near.mean() > 0.15
+    # a budget too small to meet it says so
+    small = build_tin(terrain, max_vertices=12, bound="upper", tolerance_grid_m=g)
+    assert small.n_vertices == 12 and small.within_tolerance is False
+    check_errors(small, terrain)
+
+
+def test_tolerance_grid_arguments(terrain: Terrain) -> None:
+    with pytest.raises(ValueError, match="tolerance_grid_m"):
+        build_tin(terrain, tolerance_grid_m=np.ones((3, 3)))
+    with pytest.raises(ValueError, match="infinite"):
+        build_tin(terrain, max_vertices=None, tolerance_grid_m=np.full(terrain.elevation_m.shape, np.inf))

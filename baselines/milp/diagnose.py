@@ -214,7 +214,7 @@ def _terrain_finding(r: _Reach, q: int, i: int, need: float, climb: float, top: 
             f"({inst.d_tin_m:g} m) or refine the TIN"))
     return Finding("terrain", (q,), i, need - top, (
         f"{r.names[q]} starts at z = {z0:.1f} m and can climb to at most {top:.1f} m by {r.at(i)} "
-        f"(V_max {inst.v_max_mps[q]:g} m/s), {need - top:.1f} m below TIN + d_TIN (at least {need:.1f} m) "
+        f"(V_max {inst.v_max_mps[q]:.1f} m/s), {need - top:.1f} m below TIN + d_TIN (at least {need:.1f} m) "
         f"everywhere it can reach: raise its start or refine the TIN (milp.tin)"))
 
 
