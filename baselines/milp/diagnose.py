@@ -30,6 +30,7 @@ Steps are the instance's ``i = 1..N``; messages give the mission step ``step_off
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -168,23 +169,23 @@ class _Reach:
         return f"step {self.inst.step_offset + i}"
 
 
-def _check_area(r: _Reach) -> list[Finding]:
-    inst, out = r.inst, []
+def _check_area(r: _Reach) -> Iterator[Finding]:
+    """UAVs that cannot reach the area box (13)-(15) in one step."""
+    inst = r.inst
     for q in range(inst.n_uav):
         lo, hi = r.box(q, 1)
         gap = np.maximum(np.maximum(inst.area_min_m - hi, lo - inst.area_max_m), 0.0)
         if np.any(gap > 0):
             j = int(np.argmax(gap))
-            out.append(Finding("area", (q,), 1, float(gap[j]), (
-                f"{r.names[q]} starts at {'xyz'[j]} = {inst.p0_m[q, j]:.1f} m, {gap[j]:.1f} m farther from the "
-                f"area box [{inst.area_min_m[j]:g}, {inst.area_max_m[j]:g}] m than it can fly in one step "
-                f"({r.step_m[q, j]:.1f} m at V_max): move its start into the area")))
-    return out
+            msg = (f"{r.names[q]} starts at {'xyz'[j]} = {inst.p0_m[q, j]:.1f} m, {gap[j]:.1f} m farther from the "
+                   f"area box [{inst.area_min_m[j]:g}, {inst.area_max_m[j]:g}] m than it can fly in one step "
+                   f"({r.step_m[q, j]:.1f} m at V_max): move its start into the area")
+            yield Finding("area", (q,), 1, float(gap[j]), msg)
 
 
-def _check_terrain(r: _Reach) -> list[Finding]:
+def _check_terrain(r: _Reach) -> Iterator[Finding]:
     """The first step at which a UAV cannot be above ``TIN + d_TIN`` anywhere it can reach."""
-    inst, out = r.inst, []
+    inst = r.inst
     tin = inst.tin_data
     for q in range(inst.n_uav):
         for i in range(1, inst.n_steps + 1):
@@ -196,12 +197,11 @@ def _check_terrain(r: _Reach) -> list[Finding]:
             climb = float(hi[2])
             top = min(climb, float(inst.area_max_m[2]))
             if top < need:
-                out.append(_terrain_finding(r, q, i, need, climb, top))
+                yield _terrain_finding(r, q, i, need, climb, top)
                 break
             covers = np.all(lo_xy <= inst.area_min_m[:2]) and np.all(hi_xy >= inst.area_max_m[:2])
             if covers and climb >= inst.area_max_m[2]:
                 break  # later steps reach no more
-    return out
 
 
 def _terrain_finding(r: _Reach, q: int, i: int, need: float, climb: float, top: float) -> Finding:
@@ -218,8 +218,9 @@ def _terrain_finding(r: _Reach, q: int, i: int, need: float, climb: float, top: 
         f"everywhere it can reach: raise its start or refine the TIN (milp.tin)"))
 
 
-def _check_no_fly(r: _Reach) -> list[Finding]:
-    inst, out = r.inst, []
+def _check_no_fly(r: _Reach) -> Iterator[Finding]:
+    """UAVs that start inside a no-fly box and cannot reach one of its faces in one step."""
+    inst = r.inst
     for o, box in enumerate(inst.no_fly_m):
         b_lo, b_hi = box[0::2], box[1::2]
         for q in range(inst.n_uav):
@@ -237,15 +238,15 @@ def _check_no_fly(r: _Reach) -> list[Finding]:
             best = min(short) if short else (math.inf, 0, "+")
             if best[0] > 0:
                 amount, j, side = best
-                out.append(Finding("no_fly", (q,), 1, float(amount), (
+                yield Finding("no_fly", (q,), 1, float(amount), (
                     f"{r.names[q]} starts inside no-fly box {o} and is {amount:.1f} m short of its nearest "
-                    f"face ({side}{'xyz'[j]}) after one step: move its start out of the box")))
-    return out
+                    f"face ({side}{'xyz'[j]}) after one step: move its start out of the box"))
 
 
-def _check_collision(r: _Reach) -> list[Finding]:
-    inst, out = r.inst, []
-    d = inst.d_col_m
+def _check_collision(r: _Reach) -> Iterator[Finding]:
+    """Pairs that start inside each other's collision box and cannot separate in one step."""
+    d = r.inst.d_col_m
+    inst = r.inst
     for p in range(inst.n_uav):
         for q in range(p + 1, inst.n_uav):
             delta = inst.p0_m[p] - inst.p0_m[q]
@@ -255,11 +256,10 @@ def _check_collision(r: _Reach) -> list[Finding]:
             short = d - (np.abs(delta) + move)
             if np.all(short > 0):
                 j = int(np.argmin(short))
-                out.append(Finding("collision", (p, q), 1, float(short[j]), (
+                yield Finding("collision", (p, q), 1, float(short[j]), (
                     f"{r.names[p]} and {r.names[q]} start {abs(delta[j]):.1f} m apart in {'xyz'[j]} and can "
                     f"separate to at most {abs(delta[j]) + move[j]:.1f} m by {r.at(1)}, {short[j]:.1f} m short of "
-                    f"the collision box ({d[j]:g} m): move their starts apart")))
-    return out
+                    f"the collision box ({d[j]:g} m): move their starts apart"))
 
 
 def _check_chain_bound(r: _Reach) -> list[Finding]:
