@@ -16,6 +16,7 @@ if [[ $what == quick || $what == all ]]; then
   { machine; $PY bench/bench_link.py; } | tee "$out/link.md"
   { machine; $PY bench/bench_env.py --steps 4000 --repeats 3 --no-profile; } | tee "$out/env.md"
   { machine; $PY bench/bench_lp_bound.py; echo; $PY bench/bench_lp_bound.py -N 50; } 2>&1 | grep -v -e "^Running HiGHS" -e "^Includes" | tee "$out/lp_bound.md"
+  { machine; $PY bench/bench_tin.py; } | tee "$out/tin.md"
 fi
 
 milp() {  # name, then bench_milp.py arguments

@@ -2,10 +2,15 @@
 
 :func:`build_tin` starts from the four corners of the area and greedily inserts the grid point
 with the largest vertical error into a Delaunay triangulation (``scipy.spatial.Delaunay``) until
-the error is within a tolerance or the vertex budget is used up. With ``bound="upper"`` the vertex
-heights are then lifted, by an exact linear programme, so that the TIN lies on or above every grid
-point (the planner's clearance constraint (41), ``z >= h_TIN + d_TIN``, must not cut under
-peaks); ``bound="lower"`` is the mirror image.
+the error is within a tolerance or the vertex budget is used up. The tolerance may vary over the
+grid (:func:`tolerance_grid`: tighter near given points and segments, e.g. the UAV starts and the
+corridor between the stations); the point inserted is then the one whose error exceeds its own
+tolerance the most, so vertices go where the terrain is rough and accuracy is asked for. With
+``bound="upper"`` the vertex heights are then lifted, by an exact linear programme, so that the TIN
+lies on or above every grid point (the planner's clearance constraint (41), ``z >= h_TIN + d_TIN``,
+must not cut under peaks); ``bound="lower"`` is the mirror image. Lifting spreads a peak's error
+over whole triangles, so with a tolerance the triangles still above it are refined and the LP
+solved again, within the budget.
 
 Frame: the local frame of :mod:`envs.terrain.geodesy` (x east, y north in metres; heights in metres above the
 vertical datum of the DEM, not strict ENU up).
