@@ -6,7 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from baselines.milp.diagnose import GROUPS, Diagnosis, Finding, diagnose, tin_min_over_rectangle
+from baselines.milp.diagnose import (
+    GROUPS,
+    Diagnosis,
+    Finding,
+    diagnose,
+    tin_min_over_rectangle,
+)
 from baselines.milp.instance import tin_arrays
 from baselines.milp.solve import SolverOptions
 from baselines.scenario_instance import instance_from_scenario

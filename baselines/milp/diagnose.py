@@ -38,7 +38,7 @@ import numpy as np
 from .instance import MILPInstance, TINArrays
 from .preprocess import preprocess_communication, speed_polytope
 
-__all__ = ["GROUPS", "Finding", "Diagnosis", "diagnose", "tin_min_over_rectangle"]
+__all__ = ["GROUPS", "Diagnosis", "Finding", "diagnose", "tin_min_over_rectangle"]
 
 GROUPS = ("area", "no_fly", "collision", "terrain", "speed", "chain_bound")
 """The constraint groups a finding can name."""
