@@ -287,6 +287,9 @@ def _run_planner(world: "World", settings: "PlannerSettings", stop: StopSignals)
                         should_stop=lambda: stop.signum is not None)
     except NoPlanError as exc:
         bar.close()
+        if exc.diagnosis is not None:  # infeasible: say why in one line, and that nothing was written
+            print(f"skyrelay: no plan, nothing written: {exc.diagnosis.summary()}", file=err)
+            return None
         print(f"skyrelay: the solver produced no plan: {exc}", file=err)
         if exc.history:
             print("\n".join(iteration_table(exc.history)), file=err)

@@ -160,3 +160,26 @@ def test_the_planner_raises_with_the_diagnosis() -> None:
     diag = exc.value.diagnosis
     assert diag is not None and "terrain" in diag.groups
     assert diag.summary() in str(exc.value)
+
+
+def test_cli_prints_the_diagnosis_in_one_line(tmp_path) -> None:
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import yaml
+
+    sc = _under_the_tin(horizon_s=9.0)
+    cfg = tmp_path / "under_tin.yaml"
+    cfg.write_text(yaml.safe_dump(sc.to_dict(), sort_keys=False))  # the embedded DEM needs no source_dir
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "agents.cli", "plan", str(cfg), "--out", str(out), "--max-iterations", "1"],
+                          capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
+    assert proc.returncode == 1, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("skyrelay:")]
+    assert len(lines) == 1, proc.stderr
+    assert "no plan, nothing written: infeasible: terrain: uav_0" in lines[0]
+    assert "below TIN + d_TIN" in lines[0]
+    assert not out.exists()
