@@ -1,0 +1,567 @@
+"""Expert demonstrations: run the expert on every scenario of a config, replay its plan in the
+environment, write one shard per episode and a manifest (``skyrelay demos``).
+
+Per scenario (:func:`record_episode`, a pure function of a :class:`~agents.demos_config.ScenarioTask`
+and a :class:`GenerationSpec`, so it runs the same in this process, a pool worker or a Ray task):
+build the scenario and its :class:`~envs.mission.world.World`, :func:`agents.experts.rollout` the
+expert, replay the rollout's actions in :class:`envs.relay_env.RelayEnv` (the chain judged by
+``env.link_mode``, ITM by default, the proxy radii those the expert planned each step with), and
+collect per agent and step the observation, action, reward, termination, truncation, the infos
+needed to score, the global state, and per episode the scenario YAML, seed, expert status, J and
+its terms, the plan and the timings (columns in ``docs/dataset.md``). The replay must reproduce
+the rollout's positions (to 1e-6 m), else the episode fails at stage ``replay``.
+
+:func:`generate` is the driver: it lists the config's scenarios, skips those the manifest already
+records (``ok``, or ``failed`` unless ``retry_failed``), hands the rest to a backend and writes
+each result as it arrives, the shard first (atomic rename), then its manifest line, so that a run
+killed at any point (SIGKILL included) is resumed by running it again with the same arguments.
+Backends: ``process`` (``workers = 1``: in this process; more: a ``spawn`` process pool; a pool
+broken by a dying worker is rebuilt and its unfinished tasks resubmitted up to ``max_retries``
+times) and ``ray`` (:mod:`agents.demos_ray`). Results are written by this driver only, under an
+exclusive lock on the folder.
+
+Determinism: the same config and seeds give the same shards (every array and all metadata but the
+``timings``; equal :meth:`~agents.demos_format.EpisodeData.digest` s) and the same manifest lines,
+on any backend and worker count, *provided every MILP solve ends by its gap* (``optimal``). A solve
+that stops at its time limit (``time_limit_hit`` in the expert status), or a planner stopped by
+``total_time_limit_s``, returns whatever the solver had at that moment, which depends on the load
+of the machine: those episodes can differ between runs (recorded per label and episode).
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import os
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator
+
+import numpy as np
+
+from agents.demos_config import DemosConfig, ScenarioTask, build_scenario
+from agents.demos_format import (
+    EPISODES,
+    FORMAT,
+    FORMAT_VERSION,
+    MANIFEST,
+    DatasetError,
+    EpisodeData,
+    append_manifest,
+    read_header,
+    read_manifest,
+    repair_manifest,
+    write_header,
+    write_shard,
+)
+from agents.experts import ExpertConfig, ExpertRollout, make_expert, rollout
+from baselines.planner import PlannerSettings
+
+__all__ = [
+    "GenerationSpec",
+    "TaskResult",
+    "GenerationSummary",
+    "ReplayError",
+    "record_episode",
+    "run_task",
+    "generate",
+    "COST_TERMS",
+    "REPLAY_TOL_M",
+]
+
+COST_TERMS = ("drag", "acceleration", "gravity", "chain", "total")
+"""Column order of the ``costs`` array."""
+REPLAY_TOL_M = 1e-6
+"""Largest allowed difference between replayed and planned positions, metres."""
+
+
+class ReplayError(RuntimeError):
+    """The environment did not reproduce the expert's plan."""
+
+
+@dataclass(frozen=True)
+class GenerationSpec:
+    """What every episode of a generation shares (picklable).
+
+    Attributes:
+        expert: the expert's config. planner: its planner settings, resolved (files read).
+        link_mode: how the replay judges the chain (``itm`` or ``proxy``).
+    """
+
+    expert: ExpertConfig
+    planner: PlannerSettings
+    link_mode: str = "itm"
+
+    @classmethod
+    def of(cls, config: DemosConfig) -> "GenerationSpec":
+        return cls(config.expert, config.expert.planner_settings(config.source_dir), config.env.link_mode)
+
+
+@dataclass(eq=False)
+class TaskResult:
+    """The outcome of one task: a manifest entry and, when ``entry["status"] == "ok"``, the episode."""
+
+    key: str
+    entry: dict[str, Any]
+    data: EpisodeData | None = None
+
+
+def _terrain_name(sc: Any) -> str:
+    dem = sc.terrain.dem
+    if isinstance(dem, str) and dem.startswith("embedded:"):
+        return dem.split(":", 1)[1]
+    first = dem if isinstance(dem, str) else dem[0]
+    return Path(first).stem
+
+
+def _stack_infos(infos: list[dict[str, Any]], kinds: tuple[str, ...], link_mode: str) -> dict[str, np.ndarray]:
+    """The per-step info columns (``infos[0]`` is the reset's): state-like ones ``(T+1, ...)``,
+    step-like ones ``(T, ...)``."""
+    state_keys = ("positions_m", "margin_db", "loss_db", "hop_up_itm", "hop_up_proxy", "chain_up_itm",
+                  "chain_up_proxy", "proxy_norm_m", "r_con_m", "itm_warnings", "clearance_m")
+    out: dict[str, np.ndarray] = {k: np.stack([np.asarray(i[k]) for i in infos]) for k in state_keys}
+    out["violations"] = np.stack([np.stack([np.asarray(i["violations"][k], dtype=bool) for k in kinds], axis=-1)
+                                  for i in infos])
+    steps = infos[1:]
+    for k in ("velocities_mps", "commanded_mps", "projected"):
+        out[k] = np.stack([np.asarray(i[k]) for i in steps])
+    out["costs"] = np.array([[float(i["costs"][k]) for k in COST_TERMS] for i in steps], dtype=np.float64)
+    out["penalty_total"] = np.array([float(i["penalty_total"]) for i in steps], dtype=np.float64)
+    out["chain_up_itm"] = out["chain_up_itm"].astype(bool)
+    out["chain_up_proxy"] = out["chain_up_proxy"].astype(bool)
+    return out
+
+
+def _replay(world: Any, ro: ExpertRollout, seed: int, link_mode: str) -> tuple[dict[str, np.ndarray], Any]:
+    """Replay the rollout's actions in the environment; the episode's columns and the env."""
+    from envs.mission.rules import VIOLATIONS
+    from envs.relay_env import RelayEnv
+
+    env = RelayEnv(world, link_mode=link_mode, r_con_m=ro.r_con_m)
+    agents = list(env.possible_agents)
+    obs, infos = env.reset(seed=seed)
+    o, s, inf = [np.stack([obs[a] for a in agents])], [env.state()], [infos[agents[0]]]
+    act, rew, term, trunc = [], [], [], []
+    for a in ro.actions:
+        if not env.agents:
+            break
+        actions = {name: a[k].copy() for k, name in enumerate(agents)}
+        obs, r, te, tr, infos = env.step(actions)
+        o.append(np.stack([obs[x] for x in agents]))
+        s.append(env.state())
+        inf.append(infos[agents[0]])
+        act.append(a.copy())
+        rew.append([float(r[x]) for x in agents])
+        term.append([bool(te[x]) for x in agents])
+        trunc.append([bool(tr[x]) for x in agents])
+    cols = {
+        "obs": np.stack(o).astype(np.float32),
+        "state": np.stack(s).astype(np.float32),
+        "action": np.stack(act).astype(np.float64),
+        "reward": np.array(rew, dtype=np.float64),
+        "terminated": np.array(term, dtype=bool),
+        "truncated": np.array(trunc, dtype=bool),
+        **_stack_infos(inf, VIOLATIONS, link_mode),
+    }
+    t = cols["action"].shape[0]
+    err = float(np.max(np.abs(cols["positions_m"] - ro.positions_m[: t + 1])))
+    if not err <= REPLAY_TOL_M:
+        raise ReplayError(f"the replay left the expert's plan by {err:.3g} m (tolerance {REPLAY_TOL_M:g} m)")
+    return cols, env
+
+
+def _plain(x: Any) -> Any:
+    """JSON-ready copy (numpy scalars and arrays to Python)."""
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _plain(x.tolist())
+    if isinstance(x, np.bool_):
+        return bool(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.floating):
+        return float(x)
+    return x
+
+
+def _score_facts(sc: Any) -> dict[str, Any]:
+    return {
+        "J_itm": sc.J_itm,
+        "J_proxy": sc.J_proxy,
+        "costs_itm": sc.costs_itm.as_dict(),
+        "costs_proxy": sc.costs_proxy.as_dict(),
+        "penalty_total": sc.penalty_total,
+        "penalties": sc.penalties,
+        "steps_chain_up_itm": sc.steps_chain_up_itm,
+        "steps_chain_up_proxy": sc.steps_chain_up_proxy,
+        "violation_counts": sc.violation_counts,
+        "min_clearance_m": sc.min_clearance_m,
+        "terminated_at": sc.terminated_at,
+    }
+
+
+def record_episode(task: ScenarioTask, spec: GenerationSpec) -> EpisodeData:
+    """Run the expert on one scenario and replay it (see the module docstring).
+
+    Raises:
+        whatever fails, tagged with the stage in ``exc.demos_stage`` (``scenario``, ``expert``,
+        ``replay``).
+    """
+    from envs.mission.evaluate import score
+    from envs.mission.world import World
+
+    t0 = time.perf_counter()
+    stage = "scenario"
+    try:
+        scen = build_scenario(task)
+        world = World(scen)
+        world.tin  # a TIN that cannot be built is the scenario's problem
+        t_scen = time.perf_counter() - t0
+        stage = "expert"
+        expert = make_expert(spec.expert, settings=spec.planner)
+        ro = rollout(expert, world)
+        stage = "replay"
+        t1 = time.perf_counter()
+        cols, env = _replay(world, ro, task.seed, spec.link_mode)
+        plan_score = score(world, ro.positions_m, ro.velocities_mps, r_con_m=ro.r_con_m)
+        flown = env.trajectory()
+        flown_score = score(world, flown.positions_m, flown.velocities_mps, r_con_m=ro.r_con_m)
+        t_replay = time.perf_counter() - t1
+    except Exception as exc:
+        exc.demos_stage = stage  # type: ignore[attr-defined]
+        raise
+    arrays = {
+        **cols,
+        "plan_positions_m": ro.positions_m,
+        "plan_velocities_mps": ro.velocities_mps,
+        "plan_actions": ro.actions,
+        "plan_r_con_m": ro.r_con_m,
+        "plan_b_con": ro.b_con,
+        "plan_b_chain": ro.b_chain,
+        "plan_hop_up_itm": ro.hop_up_itm,
+        "plan_margin_db": ro.margin_db,
+        "label_step": np.array([r.step for r in ro.labels], dtype=np.int64),
+        "label_n_steps": np.array([r.n_steps for r in ro.labels], dtype=np.int64),
+        "label_window_steps": np.array([r.window_steps for r in ro.labels], dtype=np.int64),
+        "label_iterations": np.array([r.iterations for r in ro.labels], dtype=np.int64),
+        "label_converged": np.array([r.converged for r in ro.labels], dtype=bool),
+        "label_gap": np.array([np.nan if r.gap is None else r.gap for r in ro.labels], dtype=np.float64),
+        "label_time_limit_hit": np.array([r.time_limit_hit for r in ro.labels], dtype=bool),
+    }
+    from envs.core.chain import directed_hops
+    from envs.mission.rules import VIOLATIONS
+
+    yaml_text = scen.to_yaml()
+    ret = float(np.sum(cols["reward"][:, 0]))
+    meta = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "key": task.key,
+        "source": task.source,
+        "seed": task.seed,
+        "path": task.path,
+        "scenario_name": scen.name,
+        "scenario_yaml": yaml_text,
+        "scenario_sha256": hashlib.sha256(yaml_text.encode("utf-8")).hexdigest(),
+        "terrain": _terrain_name(scen),
+        "n_uavs": scen.n_uavs,
+        "n_steps": scen.n_steps,
+        "dt_s": float(scen.time.dt_s),
+        "steps_flown": int(cols["action"].shape[0]),
+        "link_mode": spec.link_mode,
+        "agents": list(env.possible_agents),
+        "obs_layout": {k: [v.start, v.stop] for k, v in env.observation_layout.items()},
+        "hops": [list(h) for h in directed_hops(scen.n_uavs)],
+        "violation_kinds": list(VIOLATIONS),
+        "cost_terms": list(COST_TERMS),
+        "expert": {
+            "kind": spec.expert.kind,
+            "config": spec.expert.model_dump(mode="json"),
+            "planner": spec.planner.model_dump(mode="json"),
+            **ro.status.as_dict(),
+            "label_terminations": [r.termination for r in ro.labels],
+        },
+        "score": _plain(_score_facts(plan_score)),
+        "return": ret,
+        "return_residual": ret - flown_score.episode_return(spec.link_mode),
+        "timings": {
+            "scenario_s": t_scen,
+            "expert_s": ro.seconds,
+            "replay_s": t_replay,
+            "total_s": time.perf_counter() - t0,
+            "label_seconds": [r.seconds for r in ro.labels],
+        },
+    }
+    return EpisodeData(arrays, _plain(meta))
+
+
+def _ok_entry(data: EpisodeData) -> dict[str, Any]:
+    m = data.meta
+    sc = m["score"]
+    return {
+        "key": m["key"],
+        "status": "ok",
+        "source": m["source"],
+        "seed": m["seed"],
+        "scenario_name": m["scenario_name"],
+        "scenario_sha256": m["scenario_sha256"],
+        "terrain": m["terrain"],
+        "n_uavs": m["n_uavs"],
+        "n_steps": m["n_steps"],
+        "steps_flown": m["steps_flown"],
+        "expert": {k: m["expert"][k] for k in ("kind", "status", "termination", "iterations", "labels", "max_gap",
+                                               "time_limit_hit", "budget_hit")},
+        "J_itm": sc["J_itm"],
+        "J_proxy": sc["J_proxy"],
+        "penalty_total": sc["penalty_total"],
+        "return": m["return"],
+        "chain_steps_itm": sc["steps_chain_up_itm"],
+        "chain_steps_proxy": sc["steps_chain_up_proxy"],
+        "violations": sc["violation_counts"],
+        "shard": f"{EPISODES}/{m['key']}.npz",
+        "digest": data.digest(),
+    }
+
+
+def run_task(task: ScenarioTask, spec: GenerationSpec) -> TaskResult:
+    """:func:`record_episode`, with any failure turned into a ``failed`` manifest entry (stage and
+    reason) instead of an exception; KeyboardInterrupt and SystemExit pass through."""
+    try:
+        data = record_episode(task, spec)
+    except Exception as exc:  # noqa: BLE001 - every failure of one scenario is recorded, not fatal
+        reason = f"{type(exc).__name__}: {exc}".strip()
+        entry = {"key": task.key, "status": "failed", "source": task.source, "seed": task.seed,
+                 "stage": getattr(exc, "demos_stage", "unknown"), "reason": reason}
+        return TaskResult(task.key, entry, None)
+    return TaskResult(task.key, _ok_entry(data), data)
+
+
+# --------------------------------------------------------------------------------------------
+# Backends: iterables of TaskResult in completion order
+# --------------------------------------------------------------------------------------------
+
+
+def _inline(tasks: list[ScenarioTask], spec: GenerationSpec) -> Iterator[TaskResult]:
+    for t in tasks:
+        yield run_task(t, spec)
+
+
+def _lost(task: ScenarioTask, attempts: int, why: str) -> TaskResult:
+    entry = {"key": task.key, "status": "failed", "source": task.source, "seed": task.seed, "stage": "worker",
+             "reason": f"worker process lost {attempts} time(s): {why}"}
+    return TaskResult(task.key, entry, None)
+
+
+def _pool(tasks: list[ScenarioTask], spec: GenerationSpec, workers: int, max_retries: int) -> Iterator[TaskResult]:
+    """A spawn process pool; a pool broken by a dying worker is rebuilt and the tasks it still
+    held are resubmitted (each at most ``max_retries`` times)."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    queue = list(tasks)
+    attempts: dict[str, int] = {}
+    while queue:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            pending = {pool.submit(run_task, t, spec): t for t in queue}
+            queue = []
+            broken = False
+            while pending:
+                done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+                for fut in done:
+                    task = pending.pop(fut)
+                    try:
+                        yield fut.result()
+                    except BrokenProcessPool as exc:
+                        broken = True
+                        attempts[task.key] = attempts.get(task.key, 0) + 1
+                        if attempts[task.key] > max_retries:
+                            yield _lost(task, attempts[task.key], str(exc) or "BrokenProcessPool")
+                        else:
+                            queue.append(task)
+                if broken:
+                    break
+            if broken:
+                queue += list(pending.values())
+                pool.shutdown(wait=False, cancel_futures=True)
+        queue.sort(key=lambda t: t.key)
+
+
+# --------------------------------------------------------------------------------------------
+# The driver
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class GenerationSummary:
+    """What a generation did.
+
+    Attributes:
+        n_tasks: scenarios in the config. skipped: already recorded before this run.
+        ok, failed: recorded by this run. transitions: agent-steps written by this run.
+        seconds: wall time. out: the dataset folder. failures: ``(key, reason)`` of this run's.
+    """
+
+    n_tasks: int
+    skipped: int = 0
+    ok: int = 0
+    failed: int = 0
+    transitions: int = 0
+    seconds: float = 0.0
+    out: str = ""
+    failures: list[tuple[str, str]] = field(default_factory=list)
+
+    def line(self) -> str:
+        """The one-line summary printed at the end."""
+        return (f"demos: {self.ok} ok, {self.failed} failed, {self.skipped} already done of {self.n_tasks} "
+                f"scenarios; {self.transitions} agent-steps written in {self.seconds:.1f} s -> {self.out}")
+
+
+class _Lock:
+    """An exclusive ``flock`` on ``DIR/.lock`` (released by the kernel if the process dies)."""
+
+    def __init__(self, root: Path) -> None:
+        self.fh = open(root / ".lock", "a+b")
+        try:
+            fcntl.flock(self.fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.fh.close()
+            raise DatasetError(f"{root}: another skyrelay demos run is writing this folder") from None
+
+    def release(self) -> None:
+        fcntl.flock(self.fh.fileno(), fcntl.LOCK_UN)
+        self.fh.close()
+
+
+def _prepare(root: Path, config: DemosConfig) -> None:
+    """Create the folder, check or write its header, drop leftovers of a killed run."""
+    (root / EPISODES).mkdir(parents=True, exist_ok=True)
+    digest = config.digest()
+    if (root / "dataset.json").exists():
+        head = read_header(root)
+        if head.get("config_digest") != digest:
+            raise DatasetError(
+                f"{root} holds a dataset of another config (digest {str(head.get('config_digest'))[:12]}, this config "
+                f"{digest[:12]}): the expert, scenario sources or replay settings differ; use a new --out"
+            )
+    else:
+        write_header(root, {"config_digest": digest, "config": config.model_dump(mode="json", exclude={"source_dir"}),
+                            "created_by": "skyrelay demos"})
+    repair_manifest(root)
+    for tmp in (root / EPISODES).glob(".*.tmp"):
+        tmp.unlink(missing_ok=True)
+
+
+def _todo(root: Path, tasks: list[ScenarioTask], retry_failed: bool) -> list[ScenarioTask]:
+    last = {e["key"]: e for e in read_manifest(root)}
+    out = []
+    for t in tasks:
+        e = last.get(t.key)
+        if e is None:
+            out.append(t)
+        elif e["status"] == "ok":
+            if not (root / e["shard"]).is_file():
+                out.append(t)
+        elif retry_failed:
+            out.append(t)
+    return out
+
+
+def generate(
+    config: DemosConfig,
+    out: str | Path,
+    *,
+    workers: int | None = None,
+    backend: str | None = None,
+    retry_failed: bool = False,
+    progress: bool = True,
+    limit: int | None = None,
+    on_result: Callable[[TaskResult], None] | None = None,
+) -> GenerationSummary:
+    """Generate (or resume) the dataset of ``config`` in ``out`` (see the module docstring).
+
+    Args:
+        workers, backend: override the config's. retry_failed: run again the scenarios the
+        manifest records as failed. progress: show a tqdm bar on stderr. limit: stop after this
+        many new results (for tests and trials). on_result: called after each result is written.
+
+    Raises:
+        DatasetError: ``out`` holds a dataset of another config, or another run holds its lock.
+        ImportError: ``backend="ray"`` without the ``ray`` extra (the message says how to install it).
+    """
+    t0 = time.perf_counter()
+    root = Path(out)
+    if root.exists() and not root.is_dir():
+        raise DatasetError(f"{root} exists and is not a folder")
+    tasks = config.tasks()
+    workers = config.workers if workers is None else int(workers)
+    backend = config.backend if backend is None else backend
+    spec = GenerationSpec.of(config)
+    root.mkdir(parents=True, exist_ok=True)
+    lock = _Lock(root)
+    summary = GenerationSummary(n_tasks=len(tasks), out=str(root))
+    try:
+        _prepare(root, config)
+        todo = _todo(root, tasks, retry_failed)
+        summary.skipped = len(tasks) - len(todo)
+        if limit is not None:
+            todo = todo[: max(int(limit), 0)]
+        results = _backend(todo, spec, config, workers, backend)
+        bar = _bar(len(todo), progress)
+        try:
+            for res in results:
+                _write(root, res, summary)
+                if on_result is not None:
+                    on_result(res)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(ok=summary.ok, failed=summary.failed, refresh=False)
+        finally:
+            if bar is not None:
+                bar.close()
+            close = getattr(results, "close", None)
+            if close is not None:
+                close()
+    finally:
+        lock.release()
+    summary.seconds = time.perf_counter() - t0
+    return summary
+
+
+def _backend(todo: list[ScenarioTask], spec: GenerationSpec, config: DemosConfig, workers: int,
+             backend: str) -> Iterable[TaskResult]:
+    if backend == "ray":
+        from agents.demos_ray import ray_results
+
+        return ray_results(todo, spec, config.ray, workers)
+    if backend != "process":
+        raise ValueError(f"backend must be 'process' or 'ray', got {backend!r}")
+    if workers <= 1 or len(todo) <= 1:
+        return _inline(todo, spec)
+    return _pool(todo, spec, min(workers, len(todo)), config.ray.max_retries)
+
+
+def _bar(total: int, show: bool) -> Any:
+    if not show:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc="demos", unit="scenario", file=sys.stderr, dynamic_ncols=True)
+
+
+def _write(root: Path, res: TaskResult, summary: GenerationSummary) -> None:
+    """Shard first (atomic), then the manifest line."""
+    if res.data is not None:
+        write_shard(root / res.entry["shard"], res.data)
+        summary.ok += 1
+        summary.transitions += int(res.data.meta["steps_flown"]) * int(res.data.meta["n_uavs"])
+    else:
+        summary.failed += 1
+        summary.failures.append((res.key, str(res.entry.get("reason"))))
+    append_manifest(root, res.entry)

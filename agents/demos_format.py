@@ -1,0 +1,208 @@
+"""The on-disk layout of a demonstrations dataset (format ``skyrelay-demos``, version 1).
+
+A dataset folder holds::
+
+    dataset.json          header: format, format version, the config and its digest
+    manifest.jsonl        one JSON line per finished scenario (ok or failed), appended in order
+    episodes/<key>.npz    one shard per successful episode
+    .lock                 held (flock) by the generating process
+
+A shard is an uncompressed ``.npz`` (NumPy arrays, read with ``allow_pickle=False``) plus one
+0-d string array ``meta`` holding the episode's JSON metadata; every column, shape and unit is
+listed in ``docs/dataset.md``. Safety: a shard is written to a temporary name in ``episodes/``,
+flushed to disk and renamed; only then is its manifest line appended (one ``write`` on an
+``O_APPEND`` descriptor, then ``fsync``). A line cut off by a crash is dropped when the
+manifest is next opened for writing (:func:`repair_manifest`); a shard without a manifest line is
+ignored and regenerated. :meth:`EpisodeData.digest` (sha256 of every array and of the metadata
+without its ``timings``) is recorded in the manifest, so a reader can check that a shard is the
+one the manifest describes, and two generations can be compared.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from envs.core.fileio import write_atomic
+
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "HEADER",
+    "MANIFEST",
+    "EPISODES",
+    "DatasetError",
+    "EpisodeData",
+    "write_shard",
+    "read_shard",
+    "write_header",
+    "read_header",
+    "read_manifest",
+    "repair_manifest",
+    "append_manifest",
+    "canonical_json",
+]
+
+FORMAT = "skyrelay-demos"
+FORMAT_VERSION = 1
+HEADER = "dataset.json"
+MANIFEST = "manifest.jsonl"
+EPISODES = "episodes"
+NONDETERMINISTIC_META = ("timings",)
+"""Metadata keys left out of the digest: wall times differ between runs of the same config."""
+
+
+class DatasetError(ValueError):
+    """A dataset folder, manifest or shard that cannot be read as this format; the message names
+    the file and the reason."""
+
+
+def canonical_json(obj: Any) -> str:
+    """JSON with sorted keys and no spaces (floats as Python's shortest round-trip repr)."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=True)
+
+
+@dataclass(eq=False)
+class EpisodeData:
+    """One episode in memory: named arrays and JSON-ready metadata (see ``docs/dataset.md``)."""
+
+    arrays: dict[str, np.ndarray]
+    meta: dict[str, Any]
+
+    def digest(self) -> str:
+        """sha256 over every array (name, dtype, shape, bytes; sorted by name) and the metadata
+        without :data:`NONDETERMINISTIC_META`."""
+        h = hashlib.sha256()
+        for name in sorted(self.arrays):
+            a = np.ascontiguousarray(self.arrays[name])
+            h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
+            h.update(a.tobytes())
+        meta = {k: v for k, v in self.meta.items() if k not in NONDETERMINISTIC_META}
+        h.update(canonical_json(meta).encode("utf-8"))
+        return h.hexdigest()
+
+
+def _fsync_writer(payload: bytes):
+    def write(fh) -> None:
+        fh.write(payload)
+        fh.flush()
+        os.fsync(fh.fileno())
+
+    return write
+
+
+def write_shard(path: str | Path, data: EpisodeData) -> Path:
+    """Write ``data`` to ``path`` atomically (temporary file, fsync, rename)."""
+    if "meta" in data.arrays:
+        raise ValueError("an array may not be called 'meta'")
+    buf = io.BytesIO()
+    np.savez(buf, meta=np.array(json.dumps(data.meta, allow_nan=True)), **data.arrays)
+    return write_atomic(path, _fsync_writer(buf.getvalue()))
+
+
+def read_shard(path: str | Path) -> EpisodeData:
+    """Read a shard written by :func:`write_shard`.
+
+    Raises:
+        DatasetError: missing, truncated or not a shard of this format version.
+    """
+    p = Path(path)
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        raise DatasetError(f"{p}: shard missing") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise DatasetError(f"{p}: corrupt or truncated shard ({type(exc).__name__}: {exc})") from None
+    try:
+        meta = json.loads(str(arrays.pop("meta")))
+    except (KeyError, json.JSONDecodeError) as exc:
+        raise DatasetError(f"{p}: no readable metadata ({exc})") from None
+    if meta.get("format") != FORMAT or meta.get("format_version") != FORMAT_VERSION:
+        raise DatasetError(f"{p}: format {meta.get('format')!r} version {meta.get('format_version')!r}, "
+                           f"expected {FORMAT!r} version {FORMAT_VERSION}")
+    return EpisodeData(arrays, meta)
+
+
+def write_header(root: Path, header: dict[str, Any]) -> None:
+    """Write ``dataset.json`` atomically."""
+    text = json.dumps({"format": FORMAT, "format_version": FORMAT_VERSION, **header}, indent=1, sort_keys=True)
+    write_atomic(root / HEADER, _fsync_writer(text.encode("utf-8")))
+
+
+def read_header(root: str | Path) -> dict[str, Any]:
+    """``dataset.json`` of a dataset folder.
+
+    Raises:
+        DatasetError: missing, unreadable or of another format / version.
+    """
+    p = Path(root) / HEADER
+    try:
+        h = json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DatasetError(f"{p}: missing ({Path(root)} is not a demonstrations dataset)") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DatasetError(f"{p}: unreadable ({exc})") from None
+    if not isinstance(h, dict) or h.get("format") != FORMAT:
+        raise DatasetError(f"{p}: not a {FORMAT} dataset")
+    if h.get("format_version") != FORMAT_VERSION:
+        raise DatasetError(f"{p}: format version {h.get('format_version')!r}, this code reads {FORMAT_VERSION}")
+    return h
+
+
+def read_manifest(root: str | Path) -> list[dict[str, Any]]:
+    """Every complete manifest line, in file order (a last line without its newline, cut off by
+    a crash, is not complete and left out).
+
+    Raises:
+        DatasetError: a complete line that is not a JSON object with a ``key`` and a ``status``.
+    """
+    p = Path(root) / MANIFEST
+    if not p.exists():
+        return []
+    raw = p.read_bytes()
+    lines = raw.split(b"\n")[:-1]  # the part after the last newline is incomplete (or empty)
+    out = []
+    for n, line in enumerate(lines, 1):
+        try:
+            e = json.loads(line)
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise DatasetError(f"{p}:{n}: not a JSON line ({exc})") from None
+        if not isinstance(e, dict) or "key" not in e or e.get("status") not in ("ok", "failed"):
+            raise DatasetError(f"{p}:{n}: not a manifest entry")
+        out.append(e)
+    return out
+
+
+def repair_manifest(root: Path) -> bool:
+    """Cut a last line that a crash left without its newline; returns whether anything was cut."""
+    p = root / MANIFEST
+    if not p.exists():
+        return False
+    raw = p.read_bytes()
+    if not raw or raw.endswith(b"\n"):
+        return False
+    with open(p, "r+b") as fh:
+        fh.truncate(raw.rfind(b"\n") + 1)
+        fh.flush()
+        os.fsync(fh.fileno())
+    return True
+
+
+def append_manifest(root: Path, entry: dict[str, Any]) -> None:
+    """Append one entry as a JSON line (one write on an O_APPEND descriptor, then fsync)."""
+    line = (canonical_json(entry) + "\n").encode("utf-8")
+    fd = os.open(root / MANIFEST, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, line)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
