@@ -131,6 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
                         add_help=False)
     tr.add_argument("train_args", nargs=argparse.REMAINDER, help="arguments of agents.train_ppo (see --help)")
     tr.set_defaults(func=_cmd_train)
+    from agents import demos_cmd
+    demos_cmd.add_parser(sub)
     return p
 
 

@@ -140,8 +140,9 @@ class RaySettings(_Model):
     """The Ray backend (``--backend ray``).
 
     Attributes:
-        address: the cluster to join (``ray://host:10001`` or ``auto``); None: ``RAY_ADDRESS`` if
-            set, else a local instance with ``workers`` CPUs.
+        address: the cluster to join (``HOST:6379``, ``ray://HOST:10001`` or ``auto``), or
+            ``local`` (a new local instance with ``workers`` CPUs); None: ``RAY_ADDRESS`` if set,
+            else ``local``.
         max_retries: times Ray re-runs a task whose worker died.
         num_cpus_per_task: CPUs reserved per task; None: the planner's ``threads``.
     """

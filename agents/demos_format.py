@@ -105,7 +105,9 @@ def write_shard(path: str | Path, data: EpisodeData) -> Path:
         raise ValueError("an array may not be called 'meta'")
     buf = io.BytesIO()
     np.savez(buf, meta=np.array(json.dumps(data.meta, allow_nan=True)), **data.arrays)
-    return write_atomic(path, _fsync_writer(buf.getvalue()))
+    out = write_atomic(path, _fsync_writer(buf.getvalue()))
+    os.chmod(out, 0o644)  # mkstemp's 0600 would hide the shard from other users of the dataset
+    return out
 
 
 def read_shard(path: str | Path) -> EpisodeData:
@@ -135,7 +137,7 @@ def read_shard(path: str | Path) -> EpisodeData:
 def write_header(root: Path, header: dict[str, Any]) -> None:
     """Write ``dataset.json`` atomically."""
     text = json.dumps({"format": FORMAT, "format_version": FORMAT_VERSION, **header}, indent=1, sort_keys=True)
-    write_atomic(root / HEADER, _fsync_writer(text.encode("utf-8")))
+    os.chmod(write_atomic(root / HEADER, _fsync_writer(text.encode("utf-8"))), 0o644)
 
 
 def read_header(root: str | Path) -> dict[str, Any]:
