@@ -58,7 +58,7 @@ from agents.demos_format import (
     write_header,
     write_shard,
 )
-from agents.experts import ExpertConfig, ExpertRollout, make_expert, rollout
+from agents.experts import ExpertConfig, ExpertRollout, make_expert
 from baselines.planner import PlannerSettings
 
 __all__ = [
@@ -226,7 +226,7 @@ def record_episode(task: ScenarioTask, spec: GenerationSpec) -> EpisodeData:
         t_scen = time.perf_counter() - t0
         stage = "expert"
         expert = make_expert(spec.expert, settings=spec.planner)
-        ro = rollout(expert, world)
+        ro = expert.episode(world)
         stage = "replay"
         t1 = time.perf_counter()
         cols, env = _replay(world, ro, task.seed, spec.link_mode)
@@ -514,6 +514,8 @@ def generate(
             todo = todo[: max(int(limit), 0)]
         results = _backend(todo, spec, config, workers, backend)
         bar = _bar(len(todo), progress)
+        if bar is not None and summary.skipped:
+            bar.set_postfix(ok=0, failed=0, skipped=summary.skipped)
         try:
             for res in results:
                 _write(root, res, summary)
@@ -521,7 +523,7 @@ def generate(
                     on_result(res)
                 if bar is not None:
                     bar.update(1)
-                    bar.set_postfix(ok=summary.ok, failed=summary.failed, refresh=False)
+                    bar.set_postfix(ok=summary.ok, failed=summary.failed, skipped=summary.skipped, refresh=False)
         finally:
             if bar is not None:
                 bar.close()

@@ -12,8 +12,8 @@ Two experts share one small interface (:class:`Expert`):
 ``label(world, state)`` plans from one :class:`ExpertState` (positions, the velocity flown into
 them, the mission step; :meth:`ExpertState.from_info` reads it from a :class:`envs.relay_env.RelayEnv`
 info) and returns a :class:`Label`: the velocities and actions of the next steps, the window's
-plan and the wall time it took. :func:`rollout` runs an expert from the mission start to its end
-by chaining labels and returns an :class:`ExpertRollout` (the flown plan, its radii, one record
+plan and the wall time it took. ``episode(world)`` (:func:`rollout`) runs an expert from the
+mission start to its end by chaining labels and returns an :class:`ExpertRollout` (the flown plan, its radii, one record
 per label, the expert's status). The velocities of a plan are already those the environment
 applies (the planner projects them onto the speed set as the environment does), so replaying the
 rollout's actions in the environment reproduces its positions to rounding.
@@ -272,6 +272,10 @@ class Expert(Protocol):
         """Plan from ``state``; ``r_con_m`` optional ``(H, N)`` mission radii to start from."""
         ...
 
+    def episode(self, world: World) -> "ExpertRollout":
+        """The expert's whole episode from the mission start (:func:`rollout`)."""
+        ...
+
 
 class _PlannerExpert:
     """Shared part of the two experts: one planner call from a state, turned into a label."""
@@ -317,6 +321,10 @@ class _PlannerExpert:
             seconds=seconds,
         )
         return Label(state=state, velocities_mps=vel, actions=act, plan=p, record=rec)
+
+    def episode(self, world: World) -> "ExpertRollout":
+        """The expert's whole episode from the mission start (:func:`rollout`)."""
+        return rollout(self, world)
 
 
 class FullHorizonExpert(_PlannerExpert):

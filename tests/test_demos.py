@@ -26,6 +26,7 @@ from agents.demos_config import DemosConfigError, ScenarioTask, build_scenario, 
 from agents.demos_data import DemoDataset, episode_transitions
 from agents.demos_format import MANIFEST, DatasetError, read_shard, write_shard
 from agents.experts import (
+    Expert,
     ExpertConfig,
     ExpertError,
     ExpertState,
@@ -102,7 +103,7 @@ def test_receding_expert_labels_an_environment_state(tiny_cfg):
 
     world = World(build_scenario(_paper_task(tiny_cfg)))
     expert = make_expert(tiny_cfg.expert, tiny_cfg.source_dir)
-    assert isinstance(expert, RecedingHorizonExpert) and expert.horizon_steps == 2
+    assert isinstance(expert, RecedingHorizonExpert) and isinstance(expert, Expert) and expert.horizon_steps == 2
     env = RelayEnv(world)
     _, infos = env.reset(seed=0)
     env.step({a: np.array([0.5, 0.0, 0.0]) for a in env.possible_agents})
