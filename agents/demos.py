@@ -207,6 +207,32 @@ def _score_facts(sc: Any) -> dict[str, Any]:
     }
 
 
+def _plan_arrays(ro: ExpertRollout) -> dict[str, np.ndarray]:
+    """The expert's trajectory and one row per label (``plan_*``, ``label_*`` columns)."""
+    labels = ro.labels
+
+    def col(name: str, dtype: Any) -> np.ndarray:
+        return np.array([getattr(r, name) for r in labels], dtype=dtype)
+
+    return {
+        "plan_positions_m": ro.positions_m,
+        "plan_velocities_mps": ro.velocities_mps,
+        "plan_actions": ro.actions,
+        "plan_r_con_m": ro.r_con_m,
+        "plan_b_con": ro.b_con,
+        "plan_b_chain": ro.b_chain,
+        "plan_hop_up_itm": ro.hop_up_itm,
+        "plan_margin_db": ro.margin_db,
+        "label_step": col("step", np.int64),
+        "label_n_steps": col("n_steps", np.int64),
+        "label_window_steps": col("window_steps", np.int64),
+        "label_iterations": col("iterations", np.int64),
+        "label_converged": col("converged", bool),
+        "label_gap": np.array([np.nan if r.gap is None else r.gap for r in labels], dtype=np.float64),
+        "label_time_limit_hit": col("time_limit_hit", bool),
+    }
+
+
 def record_episode(task: ScenarioTask, spec: GenerationSpec) -> EpisodeData:
     """Run the expert on one scenario and replay it (see the module docstring).
 
@@ -237,24 +263,7 @@ def record_episode(task: ScenarioTask, spec: GenerationSpec) -> EpisodeData:
     except Exception as exc:
         exc.demos_stage = stage  # type: ignore[attr-defined]
         raise
-    arrays = {
-        **cols,
-        "plan_positions_m": ro.positions_m,
-        "plan_velocities_mps": ro.velocities_mps,
-        "plan_actions": ro.actions,
-        "plan_r_con_m": ro.r_con_m,
-        "plan_b_con": ro.b_con,
-        "plan_b_chain": ro.b_chain,
-        "plan_hop_up_itm": ro.hop_up_itm,
-        "plan_margin_db": ro.margin_db,
-        "label_step": np.array([r.step for r in ro.labels], dtype=np.int64),
-        "label_n_steps": np.array([r.n_steps for r in ro.labels], dtype=np.int64),
-        "label_window_steps": np.array([r.window_steps for r in ro.labels], dtype=np.int64),
-        "label_iterations": np.array([r.iterations for r in ro.labels], dtype=np.int64),
-        "label_converged": np.array([r.converged for r in ro.labels], dtype=bool),
-        "label_gap": np.array([np.nan if r.gap is None else r.gap for r in ro.labels], dtype=np.float64),
-        "label_time_limit_hit": np.array([r.time_limit_hit for r in ro.labels], dtype=bool),
-    }
+    arrays = {**cols, **_plan_arrays(ro)}
     from envs.core.chain import directed_hops
     from envs.mission.rules import VIOLATIONS
 

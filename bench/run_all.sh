@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run every benchmark and keep its output in bench/results/ (the README's tables come from these
-# files). Usage: bash bench/run_all.sh [quick|milp|milp-cuts|planner|all]   (default: all; long: about 2 h on 2 cores)
+# files). Usage: bash bench/run_all.sh [quick|milp|milp-cuts|planner|demos|all]   (default: all; long: about 2 h on 2 cores)
 # Each MILP solve is single-threaded (PuLP's SCIP_PY); MILP_LANES=2 (default) runs two solves side by
 # side, one per core; MILP_LANES=1 runs them one after another (leaves a core free, takes twice as long).
 set -euo pipefail
@@ -88,4 +88,9 @@ if [[ $what == milp-cuts || $what == all ]]; then
 fi
 if [[ $what == planner || $what == all ]]; then
   { machine; $PY bench/bench_planner.py --json "$out/planner.json"; } | tee "$out/planner.md"
+fi
+if [[ $what == demos || $what == all ]]; then
+  # seconds per label of the receding-horizon expert on the two short scenarios of configs/demos_tiny.yaml (N = 8)
+  $PY bench/bench_expert_labels.py --json "$out/expert_labels.json" 2>/dev/null | grep -v -e "^Running HiGHS" -e "^Includes" \
+    | tee "$out/expert_labels.md"
 fi

@@ -9,8 +9,9 @@ scenarios:
       seed: 0
       overrides:
         time: {horizon_s: 12.0}
-        uavs:                   # (a list is replaced as a whole) the paper's UAVs, started at 450 m
-          - {name: uav_0, start_m: [6000.0, 5500.0, 450.0], v_min_mps: 6.0, v_max_mps: 33.0, v_cruise_mps: 25.0,
+        milp: {r_con_init_m: 4100.0}   # as tests/test_planner.py's short case: a chain ITM confirms
+        uavs:                   # (a list is replaced as a whole) the paper's UAVs, started as in tests/test_planner.py
+          - {name: uav_0, start_m: [6000.0, 4500.0, 450.0], v_min_mps: 6.0, v_max_mps: 33.0, v_cruise_mps: 25.0,
              t_p: 0.1, r_acc: [0.01, 0.01, 0.01], g_p: 0.01,
              radio: {tx_power_dbm: 27.0, gain_tx_dbi: 3.0, gain_rx_dbi: 3.0, noise_figure_db: 8.0}}
           - {name: uav_1, start_m: [6000.0, 5000.0, 450.0], v_min_mps: 6.0, v_max_mps: 25.0, v_cruise_mps: 21.0,
