@@ -81,6 +81,16 @@ def test_config_validation_and_digest(tmp_path, tiny_cfg):
     bad.write_text(yaml.safe_dump({"scenarios": {"files": [{"path": str(TINY.parent / "paper.yaml")}] * 2}}))
     with pytest.raises(DemosConfigError, match="duplicate"):
         load_demos_config(bad)
+    # a sampled block with a template file and a seed range
+    ranged = tmp_path / "ranged.yaml"
+    ranged.write_text(yaml.safe_dump({"scenarios": {"sampled": [{
+        "name": "r", "seeds": {"start": 3, "stop": 5}, "template": str(TINY.parent / "paper.yaml"),
+        "overrides": {"time": {"horizon_s": 12.0}}, "sampler": {"n_uavs": 2, "terrains": ["N55W003_lothian"]}}]}}))
+    tasks = load_demos_config(ranged).tasks()
+    assert [t.key for t in tasks] == ["r-000003", "r-000004"]
+    sc = build_scenario(tasks[0])
+    assert (sc.n_uavs, sc.n_steps, sc.terrain.dem) == (2, 4, "embedded:N55W003_lothian")
+    assert sc.to_dict() == build_scenario(tasks[0]).to_dict() != build_scenario(tasks[1]).to_dict()
     # the digest ignores seeds, workers and backend, not the expert
     data = yaml.safe_load(TINY.read_text())
     p = TINY.parent / ".test_digest.yaml"
@@ -239,8 +249,8 @@ def test_sigkill_after_the_first_shard_resumes_to_the_same_manifest(tiny_run, tm
     assert manifest.read_bytes() == (tiny_run[0] / MANIFEST).read_bytes()
     assert not list((out / "episodes").glob(".*.tmp"))
     # a third run has nothing left to do
-    again = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
-    assert again.returncode == 0 and "0 ok, 0 failed, 2 already done" in again.stdout
+    again = generate(load_demos_config(TINY), out, progress=False)
+    assert (again.ok, again.failed, again.skipped) == (0, 0, 2)
 
 
 # ------------------------------------------------------------------------------ failures
