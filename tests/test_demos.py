@@ -378,3 +378,28 @@ def test_run_task_turns_errors_into_entries(tiny_cfg):
     assert json.loads(json.dumps(res.entry)) == res.entry
     with pytest.raises(ValueError):
         ExpertConfig(horizon_steps=2, execute_steps=3)
+
+
+@pytest.mark.slow
+def test_process_pool_resubmits_the_tasks_of_a_killed_worker(tiny_run, tmp_path):
+    import multiprocessing
+    import threading
+
+    killed: list[int] = []
+
+    def kill_one_worker() -> None:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not killed:
+            kids = [p for p in multiprocessing.active_children() if p.pid is not None]
+            if len(kids) >= 2:
+                time.sleep(5.0)  # both workers are busy with a scenario by now
+                os.kill(kids[0].pid, signal.SIGKILL)
+                killed.append(kids[0].pid)
+            time.sleep(0.1)
+
+    t = threading.Thread(target=kill_one_worker, daemon=True)
+    t.start()
+    s = generate(load_demos_config(TINY), tmp_path / "pool", workers=2, progress=False)
+    t.join()
+    assert killed and (s.ok, s.failed) == (2, 0)
+    assert _canonical(tmp_path / "pool") == _canonical(tiny_run[0])
