@@ -298,6 +298,8 @@ def test_a_failing_scenario_is_recorded_not_fatal(tmp_path, monkeypatch, capsys)
     assert "failed: file-broken: " in err.err and "0 ok, 2 failed, 0 already done of 2" in err.out
     assert len((out / MANIFEST).read_text().splitlines()) == 4  # the latest line per key wins
     assert len(DemoDataset.open(out).failed) == 2
+    part = generate(cfg, tmp_path / "limited", progress=False, limit=1)
+    assert (part.ok + part.failed, part.n_tasks) == (1, 2)
 
 
 def test_process_pool_records_failures_of_its_workers(tmp_path):
