@@ -8,6 +8,7 @@ Subcommands:
   an SRTM ``.hgt`` tile (or a GeoTIFF with the ``geotiff`` extra).
 - ``skyrelay plan CONFIG --out DIR``: the paper's iterative planner (Algorithm 3).
 - ``skyrelay train [--config configs/ppo.yaml ...]``: shared-parameter PPO (``agents.train_ppo``).
+- ``skyrelay demos CONFIG --out DIR``: expert demonstrations (``agents.demos``, ``docs/dataset.md``).
 
 Errors in the user's input (a missing or unreadable file, a broken or implausible tile, an invalid
 scenario, an output that cannot be written) print one clear message to stderr and exit with status
@@ -25,6 +26,8 @@ import sys
 import warnings
 from pathlib import Path
 from typing import Sequence, TextIO
+
+from agents import demos_cmd
 
 __all__ = ["main", "build_parser"]
 
@@ -142,6 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
                         description=DESCRIPTION)
     add_arguments(tr)
     tr.set_defaults(func=_cmd_train)
+    demos_cmd.add_parser(sub)
     return p
 
 
