@@ -159,22 +159,14 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from envs.mission.cost import acceleration_per_step, chain_per_step, drag_per_step, gravity_per_step, speed_approx
-from envs.mission.rules import (
-    MARGIN_CLIP_DB,
-    PENALISED_VIOLATIONS,
-    VIOLATIONS,
-    ScenarioArrays,
-    _poly_norm3,
-    _rules_kernel,
-    chain_rules,
-    resolve_r_con,
-)
+from envs.core.command import actions_from_velocities, command_step
+from envs.mission.charges import step_charges
+from envs.mission.rules import MARGIN_CLIP_DB, PENALISED_VIOLATIONS, VIOLATIONS, ScenarioArrays, chain_rules, resolve_r_con
+from envs.mission.trajectory import Trajectory
 from envs.mission.world import World, as_world
 from envs.scenario.model import Scenario, load_scenario
-from envs.mission.trajectory import Trajectory
 
-__all__ = ["RelayEnv", "parallel_env", "env", "project_to_speed_set", "observation_size", "GEOM_CLIP"]
+__all__ = ["RelayEnv", "parallel_env", "env", "observation_size", "GEOM_CLIP"]
 
 GEOM_CLIP = 2.0
 """Bound of the geometric observation features (positions, vectors, heights)."""
@@ -204,87 +196,6 @@ def _as_world(s: World | Scenario | str | Path | None) -> World:
 def observation_size(n_uavs: int, n_lookahead: int) -> int:
     """Length of one agent's observation vector: ``20 + 3 (n - 1) + K``."""
     return 20 + 3 * (n_uavs - 1) + n_lookahead
-
-
-@numba.njit(cache=True)
-def _project_kernel(v, v_min, v_max, alpha, dirs, fallback, rel_tol, out, changed):
-    for k in range(v.shape[0]):
-        x, y, z = v[k, 0], v[k, 1], v[k, 2]
-        nrm = _poly_norm3(x, y, z, dirs)
-        fast = nrm > v_max[k] * (1.0 + rel_tol)
-        slow = alpha * nrm < v_min[k] * (1.0 - rel_tol)
-        changed[k] = fast or slow
-        if fast:
-            s = v_max[k] / nrm
-            out[k, 0], out[k, 1], out[k, 2] = x * s, y * s, z * s
-        elif slow:
-            if x == 0.0 and y == 0.0 and z == 0.0:
-                x, y, z = fallback[k, 0], fallback[k, 1], fallback[k, 2]
-                if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)) or (x == 0.0 and y == 0.0 and z == 0.0):
-                    x, y, z = 1.0, 0.0, 0.0  # east
-            m = max(abs(x), abs(y), abs(z))  # unit max-norm first: safe for subnormal commands
-            x, y, z = x / m, y / m, z / m
-            s = (v_min[k] / alpha) / _poly_norm3(x, y, z, dirs)
-            out[k, 0], out[k, 1], out[k, 2] = x * s, y * s, z * s
-        else:
-            out[k, 0], out[k, 1], out[k, 2] = x, y, z
-
-
-@numba.njit(cache=True)
-def _command_kernel(actions, v_min, v_max, alpha, dirs, v_prev, accel_lim, rel_tol, dt, p_old, cmd, v, changed, p_new):
-    """Step 2 of :meth:`RelayEnv.step` in one call: returns the index of the first UAV with a
-    non-finite action (then nothing else is computed), or -1 after clipping, scaling by V_max, the
-    optional acceleration limit (``accel_lim[k] < 0``: none), the projection and eq. (2)."""
-    n = actions.shape[0]
-    for k in range(n):
-        for a in range(3):
-            if not np.isfinite(actions[k, a]):
-                return k
-    for k in range(n):
-        for a in range(3):
-            x = min(max(actions[k, a], -1.0), 1.0) * v_max[k]
-            if accel_lim[k] >= 0.0:
-                x = v_prev[k, a] + min(max(x - v_prev[k, a], -accel_lim[k]), accel_lim[k])
-            cmd[k, a] = x
-    _project_kernel(cmd, v_min, v_max, alpha, dirs, v_prev, rel_tol, v, changed)
-    for k in range(n):
-        for a in range(3):
-            p_new[k, a] = p_old[k, a] + dt * v[k, a]
-    return -1
-
-
-def project_to_speed_set(
-    v: np.ndarray,
-    v_min: np.ndarray,
-    v_max: np.ndarray,
-    alpha_vel: float,
-    vel_dirs: np.ndarray,
-    fallback: np.ndarray | None = None,
-    rel_tol: float = 0.0,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Project velocities onto the MILP's speed set by scaling along their rays.
-
-    The set is ``N(v) <= V_max`` and ``alpha_vel N(v) >= V_min`` with ``N`` the polyhedral norm over
-    ``vel_dirs`` (eqs. 4-7, 20). A velocity inside (to ``rel_tol``) is returned unchanged; one with
-    ``N(v) > V_max`` is scaled to ``N = V_max``; one with ``alpha N(v) < V_min`` to
-    ``N = V_min / alpha``; a zero velocity takes the direction of ``fallback`` (east if that is zero
-    or None) at ``N = V_min / alpha``.
-
-    Args:
-        v: ``(n, 3)`` velocities. v_min, v_max: ``(n,)``. fallback: ``(n, 3)`` or None.
-
-    Returns:
-        ``(projected (n, 3), changed (n,) bool)``.
-    """
-    v = np.ascontiguousarray(v, dtype=np.float64).reshape(-1, 3)
-    n = v.shape[0]
-    fb = np.zeros((n, 3)) if fallback is None else np.ascontiguousarray(fallback, dtype=np.float64).reshape(n, 3)
-    out = np.empty((n, 3))
-    changed = np.empty(n, dtype=np.bool_)
-    _project_kernel(v, np.ascontiguousarray(v_min, dtype=np.float64).reshape(n),
-                    np.ascontiguousarray(v_max, dtype=np.float64).reshape(n), float(alpha_vel),
-                    np.ascontiguousarray(vel_dirs, dtype=np.float64), fb, float(rel_tol), out, changed)
-    return out, changed
 
 
 @numba.njit(cache=True)
@@ -543,53 +454,38 @@ class RelayEnv(ParallelEnv):
             extra = sorted(set(actions) - set(agents), key=str)
             raise ValueError(f"step(): actions for unknown or finished agent(s) {extra}")
 
-        # 2. Clip, command a * V_max, optional acceleration limit, projection onto the speed set, eq. (2).
+        # 2. The command pipeline (envs.core.command), then eq. (2).
         cmd = np.empty((n, 3))
         v = np.empty((n, 3))
         projected = np.empty(n, dtype=np.bool_)
-        p_new = np.empty((n, 3))
-        p_old = self._P
-        bad = _command_kernel(a_all, w.v_min, w.v_max, w.alpha_vel, w.vel_dirs, self._V,
-                              self._accel_lim if i > 0 else self._no_accel_lim, self._speed_tol, w.dt_s, p_old,
-                              cmd, v, projected, p_new)
+        bad = command_step(a_all, self._V, w.v_min, w.v_max, w.alpha_vel, w.vel_dirs,
+                           self._accel_lim if i > 0 else self._no_accel_lim, self._speed_tol, cmd, v, projected)
         if bad >= 0:
             bad_agents = [agents[k] for k in range(n) if not np.all(np.isfinite(a_all[k]))]
             raise ValueError(f"step(): non-finite action (NaN or inf) for agent(s) {bad_agents}; the state is unchanged")
+        p_new = self._P + w.dt_s * v
         # Staged in the history slots after the current step: not part of the state until the commit.
         self._pos[i + 1] = p_new
         self._vel[i] = v
 
-        # 3. Links, terrain, rules (envs.mission.rules), costs (envs.mission.cost), observation.
+        # 3. Links, terrain, rules (envs.mission.rules), the step's charges (envs.mission.charges), observation.
         obs, link, rules = self._evaluate_state(p_new, v, i + 1)
-        chain_up = link["chain_up"]
-        drag = float(drag_per_step(speed_approx(self._vel[i : i + 1], w.v_min, w.vel_dirs), w.v_cruise, w.t_p)[0])
-        acc = float(acceleration_per_step(self._vel[i - 1 : i + 1], w.r_acc)[0]) if i > 0 else 0.0
-        # the printed (12) ends at z_{N-1}: only the mission's last move is free
-        grav = float(gravity_per_step(self._pos[i : i + 2], w.g_p, w.gravity_sign, last_move_free=i == self._N - 1)[0])
-        chain = float(chain_per_step(np.array([chain_up]), w.gamma_chain)[0])
-        cost_total = drag + acc + grav + chain
-        flags = rules["violations"]
-        wts = w.weights
-        pens = {
-            "area": float(wts[0]) * int(np.count_nonzero(flags["area"])),
-            "no_fly": float(wts[1]) * int(np.count_nonzero(flags["no_fly"])),
-            "collision": float(wts[2]) * int(np.count_nonzero(flags["collision"])),
-            "ground": float(wts[3]) * int(np.count_nonzero(flags["ground"])),
-        }
-        ended_by = tuple(k for k in self._terminate_on if flags[k].any())
+        charges = step_charges(w, self._pos[i : i + 2], self._vel[i : i + 1], np.array([link["chain_up"]]),
+                               rules["violations_steps"], step_offset=i,
+                               v_prev_mps=self._vel[i - 1] if i > 0 else None, terminate_on=self._terminate_on)
+        costs = charges.cost_terms.as_dict()
+        pens = charges.penalties
+        pen_total = float(sum(pens.values()))
+        reward = -(costs["total"] + pen_total)
+        ended_by = charges.terminated_by
         terminated = bool(ended_by)
         truncated = i + 1 >= self._N
-        # An early end leaves the chain down for the rest of the horizon: charge it now.
-        pens["early_end"] = w.gamma_chain * (self._N - (i + 1)) if (terminated and w.early_end_chain) else 0.0
-        pen_total = pens["area"] + pens["no_fly"] + pens["collision"] + pens["ground"] + pens["early_end"]
-        reward = -(cost_total + pen_total)
 
         # 4. Commit.
         self._t = i + 1
         self._P = self._pos[i + 1]
         self._V = self._vel[i]
         self._commit_link(i + 1, link, rules)
-        costs = {"drag": drag, "acceleration": acc, "gravity": grav, "chain": chain, "total": cost_total}
         infos = self._infos(i + 1, p_new, v, cmd, projected, link, rules, costs, pens, pen_total, reward, ended_by)
         observations = {a: obs[k] for k, a in enumerate(agents)}
         rewards = dict.fromkeys(agents, reward)
@@ -603,7 +499,7 @@ class RelayEnv(ParallelEnv):
         """The global state vector (see the module docstring and ``state_space``)."""
         if not self._started:
             raise RuntimeError("call reset() before state()")
-        w, n = self._w, self._n
+        w = self._w
         p, v = self._P, self._V
         parts = (
             (2.0 * (p - w.area_lo) / self._extent - 1.0).ravel(),
@@ -661,8 +557,7 @@ class RelayEnv(ParallelEnv):
 
     def actions_for_velocities(self, velocities_mps: np.ndarray) -> dict[str, np.ndarray]:
         """Float64 actions ``v / V_max`` that command the velocities ``(n_p, 3)`` (e.g. a MILP plan's ``v_i``)."""
-        v = np.asarray(velocities_mps, dtype=np.float64).reshape(self._n, 3)
-        a = v / self._w.v_max[:, None]
+        a = actions_from_velocities(np.asarray(velocities_mps, dtype=np.float64).reshape(self._n, 3), self._w.v_max)
         return {agent: a[k] for k, agent in enumerate(self.possible_agents)}
 
     @property
@@ -738,31 +633,24 @@ class RelayEnv(ParallelEnv):
     def _evaluate_state(self, p: np.ndarray, v: np.ndarray, t: int):
         """Links (one LinkModel call for every hop), terrain, rules and observation at positions
         ``p`` reached at time ``t`` with last velocity ``v``. Touches no state."""
-        w, n, nh = self._w, self._n, self._n_hops
+        w, n = self._w, self._n
         # Ground under the UAVs and at the look-ahead points: one terrain call.
         pts = self._look_pts
         pts[:n] = p[:, :2]
         pts[n:] = (p[:, None, :2] + self._lookahead[None, :, None] * v[:, None, :2]).reshape(-1, 2)
         heights = w.terrain.height(pts[:, 0], pts[:, 1])
-        # The rules of envs.mission.rules (the kernel behind chain_rules), for this one step.
+        # The rules of envs.mission.rules, for this one step.
         row = max(t, 1) - 1  # R_pqi is defined for i = 1..N; at reset the proxy uses step 1's radii
         r = self._r_con_t[row : row + 1]
-        flags = np.empty((5, 1, n), dtype=np.bool_)
-        clearance = np.empty((1, n))
-        norms = np.empty((1, nh))
-        hop_up = np.empty((1, nh), dtype=np.bool_)
-        margin_p = np.empty((1, nh))
-        chain_p = np.empty(1, dtype=np.bool_)
-        _rules_kernel(p.reshape(1, n, 3), heights[:n].reshape(1, n), w.stations, w.area_lo, w.area_hi, w.no_fly,
-                      w.collision_box, w.d_tin, w.con_dirs, r, flags, clearance, norms, hop_up, margin_p, chain_p)
+        found = chain_rules(p.reshape(1, n, 3), heights[:n].reshape(1, n), w, r)
         rules = {
-            "violations": {"area": flags[0, 0], "no_fly": flags[1, 0], "collision": flags[2, 0],
-                           "ground": flags[3, 0], "crash": flags[4, 0]},
-            "clearance_m": clearance[0],
-            "proxy_norm_m": norms[0],
-            "hop_up_proxy": hop_up[0],
-            "proxy_margin_db": margin_p[0],
-            "chain_up_proxy": bool(chain_p[0]),
+            "violations_steps": found["violations"],
+            "violations": {k: f[0] for k, f in found["violations"].items()},
+            "clearance_m": found["clearance_m"][0],
+            "proxy_norm_m": found["proxy_norm_m"][0],
+            "hop_up_proxy": found["hop_up_proxy"][0],
+            "proxy_margin_db": found["proxy_margin_db"][0],
+            "chain_up_proxy": bool(found["chain_up_proxy"][0]),
             "r_con_m": r[0].copy(),
         }
         link: dict[str, Any] = {}
@@ -779,7 +667,7 @@ class RelayEnv(ParallelEnv):
         if self.link_mode == "itm":
             m, link["chain_up"] = link["margin_db"], link["chain_up_itm"]
         else:
-            m, link["chain_up"] = margin_p[0], rules["chain_up_proxy"]
+            m, link["chain_up"] = rules["proxy_margin_db"], rules["chain_up_proxy"]
         link["margin_judged_db"] = m
         margins_obs = np.clip(m, -MARGIN_CLIP_DB, MARGIN_CLIP_DB) / MARGIN_CLIP_DB
         link["margins_obs"] = margins_obs

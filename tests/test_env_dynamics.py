@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 
 from envs.mission.cost import step_costs
 from envs.core.polyhedral import direction_set, polyhedral_norm
-from envs.relay_env import parallel_env, project_to_speed_set
+from envs.core.command import project_to_speed_set
+from envs.relay_env import parallel_env
 from envs.scenario.model import default_scenario, scenario_from_dict
 from envs.mission.trajectory import integrate_positions
 from envs.mission.world import World

@@ -19,9 +19,10 @@ planner and the world measure speed and hop length with the same polyhedron.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
-__all__ = ["direction_set", "polyhedral_norm", "inscribed_radius_ratio"]
+__all__ = ["direction_set", "polyhedral_norm", "polyhedral_norm_xyz", "inscribed_radius_ratio"]
 
 _ZERO_TOL = 1e-12
 
@@ -68,6 +69,26 @@ def polyhedral_norm(v: np.ndarray, directions: np.ndarray) -> np.ndarray:
     """
     v = np.asarray(v, dtype=np.float64)
     return np.max(v @ directions.T, axis=-1)
+
+
+@numba.njit(cache=True)
+def polyhedral_norm_xyz(x: float, y: float, z: float, directions: np.ndarray) -> float:
+    """:func:`polyhedral_norm` of the one vector ``(x, y, z)``, compiled for use inside other
+    kernels (the speed-set projection, the proxy hop lengths): ``max_j (x, y, z) . directions[j]``.
+
+    Args:
+        x, y, z: components, in any unit (metres, metres per second).
+        directions: ``(m, 3)`` from :func:`direction_set`.
+
+    Returns:
+        The norm, in the unit of the components (``-inf`` for ``m = 0``).
+    """
+    best = -np.inf
+    for j in range(directions.shape[0]):
+        s = x * directions[j, 0] + y * directions[j, 1] + z * directions[j, 2]
+        if s > best:
+            best = s
+    return best
 
 
 def inscribed_radius_ratio(directions: np.ndarray, n_samples: int = 20000, seed: int = 0) -> float:

@@ -41,8 +41,8 @@ import numba
 import numpy as np
 
 from envs.core.chain import directed_hops, n_directed_hops
+from envs.core.polyhedral import direction_set, polyhedral_norm, polyhedral_norm_xyz
 from envs.mission.cost import GravitySign
-from envs.core.polyhedral import direction_set, polyhedral_norm
 
 if TYPE_CHECKING:  # pragma: no cover
     from envs.scenario.model import Scenario
@@ -313,17 +313,6 @@ def collision_violation(p: np.ndarray, box: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _poly_norm3(x: float, y: float, z: float, dirs: np.ndarray) -> float:
-    """``polyhedral_norm((x, y, z); dirs) = max_j (x, y, z) . dirs[j]`` for one vector (``dirs``: ``(m, 3)``)."""
-    best = -np.inf
-    for j in range(dirs.shape[0]):
-        s = x * dirs[j, 0] + y * dirs[j, 1] + z * dirs[j, 2]
-        if s > best:
-            best = s
-    return best
-
-
-@numba.njit(cache=True)
 def _db_ratio(r: float, d: float) -> float:
     """``20 log10(r / d)`` with the limits: +inf for d = 0, -inf for r = 0 < d."""
     if d <= 0.0:
@@ -382,8 +371,8 @@ def _rules_kernel(p, ground, stations, lo, hi, boxes, colbox, d_tin, con_dirs, r
                 bx, by, bz = stations[1, 0], stations[1, 1], stations[1, 2]
             else:
                 bx, by, bz = p[t, h, 0], p[t, h, 1], p[t, h, 2]
-            nf = _poly_norm3(ax - bx, ay - by, az - bz, con_dirs)  # hop 2h: node h -> node h + 1
-            nr = _poly_norm3(bx - ax, by - ay, bz - az, con_dirs)  # hop 2h + 1: the reverse
+            nf = polyhedral_norm_xyz(ax - bx, ay - by, az - bz, con_dirs)  # hop 2h: node h -> node h + 1
+            nr = polyhedral_norm_xyz(bx - ax, by - ay, bz - az, con_dirs)  # hop 2h + 1: the reverse
             norms[t, 2 * h] = nf
             norms[t, 2 * h + 1] = nr
             uf = nf <= r[t, 2 * h]

@@ -12,10 +12,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-__all__ = ["Trajectory", "integrate_positions"]
+from envs.core.command import actions_from_velocities, velocities_from_actions
+from envs.core.polyhedral import direction_set
+
+if TYPE_CHECKING:  # pragma: no cover
+    from envs.scenario.model import Scenario
+
+__all__ = ["Trajectory", "integrate_positions", "flown_velocities"]
 
 
 def integrate_positions(start_m: np.ndarray, velocities_mps: np.ndarray, dt_s: float) -> np.ndarray:
@@ -42,6 +49,30 @@ def integrate_positions(start_m: np.ndarray, velocities_mps: np.ndarray, dt_s: f
     for i in range(v.shape[0]):
         out[i + 1] = out[i] + dt * v[i]
     return out
+
+
+def flown_velocities(scenario: "Scenario", velocities_mps: np.ndarray, *, v_prev_mps: np.ndarray | None = None) -> np.ndarray:
+    """The velocities the environment flies when it is commanded ``velocities_mps`` step by step.
+
+    Each ``v_i`` becomes the action :func:`~envs.core.command.actions_from_velocities` and goes
+    through the environment's command pipeline (:func:`~envs.core.command.velocities_from_actions`:
+    the action box, then the projection onto the scenario's speed set; no acceleration limit).
+    A velocity of the speed set comes back unchanged, so this is what a plan's velocities become
+    when the plan is replayed, and what the planner checks with ITM.
+
+    Args:
+        scenario: the scenario (its UAVs' ``V_min``, ``V_max``, ``alpha_vel`` and ``D_vel``).
+        velocities_mps: ``(T, n_p, 3)`` commanded velocities, m/s.
+        v_prev_mps: ``(n_p, 3)`` the velocity flown before the first step, m/s (the direction a
+            zero command keeps); None: an episode's start.
+
+    Returns:
+        ``(T, n_p, 3)`` applied velocities, m/s.
+    """
+    v_min, v_max = scenario.uav_array("v_min_mps"), scenario.uav_array("v_max_mps")
+    actions = actions_from_velocities(velocities_mps, v_max)
+    dirs = direction_set(scenario.milp.d_vel)
+    return velocities_from_actions(actions, v_min, v_max, scenario.milp.alpha_vel, dirs, v_prev_mps=v_prev_mps)[0]
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,13 +125,13 @@ class Trajectory:
         return float(np.max(np.abs(r)))
 
     def actions(self, v_max_mps: np.ndarray) -> np.ndarray:
-        """``(T, n_p, 3)`` float64 environment actions ``v / V_max`` replaying this trajectory.
+        """``(T, n_p, 3)`` float64 environment actions replaying this trajectory
+        (:func:`~envs.core.command.actions_from_velocities`; ``v_max_mps``: ``(n_p,)``, m/s).
 
         Pass them to :meth:`envs.relay_env.RelayEnv.step` as float64 (not float32) arrays to replay
         the velocities to floating-point precision.
         """
-        vmax = np.asarray(v_max_mps, dtype=np.float64).reshape(1, -1, 1)
-        return self.velocities_mps / vmax
+        return actions_from_velocities(self.velocities_mps, v_max_mps)
 
     def save(self, path: str | Path) -> Path:
         """Write an ``.npz`` with ``positions_m``, ``velocities_mps`` and ``dt_s``."""
