@@ -64,8 +64,9 @@ from typing import Any, Mapping, Protocol
 
 import numpy as np
 
-from envs.mission.evaluate import Score, score
+from envs.core.command import actions_from_velocities
 from envs.core.polyhedral import polyhedral_norm
+from envs.mission.evaluate import Score, score
 from envs.mission.rules import ScenarioArrays
 from envs.mission.trajectory import Trajectory
 
@@ -277,7 +278,7 @@ class _Base:
         return self._to_actions(self._velocities(_current_positions(env)))
 
     def _to_actions(self, v: np.ndarray) -> dict[str, np.ndarray]:
-        a = np.clip(v / self._w.v_max[:, None], -1.0, 1.0)
+        a = actions_from_velocities(v, self._w.v_max)
         return {agent: a[k].copy() for k, agent in enumerate(self._agents)}
 
     def _loiter_step(self, k: int, c: _Circle, p: np.ndarray) -> np.ndarray:

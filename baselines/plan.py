@@ -35,6 +35,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from envs.core.command import actions_from_velocities
+
 if TYPE_CHECKING:  # pragma: no cover
     from envs.scenario.model import Scenario
 
@@ -257,9 +259,8 @@ class Plan:
         sc = scenario if scenario is not None else self.scenario_object()
         if sc.n_uavs != self.n_uavs:
             raise ValueError(f"the scenario has {sc.n_uavs} UAVs, the plan {self.n_uavs}")
-        vmax = sc.uav_array("v_max_mps")
         names = [f"uav_{k}" for k in range(self.n_uavs)]
-        a = np.clip(self.velocities_mps / vmax[None, :, None], -1.0, 1.0).astype(dtype)
+        a = actions_from_velocities(self.velocities_mps, sc.uav_array("v_max_mps")).astype(dtype)
         return [{names[k]: a[i, k].copy() for k in range(self.n_uavs)} for i in range(self.n_steps)]
 
     # ------------------------------------------------------------------ summary

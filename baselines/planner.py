@@ -80,6 +80,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from envs.core.chain import directed_hops, n_directed_hops
 from envs.core.fileio import read_yaml, validation_message
 from envs.core.polyhedral import direction_set
+from envs.mission.trajectory import flown_velocities
 from envs.mission.world import World, as_world
 
 from .plan import IterationRecord, Plan
@@ -756,23 +757,8 @@ def _spread(a: np.ndarray, k: int) -> np.ndarray:
 
 
 def _env_velocities(scenario: "Scenario", v: np.ndarray) -> np.ndarray:
-    """The solver's velocities as the environment would apply them: clipped to the action box
-    and projected onto the speed set (:func:`envs.relay_env.project_to_speed_set`)."""
-    vmax = scenario.uav_array("v_max_mps")
-    vmin = scenario.uav_array("v_min_mps")
-    vel_dirs = direction_set(scenario.milp.d_vel)
-    a = np.clip(v / vmax[None, :, None], -1.0, 1.0)
-    cmd = a * vmax[None, :, None]
-    try:
-        from envs.relay_env import project_to_speed_set
-    except ImportError:  # pragma: no cover - the environment ships with the package
-        return cmd
-    out = np.empty_like(cmd)
-    prev = np.zeros_like(cmd[0])
-    for i in range(cmd.shape[0]):
-        out[i], _ = project_to_speed_set(cmd[i], vmin, vmax, float(scenario.milp.alpha_vel), vel_dirs, prev)
-        prev = out[i]
-    return out
+    """The solver's velocities as the environment applies them (:func:`envs.mission.trajectory.flown_velocities`)."""
+    return flown_velocities(scenario, v)
 
 
 def _check(world: World, inst, sol, R, i0, link, con_dirs) -> _Verdict:

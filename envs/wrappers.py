@@ -87,6 +87,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from envs.core.command import actions_from_velocities
 from envs.relay_env import RelayEnv, parallel_env
 
 __all__ = ["CentralisedRelayEnv", "RelayVecEnv", "SeededSB3VecEnv", "sb3_vec_env", "VEC_BACKENDS", "GYM_ID"]
@@ -175,8 +176,8 @@ class CentralisedRelayEnv(gymnasium.Env):
 
     def actions_for_velocities(self, velocities_mps: np.ndarray) -> np.ndarray:
         """Float64 flat action ``(3 n_p,)`` that commands velocities ``(n_p, 3)`` (e.g. a plan's)."""
-        d = self.par_env.actions_for_velocities(velocities_mps)
-        return np.concatenate([d[a] for a in self.agents_order])
+        v = np.asarray(velocities_mps, dtype=np.float64).reshape(self.n_uavs, 3)
+        return actions_from_velocities(v, self.par_env.world.arrays.v_max).reshape(-1)
 
     def _observe(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         if self.observation_mode == "state":

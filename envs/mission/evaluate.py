@@ -44,19 +44,14 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from envs.mission.cost import CostTerms, GravitySign, acceleration_per_step, step_costs, total_costs
+from envs.mission.charges import StepCharges, step_charges
+from envs.mission.cost import CostTerms, GravitySign
+from envs.mission.rules import VIOLATIONS, chain_rules, resolve_r_con, speed_feasible
 from envs.mission.world import World, as_world
-from envs.mission.rules import (
-    PENALISED_VIOLATIONS,
-    VIOLATIONS,
-    chain_rules,
-    resolve_r_con,
-    speed_feasible,
-)
 
 if TYPE_CHECKING:  # pragma: no cover
-    from envs.scenario.model import Scenario
     from envs.mission.trajectory import Trajectory
+    from envs.scenario.model import Scenario
 
 __all__ = [
     # the scorer (this module)
@@ -293,6 +288,36 @@ def score(
     """
     world = as_world(scenario)
     arr = world.arrays
+    inp = _checked_inputs(arr, positions_m, velocities_mps, step_offset, v_prev_mps, dynamics_tol_m, gravity_sign,
+                          terminate_on)
+    arrived = inp.positions_m[1:]
+    itm = _itm_links(world, link_model, arr.nodes(arrived))
+    r_steps, rules = _proxy_links_and_rules(arr, arrived, r_con_m, inp.step_offset)
+    charge = {
+        mode: step_charges(arr, inp.positions_m, inp.velocities_mps, chain, rules["violations"],
+                           step_offset=inp.step_offset, v_prev_mps=inp.v_prev_mps, gravity_sign=inp.gravity_sign,
+                           terminate_on=inp.terminate_on)
+        for mode, chain in (("itm", itm["chain_up"]), ("proxy", rules["chain_up_proxy"]))
+    }
+    return _assemble(world.scenario.name, arr, inp, itm, r_steps, rules, charge["itm"], charge["proxy"])
+
+
+@dataclass(frozen=True)
+class _Inputs:
+    """The checked arguments of :func:`score` (float64 arrays; defaults filled in)."""
+
+    positions_m: np.ndarray
+    velocities_mps: np.ndarray
+    step_offset: int
+    v_prev_mps: np.ndarray | None
+    gravity_sign: GravitySign
+    terminate_on: tuple[str, ...]
+
+
+def _checked_inputs(arr, positions_m, velocities_mps, step_offset, v_prev_mps, dynamics_tol_m, gravity_sign,
+                    terminate_on) -> _Inputs:
+    """Step 1 of :func:`score`: shapes, finiteness, the window, eq. (2), the gravity sign and the
+    terminating kinds (see :func:`score` for what raises)."""
     p = np.asarray(positions_m, dtype=np.float64)
     v = np.asarray(velocities_mps, dtype=np.float64)
     n, big_n = arr.n_uavs, arr.n_steps
@@ -334,87 +359,72 @@ def score(
     unknown = set(stop) - set(VIOLATIONS)
     if unknown:
         raise ValueError(f"terminate_on: unknown kind(s) {sorted(unknown)}; choose from {VIOLATIONS}")
+    return _Inputs(p, v, i0, vp, sign, stop)
 
-    arrived = p[1:]
-    nodes = arr.nodes(arrived)  # (T, n_nodes, 3)
 
-    # ITM, every hop of every step in one call
-    lm = world.link_model if link_model is None else link_model
-    rep = lm.evaluate(nodes)
-    loss = np.asarray(rep.loss_db, dtype=np.float64).reshape(t, arr.n_hops)
-    l_max = np.asarray(rep.l_max_db, dtype=np.float64).reshape(arr.n_hops)
-    margin = np.asarray(rep.margin_db, dtype=np.float64).reshape(t, arr.n_hops)
-    hop_up_itm = np.asarray(rep.hop_up, dtype=bool).reshape(t, arr.n_hops)
-    chain_itm = np.asarray(rep.chain_up, dtype=bool).reshape(t)
-    warn = np.asarray(rep.warnings, dtype=np.int64).reshape(t, arr.n_hops)
+def _itm_links(world: World, link_model: Any, nodes: np.ndarray) -> dict[str, np.ndarray]:
+    """Step 2 of :func:`score`: ITM on every directed hop of every step, in one call.
 
-    # The MILP's proxy
-    r_win = resolve_r_con(r_con_m, arr.n_hops, big_n, arr.r_con_default, step_offset=i0, window_steps=t)
-    r_steps = np.ascontiguousarray(r_win.T)  # (T, n_hops): mission steps i0+1..i0+T
+    ``nodes``: ``(T, n_nodes, 3)``. Returns ``loss_db``, ``margin_db``, ``hop_up``, ``warnings``
+    ``(T, n_hops)``, ``l_max_db`` ``(n_hops,)`` and ``chain_up`` ``(T,)``.
+    """
+    t, n_hops = nodes.shape[0], world.arrays.n_hops
+    rep = (world.link_model if link_model is None else link_model).evaluate(nodes)
+    return {
+        "loss_db": np.asarray(rep.loss_db, dtype=np.float64).reshape(t, n_hops),
+        "l_max_db": np.asarray(rep.l_max_db, dtype=np.float64).reshape(n_hops),
+        "margin_db": np.asarray(rep.margin_db, dtype=np.float64).reshape(t, n_hops),
+        "hop_up": np.asarray(rep.hop_up, dtype=bool).reshape(t, n_hops),
+        "chain_up": np.asarray(rep.chain_up, dtype=bool).reshape(t),
+        "warnings": np.asarray(rep.warnings, dtype=np.int64).reshape(t, n_hops),
+    }
+
+
+def _proxy_links_and_rules(arr, arrived: np.ndarray, r_con_m: Any, i0: int) -> tuple[np.ndarray, dict[str, Any]]:
+    """Step 3 of :func:`score`: the window's radii ``(T, n_hops)`` (row ``k``: mission step
+    ``i0 + k + 1``) and :func:`~envs.mission.rules.chain_rules` at the arrivals ``(T, n_p, 3)``:
+    the MILP's proxy links and every violation, over the real terrain."""
+    t = arrived.shape[0]
+    r_win = resolve_r_con(r_con_m, arr.n_hops, arr.n_steps, arr.r_con_default, step_offset=i0, window_steps=t)
+    r_steps = np.ascontiguousarray(r_win.T)
     ground = arr.terrain.height(arrived[..., 0], arrived[..., 1])
-    rules = chain_rules(arrived, ground, arr, r_steps)
-    norms, hop_up_proxy, chain_proxy = rules["proxy_norm_m"], rules["hop_up_proxy"], rules["chain_up_proxy"]
+    return r_steps, chain_rules(arrived, ground, arr, r_steps)
 
-    # J
-    kw = dict(
-        v_min_mps=arr.v_min, v_cruise_mps=arr.v_cruise, t_p=arr.t_p, r_acc=arr.r_acc, g_p=arr.g_p,
-        gamma_chain=arr.gamma_chain, vel_directions=arr.vel_dirs, gravity_sign=sign,
-        # under the printed sign only the mission's move into step N is free
-        gravity_last_move_free=i0 + t >= big_n,
-    )
-    per_itm = step_costs(p, v, chain_itm, **kw)
-    per_proxy = step_costs(p, v, chain_proxy, **kw)
-    if vp is not None:
-        # (9) from the previous velocity, charged at the first step (the environment's order)
-        acc0 = acceleration_per_step(np.stack((vp, v[0])), arr.r_acc)[0]
-        per_itm["acceleration"][0] = acc0
-        per_proxy["acceleration"][0] = acc0
 
-    # Violations and penalties
-    clearance, flags = rules["clearance_m"], rules["violations"]
-    counts = {k: int(np.count_nonzero(flags[k])) for k in VIOLATIONS}
-    weights = {k: float(w) for k, w in zip(PENALISED_VIOLATIONS, arr.weights)}
-    penalties = {k: weights[k] * counts[k] for k in PENALISED_VIOLATIONS}
-    ended = np.zeros(t, dtype=bool)
-    for k in stop:
-        ended |= np.any(flags[k], axis=-1)
-    terminated_at = int(np.argmax(ended)) + 1 if ended.any() else None
-    # An episode that ended early (the trajectory stops at its termination, before N) is charged
-    # gamma_chain for each step left, as the environment does.
-    left = big_n - i0 - t
-    early = terminated_at is not None and terminated_at == t and left > 0 and arr.early_end_chain
-    penalties["early_end"] = arr.gamma_chain * left if early else 0.0
-
+def _assemble(name: str, arr, inp: _Inputs, itm: dict[str, np.ndarray], r_steps: np.ndarray, rules: dict[str, Any],
+              charge_itm: StepCharges, charge_proxy: StepCharges) -> Score:
+    """Last step of :func:`score`: the :class:`Score` of the parts (the penalties, the same under
+    both charges, are taken from the ITM one)."""
     return Score(
-        scenario_name=world.scenario.name,
-        n_steps=t,
-        horizon_steps=big_n,
-        gravity_sign=sign,
-        costs_itm=total_costs(per_itm),
-        costs_proxy=total_costs(per_proxy),
-        per_step_itm=per_itm,
-        per_step_proxy=per_proxy,
-        chain_up_itm=chain_itm,
-        chain_up_proxy=chain_proxy,
-        hop_up_itm=hop_up_itm,
-        hop_up_proxy=hop_up_proxy,
-        loss_db=loss,
-        l_max_db=l_max,
-        margin_db=margin,
-        min_margin_db=np.min(margin, axis=0),
-        itm_warnings=warn,
-        proxy_norm_m=norms,
+        scenario_name=name,
+        n_steps=inp.velocities_mps.shape[0],
+        horizon_steps=arr.n_steps,
+        gravity_sign=inp.gravity_sign,
+        costs_itm=charge_itm.cost_terms,
+        costs_proxy=charge_proxy.cost_terms,
+        per_step_itm=charge_itm.costs,
+        per_step_proxy=charge_proxy.costs,
+        chain_up_itm=itm["chain_up"],
+        chain_up_proxy=rules["chain_up_proxy"],
+        hop_up_itm=itm["hop_up"],
+        hop_up_proxy=rules["hop_up_proxy"],
+        loss_db=itm["loss_db"],
+        l_max_db=itm["l_max_db"],
+        margin_db=itm["margin_db"],
+        min_margin_db=np.min(itm["margin_db"], axis=0),
+        itm_warnings=itm["warnings"],
+        proxy_norm_m=rules["proxy_norm_m"],
         r_con_m=r_steps,
-        violations=flags,
-        violation_counts=counts,
-        clearance_m=clearance,
-        penalty_weights=weights,
-        penalties=penalties,
-        penalty_total=float(sum(penalties.values())),
-        terminate_on=stop,
-        terminated_at=terminated_at,
-        speed_infeasible=~speed_feasible(v, arr.v_min, arr.v_max, arr.alpha_vel, arr.vel_dirs),
-        step_offset=i0,
+        violations=rules["violations"],
+        violation_counts={k: int(np.sum(c)) for k, c in charge_itm.violation_counts.items()},
+        clearance_m=rules["clearance_m"],
+        penalty_weights=dict(charge_itm.penalty_weights),
+        penalties=charge_itm.penalties,
+        penalty_total=charge_itm.penalty_total,
+        terminate_on=inp.terminate_on,
+        terminated_at=charge_itm.terminated_at,
+        speed_infeasible=~speed_feasible(inp.velocities_mps, arr.v_min, arr.v_max, arr.alpha_vel, arr.vel_dirs),
+        step_offset=inp.step_offset,
     )
 
 
