@@ -471,11 +471,10 @@ class RelayEnv(ParallelEnv):
         # 3. Links, terrain, rules (envs.mission.rules), the step's charges (envs.mission.charges), observation.
         obs, link, rules = self._evaluate_state(p_new, v, i + 1)
         charges = step_charges(w, self._pos[i : i + 2], self._vel[i : i + 1], np.array([link["chain_up"]]),
-                               rules["violations_steps"], step_offset=i,
+                               rules["violation_flags"], step_offset=i,
                                v_prev_mps=self._vel[i - 1] if i > 0 else None, terminate_on=self._terminate_on)
         costs = charges.cost_terms.as_dict()
-        pens = charges.penalties
-        pen_total = float(sum(pens.values()))
+        pens, pen_total = charges.penalties, charges.penalty_total
         reward = -(costs["total"] + pen_total)
         ended_by = charges.terminated_by
         terminated = bool(ended_by)
@@ -644,7 +643,7 @@ class RelayEnv(ParallelEnv):
         r = self._r_con_t[row : row + 1]
         found = chain_rules(p.reshape(1, n, 3), heights[:n].reshape(1, n), w, r)
         rules = {
-            "violations_steps": found["violations"],
+            "violation_flags": found["violation_flags"],
             "violations": {k: f[0] for k, f in found["violations"].items()},
             "clearance_m": found["clearance_m"][0],
             "proxy_norm_m": found["proxy_norm_m"][0],
@@ -669,7 +668,7 @@ class RelayEnv(ParallelEnv):
         else:
             m, link["chain_up"] = rules["proxy_margin_db"], rules["chain_up_proxy"]
         link["margin_judged_db"] = m
-        margins_obs = np.clip(m, -MARGIN_CLIP_DB, MARGIN_CLIP_DB) / MARGIN_CLIP_DB
+        margins_obs = np.minimum(np.maximum(m, -MARGIN_CLIP_DB), MARGIN_CLIP_DB) / MARGIN_CLIP_DB  # np.clip, faster
         link["margins_obs"] = margins_obs
         obs = np.empty((n, self._obs_dim), dtype=np.float32)
         _observe_kernel(p, v, w.v_max, w.stations, w.area_lo, self._extent, heights, self._lookahead.size, margins_obs,

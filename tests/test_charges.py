@@ -28,15 +28,17 @@ def _trajectory(arr, t, seed=0):
 
 
 def _no_violations(arr, t):
-    return {k: np.zeros((t, arr.n_uavs), dtype=bool) for k in VIOLATIONS}
+    """``(flags (kinds, T, n_p), views by kind)``: edit the views, pass the flags."""
+    flags = np.zeros((len(VIOLATIONS), t, arr.n_uavs), dtype=bool)
+    return flags, {k: flags[j] for j, k in enumerate(VIOLATIONS)}
 
 
 def test_costs_are_step_costs_and_penalties_weight_times_count(arr):
     p, v = _trajectory(arr, 6)
     chain = np.array([True, False, True, True, False, True])
-    flags = _no_violations(arr, 6)
-    flags["area"][1] = [True, True]
-    flags["no_fly"][4, 0] = True
+    flags, kind = _no_violations(arr, 6)
+    kind["area"][1] = [True, True]
+    kind["no_fly"][4, 0] = True
     ch = step_charges(arr, p, v, chain, flags, gravity_sign="paper", terminate_on=())
     ref = step_costs(p, v, chain, v_min_mps=arr.v_min, v_cruise_mps=arr.v_cruise, t_p=arr.t_p, r_acc=arr.r_acc,
                      g_p=arr.g_p, gamma_chain=arr.gamma_chain, vel_directions=arr.vel_dirs, gravity_sign="paper",
@@ -56,13 +58,13 @@ def test_windows_add_up_to_the_whole_trajectory(arr):
     n = arr.n_steps
     p, v = _trajectory(arr, n, seed=1)
     chain = np.random.default_rng(2).random(n) < 0.5
-    flags = _no_violations(arr, n)
+    flags, _ = _no_violations(arr, n)
     for sign in ("climb", "paper"):
         whole = step_charges(arr, p, v, chain, flags, gravity_sign=sign)
         cut = 17
-        first = step_charges(arr, p[: cut + 1], v[:cut], chain[:cut], {k: f[:cut] for k, f in flags.items()},
+        first = step_charges(arr, p[: cut + 1], v[:cut], chain[:cut], flags[:, :cut],
                              gravity_sign=sign)
-        rest = step_charges(arr, p[cut:], v[cut:], chain[cut:], {k: f[cut:] for k, f in flags.items()},
+        rest = step_charges(arr, p[cut:], v[cut:], chain[cut:], flags[:, cut:],
                             step_offset=cut, v_prev_mps=v[cut - 1], gravity_sign=sign)
         for k in whole.costs:
             np.testing.assert_allclose(np.concatenate((first.costs[k], rest.costs[k])), whole.costs[k],
@@ -75,16 +77,16 @@ def test_windows_add_up_to_the_whole_trajectory(arr):
 def test_early_end_only_at_the_first_termination_before_the_end(arr):
     p, v = _trajectory(arr, 4, seed=3)
     chain = np.ones(4, dtype=bool)
-    flags = _no_violations(arr, 4)
-    flags["crash"][3, 1] = True
+    flags, kind = _no_violations(arr, 4)
+    kind["crash"][3, 1] = True
     ch = step_charges(arr, p, v, chain, flags, step_offset=10, terminate_on=("crash", "area"))
     assert ch.terminated_at == 4 and ch.terminated_by == ("crash",)
     assert ch.early_end == arr.gamma_chain * (arr.n_steps - 14)
     assert ch.penalties["early_end"] == ch.early_end
-    flags["area"][1, 0] = True  # an earlier termination: this window is not where the episode ended
+    kind["area"][1, 0] = True  # an earlier termination: this window is not where the episode ended
     ch = step_charges(arr, p, v, chain, flags, step_offset=10, terminate_on=("crash", "area"))
     assert ch.terminated_at == 2 and ch.terminated_by == ("area",) and ch.early_end == 0.0
-    flags["area"][1, 0] = False
+    kind["area"][1, 0] = False
     assert step_charges(arr, p, v, chain, flags, step_offset=10, terminate_on=()).early_end == 0.0
     off = dataclasses.replace(arr, early_end_chain=False)
     assert step_charges(off, p, v, chain, flags, step_offset=10, terminate_on=("crash",)).early_end == 0.0
@@ -94,7 +96,7 @@ def test_early_end_only_at_the_first_termination_before_the_end(arr):
 
 def test_previous_velocity_is_charged_at_the_first_step(arr):
     p, v = _trajectory(arr, 3, seed=4)
-    flags = _no_violations(arr, 3)
+    flags, _ = _no_violations(arr, 3)
     chain = np.ones(3, dtype=bool)
     free = step_charges(arr, p, v, chain, flags, step_offset=5)
     prev = v[0] + 2.0

@@ -68,7 +68,7 @@ def polyhedral_norm(v: np.ndarray, directions: np.ndarray) -> np.ndarray:
         and is at least ``inscribed_radius_ratio(directions)`` times it.
     """
     v = np.asarray(v, dtype=np.float64)
-    return np.max(v @ directions.T, axis=-1)
+    return (v @ directions.T).max(axis=-1)
 
 
 @numba.njit(cache=True)

@@ -19,8 +19,8 @@ trajectory by construction. Step ``i`` of the mission is the move ``p_{i-1} -> p
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Mapping
 
+import numba
 import numpy as np
 
 from envs.mission.cost import CostTerms, GravitySign, acceleration_per_step, step_costs, total_costs
@@ -28,55 +28,70 @@ from envs.mission.rules import PENALISED_VIOLATIONS, VIOLATIONS, ScenarioArrays
 
 __all__ = ["StepCharges", "step_charges"]
 
+_PENALISED_ROWS = tuple(VIOLATIONS.index(k) for k in PENALISED_VIOLATIONS)
 
-@dataclass(frozen=True, eq=False)
+
+@dataclass(eq=False, slots=True)
 class StepCharges:
     """The charges of ``T`` consecutive mission steps (row ``k``: mission step ``i0 + k + 1``).
 
+    A plain record (not frozen: the environment builds one every step, and a frozen dataclass
+    costs several times as much to build).
+
     Attributes:
         costs: ``{"drag", "acceleration", "gravity", "chain"}``, each ``(T,)``, the J terms per step.
+        cost_terms: the J terms summed over the steps.
         violation_counts: kind -> ``(T,)`` int, the UAVs violating it at each step, for every kind
             of :data:`~envs.mission.rules.VIOLATIONS`.
         penalty_weights: penalised kind -> weight per violating UAV and step.
-        ended: ``(T,)`` bool, whether a ``terminate_on`` kind occurs at the step.
+        penalties: weight x count over the steps per penalised kind, then ``"early_end"``.
+        penalty_total: the sum of :attr:`penalties`.
         terminate_on: the kinds that end an episode.
+        ended: ``(T,)`` bool, whether a ``terminate_on`` kind occurs at the step.
+        terminated_at: the first step ``k + 1`` (``1..T``) at which one occurs, None if none.
+        terminated_by: the ``terminate_on`` kinds that occur at :attr:`terminated_at` (empty if none).
         early_end: the early-end charge, ``gamma_chain`` x the steps not flown (0 if none).
     """
 
     costs: dict[str, np.ndarray]
+    cost_terms: CostTerms
     violation_counts: dict[str, np.ndarray]
     penalty_weights: dict[str, float]
-    ended: np.ndarray
+    penalties: dict[str, float]
+    penalty_total: float
     terminate_on: tuple[str, ...]
+    ended: np.ndarray
+    terminated_at: int | None
+    terminated_by: tuple[str, ...]
     early_end: float
 
-    @property
-    def cost_terms(self) -> CostTerms:
-        """The J terms summed over the steps."""
-        return total_costs(self.costs)
 
-    @property
-    def penalties(self) -> dict[str, float]:
-        """Weight x count over the steps per penalised kind, then ``"early_end"``."""
-        out = {k: self.penalty_weights[k] * int(np.sum(self.violation_counts[k])) for k in PENALISED_VIOLATIONS}
-        out["early_end"] = self.early_end
-        return out
-
-    @property
-    def penalty_total(self) -> float:
-        """The sum of :attr:`penalties`."""
-        return float(sum(self.penalties.values()))
-
-    @property
-    def terminated_at(self) -> int | None:
-        """The first step ``k + 1`` (``1..T``) at which a ``terminate_on`` kind occurs, None if none."""
-        return int(np.argmax(self.ended)) + 1 if self.ended.any() else None
-
-    @property
-    def terminated_by(self) -> tuple[str, ...]:
-        """The ``terminate_on`` kinds that occur at :attr:`terminated_at` (empty if none)."""
-        k = self.terminated_at
-        return () if k is None else tuple(kind for kind in self.terminate_on if self.violation_counts[kind][k - 1])
+@numba.njit(cache=True)
+def _tally(flags, stop_rows, per_step, totals, ended):
+    """Counts violating UAVs per kind and step (``flags (K, T, n_p)`` -> ``per_step (K, T)``, their
+    sums ``totals (K,)``) and marks the steps where a kind of ``stop_rows`` occurs (``ended (T,)``);
+    returns the first such step, or -1."""
+    n_k, n_t, n = flags.shape
+    for j in range(n_k):
+        tot = 0
+        for t in range(n_t):
+            c = 0
+            for k in range(n):
+                if flags[j, t, k]:
+                    c += 1
+            per_step[j, t] = c
+            tot += c
+        totals[j] = tot
+    first = -1
+    for t in range(n_t):
+        e = False
+        for r in stop_rows:
+            if per_step[r, t] > 0:
+                e = True
+        ended[t] = e
+        if e and first < 0:
+            first = t
+    return first
 
 
 def step_charges(
@@ -84,7 +99,7 @@ def step_charges(
     positions_m: np.ndarray,
     velocities_mps: np.ndarray,
     chain_up: np.ndarray,
-    violations: Mapping[str, np.ndarray],
+    violation_flags: np.ndarray,
     *,
     step_offset: int = 0,
     v_prev_mps: np.ndarray | None = None,
@@ -98,8 +113,9 @@ def step_charges(
         positions_m: ``(T+1, n_p, 3)`` positions ``p_{i0} .. p_{i0+T}``, m.
         velocities_mps: ``(T, n_p, 3)`` velocities ``v_{i0} .. v_{i0+T-1}``, m/s.
         chain_up: ``(T,)`` bool, the chain at ``p_{i0+1} .. p_{i0+T}`` (judged by ITM or the proxy).
-        violations: kind -> ``(T, n_p)`` bool for every kind of
-            :data:`~envs.mission.rules.VIOLATIONS` (:func:`envs.mission.rules.chain_rules`).
+        violation_flags: ``(len(VIOLATIONS), T, n_p)`` bool, every kind of
+            :data:`~envs.mission.rules.VIOLATIONS` in that order (``violation_flags`` of
+            :func:`envs.mission.rules.chain_rules`).
         step_offset: ``i0``, the mission step of ``positions_m[0]``.
         v_prev_mps: ``(n_p, 3)`` the velocity flown into ``p_{i0}``, m/s: its change to ``v_{i0}``
             is charged at the first step; None charges nothing there (the mission's start).
@@ -117,20 +133,34 @@ def step_charges(
         gravity_last_move_free=i0 + t >= big_n,
     )
     if v_prev_mps is not None:
-        costs["acceleration"][0] = acceleration_per_step(np.stack((v_prev_mps, velocities_mps[0])), arr.r_acc)[0]
-    counts = {k: np.count_nonzero(violations[k], axis=-1) for k in VIOLATIONS}
+        costs["acceleration"][0] = acceleration_per_step(np.array((v_prev_mps, velocities_mps[0])), arr.r_acc)[0]
+
     stop = arr.terminate_on if terminate_on is None else tuple(terminate_on)
-    ended = np.zeros(t, dtype=bool)
-    for k in stop:
-        ended |= counts[k] > 0
-    left = big_n - i0 - t
+    rows = [VIOLATIONS.index(k) for k in stop]
+    per_step = np.empty((len(VIOLATIONS), t), dtype=np.int64)
+    totals = np.empty(len(VIOLATIONS), dtype=np.int64)
+    ended = np.empty(t, dtype=np.bool_)
+    first = _tally(violation_flags, np.array(rows, dtype=np.int64), per_step, totals, ended)
+    at = None if first < 0 else first + 1
+    by = () if at is None else tuple(k for k, j in zip(stop, rows) if per_step[j, first])
+    totals = totals.tolist()
     # the window ends at its first termination, before the mission's end: charge the steps not flown
-    early = arr.early_end_chain and left > 0 and bool(ended[-1]) and not ended[:-1].any()
+    left = big_n - i0 - t
+    early = arr.gamma_chain * left if (arr.early_end_chain and left > 0 and at == t) else 0.0
+
+    weights = dict(zip(PENALISED_VIOLATIONS, arr.weights.tolist()))
+    penalties = {k: weights[k] * totals[j] for k, j in zip(PENALISED_VIOLATIONS, _PENALISED_ROWS)}
+    penalties["early_end"] = early
     return StepCharges(
         costs=costs,
-        violation_counts=counts,
-        penalty_weights={k: float(w) for k, w in zip(PENALISED_VIOLATIONS, arr.weights)},
-        ended=ended,
+        cost_terms=total_costs(costs),
+        violation_counts={k: per_step[j] for j, k in enumerate(VIOLATIONS)},
+        penalty_weights=weights,
+        penalties=penalties,
+        penalty_total=float(sum(penalties.values())),
         terminate_on=stop,
-        early_end=arr.gamma_chain * left if early else 0.0,
+        ended=ended,
+        terminated_at=at,
+        terminated_by=by,
+        early_end=early,
     )

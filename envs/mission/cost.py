@@ -92,7 +92,8 @@ def acceleration_per_step(velocities_mps: np.ndarray, r_acc: np.ndarray) -> np.n
         velocities_mps: ``(N, n_p, 3)``.
         r_acc: ``(n_p, 3)`` non-negative weights.
     """
-    dv = np.abs(np.diff(velocities_mps, axis=0))
+    v = np.asarray(velocities_mps, dtype=np.float64)
+    dv = np.abs(v[1:] - v[:-1])
     return np.einsum("ipj,pj->i", dv, np.asarray(r_acc, dtype=np.float64))
 
 
@@ -108,7 +109,8 @@ def gravity_per_step(
     before the mission's last), whose free move into step N lies elsewhere.
     """
     g = np.asarray(g_p, dtype=np.float64)
-    dz = np.diff(positions_m[:, :, 2], axis=0) * g[None, :]
+    z = np.asarray(positions_m, dtype=np.float64)[:, :, 2]
+    dz = (z[1:] - z[:-1]) * g[None, :]
     per = dz.sum(axis=1)
     if sign == "climb":
         return per
@@ -168,9 +170,10 @@ def step_costs(
 
 def total_costs(per_step: dict[str, np.ndarray]) -> CostTerms:
     """Sum :func:`step_costs` over the episode."""
+    add = np.add.reduce  # what np.sum runs, without its dispatch
     return CostTerms(
-        drag=float(np.sum(per_step["drag"])),
-        acceleration=float(np.sum(per_step["acceleration"])),
-        gravity=float(np.sum(per_step["gravity"])),
-        chain=float(np.sum(per_step["chain"])),
+        drag=float(add(per_step["drag"])),
+        acceleration=float(add(per_step["acceleration"])),
+        gravity=float(add(per_step["gravity"])),
+        chain=float(add(per_step["chain"])),
     )

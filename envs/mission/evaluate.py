@@ -294,7 +294,7 @@ def score(
     itm = _itm_links(world, link_model, arr.nodes(arrived))
     r_steps, rules = _proxy_links_and_rules(arr, arrived, r_con_m, inp.step_offset)
     charge = {
-        mode: step_charges(arr, inp.positions_m, inp.velocities_mps, chain, rules["violations"],
+        mode: step_charges(arr, inp.positions_m, inp.velocities_mps, chain, rules["violation_flags"],
                            step_offset=inp.step_offset, v_prev_mps=inp.v_prev_mps, gravity_sign=inp.gravity_sign,
                            terminate_on=inp.terminate_on)
         for mode, chain in (("itm", itm["chain_up"]), ("proxy", rules["chain_up_proxy"]))
@@ -416,7 +416,7 @@ def _assemble(name: str, arr, inp: _Inputs, itm: dict[str, np.ndarray], r_steps:
         proxy_norm_m=rules["proxy_norm_m"],
         r_con_m=r_steps,
         violations=rules["violations"],
-        violation_counts={k: int(np.sum(c)) for k, c in charge_itm.violation_counts.items()},
+        violation_counts={k: int(c.sum()) for k, c in charge_itm.violation_counts.items()},
         clearance_m=rules["clearance_m"],
         penalty_weights=dict(charge_itm.penalty_weights),
         penalties=charge_itm.penalties,

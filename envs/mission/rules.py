@@ -393,7 +393,8 @@ def chain_rules(p: np.ndarray, ground_m: np.ndarray, arr: "ScenarioArrays", r_co
         arr: the scenario's arrays. r_con_m: ``(T, n_hops)`` proxy radii of those steps.
 
     Returns:
-        ``violations`` (kind -> ``(T, n_p)`` bool, kinds of :data:`VIOLATIONS`), ``clearance_m``
+        ``violations`` (kind -> ``(T, n_p)`` bool, kinds of :data:`VIOLATIONS`), ``violation_flags``
+        (the same as one ``(len(VIOLATIONS), T, n_p)`` array, in :data:`VIOLATIONS` order), ``clearance_m``
         ``(T, n_p)``, ``proxy_norm_m``, ``hop_up_proxy`` and ``proxy_margin_db`` ``(T, n_hops)``,
         ``chain_up_proxy`` ``(T,)``.
         The same numbers as :func:`area_violation`, :func:`no_fly_violation`,
@@ -410,6 +411,7 @@ def chain_rules(p: np.ndarray, ground_m: np.ndarray, arr: "ScenarioArrays", r_co
                   arr.con_dirs, r_con_m, flags, clearance, norms, hop_up, margin, chain)
     return {
         "violations": {k: flags[j] for j, k in enumerate(VIOLATIONS)},
+        "violation_flags": flags,
         "clearance_m": clearance,
         "proxy_norm_m": norms,
         "hop_up_proxy": hop_up,
