@@ -38,7 +38,8 @@ Keyword arguments (both constructors and :class:`RelayEnv`):
                             plan without touching it).
 ``itm_diagnostics``         in proxy mode, still run ITM each step for the infos (default True;
                             False makes proxy mode ITM-free and faster). Always on in ITM mode.
-``link_model_factory``      ``f(scenario) -> link model`` (default ``envs.mission.rules.build_link_model``).
+``link_model_factory``      ``f(scenario) -> link model`` (default: the world's
+                            :attr:`envs.mission.world.World.link_model`).
 ==========================  ====================================================================
 
 Episode
@@ -69,7 +70,8 @@ where ``N(v) = max_kl v . xi_kl`` over the ``D_vel`` directions (eqs. 4-7, 20), 
 velocities are exactly ``N(v) <= V_max`` and ``alpha_vel N(v) >= V_min``. A command outside is
 scaled along its ray onto the nearest boundary; a command inside is left unchanged. A zero command
 becomes the slowest feasible velocity (``N(v) = V_min / alpha_vel``) along the previous velocity, or
-east at step 0. :func:`project_to_speed_set` is that projection.
+east at step 0. That pipeline is :mod:`envs.core.command` (the projection alone:
+:func:`envs.core.command.project_to_speed_set`).
 
 Observation (per agent, float32, ``Box`` with finite bounds; ``n = n_p``, ``K`` look-ahead points)
 -------------------------------------------------------------------------------------------------
@@ -101,7 +103,8 @@ margin / 40, every UAV's ``height_agl``, ``chain_up`` and ``time_left``.
 
 Reward
 ------
-Every agent gets the same team reward at step ``i``: ``-(J_i + P_i)`` where ``J_i`` is step ``i``'s
+Every agent gets the same team reward at step ``i``: ``-(J_i + P_i)``, both from
+:func:`envs.mission.charges.step_charges` (the evaluator's bookkeeping too), where ``J_i`` is step ``i``'s
 share of (45) from :mod:`envs.mission.cost` (drag of ``v_i``, acceleration ``v_{i-1} -> v_i``, gravity of the
 move, ``gamma_chain`` if the chain is down at ``p_{i+1}``) and ``P_i`` the penalties at ``p_{i+1}``
 (``scenario.penalties`` weights per violating UAV for area, no-fly, collision, ground; see
@@ -135,15 +138,16 @@ Helpers and errors
 :meth:`RelayEnv.trajectory` returns the episode so far as an :class:`envs.mission.trajectory.Trajectory`
 (score it with :func:`envs.mission.evaluate.score_trajectory`); :meth:`RelayEnv.actions_for_velocities`
 turns velocities (a plan's ``v_i``) into the float64 actions that replay them;
-:attr:`RelayEnv.observation_layout` names the observation slices; :func:`project_to_speed_set` is
-the projection. A step that raises (a bad action, or an ITM ``LinkError`` from the link model)
+:attr:`RelayEnv.observation_layout` names the observation slices. A step that raises (a bad action, or an ITM ``LinkError`` from the link model)
 leaves the episode exactly as it was. Rendering lives in :mod:`envs.rendering.render` (``rgb_array``: an
 ``(H, W, 3)`` uint8 top view and altitude panel; ``human``: a matplotlib window, or a warning and
 nothing on a machine without a display).
 
-Speed: per step one LinkModel call for all hops, one terrain call, compiled kernels for the
-command, the rules and the observation, and the cost terms of :mod:`envs.mission.cost`; nothing is looked
-up in the pydantic scenario after reset (its numbers live in :class:`envs.mission.rules.ScenarioArrays`).
+Per step: one LinkModel call for all hops, one terrain call, compiled kernels for the command
+(:func:`envs.core.command.command_step`), the rules (:func:`envs.mission.rules.chain_rules`) and the
+observation, and :func:`envs.mission.charges.step_charges` for the step's costs and penalties. Nothing
+is looked up in the pydantic scenario after reset: its numbers live in
+:class:`envs.mission.rules.ScenarioArrays`, so a step costs the same on any scenario.
 """
 
 from __future__ import annotations

@@ -2,10 +2,10 @@
 
 :func:`score` is used by the environment's tests, the planner, the heuristics and the learning
 code, so that all of them are measured by the same rules. Those rules (proxy chain, area, no-fly,
-collision, ground, crash, speed set) live in :mod:`envs.mission.rules`, which the environment applies on
-each step and :func:`score` applies to every step of a trajectory, so that the rewards of an
-episode add up to ``-(score.J(link_mode) + score.penalty_total)`` of its trajectory (tested to 1e-9
-relative). The rules are judged at the arrival positions ``p_1..p_T`` (as the MILP constrains
+collision, ground, crash, speed set) live in :mod:`envs.mission.rules` and what a step is charged
+for them in :mod:`envs.mission.charges`; the environment applies both on each step and
+:func:`score` to every step of a trajectory, so that the rewards of an episode add up to
+``-(score.J(link_mode) + score.penalty_total)`` of its trajectory. The rules are judged at the arrival positions ``p_1..p_T`` (as the MILP constrains
 ``i = 1..N``).
 
 Objective (45): drag (3), acceleration (9), gravity (12) and chain (30) via :mod:`envs.mission.cost`, once

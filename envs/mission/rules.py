@@ -1,10 +1,10 @@
 """The per-step rules of the benchmark, shared by the environment and the evaluator.
 
 :class:`envs.relay_env.RelayEnv` applies these rules to every step it simulates and
-:func:`envs.mission.evaluate.score` applies them to every step of a trajectory. Both call this module (the
-environment the compiled kernel behind :func:`chain_rules` for one step, the evaluator
-:func:`chain_rules` for all steps at once), so the two cannot disagree about whether a hop is up,
-a UAV violates a rule or what the clearance is.
+:func:`envs.mission.evaluate.score` applies them to every step of a trajectory. Both call
+:func:`chain_rules` (the environment for one step, the evaluator for all steps at once), so the two
+cannot disagree about whether a hop is up, a UAV violates a rule or what the clearance is. What a
+step is charged for them is :mod:`envs.mission.charges`.
 
 Rules, all judged at one arrival position ``p_i`` per UAV (the environment at the step's new
 position, the evaluator at ``p_1..p_T``, as the MILP constrains ``i = 1..N``):

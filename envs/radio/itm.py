@@ -34,10 +34,10 @@ short UAV hops note: paths under 1 km set 0x0040, and d < |h_e,tx - h_e,rx|/0.2
 both are warnings, the loss is still computed.  Bit 0x8000 is skyrelay's own
 (see :data:`WARNING_FLAGS`): it is set only where NTIA would return NaN.
 
-Performance: the kernels are compiled by numba on first use and cached on
-disk (``__pycache__``, or ``NUMBA_CACHE_DIR``); see bench/bench_itm.py.
-:func:`itm_p2p_batch` is the fast path (one numba loop over links, optional
-``prange``); :func:`itm_p2p` costs a few microseconds of Python overhead per call.
+The kernels are compiled by numba on first use and cached on disk
+(``__pycache__``, or ``NUMBA_CACHE_DIR``). :func:`itm_p2p_batch` is the batch
+path (one compiled loop over links, optional ``prange``); :func:`itm_p2p`
+validates its inputs in Python on every call.
 """
 
 from __future__ import annotations
@@ -574,8 +574,8 @@ def itm_p2p_batch(elevations_m: np.ndarray, n_points: np.ndarray, step_m: np.nda
     h_rx_m: structural heights (m), scalar or (n_links,); params: shared
     :class:`ITMParams`.  parallel: use the multi-threaded numba ``prange``
     kernel (numba's thread count, ``numba.set_num_threads``); off by default
-    because it only pays on idle cores (see bench/bench_itm.py) and
-    oversubscribes CPUs when several environment processes run at once.
+    because it only pays on idle cores and oversubscribes CPUs when several
+    environment processes run at once.
 
     Inputs are validated once, vectorised; a non-finite elevation or an
     internal NTIA error (N_s out of range) raises :class:`ITMInputError`

@@ -62,8 +62,7 @@ Speed. Nothing is recomputed per call that does not change: the budgets, the ITM
 the base-target link (both ends static; :meth:`LinkModel.station_link`) are computed once. The
 ground height under a station comes with each profile (its first / last sample), so no separate
 height look-up is made. The per-call work is four compiled calls (hop endpoints, profiles, the
-two-direction ITM batch, the budget check) with no Python loop over hops or steps; see
-``bench/bench_link.py``. A :class:`LinkModel` keeps no per-call state (only the lazily computed,
+two-direction ITM batch, the budget check) with no Python loop over hops or steps. A :class:`LinkModel` keeps no per-call state (only the lazily computed,
 immutable :meth:`~LinkModel.station_link`), so one model can serve many environments.
 """
 

@@ -13,7 +13,7 @@ each UAV's altitude and the real-terrain height under it over time.
   Use ``rgb_array`` and write frames to a video or PNG there.
 
 The static artists (terrain, boxes, stations) are drawn once per scenario; each call only moves
-the trails, markers and hop lines (a frame is one Agg redraw, about 0.1 s at the default size).
+the trails, markers and hop lines (a frame is one Agg redraw).
 """
 
 from __future__ import annotations

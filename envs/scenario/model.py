@@ -2,8 +2,9 @@
 
 A scenario is a YAML file (see ``configs/paper.yaml``) loaded into :class:`Scenario`, a tree of
 pydantic models that reject unknown keys and name the field and the reason for every error.
-Checks that need the terrain (stations and starts above ground and inside the DEM) run in
-:meth:`Scenario.terrain`, which builds the local ENU terrain grid once per scenario object.
+Checks that need the terrain (stations and starts above ground and inside the DEM) are
+:func:`check_against_terrain`, which :class:`envs.mission.world.World` runs on the terrain grid it
+builds (:func:`build_terrain`); a scenario holds no terrain.
 
 Coordinates are local ENU metres about ``terrain.origin``; ``z`` is altitude above the DEM's
 vertical datum (see :mod:`envs.terrain.grid`). Speeds are m/s, powers dBm, gains dBi, frequencies MHz.

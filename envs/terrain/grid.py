@@ -431,9 +431,6 @@ class Terrain:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Many terrain profiles at once (compiled; the environment's hot path).
 
-        Cost (2-core Xeon, serial): about 0.3 us per 100-point profile in batches of a thousand
-        or more, plus about 4 us per call (``python -m envs.terrain.build_crops bench``).
-
         Args:
             a_xy, b_xy: (n, 2) start and end positions (x, y) in metres.
             step_m: wanted spacing in metres, scalar or (n,); default :attr:`resolution_m`.
@@ -441,9 +438,9 @@ class Terrain:
                 coarsely (``n_intervals = max_points - 1``, so their step grows). Default: the
                 largest point count in the batch.
             parallel: use numba's thread pool. Only worth it for batches of thousands of links
-                on otherwise idle cores (it halves the time on 2 idle cores, but its start-up
-                costs tens of microseconds per call and it slows down badly when the cores are
-                busy); leave it False when environments already run in parallel processes.
+                on otherwise idle cores (its start-up cost per call is large, and it slows down
+                when the cores are busy); leave it False when environments already run in
+                parallel processes.
 
         Returns:
             ``(elevations, n_points, step_m)``: (n, width) float64 elevations in metres from
