@@ -130,8 +130,9 @@ MODE_TROPOSCATTER = _k.MODE_TROPOSCATTER
 # --------------------------------------------------------------------------- #
 # Return codes (NTIA ERRORS_AND_WARNINGS.md)
 # --------------------------------------------------------------------------- #
-SUCCESS = 0
-SUCCESS_WITH_WARNINGS = 1
+# The codes the kernels return are defined there (envs.radio._itm_kernel) and taken from it here.
+SUCCESS = _k.SUCCESS
+SUCCESS_WITH_WARNINGS = _k.SUCCESS_WITH_WARNINGS
 ERROR__TX_TERMINAL_HEIGHT = 1000
 ERROR__RX_TERMINAL_HEIGHT = 1001
 ERROR__INVALID_RADIO_CLIMATE = 1002
@@ -143,12 +144,12 @@ ERROR__FREQUENCY = 1009
 ERROR__POLARIZATION = 1010
 ERROR__EPSILON = 1011
 ERROR__SIGMA = 1012
-ERROR__GROUND_IMPEDANCE = 1013
+ERROR__GROUND_IMPEDANCE = _k.ERROR__GROUND_IMPEDANCE
 ERROR__MDVAR = 1014
-ERROR__EFFECTIVE_EARTH = 1016
+ERROR__EFFECTIVE_EARTH = _k.ERROR__EFFECTIVE_EARTH
 ERROR__PATH_DISTANCE = 1017
-ERROR__SURFACE_REFRACTIVITY_SMALL = 1021
-ERROR__SURFACE_REFRACTIVITY_LARGE = 1022
+ERROR__SURFACE_REFRACTIVITY_SMALL = _k.ERROR__SURFACE_REFRACTIVITY_SMALL
+ERROR__SURFACE_REFRACTIVITY_LARGE = _k.ERROR__SURFACE_REFRACTIVITY_LARGE
 #: skyrelay extension (not an NTIA code): malformed terrain profile
 #: (non-finite elevations, wrong length, non-integer point count ...).
 ERROR__TERRAIN_PROFILE = 1900
@@ -177,42 +178,42 @@ ERROR_CODES: dict[int, str] = {
 # --------------------------------------------------------------------------- #
 # Warning flags (NTIA ERRORS_AND_WARNINGS.md)
 # --------------------------------------------------------------------------- #
-WARNING_NAMES: dict[int, str] = {
-    0x0001: "WARN__TX_TERMINAL_HEIGHT",
-    0x0002: "WARN__RX_TERMINAL_HEIGHT",
-    0x0004: "WARN__FREQUENCY",
-    0x0008: "WARN__PATH_DISTANCE_TOO_BIG_1",
-    0x0010: "WARN__PATH_DISTANCE_TOO_BIG_2",
-    0x0020: "WARN__PATH_DISTANCE_TOO_SMALL_1",
-    0x0040: "WARN__PATH_DISTANCE_TOO_SMALL_2",
-    0x0080: "WARN__TX_HORIZON_ANGLE",
-    0x0100: "WARN__RX_HORIZON_ANGLE",
-    0x0200: "WARN__TX_HORIZON_DISTANCE_1",
-    0x0400: "WARN__RX_HORIZON_DISTANCE_1",
-    0x0800: "WARN__TX_HORIZON_DISTANCE_2",
-    0x1000: "WARN__RX_HORIZON_DISTANCE_2",
-    0x2000: "WARN__EXTREME_VARIABILITIES",
-    0x4000: "WARN__SURFACE_REFRACTIVITY",
-    0x8000: "WARN__ROUNDED_EARTH_UNDEFINED",
-}
+WARNING_NAMES: dict[int, str] = {getattr(_k, name): name for name in (
+    "WARN__TX_TERMINAL_HEIGHT",
+    "WARN__RX_TERMINAL_HEIGHT",
+    "WARN__FREQUENCY",
+    "WARN__PATH_DISTANCE_TOO_BIG_1",
+    "WARN__PATH_DISTANCE_TOO_BIG_2",
+    "WARN__PATH_DISTANCE_TOO_SMALL_1",
+    "WARN__PATH_DISTANCE_TOO_SMALL_2",
+    "WARN__TX_HORIZON_ANGLE",
+    "WARN__RX_HORIZON_ANGLE",
+    "WARN__TX_HORIZON_DISTANCE_1",
+    "WARN__RX_HORIZON_DISTANCE_1",
+    "WARN__TX_HORIZON_DISTANCE_2",
+    "WARN__RX_HORIZON_DISTANCE_2",
+    "WARN__EXTREME_VARIABILITIES",
+    "WARN__SURFACE_REFRACTIVITY",
+    "WARN__ROUNDED_EARTH_UNDEFINED",
+)}
 WARNING_FLAGS: dict[int, str] = {
-    0x0001: "TX terminal height is near its limits (outside 1..1000 m)",
-    0x0002: "RX terminal height is near its limits (outside 1..1000 m)",
-    0x0004: "Frequency is near its limits (outside 40..10000 MHz)",
-    0x0008: "Path distance is near its upper limit (> 1000 km)",
-    0x0010: "Path distance is large (> 2000 km) - care must be taken with result",
-    0x0020: "Path distance is near its lower limit (d < |h_e,tx - h_e,rx| / 0.2, steep path)",
-    0x0040: "Path distance is small (< 1 km) - care must be taken with result",
-    0x0080: "TX horizon angle is large (> 0.2 rad) - small angle approximations could break down",
-    0x0100: "RX horizon angle is large (> 0.2 rad) - small angle approximations could break down",
-    0x0200: "TX horizon distance is less than 1/10 of the smooth earth horizon distance",
-    0x0400: "RX horizon distance is less than 1/10 of the smooth earth horizon distance",
-    0x0800: "TX horizon distance is greater than 3 times the smooth earth horizon distance",
-    0x1000: "RX horizon distance is greater than 3 times the smooth earth horizon distance",
-    0x2000: "One of the variabilities is far in the tail of its distribution (|z| > 3.1)",
-    0x4000: "Surface refractivity N_s is small (< 250 N-units) - care must be taken with result",
-    0x8000: ("skyrelay extension, not an NTIA bit: Vogler rounded-earth term undefined "
-             "(x_0 <= 0, where NTIA returns NaN); diffraction loss uses its knife-edge limit"),
+    _k.WARN__TX_TERMINAL_HEIGHT: "TX terminal height is near its limits (outside 1..1000 m)",
+    _k.WARN__RX_TERMINAL_HEIGHT: "RX terminal height is near its limits (outside 1..1000 m)",
+    _k.WARN__FREQUENCY: "Frequency is near its limits (outside 40..10000 MHz)",
+    _k.WARN__PATH_DISTANCE_TOO_BIG_1: "Path distance is near its upper limit (> 1000 km)",
+    _k.WARN__PATH_DISTANCE_TOO_BIG_2: "Path distance is large (> 2000 km) - care must be taken with result",
+    _k.WARN__PATH_DISTANCE_TOO_SMALL_1: "Path distance is near its lower limit (d < |h_e,tx - h_e,rx| / 0.2, steep path)",
+    _k.WARN__PATH_DISTANCE_TOO_SMALL_2: "Path distance is small (< 1 km) - care must be taken with result",
+    _k.WARN__TX_HORIZON_ANGLE: "TX horizon angle is large (> 0.2 rad) - small angle approximations could break down",
+    _k.WARN__RX_HORIZON_ANGLE: "RX horizon angle is large (> 0.2 rad) - small angle approximations could break down",
+    _k.WARN__TX_HORIZON_DISTANCE_1: "TX horizon distance is less than 1/10 of the smooth earth horizon distance",
+    _k.WARN__RX_HORIZON_DISTANCE_1: "RX horizon distance is less than 1/10 of the smooth earth horizon distance",
+    _k.WARN__TX_HORIZON_DISTANCE_2: "TX horizon distance is greater than 3 times the smooth earth horizon distance",
+    _k.WARN__RX_HORIZON_DISTANCE_2: "RX horizon distance is greater than 3 times the smooth earth horizon distance",
+    _k.WARN__EXTREME_VARIABILITIES: "One of the variabilities is far in the tail of its distribution (|z| > 3.1)",
+    _k.WARN__SURFACE_REFRACTIVITY: "Surface refractivity N_s is small (< 250 N-units) - care must be taken with result",
+    _k.WARN__ROUNDED_EARTH_UNDEFINED: ("skyrelay extension, not an NTIA bit: Vogler rounded-earth term undefined "
+                                       "(x_0 <= 0, where NTIA returns NaN); diffraction loss uses its knife-edge limit"),
 }
 #: the warning bits NTIA's ITM 1.4 defines (0x0001..0x4000)
 NTIA_WARNING_MASK = 0x7FFF
