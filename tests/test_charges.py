@@ -105,3 +105,15 @@ def test_previous_velocity_is_charged_at_the_first_step(arr):
     assert charged.costs["acceleration"][0] == pytest.approx(float(np.sum(2.0 * arr.r_acc)), rel=1e-12)
     np.testing.assert_array_equal(free.costs["acceleration"][1:], charged.costs["acceleration"][1:])
     assert isinstance(charged, StepCharges)
+
+
+def test_chain_rules_flags_are_its_violations_stacked(arr):
+    from envs.mission.rules import chain_rules
+
+    p, _ = _trajectory(arr, 5, seed=5)
+    ground = arr.terrain.height(p[1:, :, 0], p[1:, :, 1])
+    r = np.full((5, arr.n_hops), 500.0)
+    out = chain_rules(p[1:], ground, arr, r)
+    assert out["violation_flags"].shape == (len(VIOLATIONS), 5, arr.n_uavs)
+    for j, k in enumerate(VIOLATIONS):
+        np.testing.assert_array_equal(out["violation_flags"][j], out["violations"][k])
