@@ -648,7 +648,7 @@ class RelayEnv(ParallelEnv):
         found = chain_rules(p.reshape(1, n, 3), heights[:n].reshape(1, n), w, r)
         rules = {
             "violation_flags": found["violation_flags"],
-            "violations": {k: f[0] for k, f in found["violations"].items()},
+            "violations": dict(zip(VIOLATIONS, found["violation_flags"][:, 0])),
             "clearance_m": found["clearance_m"][0],
             "proxy_norm_m": found["proxy_norm_m"][0],
             "hop_up_proxy": found["hop_up_proxy"][0],

@@ -410,7 +410,7 @@ def chain_rules(p: np.ndarray, ground_m: np.ndarray, arr: "ScenarioArrays", r_co
     _rules_kernel(p, ground_m, arr.stations, arr.area_lo, arr.area_hi, arr.no_fly, arr.collision_box, arr.d_tin,
                   arr.con_dirs, r_con_m, flags, clearance, norms, hop_up, margin, chain)
     return {
-        "violations": {k: flags[j] for j, k in enumerate(VIOLATIONS)},
+        "violations": dict(zip(VIOLATIONS, flags)),
         "violation_flags": flags,
         "clearance_m": clearance,
         "proxy_norm_m": norms,
