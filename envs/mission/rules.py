@@ -1,10 +1,10 @@
 """The per-step rules of the benchmark, shared by the environment and the evaluator.
 
 :class:`envs.relay_env.RelayEnv` applies these rules to every step it simulates and
-:func:`envs.mission.evaluate.score` applies them to every step of a trajectory. Both call this module (the
-environment the compiled kernel behind :func:`chain_rules` for one step, the evaluator
-:func:`chain_rules` for all steps at once), so the two cannot disagree about whether a hop is up,
-a UAV violates a rule or what the clearance is.
+:func:`envs.mission.evaluate.score` applies them to every step of a trajectory. Both call
+:func:`chain_rules` (the environment for one step, the evaluator for all steps at once), so the two
+cannot disagree about whether a hop is up, a UAV violates a rule or what the clearance is. What a
+step is charged for them is :mod:`envs.mission.charges`.
 
 Rules, all judged at one arrival position ``p_i`` per UAV (the environment at the step's new
 position, the evaluator at ``p_1..p_T``, as the MILP constrains ``i = 1..N``):
@@ -41,8 +41,8 @@ import numba
 import numpy as np
 
 from envs.core.chain import directed_hops, n_directed_hops
+from envs.core.polyhedral import direction_set, polyhedral_norm, polyhedral_norm_xyz
 from envs.mission.cost import GravitySign
-from envs.core.polyhedral import direction_set, polyhedral_norm
 
 if TYPE_CHECKING:  # pragma: no cover
     from envs.scenario.model import Scenario
@@ -313,17 +313,6 @@ def collision_violation(p: np.ndarray, box: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _poly_norm3(x: float, y: float, z: float, dirs: np.ndarray) -> float:
-    """``polyhedral_norm((x, y, z); dirs) = max_j (x, y, z) . dirs[j]`` for one vector (``dirs``: ``(m, 3)``)."""
-    best = -np.inf
-    for j in range(dirs.shape[0]):
-        s = x * dirs[j, 0] + y * dirs[j, 1] + z * dirs[j, 2]
-        if s > best:
-            best = s
-    return best
-
-
-@numba.njit(cache=True)
 def _db_ratio(r: float, d: float) -> float:
     """``20 log10(r / d)`` with the limits: +inf for d = 0, -inf for r = 0 < d."""
     if d <= 0.0:
@@ -382,8 +371,8 @@ def _rules_kernel(p, ground, stations, lo, hi, boxes, colbox, d_tin, con_dirs, r
                 bx, by, bz = stations[1, 0], stations[1, 1], stations[1, 2]
             else:
                 bx, by, bz = p[t, h, 0], p[t, h, 1], p[t, h, 2]
-            nf = _poly_norm3(ax - bx, ay - by, az - bz, con_dirs)  # hop 2h: node h -> node h + 1
-            nr = _poly_norm3(bx - ax, by - ay, bz - az, con_dirs)  # hop 2h + 1: the reverse
+            nf = polyhedral_norm_xyz(ax - bx, ay - by, az - bz, con_dirs)  # hop 2h: node h -> node h + 1
+            nr = polyhedral_norm_xyz(bx - ax, by - ay, bz - az, con_dirs)  # hop 2h + 1: the reverse
             norms[t, 2 * h] = nf
             norms[t, 2 * h + 1] = nr
             uf = nf <= r[t, 2 * h]
@@ -404,7 +393,8 @@ def chain_rules(p: np.ndarray, ground_m: np.ndarray, arr: "ScenarioArrays", r_co
         arr: the scenario's arrays. r_con_m: ``(T, n_hops)`` proxy radii of those steps.
 
     Returns:
-        ``violations`` (kind -> ``(T, n_p)`` bool, kinds of :data:`VIOLATIONS`), ``clearance_m``
+        ``violations`` (kind -> ``(T, n_p)`` bool, kinds of :data:`VIOLATIONS`), ``violation_flags``
+        (the same as one ``(len(VIOLATIONS), T, n_p)`` array, in :data:`VIOLATIONS` order), ``clearance_m``
         ``(T, n_p)``, ``proxy_norm_m``, ``hop_up_proxy`` and ``proxy_margin_db`` ``(T, n_hops)``,
         ``chain_up_proxy`` ``(T,)``.
         The same numbers as :func:`area_violation`, :func:`no_fly_violation`,
@@ -420,7 +410,8 @@ def chain_rules(p: np.ndarray, ground_m: np.ndarray, arr: "ScenarioArrays", r_co
     _rules_kernel(p, ground_m, arr.stations, arr.area_lo, arr.area_hi, arr.no_fly, arr.collision_box, arr.d_tin,
                   arr.con_dirs, r_con_m, flags, clearance, norms, hop_up, margin, chain)
     return {
-        "violations": {k: flags[j] for j, k in enumerate(VIOLATIONS)},
+        "violations": dict(zip(VIOLATIONS, flags)),
+        "violation_flags": flags,
         "clearance_m": clearance,
         "proxy_norm_m": norms,
         "hop_up_proxy": hop_up,

@@ -34,10 +34,10 @@ short UAV hops note: paths under 1 km set 0x0040, and d < |h_e,tx - h_e,rx|/0.2
 both are warnings, the loss is still computed.  Bit 0x8000 is skyrelay's own
 (see :data:`WARNING_FLAGS`): it is set only where NTIA would return NaN.
 
-Performance: the kernels are compiled by numba on first use and cached on
-disk (``__pycache__``, or ``NUMBA_CACHE_DIR``); see bench/bench_itm.py.
-:func:`itm_p2p_batch` is the fast path (one numba loop over links, optional
-``prange``); :func:`itm_p2p` costs a few microseconds of Python overhead per call.
+The kernels are compiled by numba on first use and cached on disk
+(``__pycache__``, or ``NUMBA_CACHE_DIR``). :func:`itm_p2p_batch` is the batch
+path (one compiled loop over links, optional ``prange``); :func:`itm_p2p`
+validates its inputs in Python on every call.
 """
 
 from __future__ import annotations
@@ -197,23 +197,23 @@ WARNING_NAMES: dict[int, str] = {getattr(_k, name): name for name in (
     "WARN__ROUNDED_EARTH_UNDEFINED",
 )}
 WARNING_FLAGS: dict[int, str] = {
-    0x0001: "TX terminal height is near its limits (outside 1..1000 m)",
-    0x0002: "RX terminal height is near its limits (outside 1..1000 m)",
-    0x0004: "Frequency is near its limits (outside 40..10000 MHz)",
-    0x0008: "Path distance is near its upper limit (> 1000 km)",
-    0x0010: "Path distance is large (> 2000 km) - care must be taken with result",
-    0x0020: "Path distance is near its lower limit (d < |h_e,tx - h_e,rx| / 0.2, steep path)",
-    0x0040: "Path distance is small (< 1 km) - care must be taken with result",
-    0x0080: "TX horizon angle is large (> 0.2 rad) - small angle approximations could break down",
-    0x0100: "RX horizon angle is large (> 0.2 rad) - small angle approximations could break down",
-    0x0200: "TX horizon distance is less than 1/10 of the smooth earth horizon distance",
-    0x0400: "RX horizon distance is less than 1/10 of the smooth earth horizon distance",
-    0x0800: "TX horizon distance is greater than 3 times the smooth earth horizon distance",
-    0x1000: "RX horizon distance is greater than 3 times the smooth earth horizon distance",
-    0x2000: "One of the variabilities is far in the tail of its distribution (|z| > 3.1)",
-    0x4000: "Surface refractivity N_s is small (< 250 N-units) - care must be taken with result",
-    0x8000: ("skyrelay extension, not an NTIA bit: Vogler rounded-earth term undefined "
-             "(x_0 <= 0, where NTIA returns NaN); diffraction loss uses its knife-edge limit"),
+    _k.WARN__TX_TERMINAL_HEIGHT: "TX terminal height is near its limits (outside 1..1000 m)",
+    _k.WARN__RX_TERMINAL_HEIGHT: "RX terminal height is near its limits (outside 1..1000 m)",
+    _k.WARN__FREQUENCY: "Frequency is near its limits (outside 40..10000 MHz)",
+    _k.WARN__PATH_DISTANCE_TOO_BIG_1: "Path distance is near its upper limit (> 1000 km)",
+    _k.WARN__PATH_DISTANCE_TOO_BIG_2: "Path distance is large (> 2000 km) - care must be taken with result",
+    _k.WARN__PATH_DISTANCE_TOO_SMALL_1: "Path distance is near its lower limit (d < |h_e,tx - h_e,rx| / 0.2, steep path)",
+    _k.WARN__PATH_DISTANCE_TOO_SMALL_2: "Path distance is small (< 1 km) - care must be taken with result",
+    _k.WARN__TX_HORIZON_ANGLE: "TX horizon angle is large (> 0.2 rad) - small angle approximations could break down",
+    _k.WARN__RX_HORIZON_ANGLE: "RX horizon angle is large (> 0.2 rad) - small angle approximations could break down",
+    _k.WARN__TX_HORIZON_DISTANCE_1: "TX horizon distance is less than 1/10 of the smooth earth horizon distance",
+    _k.WARN__RX_HORIZON_DISTANCE_1: "RX horizon distance is less than 1/10 of the smooth earth horizon distance",
+    _k.WARN__TX_HORIZON_DISTANCE_2: "TX horizon distance is greater than 3 times the smooth earth horizon distance",
+    _k.WARN__RX_HORIZON_DISTANCE_2: "RX horizon distance is greater than 3 times the smooth earth horizon distance",
+    _k.WARN__EXTREME_VARIABILITIES: "One of the variabilities is far in the tail of its distribution (|z| > 3.1)",
+    _k.WARN__SURFACE_REFRACTIVITY: "Surface refractivity N_s is small (< 250 N-units) - care must be taken with result",
+    _k.WARN__ROUNDED_EARTH_UNDEFINED: ("skyrelay extension, not an NTIA bit: Vogler rounded-earth term undefined "
+                                       "(x_0 <= 0, where NTIA returns NaN); diffraction loss uses its knife-edge limit"),
 }
 #: the warning bits NTIA's ITM 1.4 defines (0x0001..0x4000)
 NTIA_WARNING_MASK = 0x7FFF
@@ -575,8 +575,8 @@ def itm_p2p_batch(elevations_m: np.ndarray, n_points: np.ndarray, step_m: np.nda
     h_rx_m: structural heights (m), scalar or (n_links,); params: shared
     :class:`ITMParams`.  parallel: use the multi-threaded numba ``prange``
     kernel (numba's thread count, ``numba.set_num_threads``); off by default
-    because it only pays on idle cores (see bench/bench_itm.py) and
-    oversubscribes CPUs when several environment processes run at once.
+    because it only pays on idle cores and oversubscribes CPUs when several
+    environment processes run at once.
 
     Inputs are validated once, vectorised; a non-finite elevation or an
     internal NTIA error (N_s out of range) raises :class:`ITMInputError`
