@@ -7,7 +7,7 @@ observation. The team reward is the same in every slot of an env copy.
 
 Usage::
 
-    python -m agents.train_ppo --config configs/ppo.yaml [--total-timesteps N] [--seed S]
+    python -m agents.train_ppo [--config configs/ppo.yaml] [--total-timesteps N] [--seed S]
                                [--link-mode itm|proxy] [--output-dir DIR] [--n-envs K]
 
 ``main(argv)`` is that command (the lead wires it as ``skyrelay train``). It writes into
@@ -45,7 +45,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from envs.core.fileio import read_yaml, validation_message
+from envs.core.fileio import read_package_yaml, read_yaml, validation_message
 
 __all__ = [
     "PPOHyperparameters",
@@ -58,7 +58,10 @@ __all__ = [
     "main",
 ]
 
-DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "ppo.yaml"
+DEFAULT_CONFIG_PACKAGE = "agents.data"
+DEFAULT_CONFIG_FILE = "ppo.yaml"
+"""The default config ships as package data, ``agents/data/ppo.yaml`` (``configs/ppo.yaml`` links to
+it), so an installed wheel trains as a checkout does."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -122,24 +125,27 @@ class TrainConfigError(ValueError):
 
 
 def load_config(path: str | Path | None = None, **overrides: Any) -> TrainConfig:
-    """Read a YAML config (default ``configs/ppo.yaml``); ``overrides`` (not None) win.
+    """Read a YAML config (default: the shipped ``agents/data/ppo.yaml``); ``overrides`` (not None) win.
 
     Raises:
         TrainConfigError: the file cannot be read, is not YAML or not a mapping, or a key is
-            unknown or invalid (every failed field is listed).
+            unknown or invalid (every failed field is listed); the shipped default config is
+            missing from the installed package.
     """
-    data: dict[str, Any] = {}
-    p = Path(path) if path is not None else DEFAULT_CONFIG
-    if path is not None or p.is_file():
+    if path is None:
+        p = Path(f"{DEFAULT_CONFIG_PACKAGE}/{DEFAULT_CONFIG_FILE}")
+        data = read_package_yaml(DEFAULT_CONFIG_PACKAGE, DEFAULT_CONFIG_FILE, what="PPO config", error=TrainConfigError)
+    else:
+        p = Path(path)
         data = read_yaml(p, what="PPO config", error=TrainConfigError)
-        if data is None:
-            data = {}
-        if not isinstance(data, dict):
-            raise TrainConfigError(f"{p}: a PPO config must be a mapping, got {type(data).__name__}")
-        if data.get("scenario") is not None:
-            s = Path(data["scenario"])
-            if not s.is_absolute() and not s.is_file() and (p.parent / s).is_file():
-                data["scenario"] = str(p.parent / s)
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise TrainConfigError(f"{p}: a PPO config must be a mapping, got {type(data).__name__}")
+    if path is not None and data.get("scenario") is not None:
+        s = Path(data["scenario"])
+        if not s.is_absolute() and not s.is_file() and (p.parent / s).is_file():
+            data["scenario"] = str(p.parent / s)
     ppo_over = overrides.pop("ppo", None) or {}
     data.update({k: v for k, v in overrides.items() if v is not None})
     if ppo_over:
@@ -401,7 +407,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="skyrelay train", description="Shared-parameter PPO on the relay environment.")
-    p.add_argument("--config", default=None, help=f"YAML config (default {DEFAULT_CONFIG.relative_to(DEFAULT_CONFIG.parents[1])})")
+    p.add_argument("--config", default=None, help="YAML config (default: the shipped configs/ppo.yaml)")
     p.add_argument("--total-timesteps", type=int, default=None, help="SB3 timesteps (env steps x n_p)")
     p.add_argument("--n-envs", type=int, default=None)
     p.add_argument("--seed", type=int, default=None)

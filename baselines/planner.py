@@ -70,17 +70,25 @@ What the paper leaves open and we decide (documented in the output):
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+import baselines.milp.solve as milp_solve
+from baselines.milp.constructive import constructive_start
+from baselines.milp.instance import MILPInstance
+from baselines.milp.model import MILPModel, build_model
 from envs.core.chain import directed_hops, n_directed_hops
-from envs.core.fileio import read_yaml, validation_message
+from envs.core.fileio import read_package_yaml, read_yaml, validation_message, with_defaults
 from envs.core.polyhedral import direction_set
+from envs.mission.cost import CostTerms
+from envs.mission.evaluate import Score, score
+from envs.mission.trajectory import integrate_positions
 from envs.mission.world import World, as_world
+from envs.relay_env import project_to_speed_set
 
 from .plan import IterationRecord, Plan
 from .scenario_instance import StartState, instance_from_scenario, radius_window
@@ -95,7 +103,8 @@ __all__ = [
     "AdaptiveSettings",
     "PlannerSettings",
     "load_planner_settings",
-    "default_planner_settings_path",
+    "shipped_defaults",
+    "settings_from_dict",
     "plan",
     "replan",
     "fixed_rule",
@@ -104,8 +113,9 @@ __all__ = [
     "TERMINATIONS",
 ]
 
-TERMINATIONS = ("converged", "radius_exhausted", "iteration_cap", "time_budget", "solver_failure")
-"""Reason codes of :attr:`Plan.termination`."""
+TERMINATIONS = ("converged", "no_chain", "radius_exhausted", "iteration_cap", "time_budget", "solver_failure")
+"""Reason codes of :attr:`Plan.termination` (``no_chain``: no claimed hop fails because the plan claims
+no chain step at all)."""
 
 
 class PlannerError(RuntimeError):
@@ -133,8 +143,29 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
 
 
+DEFAULTS_PACKAGE = "baselines.data"
+DEFAULTS_FILE = "planner.yaml"
+"""The planner's default settings ship as package data: ``baselines/data/planner.yaml`` (also
+``configs/planner.yaml``, a link to it). Every field of :class:`PlannerSettings` not given takes its
+value from that file, so ``plan(scenario)`` behaves exactly as ``skyrelay plan``."""
+
+
+def shipped_defaults() -> dict[str, Any]:
+    """The shipped default settings, read from the package data (a fresh dict on each call).
+
+    Raises:
+        PlannerConfigError: the file is missing from the installed package, unreadable, or not a
+            mapping of settings.
+    """
+    data = read_package_yaml(DEFAULTS_PACKAGE, DEFAULTS_FILE, what="planner default settings", error=PlannerConfigError)
+    if not isinstance(data, dict):
+        raise PlannerConfigError(f"{DEFAULTS_PACKAGE}/{DEFAULTS_FILE}: expected a mapping of settings, got {type(data).__name__}")
+    return data
+
+
 class AdaptiveSettings(_Model):
-    """Parameters of the ``adaptive`` radius rule (see the module docstring).
+    """Parameters of the ``adaptive`` radius rule (see the module docstring); fields not given
+    take the shipped defaults (``adaptive:`` of :func:`shipped_defaults`).
 
     Attributes:
         margin_db: aim this far below the budget (dB) when converting the excess loss to a distance.
@@ -145,15 +176,24 @@ class AdaptiveSettings(_Model):
         neighbour_steps: known-good distances of this hop at steps ``i +- k`` count too.
     """
 
-    margin_db: float = Field(0.1, ge=0.0, le=20.0)
-    loss_slope_db_per_decade: float = Field(20.0, ge=10.0, le=80.0)
-    max_shrink_fraction: float = Field(0.1, gt=0.0, lt=1.0)
-    min_step_m: float | None = Field(None, gt=0.0)
-    neighbour_steps: int = Field(3, ge=0, le=20)
+    margin_db: float = Field(ge=0.0, le=20.0)
+    loss_slope_db_per_decade: float = Field(ge=10.0, le=80.0)
+    max_shrink_fraction: float = Field(gt=0.0, lt=1.0)
+    min_step_m: float | None = Field(gt=0.0)
+    neighbour_steps: int = Field(ge=0, le=20)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _fill_defaults(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        base = shipped_defaults().get("adaptive")
+        return with_defaults(base, data) if isinstance(base, dict) else data
 
 
 class PlannerSettings(_Model):
-    """Settings of the iterative planner (``configs/planner.yaml``).
+    """Settings of the iterative planner. Every field not given takes the shipped default
+    (:func:`shipped_defaults`, ``baselines/data/planner.yaml``), which says why each value is so.
 
     Attributes:
         solver: MILP solver (SCIP is far ahead at finding plans here, see the MILP notes).
@@ -164,7 +204,8 @@ class PlannerSettings(_Model):
         seed: solver random seed.
         msg: show the solver log.
         max_iterations: cap on MILP solves.
-        total_time_limit_s: stop before starting a solve once this much wall time has passed.
+        total_time_limit_s: stop before starting a solve once this much wall time has passed
+            (None: no budget).
         rule: radius update rule, ``fixed`` (paper IV-D) or ``adaptive``.
         r_con_init_m: initial radius; None: the scenario's ``milp.r_con_init_m``.
         r_con_step_m: the fixed rule's ``r_con``; None: the scenario's ``milp.r_con_step_m``.
@@ -183,28 +224,35 @@ class PlannerSettings(_Model):
         adaptive: parameters of the adaptive rule.
     """
 
-    solver: Literal["SCIP", "HIGHS", "CBC"] = "SCIP"
-    formulation: Literal["compact", "paper"] = "compact"
-    time_limit_s: float = Field(60.0, gt=0.0)
-    rel_gap: float = Field(1e-3, ge=0.0, le=1.0)
-    threads: int = Field(1, ge=1, le=256)
-    seed: int | None = 0
-    msg: bool = False
-    max_iterations: int = Field(20, ge=1, le=10000)
-    total_time_limit_s: float | None = Field(None, gt=0.0)
-    rule: Literal["fixed", "adaptive"] = "adaptive"
-    r_con_init_m: float | None = Field(None, gt=0.0)
-    r_con_step_m: float | None = Field(None, gt=0.0)
-    min_radius_m: float = Field(0.0, ge=0.0)
-    radius_margin_m: float = Field(0.01, ge=0.0, le=10.0)
-    epsilon_chain: int | None | Literal["scenario"] = "scenario"
-    retry_without_chain_bound: bool = True
-    preprocess_comm: bool = False
-    preprocess_tin: bool = True
-    warm_start: bool = True
-    fast_forward: bool = True
-    carry_over_s: float = Field(10.0, ge=0.0)
-    adaptive: AdaptiveSettings = AdaptiveSettings()
+    solver: Literal["SCIP", "HIGHS", "CBC"]
+    formulation: Literal["compact", "paper"]
+    time_limit_s: float = Field(gt=0.0)
+    rel_gap: float = Field(ge=0.0, le=1.0)
+    threads: int = Field(ge=1, le=256)
+    seed: int | None
+    msg: bool
+    max_iterations: int = Field(ge=1, le=10000)
+    total_time_limit_s: float | None = Field(gt=0.0)
+    rule: Literal["fixed", "adaptive"]
+    r_con_init_m: float | None = Field(gt=0.0)
+    r_con_step_m: float | None = Field(gt=0.0)
+    min_radius_m: float = Field(ge=0.0)
+    radius_margin_m: float = Field(ge=0.0, le=10.0)
+    epsilon_chain: int | None | Literal["scenario"]
+    retry_without_chain_bound: bool
+    preprocess_comm: bool
+    preprocess_tin: bool
+    warm_start: bool
+    fast_forward: bool
+    carry_over_s: float = Field(ge=0.0)
+    adaptive: AdaptiveSettings
+
+    @model_validator(mode="before")
+    @classmethod
+    def _fill_defaults(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        return with_defaults(shipped_defaults(), data)
 
     @model_validator(mode="after")
     def _check(self) -> "PlannerSettings":
@@ -234,7 +282,8 @@ class PlannerSettings(_Model):
 
 
 def settings_from_dict(data: Any, *, source: str = "planner settings") -> PlannerSettings:
-    """Validate plain data into :class:`PlannerSettings` (errors name every bad field)."""
+    """Validate plain data into :class:`PlannerSettings` (fields not given: the shipped defaults;
+    errors name every bad field)."""
     if data is None:
         data = {}
     if not isinstance(data, dict):
@@ -245,25 +294,19 @@ def settings_from_dict(data: Any, *, source: str = "planner settings") -> Planne
         raise PlannerConfigError(validation_message(exc, title=f"{source}: invalid planner settings", root="(settings)")) from None
 
 
-def default_planner_settings_path() -> Path:
-    """``configs/planner.yaml`` of the repository."""
-    return Path(__file__).resolve().parent.parent / "configs" / "planner.yaml"
-
-
 def load_planner_settings(path: str | Path | None = None) -> PlannerSettings:
-    """Load planner settings from YAML (default ``configs/planner.yaml``; built-in defaults if absent).
+    """Load planner settings from YAML; None: the shipped defaults (what ``PlannerSettings()`` is).
 
-    The file holds the settings at top level or under a ``planner:`` key.
+    The file holds the settings at top level or under a ``planner:`` key; settings it leaves out
+    take the shipped defaults.
 
     Raises:
-        PlannerConfigError: unreadable or malformed YAML, unknown keys, values out of range.
+        PlannerConfigError: unreadable or malformed YAML, unknown keys, values out of range, or
+            the shipped defaults missing from the installed package.
     """
     if path is None:
-        p = default_planner_settings_path()
-        if not p.is_file():
-            return PlannerSettings()
-    else:
-        p = Path(path)
+        return settings_from_dict({}, source=f"{DEFAULTS_PACKAGE}/{DEFAULTS_FILE}")
+    p = Path(path)
     data = read_yaml(p, what="planner settings", error=PlannerConfigError)
     if isinstance(data, dict) and set(data) == {"planner"}:
         data = data["planner"]
@@ -351,9 +394,60 @@ def adaptive_rule(
 # --------------------------------------------------------------------------------------------
 
 
-@dataclass
+@dataclass(frozen=True)
+class _Problem:
+    """What every iteration of one run shares: the world, the MILP instance without radii, the
+    settings and their resolved values, the solver options and the link model."""
+
+    world: World
+    base: MILPInstance
+    state: StartState
+    settings: PlannerSettings
+    resolved: dict[str, Any]
+    options: milp_solve.SolverOptions
+    link: Any
+
+    @property
+    def i0(self) -> int:
+        """The mission step of the plan's first position."""
+        return self.state.step
+
+    @property
+    def n_steps(self) -> int:
+        """The plan's horizon ``N`` (steps)."""
+        return self.base.n_steps
+
+    @property
+    def step_m(self) -> float:
+        """``r_con`` of the fixed rule, metres."""
+        return float(self.resolved["r_con_step_m"])
+
+
+@dataclass(frozen=True)
+class _Solve:
+    """One MILP solve of an iteration: its solution, what it started from, its build time (model
+    and warm start, seconds), its note and the bound (46) in force (None: off)."""
+
+    solution: milp_solve.MILPSolution
+    warm_start: str
+    build_s: float
+    note: str
+    j_chain_bound: float | None
+
+
+@dataclass(frozen=True)
 class _Verdict:
-    """The ITM check of one plan (per-hop arrays ``(n_hops, T)``)."""
+    """The check of one plan by the evaluator (:func:`envs.mission.evaluate.score`), per-hop arrays
+    ``(n_hops, T)`` in the MILP's layout.
+
+    Attributes:
+        positions, velocities: the plan as the environment flies it, ``(T+1, n_p, 3)`` m and
+            ``(T, n_p, 3)`` m/s.
+        residual_m: largest change from the solver's positions, metres.
+        hop_up, margin_db, hop_norm_m: ITM verdict, ``L_max - L`` (dB) and polyhedral hop length (m).
+        chain_itm: ``(T,)`` chain up under ITM.
+        score: the evaluator's score (costs, violations) of the plan.
+    """
 
     positions: np.ndarray
     velocities: np.ndarray
@@ -362,10 +456,43 @@ class _Verdict:
     margin_db: np.ndarray
     hop_norm_m: np.ndarray
     chain_itm: np.ndarray
-    cost_itm: dict[str, float]
-    cost_proxy: dict[str, float]
-    score_itm: dict[str, Any]
-    score_proxy: dict[str, Any]
+    score: Score
+
+    @property
+    def cost_itm(self) -> CostTerms:
+        return self.score.costs_itm
+
+    @property
+    def cost_proxy(self) -> CostTerms:
+        return self.score.costs_proxy
+
+    @property
+    def n_violations(self) -> int:
+        """UAV-steps that break a rule of the evaluator (area, no-fly, collision, ground, crash) or
+        fly outside the speed set."""
+        return int(sum(self.score.violation_counts.values())) + int(np.count_nonzero(self.score.speed_infeasible))
+
+
+@dataclass
+class _Run:
+    """The loop's state: one record, solution and verdict per iteration (None for a failed solve),
+    the radii of the next solve, the known-good hop lengths of the adaptive rule and, once the loop
+    has ended, why."""
+
+    radii: np.ndarray
+    known_good: np.ndarray
+    history: list[IterationRecord] = field(default_factory=list)
+    solutions: list[milp_solve.MILPSolution | None] = field(default_factory=list)
+    verdicts: list[_Verdict | None] = field(default_factory=list)
+    termination: str = "iteration_cap"
+    message: str = ""
+
+    def last_solution(self) -> milp_solve.MILPSolution | None:
+        """The latest solution with a plan (the next warm start)."""
+        return next((s for s in reversed(self.solutions) if s is not None), None)
+
+    def stop(self, termination: str, message: str) -> None:
+        self.termination, self.message = termination, message
 
 
 def plan(
@@ -383,13 +510,13 @@ def plan(
 
     Args:
         scenario: the scenario, or its :class:`~envs.mission.world.World` (terrain, TIN, link model).
-        settings: planner settings (default :class:`PlannerSettings`).
+        settings: planner settings (default: the shipped ones, what ``skyrelay plan`` uses).
         start_state: None (the mission start) or ``(positions (n_p, 3), previous velocities
             (n_p, 3) or None, step i0)`` for a receding-horizon plan (see :func:`replan`).
         horizon_steps: steps to plan (default: to the mission's end).
         r_con_m: initial radii (scalar, per hop, the window or the whole mission ``(n_hops, N)``);
             default ``settings.r_con_init_m`` / the scenario's.
-        link_model: the ITM link model (default ``envs.mission.rules.build_link_model``).
+        link_model: the ITM link model (default: the world's).
         on_solve_start: called as ``f(iteration, R)`` before each solve (progress display).
         on_iteration: called with each :class:`IterationRecord` once its ITM check is done.
 
@@ -397,232 +524,54 @@ def plan(
         NoPlanError: the first solve gave no plan (status in the message).
         ValueError: a bad start state or radius array.
     """
-    from baselines.milp.model import build_model
-    from baselines.milp.solve import SolverOptions, solve
     t_start = time.perf_counter()
-    world = as_world(scenario)
-    scenario = world.scenario
-    s = settings if settings is not None else PlannerSettings()
-    res = s.resolved(scenario)
-    n_p = scenario.n_uavs
-    n_h = n_directed_hops(n_p)
-    state = (
-        StartState(scenario.starts_m, None, 0) if start_state is None else StartState.coerce(start_state, n_p)
-    )
-    i0 = state.step
-    base_inst = instance_from_scenario(world, n_steps=horizon_steps, start_state=state)
-    n = base_inst.n_steps
-    R = radius_window(r_con_m, n_h, scenario.n_steps, i0, n, res["r_con_init_m"])
-    if np.any(R < 0) or not np.all(np.isfinite(R)):
-        raise ValueError("r_con_m: radii must be finite and >= 0")
-    link = link_model if link_model is not None else world.link_model
-    step_m = res["r_con_step_m"]
-    eps_chain = res["epsilon_chain"]
-    options = SolverOptions(
-        solver=s.solver, time_limit_s=s.time_limit_s, rel_gap=s.rel_gap, threads=s.threads, msg=s.msg, seed=s.seed
-    )
-    con_dirs = direction_set(scenario.milp.d_con)
-    hops = directed_hops(n_p)
-
-    history: list[IterationRecord] = []
-    solutions: list[Any] = []  # MILPSolution per record (None for failures), for warm starts
-    verdicts: list[_Verdict | None] = []
-    known_good = np.full((n_h, n), -np.inf)
-    termination, message = "iteration_cap", ""
-    r_next = R.copy()
-
+    problem, radii = _setup(scenario, settings, start_state, horizon_steps, r_con_m, link_model)
+    s = problem.settings
+    run = _Run(radii=radii, known_good=np.full(radii.shape, -np.inf))
+    reason = _no_chain_possible(problem)
+    if reason:
+        # no chain can close: plan without one (radii 0: no hop can be claimed), in one solve
+        run.radii = np.zeros_like(radii)
     for k in range(s.max_iterations):
-        # ---- time budget ---------------------------------------------------------------
-        elapsed = time.perf_counter() - t_start
-        if s.total_time_limit_s is not None and k > 0 and elapsed >= s.total_time_limit_s:
-            termination = "time_budget"
-            message = f"time budget of {s.total_time_limit_s:g} s used up after {k} iterations ({elapsed:.1f} s)"
+        over = _out_of_time(s, k, time.perf_counter() - t_start)
+        if over:
+            run.stop("time_budget", over)
             break
         if on_solve_start is not None:
-            on_solve_start(k, R)
-
-        # ---- (46) from the second iteration on ---------------------------------------------
-        j_bound = None
-        prev = _last_good(solutions)
-        if k > 0 and eps_chain is not None and prev is not None and prev.cost_terms is not None:
-            j_bound = float(prev.cost_terms.chain) + float(scenario.milp.gamma_chain) * int(eps_chain)
-
-        # ---- solve ----------------------------------------------------------------------------
-        sol, ws_label, build_s, note = _solve_once(
-            base_inst, R, s, options, j_bound, prev, k, build_model, solve
-        )
-        if not sol.has_solution and j_bound is not None and s.retry_without_chain_bound:
-            first = f"with (46) J_chain <= {j_bound:g}: {sol.status}"
-            sol, ws_label, build_s2, note2 = _solve_once(base_inst, R, s, options, None, prev, k, build_model, solve)
-            build_s += build_s2
-            note = f"{first}; retried without (46)" + (f"; {note2}" if note2 else "")
-            j_bound = None
-        rec = IterationRecord(
-            index=k,
-            r_con_m=R.copy(),
-            status=sol.status,
-            objective=sol.objective,
-            bound=sol.bound,
-            gap=sol.gap,
-            time_limit_s=s.time_limit_s,
-            rel_gap_target=s.rel_gap,
-            build_time_s=build_s,
-            solve_time_s=float(sol.solve_time_s),
-            j_chain_bound=j_bound,
-            warm_start=ws_label,
-            note="; ".join(x for x in (note, sol.message) if x),
-        )
-        if not sol.has_solution:
-            history.append(rec)
-            solutions.append(None)
-            verdicts.append(None)
-            if on_iteration is not None:
-                on_iteration(rec)
-            termination = "solver_failure"
-            message = f"iteration {k}: the solver returned {sol.status!r}" + (f" ({sol.message})" if sol.message else "")
+            on_solve_start(k, run.radii)
+        solved = _solve_with_retry(problem, run.radii, run.last_solution())
+        rec = _record(k, run.radii, solved, s)
+        if not solved.solution.has_solution:
+            run.history.append(rec)
+            run.solutions.append(None)
+            run.verdicts.append(None)
+            _notify(on_iteration, rec)
+            run.stop("solver_failure", f"iteration {k}: the solver returned {rec.status!r}" + (f" ({solved.solution.message})" if solved.solution.message else ""))
             break
-        rec.cost_solver = sol.cost_terms.as_dict() if sol.cost_terms is not None else {}
-        rec.b_con = np.asarray(sol.b_con, dtype=np.int8)
-        rec.b_chain = np.asarray(sol.b_chain, dtype=np.int8)
-
-        # ---- ITM check of every directed hop at every step --------------------------------------
-        t0 = time.perf_counter()
-        v = _check(world, base_inst, sol, R, i0, link, con_dirs)
-        rec.itm_time_s = time.perf_counter() - t0
-        rec.positions_m, rec.velocities_mps = v.positions, v.velocities
-        rec.hop_up_itm, rec.margin_db, rec.hop_norm_m = v.hop_up, v.margin_db, v.hop_norm_m
-        rec.j_itm, rec.j_proxy = v.cost_itm["total"], v.cost_proxy["total"]
-        claimed_chain = rec.b_chain > 0
-        claimed = (rec.b_con > 0) | claimed_chain[None, :]
-        failing = claimed & ~v.hop_up
-        rec.failing = failing
-        rec.n_failing = int(failing.sum())
-        rec.n_failing_chain = int(failing[:, claimed_chain].sum())
-        rec.claimed_chain_steps = int(claimed_chain.sum())
-        rec.itm_chain_steps = int(v.chain_itm.sum())
-        rec.verified_chain_steps = int((claimed_chain & v.chain_itm).sum())
-        history.append(rec)
-        solutions.append(sol)
-        verdicts.append(v)
-        # hop lengths at which ITM passed (known-good radii for the adaptive rule)
-        ok_len = np.where(v.hop_up, v.hop_norm_m, -np.inf)
-        known_good = np.maximum(known_good, _spread(ok_len, s.adaptive.neighbour_steps))
-
-        # ---- converged? ----------------------------------------------------------------------
+        verdict = _verify(problem, rec, solved.solution, run.radii)
+        run.history.append(rec)
+        run.solutions.append(solved.solution)
+        run.verdicts.append(verdict)
+        ok_len = np.where(verdict.hop_up, verdict.hop_norm_m, -np.inf)
+        run.known_good = np.maximum(run.known_good, _spread(ok_len, s.adaptive.neighbour_steps))
         if rec.n_failing_chain == 0:
-            r_next = R.copy()
-            if on_iteration is not None:
-                on_iteration(rec)
-            termination = "converged"
-            message = (
-                f"converged after {k + 1} iteration(s): every hop of the {rec.claimed_chain_steps} step(s) "
-                f"with a claimed chain meets its ITM budget"
-            )
+            _notify(on_iteration, rec)
+            run.stop(*_convergence(problem, rec, reason))
             break
-
-        # ---- change constraints (IV-D) ------------------------------------------------------------
-        k_ff = fast_forward_steps(R, failing, v.hop_norm_m, step_m, s.radius_margin_m) if s.fast_forward else 1
-        rec.rule_steps = k_ff
-        if s.rule == "fixed" or k_ff > 1:
-            # k_ff > 1: every failing hop lies inside R - r_con, where the adaptive rule cuts r_con too
-            r_new = fixed_rule(R, failing, k_ff * step_m)
-        else:
-            r_new = adaptive_rule(R, failing, v.hop_norm_m, -v.margin_db, known_good, s.adaptive, step_m)
-        changed = r_new < R
-        rec.n_r_changed = int(changed.sum())
-        rec.r_shrink_max_m = float(np.max(R - r_new)) if rec.n_r_changed else 0.0
-        r_next = r_new
-        if on_iteration is not None:
-            on_iteration(rec)
-        floor = r_new <= s.min_radius_m
-        if np.any(floor & changed):
-            h, i = np.argwhere(floor & changed)[0]
-            p_, q_ = hops[h]
-            termination = "radius_exhausted"
-            message = (
-                f"radius exhausted after {k + 1} iteration(s): R[{p_}->{q_}, step {i + 1 + i0}] = "
-                f"{r_new[h, i]:.1f} m <= min radius {s.min_radius_m:g} m; {rec.n_failing_chain} claimed hop(s) still fail ITM"
-            )
+        r_new = _update_radii(problem, run.radii, rec, verdict, run.known_good)
+        _notify(on_iteration, rec)
+        floor = _radius_floor(problem, r_new, run.radii, rec, k)
+        if floor:
+            run.radii = r_new
+            run.stop("radius_exhausted", floor)
             break
-        R = r_new
+        run.radii = r_new
     else:
-        termination = "iteration_cap"
-        last = history[-1] if history else None
-        message = (
-            f"iteration cap of {s.max_iterations} reached; "
-            f"{last.n_failing_chain if last else '?'} claimed hop(s) still fail ITM"
-        )
-
-    # ---- choose the plan ----------------------------------------------------------------------
-    good = [j for j, v in enumerate(verdicts) if v is not None]
-    if not good:
-        raise NoPlanError(f"no plan: {message}", history)
-    if termination == "converged":
-        sel = good[-1]
-    else:
-        sel = min(good, key=lambda j: (history[j].j_itm, -j))
-    rec, sol, v = history[sel], solutions[sel], verdicts[sel]
-    flags: list[str] = []
-    if termination != "converged":
-        flags.append(f"not converged ({termination}): plan of iteration {sel}, the lowest J under ITM")
-    if termination == "solver_failure":
-        flags.append(f"solver failure: {message}")
-    hit = [r.index for r in history if r.status == "feasible"]
-    if hit:
-        flags.append(f"time limit hit (status feasible, gap not closed) at iteration(s) {hit}")
-    if rec.n_failing_chain:
-        flags.append(f"{rec.n_failing_chain} hop(s) at claimed chain steps fail ITM in the returned plan")
-    total = time.perf_counter() - t_start
-    solver_facts = {
-        "solver": s.solver,
-        "formulation": s.formulation,
-        "status": sol.status,
-        "objective": sol.objective,
-        "bound": sol.bound,
-        "gap": sol.gap,
-        "solver_status": sol.solver_status,
-        "solve_time_s": float(sol.solve_time_s),
-        "solve_time_total_s": float(sum(r.solve_time_s for r in history)),
-        "build_time_total_s": float(sum(r.build_time_s for r in history)),
-        "itm_time_total_s": float(sum(r.itm_time_s for r in history)),
-        "n_binaries": int(sol.n_binaries),
-        "n_free_binaries": int(sol.n_free_binaries),
-        "n_constraints": int(sol.n_constraints),
-        "n_variables": int(sol.n_variables),
-        "time_limit_s": s.time_limit_s,
-        "rel_gap_target": s.rel_gap,
-        "settings": s.model_dump(),
-        "resolved": res,
-    }
-    return Plan(
-        scenario_name=scenario.name,
-        scenario=scenario.to_dict(),
-        dt_s=float(scenario.time.dt_s),
-        step_offset=i0,
-        positions_m=v.positions,
-        velocities_mps=v.velocities,
-        b_con=rec.b_con,
-        b_chain=rec.b_chain,
-        r_con_m=rec.r_con_m,
-        r_con_next_m=r_next,
-        hop_up_itm=v.hop_up,
-        margin_db=v.margin_db,
-        cost_solver=dict(rec.cost_solver),
-        cost_itm=v.cost_itm,
-        cost_proxy=v.cost_proxy,
-        history=history,
-        selected_iteration=sel,
-        termination=termination,
-        message=message,
-        converged=termination == "converged",
-        flags=flags,
-        solver=solver_facts,
-        score_itm=v.score_itm,
-        score_proxy=v.score_proxy,
-        dynamics_residual_m=v.residual_m,
-        v_prev_mps=state.velocities_mps,
-        total_time_s=total,
-    )
+        last = run.history[-1] if run.history else None
+        run.stop("iteration_cap", f"iteration cap of {s.max_iterations} reached; "
+                 f"{last.n_failing_chain if last else '?'} claimed hop(s) still fail ITM")
+    sel = _select(run)
+    return _assemble(problem, run, sel, time.perf_counter() - t_start)
 
 
 def replan(
@@ -649,52 +598,358 @@ def replan(
 
 
 # --------------------------------------------------------------------------------------------
-# Helpers
+# The steps of the loop
 # --------------------------------------------------------------------------------------------
 
 
-def _last_good(solutions: list[Any]) -> Any:
-    for sol in reversed(solutions):
-        if sol is not None:
-            return sol
-    return None
-
-
-def _solve_once(base_inst, R, s: PlannerSettings, options, j_bound, prev, k, build_model, solve):
-    """Build and solve one MILP; returns (solution, warm-start label, build time, note)."""
-    r_solve = np.maximum(R - s.radius_margin_m, 0.0)
-    inst = base_inst.replace(r_con_m=r_solve, j_chain_max=j_bound)
-    t0 = time.perf_counter()
-    model = build_model(
-        inst, formulation=s.formulation, preprocess_comm=s.preprocess_comm, preprocess_tin=s.preprocess_tin
+def _setup(
+    scenario: "World | Scenario",
+    settings: PlannerSettings | None,
+    start_state: Any,
+    horizon_steps: int | None,
+    r_con_m: Any,
+    link_model: Any,
+) -> tuple[_Problem, np.ndarray]:
+    """The run's shared data and its initial radii ``(n_hops, N)``, metres."""
+    world = as_world(scenario)
+    sc = world.scenario
+    s = settings if settings is not None else PlannerSettings()
+    res = s.resolved(sc)
+    n_p = sc.n_uavs
+    state = StartState(sc.starts_m, None, 0) if start_state is None else StartState.coerce(start_state, n_p)
+    base = instance_from_scenario(world, n_steps=horizon_steps, start_state=state)
+    radii = radius_window(r_con_m, n_directed_hops(n_p), sc.n_steps, state.step, base.n_steps, res["r_con_init_m"])
+    if np.any(radii < 0) or not np.all(np.isfinite(radii)):
+        raise ValueError("r_con_m: radii must be finite and >= 0")
+    options = milp_solve.SolverOptions(
+        solver=s.solver, time_limit_s=s.time_limit_s, rel_gap=s.rel_gap, threads=s.threads, msg=s.msg, seed=s.seed
     )
-    build_s = time.perf_counter() - t0
+    link = link_model if link_model is not None else world.link_model
+    return _Problem(world, base, state, s, res, options, link), radii
+
+
+def _notify(on_iteration: Callable[[IterationRecord], None] | None, rec: IterationRecord) -> None:
+    if on_iteration is not None:
+        on_iteration(rec)
+
+
+def _out_of_time(s: PlannerSettings, k: int, elapsed_s: float) -> str:
+    """Why no further solve may start (the time budget is used up), or "" (the first always starts)."""
+    if s.total_time_limit_s is None or k == 0 or elapsed_s < s.total_time_limit_s:
+        return ""
+    return f"time budget of {s.total_time_limit_s:g} s used up after {k} iterations ({elapsed_s:.1f} s)"
+
+
+def _no_chain_possible(problem: _Problem) -> str:
+    """Why no chain can close in this scenario, or "" if one may.
+
+    A necessary condition for a chain: every link ``j`` of it (base - UAV 1 - ... - target, both
+    directions) closes its budget, so its length is at most ``d_j``, the distance at which the
+    free-space loss plus :data:`FREE_SPACE_ALLOWANCE_DB` reaches the smaller budget of its two
+    directions; the links together must span the stations' horizontal distance. If
+    ``sum_j d_j`` falls short of it, no placement closes the chain. The allowance covers ITM's
+    line-of-sight losses below free space (two-ray gain), so the test never rules out a chain ITM
+    could pass.
+    """
+    sc = problem.world.scenario
+    l_max = np.asarray(problem.link.l_max_db, dtype=np.float64)
+    hops = directed_hops(sc.n_uavs)
+    index = {h: j for j, h in enumerate(hops)}
+    f_mhz = float(sc.radio.itm.f_mhz)
+    reach_km = []
+    for a in range(sc.n_uavs + 1):
+        budget = min(l_max[index[(a, a + 1)]], l_max[index[(a + 1, a)]])
+        reach_km.append(10.0 ** ((budget + FREE_SPACE_ALLOWANCE_DB - 32.45 - 20.0 * np.log10(f_mhz)) / 20.0))
+    st = problem.world.stations_m
+    span_km = float(np.hypot(*(st[1, :2] - st[0, :2]))) / 1000.0
+    if sum(reach_km) >= span_km:
+        return ""
+    return (
+        f"no chain can close: at {f_mhz:g} MHz the {len(reach_km)} links reach at most "
+        f"{sum(reach_km):.2f} km in all even in free space (+{FREE_SPACE_ALLOWANCE_DB:g} dB), "
+        f"the stations are {span_km:.2f} km apart"
+    )
+
+
+FREE_SPACE_ALLOWANCE_DB = 10.0
+"""How far below free space (dB) :func:`_no_chain_possible` lets ITM's loss fall on any link."""
+
+
+def _chain_bound(problem: _Problem, prev: milp_solve.MILPSolution | None) -> float | None:
+    """The bound (46) after a first plan: J_chain of the previous plan + gamma eps_chain (None: off,
+    or no previous plan)."""
+    eps = problem.resolved["epsilon_chain"]
+    if eps is None or prev is None or prev.cost_terms is None:
+        return None
+    return float(prev.cost_terms.chain) + float(problem.world.scenario.milp.gamma_chain) * int(eps)
+
+
+def _solve_with_retry(problem: _Problem, radii: np.ndarray, prev: milp_solve.MILPSolution | None) -> _Solve:
+    """Solve under the bound (46) if in force; if that finds no plan, once more without it."""
+    j_bound = _chain_bound(problem, prev)
+    first = _solve_once(problem, radii, j_bound, prev)
+    if first.solution.has_solution or j_bound is None or not problem.settings.retry_without_chain_bound:
+        return first
+    again = _solve_once(problem, radii, None, prev)
+    note = f"with (46) J_chain <= {j_bound:g}: {first.solution.status}; retried without (46)"
+    return _Solve(again.solution, again.warm_start, first.build_s + again.build_s,
+                  note + (f"; {again.note}" if again.note else ""), None)
+
+
+def _build(inst: MILPInstance, s: PlannerSettings) -> MILPModel:
+    """The MILP of one iteration (the instance carries its radii and bound (46))."""
+    return build_model(inst, formulation=s.formulation, preprocess_comm=s.preprocess_comm, preprocess_tin=s.preprocess_tin)
+
+
+def _solve_once(
+    problem: _Problem, radii: np.ndarray, j_bound: float | None, prev: milp_solve.MILPSolution | None
+) -> _Solve:
+    """Build the MILP for ``radii`` (less the margin) and ``j_bound``, pick its warm start, solve it."""
+    s = problem.settings
+    inst = problem.base.replace(r_con_m=np.maximum(radii - s.radius_margin_m, 0.0), j_chain_max=j_bound)
+    t0 = time.perf_counter()
+    model = _build(inst, s)
     warm, label, note = None, "none", ""
     if s.warm_start:
-        t1 = time.perf_counter()
         warm, label, note = _best_start(model, inst, prev, s.carry_over_s)
-        build_s += time.perf_counter() - t1
-    sol = solve(model, options, warm_start=warm)
+    build_s = time.perf_counter() - t0
+    sol = milp_solve.solve(model, problem.options, warm_start=warm)
     if sol.warm_start and sol.warm_start_violations:
         label += f", {sol.warm_start_violations} violated rows"
     if not sol.has_solution and warm is not None and sol.status == "error" and "warm start" in sol.message:
         # a start the solver interface rejects: solve cold rather than fail
         note = (note + "; " if note else "") + sol.message + "; solved without a warm start"
-        sol = solve(model, options, warm_start=None)
+        sol = milp_solve.solve(model, problem.options, warm_start=None)
         label = "none"
-    return sol, label, build_s, note
+    return _Solve(sol, label, build_s, note, j_bound)
 
 
-def _constructive(inst) -> tuple[np.ndarray, np.ndarray]:
-    """The constructive plan of an instance (recomputed per solve: its relay stops depend on R)."""
-    from baselines.milp.constructive import constructive_start
+def _record(k: int, radii: np.ndarray, solved: _Solve, s: PlannerSettings) -> IterationRecord:
+    """The iteration's record, with what the solver returned (the ITM check fills in the rest)."""
+    sol = solved.solution
+    rec = IterationRecord(
+        index=k,
+        r_con_m=radii.copy(),
+        status=sol.status,
+        objective=sol.objective,
+        bound=sol.bound,
+        gap=sol.gap,
+        time_limit_s=s.time_limit_s,
+        rel_gap_target=s.rel_gap,
+        build_time_s=solved.build_s,
+        solve_time_s=float(sol.solve_time_s),
+        j_chain_bound=solved.j_chain_bound,
+        warm_start=solved.warm_start,
+        note="; ".join(x for x in (solved.note, sol.message) if x),
+    )
+    if sol.has_solution:
+        rec.cost_solver = sol.cost_terms.as_dict() if sol.cost_terms is not None else {}
+        rec.b_con = np.asarray(sol.b_con, dtype=np.int8)
+        rec.b_chain = np.asarray(sol.b_chain, dtype=np.int8)
+    return rec
 
-    c = constructive_start(inst)
-    pos, vel = (c.positions_m, c.velocities_mps) if hasattr(c, "positions_m") else (c[0], c[1])
-    return np.asarray(pos), np.asarray(vel)
+
+def _verify(problem: _Problem, rec: IterationRecord, sol: milp_solve.MILPSolution, radii: np.ndarray) -> _Verdict:
+    """The ITM check of every directed hop at every step (IV-C), written into ``rec``."""
+    t0 = time.perf_counter()
+    v = _check(problem, sol, radii)
+    rec.itm_time_s = time.perf_counter() - t0
+    rec.positions_m, rec.velocities_mps = v.positions, v.velocities
+    rec.hop_up_itm, rec.margin_db, rec.hop_norm_m = v.hop_up, v.margin_db, v.hop_norm_m
+    rec.j_itm, rec.j_proxy = v.cost_itm.total, v.cost_proxy.total
+    claimed_chain = rec.b_chain > 0
+    failing = ((rec.b_con > 0) | claimed_chain[None, :]) & ~v.hop_up
+    rec.failing = failing
+    rec.n_failing = int(failing.sum())
+    rec.n_failing_chain = int(failing[:, claimed_chain].sum())
+    rec.claimed_chain_steps = int(claimed_chain.sum())
+    rec.itm_chain_steps = int(v.chain_itm.sum())
+    rec.verified_chain_steps = int((claimed_chain & v.chain_itm).sum())
+    return v
 
 
-def _best_start(model, inst, prev, carry_over_s: float = 0.0) -> tuple[Any, str, str]:
+def _convergence(problem: _Problem, rec: IterationRecord, no_chain_reason: str) -> tuple[str, str]:
+    """Termination and message of a loop in which no claimed hop fails: ``converged``, or
+    ``no_chain`` when the plan claims no chain step at all (nothing claimed, nothing failed)."""
+    k = rec.index
+    if rec.claimed_chain_steps > 0:
+        return "converged", (
+            f"converged after {k + 1} iteration(s): every hop of the {rec.claimed_chain_steps} step(s) "
+            f"with a claimed chain meets its ITM budget"
+        )
+    line = _straight_line_chain_steps(problem)
+    why = no_chain_reason or "the MILP claims a chain at no step at these radii"
+    return "no_chain", (
+        f"no chain after {k + 1} iteration(s): {why}; the plan's chain is up under ITM at "
+        f"{rec.itm_chain_steps} of {problem.n_steps} steps, the straight-line relay heuristic's at {line}"
+    )
+
+
+def _straight_line_chain_steps(problem: _Problem) -> str:
+    """Steps with the chain up under ITM when the straight-line relay heuristic flies the mission
+    (``"k of N"``; not run for a receding-horizon window)."""
+    if problem.i0 != 0:
+        return "(not run for a window)"
+    from baselines.heuristics import StraightLineRelayPolicy, run_episode
+    from envs.relay_env import RelayEnv
+
+    res = run_episode(RelayEnv(scenario=problem.world), StraightLineRelayPolicy(), seed=0)
+    return f"{res.score.steps_chain_up_itm} of {res.score.n_steps} steps"
+
+
+def _update_radii(
+    problem: _Problem, radii: np.ndarray, rec: IterationRecord, v: _Verdict, known_good: np.ndarray
+) -> np.ndarray:
+    """The radii after this iteration (IV-D): the rule, ``rule_steps`` times at once when
+    fast-forward applies; the record gets how many radii changed and by how much."""
+    s, step_m = problem.settings, problem.step_m
+    failing = rec.failing
+    k_ff = fast_forward_steps(radii, failing, v.hop_norm_m, step_m, s.radius_margin_m) if s.fast_forward else 1
+    rec.rule_steps = k_ff
+    if s.rule == "fixed" or k_ff > 1:
+        # k_ff > 1: every failing hop lies inside R - r_con, where the adaptive rule cuts r_con too
+        r_new = fixed_rule(radii, failing, k_ff * step_m)
+    else:
+        r_new = adaptive_rule(radii, failing, v.hop_norm_m, -v.margin_db, known_good, s.adaptive, step_m)
+    changed = r_new < radii
+    rec.n_r_changed = int(changed.sum())
+    rec.r_shrink_max_m = float(np.max(radii - r_new)) if rec.n_r_changed else 0.0
+    return r_new
+
+
+def _radius_floor(problem: _Problem, r_new: np.ndarray, radii: np.ndarray, rec: IterationRecord, k: int) -> str:
+    """Why the loop stops because an update took a radius to the floor, or ""."""
+    hit = (r_new <= problem.settings.min_radius_m) & (r_new < radii)
+    if not np.any(hit):
+        return ""
+    h, i = np.argwhere(hit)[0]
+    p_, q_ = directed_hops(problem.world.scenario.n_uavs)[h]
+    return (
+        f"radius exhausted after {k + 1} iteration(s): R[{p_}->{q_}, step {i + 1 + problem.i0}] = "
+        f"{r_new[h, i]:.1f} m <= min radius {problem.settings.min_radius_m:g} m; "
+        f"{rec.n_failing_chain} claimed hop(s) still fail ITM"
+    )
+
+
+def _select(run: _Run) -> int:
+    """The iteration whose plan is returned: the last one of a converged (or chain-less) run;
+    otherwise the lowest J under ITM (ties: the latest). Plans the evaluator finds a violation in
+    are chosen only when no other plan exists.
+
+    Raises:
+        NoPlanError: no iteration produced a plan.
+    """
+    good = [j for j, v in enumerate(run.verdicts) if v is not None]
+    if not good:
+        raise NoPlanError(f"no plan: {run.message}", run.history)
+    if run.termination in ("converged", "no_chain"):
+        return good[-1]
+    valid = [j for j in good if run.verdicts[j].n_violations == 0] or good  # type: ignore[union-attr]
+    return min(valid, key=lambda j: (run.history[j].j_itm, -j))
+
+
+def _flags(run: _Run, sel: int, v: _Verdict) -> list[str]:
+    """What a user must know about the returned plan."""
+    flags: list[str] = []
+    if run.termination not in ("converged", "no_chain"):
+        flags.append(f"not converged ({run.termination}): plan of iteration {sel}, the lowest J under ITM")
+    if run.termination == "no_chain":
+        flags.append(f"no chain: {run.message}")
+    if run.termination == "solver_failure":
+        flags.append(f"solver failure: {run.message}")
+    hit = [r.index for r in run.history if r.status == "feasible"]
+    if hit:
+        flags.append(f"time limit hit (status feasible, gap not closed) at iteration(s) {hit}")
+    rec = run.history[sel]
+    if rec.n_failing_chain:
+        flags.append(f"{rec.n_failing_chain} hop(s) at claimed chain steps fail ITM in the returned plan")
+    if v.n_violations:
+        counts = {k: n for k, n in v.score.violation_counts.items() if n}
+        n_speed = int(np.count_nonzero(v.score.speed_infeasible))
+        if n_speed:
+            counts["speed set"] = n_speed
+        flags.append("the evaluator finds violations in the returned plan: " + ", ".join(f"{k} {n}" for k, n in counts.items()))
+    return flags
+
+
+def _score_summary(sc: Score, costs: CostTerms, steps_chain_up: int) -> dict[str, Any]:
+    """The evaluator's scalars of one link mode (JSON-ready, :attr:`Plan.score_itm`)."""
+    d = sc.to_dict()
+    keep = ("n_steps", "horizon_steps", "complete", "violation_counts", "min_clearance_m", "n_itm_warnings",
+            "min_margin_db", "penalty_total", "terminated_at", "n_speed_infeasible", "gravity_sign")
+    return {"J": costs.total, "costs": costs.as_dict(), "steps_chain_up": steps_chain_up, **{k: d[k] for k in keep}}
+
+
+def _solver_facts(problem: _Problem, run: _Run, sol: milp_solve.MILPSolution) -> dict[str, Any]:
+    """Solver facts of the returned plan and the run's time split (:attr:`Plan.solver`)."""
+    s, hist = problem.settings, run.history
+    return {
+        "solver": s.solver,
+        "formulation": s.formulation,
+        "status": sol.status,
+        "objective": sol.objective,
+        "bound": sol.bound,
+        "gap": sol.gap,
+        "solver_status": sol.solver_status,
+        "solve_time_s": float(sol.solve_time_s),
+        "solve_time_total_s": float(sum(r.solve_time_s for r in hist)),
+        "build_time_total_s": float(sum(r.build_time_s for r in hist)),
+        "itm_time_total_s": float(sum(r.itm_time_s for r in hist)),
+        "n_binaries": int(sol.n_binaries),
+        "n_free_binaries": int(sol.n_free_binaries),
+        "n_constraints": int(sol.n_constraints),
+        "n_variables": int(sol.n_variables),
+        "time_limit_s": s.time_limit_s,
+        "rel_gap_target": s.rel_gap,
+        "settings": s.model_dump(),
+        "resolved": problem.resolved,
+    }
+
+
+def _assemble(problem: _Problem, run: _Run, sel: int, total_s: float) -> Plan:
+    """The :class:`Plan` of iteration ``sel``."""
+    rec, sol, v = run.history[sel], run.solutions[sel], run.verdicts[sel]
+    assert sol is not None and v is not None  # _select returns iterations with a plan
+    sc = problem.world.scenario
+    return Plan(
+        scenario_name=sc.name,
+        scenario=sc.to_dict(),
+        dt_s=float(sc.time.dt_s),
+        step_offset=problem.i0,
+        positions_m=v.positions,
+        velocities_mps=v.velocities,
+        b_con=rec.b_con,
+        b_chain=rec.b_chain,
+        r_con_m=rec.r_con_m,
+        r_con_next_m=run.radii.copy(),
+        hop_up_itm=v.hop_up,
+        margin_db=v.margin_db,
+        cost_solver=dict(rec.cost_solver),
+        cost_itm=v.cost_itm.as_dict(),
+        cost_proxy=v.cost_proxy.as_dict(),
+        history=run.history,
+        selected_iteration=sel,
+        termination=run.termination,
+        message=run.message,
+        converged=run.termination == "converged",
+        flags=_flags(run, sel, v),
+        solver=_solver_facts(problem, run, sol),
+        score_itm=_score_summary(v.score, v.cost_itm, v.score.steps_chain_up_itm),
+        score_proxy=_score_summary(v.score, v.cost_proxy, v.score.steps_chain_up_proxy),
+        dynamics_residual_m=v.residual_m,
+        v_prev_mps=problem.state.velocities_mps,
+        total_time_s=total_s,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Helpers
+# --------------------------------------------------------------------------------------------
+
+
+def _best_start(
+    model: MILPModel, inst: MILPInstance, prev: milp_solve.MILPSolution | None, carry_over_s: float = 0.0
+) -> tuple[Any, str, str]:
     """The warm start of a solve: the best (lowest J under this model, violating no row) of
 
     - the previous plan, repaired: its ``b~`` and ``b_chain`` recomputed for the new R (hops now
@@ -706,8 +961,6 @@ def _best_start(model, inst, prev, carry_over_s: float = 0.0) -> tuple[Any, str,
     - the constructive plan (aimed at the current R).
 
     Returns (start values or None, label, note)."""
-    from baselines.milp.solve import polish_start
-
     cands: list[tuple[str, Any]] = []
     notes = []
     if prev is not None:
@@ -715,7 +968,7 @@ def _best_start(model, inst, prev, carry_over_s: float = 0.0) -> tuple[Any, str,
             repaired = model.start_values(prev.positions_m, prev.velocities_mps)
             cands.append(("previous plan, repaired for the new R", repaired))
             if carry_over_s > 0:
-                res = polish_start(model, repaired, time_limit_s=carry_over_s, free=model.connectivity_binaries())
+                res = milp_solve.polish_start(model, repaired, time_limit_s=carry_over_s, free=model.connectivity_binaries())
                 if res is not None:
                     cands.append(("previous plan, carried over to the new R", res[0]))
                 else:
@@ -723,7 +976,7 @@ def _best_start(model, inst, prev, carry_over_s: float = 0.0) -> tuple[Any, str,
         except Exception as exc:  # noqa: BLE001 - a start only costs speed
             notes.append(f"previous plan unusable as a start ({type(exc).__name__}: {exc})")
     try:
-        pos, vel = _constructive(inst)
+        pos, vel = constructive_start(inst)
         cands.append(("constructive plan", model.start_values(pos, vel)))
     except Exception as exc:  # noqa: BLE001 - a missing heuristic only costs speed
         notes.append(f"no constructive start ({type(exc).__name__}: {exc})")
@@ -756,17 +1009,12 @@ def _spread(a: np.ndarray, k: int) -> np.ndarray:
 
 
 def _env_velocities(scenario: "Scenario", v: np.ndarray) -> np.ndarray:
-    """The solver's velocities as the environment would apply them: clipped to the action box
-    and projected onto the speed set (:func:`envs.relay_env.project_to_speed_set`)."""
+    """The solver's velocities ``(T, n_p, 3)`` m/s as the environment would apply them: clipped
+    to the action box and projected onto the speed set (:func:`envs.relay_env.project_to_speed_set`)."""
     vmax = scenario.uav_array("v_max_mps")
     vmin = scenario.uav_array("v_min_mps")
     vel_dirs = direction_set(scenario.milp.d_vel)
-    a = np.clip(v / vmax[None, :, None], -1.0, 1.0)
-    cmd = a * vmax[None, :, None]
-    try:
-        from envs.relay_env import project_to_speed_set
-    except ImportError:  # pragma: no cover - the environment ships with the package
-        return cmd
+    cmd = np.clip(v / vmax[None, :, None], -1.0, 1.0) * vmax[None, :, None]
     out = np.empty_like(cmd)
     prev = np.zeros_like(cmd[0])
     for i in range(cmd.shape[0]):
@@ -775,48 +1023,27 @@ def _env_velocities(scenario: "Scenario", v: np.ndarray) -> np.ndarray:
     return out
 
 
-def _check(world: World, inst, sol, R, i0, link, con_dirs) -> _Verdict:
-    """Integrate the plan as the environment would, evaluate it with ITM and the proxy."""
-    from envs.mission.cost import gravity_per_step
-    from envs.mission.evaluate import score
-    from envs.mission.trajectory import integrate_positions
+def _check(problem: _Problem, sol: milp_solve.MILPSolution, radii: np.ndarray) -> _Verdict:
+    """Integrate the plan as the environment would, score it with the evaluator (ITM and proxy).
 
-    scenario = world.scenario
-    vel = _env_velocities(scenario, np.asarray(sol.velocities_mps, dtype=np.float64))
+    The window of mission steps ``i0+1 .. i0+T`` is scored with its radii ``(n_hops, T)``; the
+    step from ``v_prev`` is charged in J_acc, as the MILP (deviation 9) and the environment do,
+    and the gravity (12) of a window that ends before the mission's end charges its last move in
+    the MILP, the environment and the evaluator alike.
+    """
+    inst = problem.base
+    vel = _env_velocities(problem.world.scenario, np.asarray(sol.velocities_mps, dtype=np.float64))
     pos = integrate_positions(inst.p0_m, vel, inst.dt_s)
     resid = float(np.max(np.abs(pos - np.asarray(sol.positions_m))))
-    t = vel.shape[0]
-    # The window of mission steps i0+1..i0+T with its radii R (n_hops, T); the step from v_prev
-    # is charged in J_acc, as the MILP (deviation 9) and the environment do.
-    sc = score(world, pos, vel, link_model=link, r_con_m=R, step_offset=i0, v_prev_mps=inst.v_prev_mps)
-    hop_up = np.asarray(sc.hop_up_itm, dtype=bool).T.copy()
-    margin = np.asarray(sc.margin_db, dtype=np.float64).T.copy()
-    norms = np.asarray(sc.proxy_norm_m, dtype=np.float64).T.copy()
-    c_itm, c_proxy = sc.costs_itm.as_dict(), sc.costs_proxy.as_dict()
-    if inst.gravity_sign == "paper" and i0 + t < scenario.n_steps:
-        # The MILP's printed (12) on a window that ends before the mission frees the window's last
-        # move; the evaluator (like the environment) frees only the mission's move into step N.
-        # Report the MILP's J, as the solver sees it.
-        grav = float(np.sum(gravity_per_step(pos, inst.g_p, "paper")))
-        for c in (c_itm, c_proxy):
-            c["gravity"] = grav
-            c["total"] = c["drag"] + c["acceleration"] + c["gravity"] + c["chain"]
-    d = sc.to_dict()
-    keep = ("n_steps", "horizon_steps", "complete", "violation_counts", "min_clearance_m", "n_itm_warnings",
-            "min_margin_db", "penalty_total", "terminated_at", "n_speed_infeasible", "gravity_sign")
-    common = {k: d[k] for k in keep if k in d}
-    s_itm = {"J": c_itm["total"], "costs": c_itm, "steps_chain_up": int(d["steps_chain_up_itm"]), **common}
-    s_proxy = {"J": c_proxy["total"], "costs": c_proxy, "steps_chain_up": int(d["steps_chain_up_proxy"]), **common}
+    sc = score(problem.world, pos, vel, link_model=problem.link, r_con_m=radii, step_offset=problem.i0,
+               v_prev_mps=inst.v_prev_mps)
     return _Verdict(
         positions=pos,
         velocities=vel,
         residual_m=resid,
-        hop_up=hop_up,
-        margin_db=margin,
-        hop_norm_m=norms,
+        hop_up=np.asarray(sc.hop_up_itm, dtype=bool).T.copy(),
+        margin_db=np.asarray(sc.margin_db, dtype=np.float64).T.copy(),
+        hop_norm_m=np.asarray(sc.proxy_norm_m, dtype=np.float64).T.copy(),
         chain_itm=np.asarray(sc.chain_up_itm, dtype=bool).copy(),
-        cost_itm=c_itm,
-        cost_proxy=c_proxy,
-        score_itm=s_itm,
-        score_proxy=s_proxy,
+        score=sc,
     )

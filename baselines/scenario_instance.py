@@ -7,6 +7,8 @@ Everything the MILP needs from a scenario is read here and nowhere else:
 - the TIN of constraints (35)-(41) (:attr:`World.tin`);
 - Table I values (speeds, weights, boxes, clearance, discretisation levels, gamma_chain);
 - the radii ``R_pqi`` (default: ``milp.r_con_init_m`` for every directed hop and step);
+- whether the instance ends at the mission's end (only then is the printed gravity (12)'s last
+  move free: a window that ends earlier is charged for it, as the environment and the evaluator do);
 - for the receding-horizon planner, a start state: the UAV positions and the velocity flown
   just before (for the acceleration term's continuity), at mission step ``i0``.
 
@@ -173,6 +175,7 @@ def instance_from_scenario(
         alpha_vel=float(m.alpha_vel),
         eps_con=float(m.eps_con_m),
         gravity_sign=str(m.gravity_sign),
+        gravity_last_move_free=i0 + n == n_total,
         j_chain_max=j_chain_max,
         v_prev_mps=state.velocities_mps,
         step_offset=i0,

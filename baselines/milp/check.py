@@ -247,6 +247,7 @@ def check_plan(
         gamma_chain=inst.gamma_chain,
         vel_directions=xi_v,
         gravity_sign=inst.gravity_sign,  # type: ignore[arg-type]
+        gravity_last_move_free=inst.gravity_last_move_free,
     )
     ct_ = total_costs(per)
     if inst.v_prev_mps is not None:

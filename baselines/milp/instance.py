@@ -130,6 +130,9 @@ class MILPInstance:
         eps_con: epsilon of (23), metres; used only by the ``paper`` formulation.
         gravity_sign: ``"climb"`` (default; g_p (z_N - z_0), what the text means) or ``"paper"``
             (the printed g_p (z_0 - z_{N-1})).
+        gravity_last_move_free: under ``"paper"``, whether the last move (into step N) is free, as
+            printed; False charges it too: a receding-horizon window that ends before the
+            mission's end, whose free move lies in a later window.
         j_chain_max: optional bound (46) on J_chain (None: no bound).
         v_prev_mps: optional ``(n_p, 3)`` velocity before step 0 (receding horizon): adds
             ``r_p . |v_0 - v_prev|`` to J_acc. None: the paper's (9).
@@ -160,6 +163,7 @@ class MILPInstance:
     alpha_vel: float = 1.05
     eps_con: float = 1.0
     gravity_sign: str = "climb"
+    gravity_last_move_free: bool = True
     j_chain_max: float | None = None
     v_prev_mps: np.ndarray | None = None
     step_offset: int = 0

@@ -423,8 +423,9 @@ def build_model(
             terms.append((g, p[n, q, 2]))
             const -= g * z0
         else:
-            # (12) as printed: g_p (z_p0 - z_p(N-1))
-            terms.append((-g, p[n - 1, q, 2]))
+            # (12) as printed: g_p (z_p0 - z_p(N-1)); a window that ends before the mission's end
+            # charges its last move too: g_p (z_p0 - z_pN)
+            terms.append((-g, p[n - 1 if inst.gravity_last_move_free else n, q, 2]))
             const += g * z0
     # (30) J_chain = gamma sum_i (1 - b_chain_i)
     gam = inst.gamma_chain

@@ -625,6 +625,8 @@ def _extract(model: MILPModel, sol: MILPSolution) -> None:
     sol.cost_terms = CostTerms(
         drag=float(np.sum(drag_per_step(Va, inst.v_cruise_mps, inst.t_p))),
         acceleration=acc,
-        gravity=float(np.sum(gravity_per_step(P, inst.g_p, inst.gravity_sign))),  # type: ignore[arg-type]
+        gravity=float(np.sum(gravity_per_step(
+            P, inst.g_p, inst.gravity_sign, last_move_free=inst.gravity_last_move_free  # type: ignore[arg-type]
+        ))),
         chain=float(np.sum(chain_per_step(bc, inst.gamma_chain))),
     )

@@ -4,12 +4,17 @@
   what went wrong (unreadable, malformed); never a raw ``OSError`` / ``YAMLError`` traceback.
 - :func:`validation_message`: a pydantic ``ValidationError`` as one message listing every field
   that failed (dotted path) and why.
+- :func:`read_package_yaml`: a YAML file shipped as package data (read with ``importlib.resources``,
+  so an installed wheel behaves like a checkout); a missing file is an error, never a silent fallback.
+- :func:`with_defaults`: a mapping of settings completed, key by key and nested mapping by nested
+  mapping, from a mapping of defaults.
 - :func:`write_atomic`: write to a temporary file in the target's folder, then rename it over the
   target: a failure part-way leaves the previous file (if any) untouched and no partial file behind.
 """
 
 from __future__ import annotations
 
+import importlib.resources
 import os
 import tempfile
 from pathlib import Path
@@ -18,7 +23,7 @@ from typing import Any, BinaryIO, Callable
 import yaml
 from pydantic import ValidationError
 
-__all__ = ["read_yaml", "validation_message", "write_atomic"]
+__all__ = ["read_package_yaml", "read_yaml", "validation_message", "with_defaults", "write_atomic"]
 
 
 def read_yaml(path: str | Path, *, what: str, error: type[Exception] = ValueError) -> Any:
@@ -38,6 +43,33 @@ def read_yaml(path: str | Path, *, what: str, error: type[Exception] = ValueErro
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise error(f"{p}: malformed YAML: {exc}") from None
+
+
+def read_package_yaml(package: str, name: str, *, what: str, error: type[Exception] = ValueError) -> Any:
+    """The data of the YAML file ``name`` shipped in the package ``package`` (e.g. ``"baselines.data"``).
+
+    Raises:
+        error: the file is not in the installed package (a broken install), cannot be read or is
+            not valid YAML; the message names the package and the file.
+    """
+    try:
+        res = importlib.resources.files(package).joinpath(name)
+    except ModuleNotFoundError as exc:
+        raise error(f"{package}: package of the {what} is not installed ({exc})") from None
+    if not res.is_file():
+        raise error(f"{package}/{name}: {what} missing from the installed package (reinstall skyrelay)")
+    with importlib.resources.as_file(res) as path:
+        return read_yaml(path, what=what, error=error)
+
+
+def with_defaults(defaults: dict[str, Any], data: dict[str, Any]) -> dict[str, Any]:
+    """``data`` with every key it lacks taken from ``defaults``; where both hold a mapping under
+    one key, the two mappings are completed the same way (recursively). Neither input is changed."""
+    out = dict(defaults)
+    for key, value in data.items():
+        base = defaults.get(key)
+        out[key] = with_defaults(base, value) if isinstance(base, dict) and isinstance(value, dict) else value
+    return out
 
 
 def validation_message(exc: ValidationError, *, title: str, root: str = "(top level)") -> str:

@@ -1,0 +1,1 @@
+"""Package data of skyrelay's ``baselines``: the planner's default settings (``planner.yaml``)."""
