@@ -77,8 +77,9 @@ class IterationRecord:
         objective, bound, gap: the solver's J, its dual bound and the relative gap reached
             (None when unknown).
         time_limit_s, rel_gap_target: the limits the solve ran under.
-        build_time_s, solve_time_s, itm_time_s: wall times of the model build, the solve and
-            the ITM check.
+        build_time_s, solve_time_s, itm_time_s: wall times (s) of the model build with its warm
+            start, the solve and the ITM check; ``start_time_s``: the part of ``build_time_s``
+            spent finding the warm start (constructive plan, carry-over of the previous plan).
         cost_solver: the solver's J terms (drag, acceleration, gravity, chain, total).
         j_itm, j_proxy: J recomputed from the trajectory with the chain judged by ITM / by the
             distance proxy at these radii.
@@ -112,6 +113,7 @@ class IterationRecord:
     build_time_s: float = 0.0
     solve_time_s: float = 0.0
     itm_time_s: float = 0.0
+    start_time_s: float = 0.0
     cost_solver: dict[str, float] = field(default_factory=dict)
     j_itm: float | None = None
     j_proxy: float | None = None

@@ -218,6 +218,9 @@ class PlannerSettings(_Model):
         warm_start: start each solve from the previous plan (the first from the constructive plan).
         fast_forward: apply the radius rule ``k`` times at once when the ``k - 1`` solves in between
             could not change the plan (:func:`fast_forward_steps`); the record says ``k``.
+        no_chain_check: before the first solve of a whole mission, check whether a chain can close
+            at all (free-space bound, ITM at candidate placements, the straight-line heuristic);
+            where none does, plan without a chain in one solve (termination ``no_chain``).
         carry_over_s: time limit (s) of the neighbourhood solve that carries the previous plan over
             to the new radii (its motion binaries fixed, the chain re-decided; see the module
             docstring); 0 turns it off. Counted in the iteration's build time.
@@ -244,6 +247,7 @@ class PlannerSettings(_Model):
     preprocess_tin: bool
     warm_start: bool
     fast_forward: bool
+    no_chain_check: bool
     carry_over_s: float = Field(ge=0.0)
     adaptive: AdaptiveSettings
 
@@ -426,11 +430,13 @@ class _Problem:
 @dataclass(frozen=True)
 class _Solve:
     """One MILP solve of an iteration: its solution, what it started from, its build time (model
-    and warm start, seconds), its note and the bound (46) in force (None: off)."""
+    and warm start, seconds) and the part of it spent on the warm start, its note and the bound
+    (46) in force (None: off)."""
 
     solution: milp_solve.MILPSolution
     warm_start: str
     build_s: float
+    start_s: float
     note: str
     j_chain_bound: float | None
 
@@ -528,7 +534,7 @@ def plan(
     problem, radii = _setup(scenario, settings, start_state, horizon_steps, r_con_m, link_model)
     s = problem.settings
     run = _Run(radii=radii, known_good=np.full(radii.shape, -np.inf))
-    reason = _no_chain_possible(problem)
+    reason = _no_chain_reason(problem)
     if reason:
         # no chain can close: plan without one (radii 0: no hop can be claimed), in one solve
         run.radii = np.zeros_like(radii)
@@ -640,39 +646,105 @@ def _out_of_time(s: PlannerSettings, k: int, elapsed_s: float) -> str:
     return f"time budget of {s.total_time_limit_s:g} s used up after {k} iterations ({elapsed_s:.1f} s)"
 
 
-def _no_chain_possible(problem: _Problem) -> str:
-    """Why no chain can close in this scenario, or "" if one may.
+def _no_chain_reason(problem: _Problem) -> str:
+    """Why the run plans without a chain from the start, or "" (the usual loop).
 
-    A necessary condition for a chain: every link ``j`` of it (base - UAV 1 - ... - target, both
-    directions) closes its budget, so its length is at most ``d_j``, the distance at which the
-    free-space loss plus :data:`FREE_SPACE_ALLOWANCE_DB` reaches the smaller budget of its two
-    directions; the links together must span the stations' horizontal distance. If
-    ``sum_j d_j`` falls short of it, no placement closes the chain. The allowance covers ITM's
-    line-of-sight losses below free space (two-ray gain), so the test never rules out a chain ITM
-    could pass.
+    Off for a receding-horizon window and when ``settings.no_chain_check`` is false. A chain is
+    ruled out when it cannot close even in free space (:func:`_free_space_reach_km`: a proof), or
+    when ITM closes it nowhere among :func:`_candidate_chains` (relays about the stations' line and
+    at random over the area) and the straight-line relay heuristic never has it up (a search: a
+    chain that only rare placements close could be missed; the message says which test decided).
     """
+    if problem.i0 != 0 or not problem.settings.no_chain_check:
+        return ""
     sc = problem.world.scenario
-    l_max = np.asarray(problem.link.l_max_db, dtype=np.float64)
-    hops = directed_hops(sc.n_uavs)
-    index = {h: j for j, h in enumerate(hops)}
-    f_mhz = float(sc.radio.itm.f_mhz)
-    reach_km = []
-    for a in range(sc.n_uavs + 1):
-        budget = min(l_max[index[(a, a + 1)]], l_max[index[(a + 1, a)]])
-        reach_km.append(10.0 ** ((budget + FREE_SPACE_ALLOWANCE_DB - 32.45 - 20.0 * np.log10(f_mhz)) / 20.0))
     st = problem.world.stations_m
     span_km = float(np.hypot(*(st[1, :2] - st[0, :2]))) / 1000.0
-    if sum(reach_km) >= span_km:
+    reach_km = _free_space_reach_km(problem)
+    if reach_km < span_km:
+        return (
+            f"no chain can close: at {sc.radio.itm.f_mhz:g} MHz its {sc.n_uavs + 1} links reach at most "
+            f"{reach_km:.2f} km in all even in free space (+{FREE_SPACE_ALLOWANCE_DB:g} dB), the stations are "
+            f"{span_km:.2f} km apart"
+        )
+    cands = _candidate_chains(problem)
+    if _any_chain_closes(problem, cands):
+        return ""
+    line = _straight_line_chain_steps(problem)
+    if not line.startswith("0 "):
         return ""
     return (
-        f"no chain can close: at {f_mhz:g} MHz the {len(reach_km)} links reach at most "
-        f"{sum(reach_km):.2f} km in all even in free space (+{FREE_SPACE_ALLOWANCE_DB:g} dB), "
-        f"the stations are {span_km:.2f} km apart"
+        f"no chain found under ITM: none of {cands.shape[0]} relay placements (about the stations' line and "
+        f"at random over the area) closes it, and the straight-line relay heuristic has it up at {line}"
     )
 
 
 FREE_SPACE_ALLOWANCE_DB = 10.0
-"""How far below free space (dB) :func:`_no_chain_possible` lets ITM's loss fall on any link."""
+"""How far below free space (dB) :func:`_free_space_reach_km` lets ITM's loss fall on any link."""
+
+
+def _free_space_reach_km(problem: _Problem) -> float:
+    """An upper bound on the horizontal span of a chain that closes, km.
+
+    Every link ``j`` of the chain (base - UAV 1 - ... - target, both directions) must close its
+    budget, so its length is at most the distance at which the free-space loss less
+    :data:`FREE_SPACE_ALLOWANCE_DB` reaches the smaller budget of its two directions; the sum over
+    the links bounds the span. The allowance covers ITM's line-of-sight losses below free space
+    (two-ray gain).
+    """
+    sc = problem.world.scenario
+    l_max = np.asarray(problem.link.l_max_db, dtype=np.float64)
+    index = {h: j for j, h in enumerate(directed_hops(sc.n_uavs))}
+    f_mhz = float(sc.radio.itm.f_mhz)
+    total = 0.0
+    for a in range(sc.n_uavs + 1):
+        budget = min(l_max[index[(a, a + 1)]], l_max[index[(a + 1, a)]])
+        total += 10.0 ** ((budget + FREE_SPACE_ALLOWANCE_DB - 32.45 - 20.0 * np.log10(f_mhz)) / 20.0)
+    return total
+
+
+def _candidate_chains(problem: _Problem, n_random: int = 4000) -> np.ndarray:
+    """Chain placements to try under ITM, ``(m, n_p + 2, 3)`` node positions (m), base first.
+
+    Structured ones: relays at fractions ``t_j^g`` of the way from base to target (``t_j = j /
+    (n_p + 1)``, ``g`` in 0.8, 1, 1.25), bowed sideways by ``b sin(pi t_j)`` (``b`` in 0, +-0.2,
+    +-0.4 of the stations' distance), at the ceiling less 1 m; then ``n_random`` placements drawn
+    (seeded, so the check is deterministic) uniformly over the area, each relay between
+    ``ground + d_TIN`` and the ceiling less 1 m. Clipped into the area.
+    """
+    sc = problem.world.scenario
+    st = problem.world.stations_m
+    a = sc.area
+    n_p = sc.n_uavs
+    z_top = a.z_max - 1.0
+    d = st[1, :2] - st[0, :2]
+    side = np.array([-d[1], d[0]])
+    t = np.arange(1, n_p + 1) / (n_p + 1)
+    xy = []
+    for g in (0.8, 1.0, 1.25):
+        for b in (0.0, 0.2, -0.2, 0.4, -0.4):
+            tj = t**g
+            xy.append(st[0, :2][None, :] + tj[:, None] * d[None, :] + (b * np.sin(np.pi * tj))[:, None] * side[None, :])
+    rng = np.random.default_rng(0)
+    xy = np.concatenate([np.stack(xy), rng.uniform([a.x_min, a.y_min], [a.x_max, a.y_max], size=(n_random, n_p, 2))])
+    xy[..., 0] = np.clip(xy[..., 0], a.x_min, a.x_max)
+    xy[..., 1] = np.clip(xy[..., 1], a.y_min, a.y_max)
+    ground = problem.world.terrain.height(xy[..., 0].ravel(), xy[..., 1].ravel()).reshape(xy.shape[:2])
+    z = np.full(xy.shape[:2], z_top)
+    lo = np.minimum(ground[-n_random:] + float(sc.safety.d_tin_m), z_top)
+    z[-n_random:] = rng.uniform(lo, z_top)
+    m = xy.shape[0]
+    relays = np.concatenate([xy, z[..., None]], axis=2)
+    return np.concatenate([np.repeat(st[None, :1], m, 0), relays, np.repeat(st[None, 1:], m, 0)], axis=1)
+
+
+def _any_chain_closes(problem: _Problem, nodes_m: np.ndarray, batch: int = 1000) -> bool:
+    """Whether ITM closes every directed hop of some placement ``nodes_m (m, n_p + 2, 3)``,
+    evaluated ``batch`` placements at a time (stops at the first that closes)."""
+    for i in range(0, nodes_m.shape[0], batch):
+        if np.any(problem.link.evaluate(nodes_m[i : i + batch]).chain_up):
+            return True
+    return False
 
 
 def _chain_bound(problem: _Problem, prev: milp_solve.MILPSolution | None) -> float | None:
@@ -692,7 +764,7 @@ def _solve_with_retry(problem: _Problem, radii: np.ndarray, prev: milp_solve.MIL
         return first
     again = _solve_once(problem, radii, None, prev)
     note = f"with (46) J_chain <= {j_bound:g}: {first.solution.status}; retried without (46)"
-    return _Solve(again.solution, again.warm_start, first.build_s + again.build_s,
+    return _Solve(again.solution, again.warm_start, first.build_s + again.build_s, first.start_s + again.start_s,
                   note + (f"; {again.note}" if again.note else ""), None)
 
 
@@ -709,10 +781,11 @@ def _solve_once(
     inst = problem.base.replace(r_con_m=np.maximum(radii - s.radius_margin_m, 0.0), j_chain_max=j_bound)
     t0 = time.perf_counter()
     model = _build(inst, s)
+    t1 = time.perf_counter()
     warm, label, note = None, "none", ""
     if s.warm_start:
         warm, label, note = _best_start(model, inst, prev, s.carry_over_s)
-    build_s = time.perf_counter() - t0
+    t2 = time.perf_counter()
     sol = milp_solve.solve(model, problem.options, warm_start=warm)
     if sol.warm_start and sol.warm_start_violations:
         label += f", {sol.warm_start_violations} violated rows"
@@ -721,7 +794,7 @@ def _solve_once(
         note = (note + "; " if note else "") + sol.message + "; solved without a warm start"
         sol = milp_solve.solve(model, problem.options, warm_start=None)
         label = "none"
-    return _Solve(sol, label, build_s, note, j_bound)
+    return _Solve(sol, label, t2 - t0, t2 - t1, note, j_bound)
 
 
 def _record(k: int, radii: np.ndarray, solved: _Solve, s: PlannerSettings) -> IterationRecord:
@@ -737,6 +810,7 @@ def _record(k: int, radii: np.ndarray, solved: _Solve, s: PlannerSettings) -> It
         time_limit_s=s.time_limit_s,
         rel_gap_target=s.rel_gap,
         build_time_s=solved.build_s,
+        start_time_s=solved.start_s,
         solve_time_s=float(sol.solve_time_s),
         j_chain_bound=solved.j_chain_bound,
         warm_start=solved.warm_start,
@@ -894,6 +968,7 @@ def _solver_facts(problem: _Problem, run: _Run, sol: milp_solve.MILPSolution) ->
         "solve_time_s": float(sol.solve_time_s),
         "solve_time_total_s": float(sum(r.solve_time_s for r in hist)),
         "build_time_total_s": float(sum(r.build_time_s for r in hist)),
+        "start_time_total_s": float(sum(r.start_time_s for r in hist)),
         "itm_time_total_s": float(sum(r.itm_time_s for r in hist)),
         "n_binaries": int(sol.n_binaries),
         "n_free_binaries": int(sol.n_free_binaries),
