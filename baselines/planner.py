@@ -9,7 +9,7 @@ The loop (:func:`plan`), one MILP solve per iteration::
             warm-started from the previous plan (the first from the constructive plan)   (IV-B)
         evaluate every directed hop of the plan at steps 1..N with ITM over the terrain   (IV-C)
         failing = hops the MILP claims (b~_pqi = 1, or the chain claimed at i) with L_pqi > L_max_pqi
-        if no hop fails at a step where the chain is claimed: converged
+        if no hop fails at a step where the chain is claimed: converged (no_chain if no step is claimed)
         shrink R at the failing (hop, step) pairs                                         (IV-D)
     until converged, some R_pqi reaches the minimum radius, the iteration cap or the time budget
 
@@ -63,8 +63,24 @@ What the paper leaves open and we decide (documented in the output):
   best earlier iteration by ``J`` under ITM, flagged. If (46) was in force and the solve is
   infeasible or found nothing, one retry without (46) is made first (``retry_without_chain_bound``).
 - When the loop ends without converging (radius floor, iteration cap, time budget) the plan is the
-  iteration with the lowest ``J`` under ITM (ties: the latest), flagged ``not converged``. A
-  converged run returns its last iteration.
+  iteration with the lowest ``J`` under ITM (ties: the latest) among those the evaluator finds no
+  violation in (any, if every one has a violation), flagged ``not converged``. A converged run
+  returns its last iteration.
+- A plan that claims no chain step has nothing that could fail ITM: its run ends as ``no_chain``,
+  not ``converged``, and the message gives the steps with the chain up under ITM of the plan and of
+  the straight-line relay heuristic. Before the first solve of a whole mission the planner checks
+  whether any chain can close (``no_chain_check``): not even in free space, or under ITM at none
+  of some thousands of placements and never along the heuristic's flight; then it plans without a
+  chain (every radius 0) in one solve instead of shrinking radii until the budget is spent.
+- Every plan is checked by the evaluator (:func:`envs.mission.evaluate.score`) as the environment
+  would fly it; the returned plan's violations, if any, are flagged.
+
+The steps of :func:`plan` are functions of their own, in the order they run: :func:`_setup`,
+:func:`_no_chain_reason`, :func:`_out_of_time` (the time budget), :func:`_solve_with_retry` (the
+bound (46) by :func:`_chain_bound`, the model by :func:`_build`, the warm start by
+:func:`_best_start`, the retry without (46)), :func:`_verify` (the ITM check), :func:`_convergence`,
+:func:`_update_radii` (fast-forward and the radius rule), :func:`_radius_floor`, :func:`_select`
+(the plan to return) and :func:`_assemble`.
 """
 
 from __future__ import annotations
@@ -99,6 +115,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "PlannerError",
     "PlannerConfigError",
+    "PlannerDefaultsError",
     "NoPlanError",
     "AdaptiveSettings",
     "PlannerSettings",
@@ -110,6 +127,7 @@ __all__ = [
     "fixed_rule",
     "adaptive_rule",
     "fast_forward_steps",
+    "free_space_reach_m",
     "TERMINATIONS",
 ]
 
@@ -124,6 +142,11 @@ class PlannerError(RuntimeError):
 
 class PlannerConfigError(ValueError):
     """Invalid planner settings; the message names the field and the reason."""
+
+
+class PlannerDefaultsError(PlannerError):
+    """The shipped default settings are missing or broken (an install problem, not a user's
+    settings: the settings' validation does not catch it)."""
 
 
 class NoPlanError(PlannerError):
@@ -154,12 +177,12 @@ def shipped_defaults() -> dict[str, Any]:
     """The shipped default settings, read from the package data (a fresh dict on each call).
 
     Raises:
-        PlannerConfigError: the file is missing from the installed package, unreadable, or not a
+        PlannerDefaultsError: the file is missing from the installed package, unreadable, or not a
             mapping of settings.
     """
-    data = read_package_yaml(DEFAULTS_PACKAGE, DEFAULTS_FILE, what="planner default settings", error=PlannerConfigError)
+    data = read_package_yaml(DEFAULTS_PACKAGE, DEFAULTS_FILE, what="planner default settings", error=PlannerDefaultsError)
     if not isinstance(data, dict):
-        raise PlannerConfigError(f"{DEFAULTS_PACKAGE}/{DEFAULTS_FILE}: expected a mapping of settings, got {type(data).__name__}")
+        raise PlannerDefaultsError(f"{DEFAULTS_PACKAGE}/{DEFAULTS_FILE}: expected a mapping of settings, got {type(data).__name__}")
     return data
 
 
@@ -208,6 +231,10 @@ class PlannerSettings(_Model):
             (None: no budget).
         rule: radius update rule, ``fixed`` (paper IV-D) or ``adaptive``.
         r_con_init_m: initial radius; None: the scenario's ``milp.r_con_init_m``.
+        free_space_radii: when :func:`plan` is given no radii, raise each directed hop's initial
+            radius to its link's free-space reach (:func:`free_space_reach_m` of the smaller budget
+            of its two directions) where that is longer: a radius below it would exclude
+            placements at which ITM may well close the link.
         r_con_step_m: the fixed rule's ``r_con``; None: the scenario's ``milp.r_con_step_m``.
         min_radius_m: stop ("radius exhausted") when an update takes some ``R_pqi`` to or below it.
         radius_margin_m: the solver gets ``R - radius_margin_m`` (see the module docstring).
@@ -238,6 +265,7 @@ class PlannerSettings(_Model):
     total_time_limit_s: float | None = Field(gt=0.0)
     rule: Literal["fixed", "adaptive"]
     r_con_init_m: float | None = Field(gt=0.0)
+    free_space_radii: bool
     r_con_step_m: float | None = Field(gt=0.0)
     min_radius_m: float = Field(ge=0.0)
     radius_margin_m: float = Field(ge=0.0, le=10.0)
@@ -305,8 +333,8 @@ def load_planner_settings(path: str | Path | None = None) -> PlannerSettings:
     take the shipped defaults.
 
     Raises:
-        PlannerConfigError: unreadable or malformed YAML, unknown keys, values out of range, or
-            the shipped defaults missing from the installed package.
+        PlannerConfigError: unreadable or malformed YAML, unknown keys, values out of range.
+        PlannerDefaultsError: the shipped defaults are missing from the installed package.
     """
     if path is None:
         return settings_from_dict({}, source=f"{DEFAULTS_PACKAGE}/{DEFAULTS_FILE}")
@@ -497,6 +525,19 @@ class _Run:
         """The latest solution with a plan (the next warm start)."""
         return next((s for s in reversed(self.solutions) if s is not None), None)
 
+    def add(
+        self, rec: IterationRecord, sol: milp_solve.MILPSolution, verdict: _Verdict | None, neighbour_steps: int
+    ) -> None:
+        """Keep an iteration (a failed solve: ``verdict`` None) and, from its ITM verdict, the hop
+        lengths at which ITM passed (the adaptive rule's known-good radii, spread over
+        ``neighbour_steps`` steps either side)."""
+        self.history.append(rec)
+        self.solutions.append(sol if verdict is not None else None)
+        self.verdicts.append(verdict)
+        if verdict is not None:
+            ok_len = np.where(verdict.hop_up, verdict.hop_norm_m, -np.inf)
+            self.known_good = np.maximum(self.known_good, _spread(ok_len, neighbour_steps))
+
     def stop(self, termination: str, message: str) -> None:
         self.termination, self.message = termination, message
 
@@ -546,20 +587,14 @@ def plan(
         if on_solve_start is not None:
             on_solve_start(k, run.radii)
         solved = _solve_with_retry(problem, run.radii, run.last_solution())
+        sol = solved.solution
         rec = _record(k, run.radii, solved, s)
-        if not solved.solution.has_solution:
-            run.history.append(rec)
-            run.solutions.append(None)
-            run.verdicts.append(None)
+        verdict = _verify(problem, rec, sol, run.radii) if sol.has_solution else None
+        run.add(rec, sol, verdict, s.adaptive.neighbour_steps)
+        if verdict is None:
             _notify(on_iteration, rec)
-            run.stop("solver_failure", f"iteration {k}: the solver returned {rec.status!r}" + (f" ({solved.solution.message})" if solved.solution.message else ""))
+            run.stop("solver_failure", f"iteration {k}: the solver returned {sol.status!r}" + (f" ({sol.message})" if sol.message else ""))
             break
-        verdict = _verify(problem, rec, solved.solution, run.radii)
-        run.history.append(rec)
-        run.solutions.append(solved.solution)
-        run.verdicts.append(verdict)
-        ok_len = np.where(verdict.hop_up, verdict.hop_norm_m, -np.inf)
-        run.known_good = np.maximum(run.known_good, _spread(ok_len, s.adaptive.neighbour_steps))
         if rec.n_failing_chain == 0:
             _notify(on_iteration, rec)
             run.stop(*_convergence(problem, rec, reason))
@@ -567,11 +602,10 @@ def plan(
         r_new = _update_radii(problem, run.radii, rec, verdict, run.known_good)
         _notify(on_iteration, rec)
         floor = _radius_floor(problem, r_new, run.radii, rec, k)
+        run.radii = r_new
         if floor:
-            run.radii = r_new
             run.stop("radius_exhausted", floor)
             break
-        run.radii = r_new
     else:
         last = run.history[-1] if run.history else None
         run.stop("iteration_cap", f"iteration cap of {s.max_iterations} reached; "
@@ -631,6 +665,8 @@ def _setup(
         solver=s.solver, time_limit_s=s.time_limit_s, rel_gap=s.rel_gap, threads=s.threads, msg=s.msg, seed=s.seed
     )
     link = link_model if link_model is not None else world.link_model
+    if r_con_m is None and s.free_space_radii:
+        radii = np.maximum(radii, _link_reach_m(link.l_max_db, float(sc.radio.itm.f_mhz), n_p)[:, None])
     return _Problem(world, base, state, s, res, options, link), radii
 
 
@@ -683,24 +719,32 @@ FREE_SPACE_ALLOWANCE_DB = 10.0
 """How far below free space (dB) :func:`_free_space_reach_km` lets ITM's loss fall on any link."""
 
 
+def free_space_reach_m(l_max_db: np.ndarray, f_mhz: float, allowance_db: float = 0.0) -> np.ndarray:
+    """The distance (m) at which the free-space loss ``32.45 + 20 log10 f_MHz + 20 log10 d_km``
+    less ``allowance_db`` reaches each budget ``l_max_db`` (dB, any shape; result of the same shape)."""
+    l_max = np.asarray(l_max_db, dtype=np.float64)
+    return 1000.0 * 10.0 ** ((l_max + allowance_db - 32.45 - 20.0 * np.log10(f_mhz)) / 20.0)
+
+
+def _link_reach_m(l_max_db: np.ndarray, f_mhz: float, n_p: int, allowance_db: float = 0.0) -> np.ndarray:
+    """Per directed hop ``(n_hops,)``, the free-space reach (m) of its link: the smaller of its
+    own and its reverse's (a chain needs both directions of every link)."""
+    reach = free_space_reach_m(l_max_db, f_mhz, allowance_db)
+    hops = directed_hops(n_p)
+    index = {h: j for j, h in enumerate(hops)}
+    return np.array([min(reach[j], reach[index[(q, p)]]) for j, (p, q) in enumerate(hops)])
+
+
 def _free_space_reach_km(problem: _Problem) -> float:
     """An upper bound on the horizontal span of a chain that closes, km.
 
-    Every link ``j`` of the chain (base - UAV 1 - ... - target, both directions) must close its
-    budget, so its length is at most the distance at which the free-space loss less
-    :data:`FREE_SPACE_ALLOWANCE_DB` reaches the smaller budget of its two directions; the sum over
-    the links bounds the span. The allowance covers ITM's line-of-sight losses below free space
-    (two-ray gain).
+    Every link of the chain (base - UAV 1 - ... - target) must close its budget both ways, so its
+    length is at most its free-space reach with :data:`FREE_SPACE_ALLOWANCE_DB` (which covers
+    ITM's line-of-sight losses below free space); the sum over the links bounds the span.
     """
     sc = problem.world.scenario
-    l_max = np.asarray(problem.link.l_max_db, dtype=np.float64)
-    index = {h: j for j, h in enumerate(directed_hops(sc.n_uavs))}
-    f_mhz = float(sc.radio.itm.f_mhz)
-    total = 0.0
-    for a in range(sc.n_uavs + 1):
-        budget = min(l_max[index[(a, a + 1)]], l_max[index[(a + 1, a)]])
-        total += 10.0 ** ((budget + FREE_SPACE_ALLOWANCE_DB - 32.45 - 20.0 * np.log10(f_mhz)) / 20.0)
-    return total
+    reach = _link_reach_m(problem.link.l_max_db, float(sc.radio.itm.f_mhz), sc.n_uavs, FREE_SPACE_ALLOWANCE_DB)
+    return float(reach.sum()) / 2000.0  # each link appears as two directed hops
 
 
 def _candidate_chains(problem: _Problem, n_random: int = 4000) -> np.ndarray:

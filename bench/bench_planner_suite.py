@@ -6,6 +6,7 @@ heuristic on a fixed list of scenarios (``configs/planner_suite.yaml``).
     python bench/bench_planner_suite.py --cases paper,k2_s0          # some cases
     python bench/bench_planner_suite.py --horizon 60 --raise-starts  # shorter, starts lifted to the TIN
     python bench/bench_planner_suite.py --planner configs/planner_exact.yaml --out bench/results/x
+    python bench/bench_planner_suite.py --sample 2:16,3:0 --horizon 60     # sampled cases outside the suite
 
 For every case, in a fresh process (so that each has its own peak memory): plan found, termination
 (``converged``, ``no_chain``, ...), wall time split into model build, warm start, solve and ITM
@@ -210,6 +211,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--suite", default=str(DEFAULT_SUITE), help="suite YAML (default configs/planner_suite.yaml)")
     ap.add_argument("--cases", default=None, help="comma-separated case names (default: all)")
+    ap.add_argument("--sample", default=None,
+                    help="run sampled cases K:SEED[,K:SEED...] (n_uavs K) instead of the suite's (experiments)")
     ap.add_argument("--lanes", type=int, default=1, help="cases run at a time, each in its own process (default 1)")
     ap.add_argument("--planner", default=None, help="planner settings YAML (default: the suite's, else the shipped defaults)")
     ap.add_argument("--horizon", type=float, default=None, help="horizon (s) for every case (default: the suite's)")
@@ -223,6 +226,12 @@ def main(argv: list[str] | None = None) -> int:
 
     suite = load_suite(args.suite)
     cases = suite["cases"]
+    if args.sample:
+        try:
+            pairs = [tuple(int(x) for x in item.split(":")) for item in args.sample.split(",") if item.strip()]
+            cases = [{"name": f"k{k}_s{seed}", "n_uavs": k, "seed": seed} for k, seed in pairs]
+        except ValueError:
+            ap.error(f"--sample: expected K:SEED[,K:SEED...], got {args.sample!r}")
     if args.cases:
         want = [c.strip() for c in args.cases.split(",") if c.strip()]
         known = {c["name"]: c for c in cases}

@@ -418,3 +418,78 @@ def test_cli_user_errors_and_no_plan(tmp_path, scenario, monkeypatch, capsys):
     assert main(["plan", str(sc_path), "--out", str(out), "--planner", str(pl_path)]) == 1
     assert "no plan" in capsys.readouterr().err
     assert not out.exists() or not any(out.iterdir())
+
+
+# ------------------------------------------------------------------------------ issue 10
+
+
+def test_returned_plan_passes_the_evaluator(scenario, fixed_plan):
+    from envs.mission.evaluate import score
+
+    p = fixed_plan
+    s = score(scenario, p.positions_m, p.velocities_mps, r_con_m=p.r_con_m)
+    assert sum(s.violation_counts.values()) == 0 and not np.any(s.speed_infeasible)
+    assert p.score_itm["violation_counts"] == s.violation_counts
+    assert not any("evaluator finds violations" in f for f in p.flags)
+
+
+def test_evaluator_violations_are_flagged_and_avoided(scenario, monkeypatch):
+    import dataclasses
+    from types import SimpleNamespace
+
+    import baselines.planner as planner_mod
+
+    real = planner_mod.score
+
+    def with_area_violation(*args, **kwargs):
+        sc = real(*args, **kwargs)
+        area = sc.violations["area"].copy()
+        area[0, 0] = True
+        counts = {**sc.violation_counts, "area": int(area.sum())}
+        return dataclasses.replace(sc, violations={**sc.violations, "area": area}, violation_counts=counts)
+
+    monkeypatch.setattr(planner_mod, "score", with_area_violation)
+    p = plan(scenario, PlannerSettings(rule="fixed", **{**FAST, "max_iterations": 1}))
+    assert any("evaluator finds violations" in f and "area 1" in f for f in p.flags)
+    # when the loop does not converge, a plan the evaluator rejects is returned only if no other exists
+    rec = [SimpleNamespace(j_itm=j) for j in (-10.0, -5.0, -1.0)]
+    run = planner_mod._Run(radii=np.zeros((6, 2)), known_good=np.zeros((6, 2)), history=rec,
+                           verdicts=[SimpleNamespace(n_violations=n) for n in (3, 0, 0)], termination="time_budget")
+    assert planner_mod._select(run) == 1
+    run.verdicts = [SimpleNamespace(n_violations=1) for _ in rec]
+    assert planner_mod._select(run) == 0
+
+
+def test_window_gravity_agrees_between_milp_and_evaluator():
+    # Under the printed gravity (12) the mission's last move is free; a receding-horizon window that
+    # ends before the mission's end has no free move: the MILP charges its last one too, as the
+    # environment and the evaluator do, so the three J agree.
+    from baselines.scenario_instance import instance_from_scenario
+    from envs.mission.evaluate import score
+
+    d = _short_scenario().to_dict()
+    d["milp"]["gravity_sign"] = "paper"
+    sc = scenario_from_dict(d, source_dir=default_scenario().source_dir)
+    state = (np.array(STARTS), None, 2)
+    assert not instance_from_scenario(sc, start_state=state, n_steps=3).gravity_last_move_free
+    assert instance_from_scenario(sc, start_state=state).gravity_last_move_free
+    w = replan(sc, state, horizon_steps=3, settings=PlannerSettings(rule="fixed", **{**FAST, "max_iterations": 1}))
+    s = score(sc, w.positions_m, w.velocities_mps, r_con_m=w.r_con_m, step_offset=2)
+    g = np.array([u["g_p"] for u in d["uavs"]])
+    charged = -float(np.sum(g * (w.positions_m[-1, :, 2] - w.positions_m[0, :, 2])))  # every move, the last one too
+    assert s.costs_proxy.gravity == pytest.approx(charged, abs=1e-9)
+    assert w.cost_proxy["gravity"] == pytest.approx(charged, abs=1e-9)
+    assert w.cost_solver["gravity"] == pytest.approx(charged, abs=1e-5)
+    assert w.cost_solver["total"] == pytest.approx(s.costs_proxy.total, abs=1e-3)
+
+
+def test_a_scenario_without_any_chain_is_said_so_in_one_solve():
+    d = _short_scenario().to_dict()
+    for u in d["uavs"]:
+        u["radio"]["tx_power_dbm"] = -30.0  # no hop from a UAV closes anywhere, not even in free space
+    sc = scenario_from_dict(d, source_dir=default_scenario().source_dir)
+    p = plan(sc, PlannerSettings(rule="fixed", **FAST))
+    assert p.termination == "no_chain" and "no_chain" in TERMINATIONS and not p.converged
+    assert p.n_iterations == 1 and p.claimed_chain_steps == 0 and np.all(p.r_con_m == 0)
+    assert "no chain can close" in p.message and "straight-line relay heuristic" in p.message
+    assert any(f.startswith("no chain") for f in p.flags)

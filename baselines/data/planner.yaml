@@ -17,6 +17,8 @@ rule: fixed             # the paper's IV-D rule (with fast_forward below); "adap
                         # gave worse plans on the paper scenario in every measured run (bench/results/planner.md,
                         # README); solves that stop at their time limit make results vary from run to run
 r_con_init_m: null      # null: the scenario's milp.r_con_init_m (4500 m for the paper)
+free_space_radii: true  # raise a hop's initial radius to its link's free-space reach where that is longer (not for
+                        # the paper: its links reach 4.1 and 2.9 km)
 r_con_step_m: null      # null: the scenario's milp.r_con_step_m (r_con = 100 m, section V-C)
 min_radius_m: 0.0       # the paper stops when some R_pqi reaches 0
 radius_margin_m: 0.01   # the solver gets R - 1 cm: its feasibility tolerance is relative (1e-6 x R)
