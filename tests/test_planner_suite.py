@@ -1,0 +1,76 @@
+"""The planner benchmark suite (configs/planner_suite.yaml, bench/bench_planner_suite.py): the fixed
+list meets issue 10's requirements, and the report's table and summary say what the rows hold
+(no planner run here: the suite is a benchmark, not a test)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from bench.bench_planner_suite import DEFAULT_SUITE, case_scenario, load_suite, summary, table  # noqa: E402
+
+
+@pytest.mark.slow  # samples 33 scenarios: about a second each
+def test_suite_covers_the_distribution():
+    suite = load_suite(DEFAULT_SUITE)
+    sampled = [c for c in suite["cases"] if "seed" in c]
+    assert len(sampled) >= 30
+    assert {c["n_uavs"] for c in sampled} == {2, 3, 4}
+    assert [c["name"] for c in suite["cases"] if "scenario" in c] == ["paper"]
+    terrains = {k: set() for k in (2, 3, 4)}
+    for c in sampled:
+        terrains[c["n_uavs"]].add(case_scenario(c).terrain.dem)
+    assert all(len(t) == 4 for t in terrains.values()), terrains  # every shipped terrain for every k
+
+
+def test_suite_lists_the_issues_cases():
+    suite = load_suite(DEFAULT_SUITE)
+    sampled = [c for c in suite["cases"] if "seed" in c]
+    assert len(sampled) >= 30 and {c["n_uavs"] for c in sampled} == {2, 3, 4}
+    assert [c["name"] for c in suite["cases"] if "scenario" in c] == ["paper"]
+
+
+def test_suite_file_errors_name_the_case(tmp_path):
+    p = tmp_path / "s.yaml"
+    p.write_text("cases:\n  - {name: a, n_uavs: 2, seed: 0}\n  - {name: a, n_uavs: 3, seed: 1}\n")
+    with pytest.raises(ValueError, match="unique name"):
+        load_suite(p)
+    p.write_text("cases:\n  - {name: b, scenario: x.yaml, seed: 1}\n")
+    with pytest.raises(ValueError, match="case b"):
+        load_suite(p)
+
+
+def test_case_scenario_overrides_horizon_and_lifts_starts():
+    from envs.mission.world import World
+
+    case = {"name": "k2_s1", "n_uavs": 2, "seed": 1}
+    raw = case_scenario(case)
+    sc = case_scenario(case, horizon_s=30.0, raise_starts=True)
+    assert sc.n_steps == round(30.0 / sc.time.dt_s) and raw.n_steps != sc.n_steps
+    st, tin = sc.starts_m, World(sc).tin
+    floor = tin.height(st[:, 0], st[:, 1]) + sc.safety.d_tin_m
+    assert ((st[:, 2] >= floor) | (st[:, 2] == sc.area.z_max - 1.0)).all()
+    assert (st[:, :2] == raw.starts_m[:, :2]).all() and (st[:, 2] >= raw.starts_m[:, 2]).all()
+
+
+def test_table_and_summary_report_against_the_targets():
+    line = {"j_itm": 10.0, "chain_up_itm": 5, "violations": 0}
+    rows = [
+        {"name": "paper", "plan_found": True, "termination": "converged", "wall_s": 50.0, "chain_up_itm": 40,
+         "verified_chain_steps": 40, "j_itm": -100.0, "violations": 0, "line": line},
+        {"name": "k2_s0", "plan_found": True, "termination": "no_chain", "wall_s": 80.0, "chain_up_itm": 0,
+         "verified_chain_steps": 0, "j_itm": 500.0, "violations": 1, "line": line},
+        {"name": "k3_s1", "plan_found": False, "termination": "no_plan", "wall_s": 7.0, "message": "infeasible"},
+    ]
+    t = table(rows)
+    assert len(t) == 2 + len(rows) and all(r["name"] in "".join(t) for r in rows)
+    s = "\n".join(summary(rows))
+    assert "plan found: 2 of 3" in s and "converged: 1 of 3" in s and "no chain (nothing claimed): 1 (k2_s0)" in s
+    assert "median 50.0 s" in s and "paper 50.0 s" in s and "violations in returned plans: 1" in s
+    assert "heuristic's: k2_s0" in s and "k3_s1 (infeasible)" in s
