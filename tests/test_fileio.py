@@ -61,3 +61,25 @@ def test_write_atomic_keeps_the_old_file_on_failure(tmp_path):
         write_atomic(p, boom)
     assert p.read_bytes() == b"first"  # untouched
     assert sorted(x.name for x in tmp_path.iterdir()) == ["out.bin"]  # no temporary left behind
+
+
+def test_read_package_yaml_and_missing_data():
+    from envs.core.fileio import read_package_yaml
+
+    data = read_package_yaml("baselines.data", "planner.yaml", what="planner defaults")
+    assert isinstance(data, dict) and "solver" in data
+    with pytest.raises(KeyError, match="no_such.yaml: planner defaults missing"):
+        read_package_yaml("baselines.data", "no_such.yaml", what="planner defaults", error=KeyError)
+    with pytest.raises(ValueError, match="not installed"):
+        read_package_yaml("no_such_package_xyz", "a.yaml", what="x")
+
+
+def test_with_defaults_completes_nested_mappings():
+    from envs.core.fileio import with_defaults
+
+    defaults = {"a": 1, "b": {"x": 1, "y": 2}, "c": [1, 2]}
+    data = {"b": {"y": 5}, "c": [3], "d": None}
+    out = with_defaults(defaults, data)
+    assert out == {"a": 1, "b": {"x": 1, "y": 5}, "c": [3], "d": None}
+    assert defaults == {"a": 1, "b": {"x": 1, "y": 2}, "c": [1, 2]} and data == {"b": {"y": 5}, "c": [3], "d": None}
+    assert with_defaults(defaults, {"b": 7})["b"] == 7  # a value replaces a mapping

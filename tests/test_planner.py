@@ -493,3 +493,22 @@ def test_a_scenario_without_any_chain_is_said_so_in_one_solve():
     assert p.n_iterations == 1 and p.claimed_chain_steps == 0 and np.all(p.r_con_m == 0)
     assert "no chain can close" in p.message and "straight-line relay heuristic" in p.message
     assert any(f.startswith("no chain") for f in p.flags)
+
+
+def test_free_space_reach_and_initial_radii(scenario, fixed_plan):
+    from baselines.planner import free_space_reach_m
+    from envs.mission.world import World
+
+    # 915 MHz, 101 dB: the UAV-UAV hop of the paper's budgets closes to about 2.9 km in free space
+    assert free_space_reach_m(np.array([101.0]), 915.0)[0] == pytest.approx(2913.0, abs=1.0)
+    assert free_space_reach_m(101.0 + 6.0, 915.0) == pytest.approx(2.0 * free_space_reach_m(101.0, 915.0), rel=1e-3)
+    assert free_space_reach_m(101.0, 915.0, 6.0) == pytest.approx(free_space_reach_m(107.0, 915.0))
+    # without given radii each link starts at max(R_init, its free-space reach): the base and target
+    # links of the short case reach 4115 m in free space, above its R_init of 4100 m
+    link = World(scenario).link_model
+    reach = free_space_reach_m(link.l_max_db, 915.0)
+    r0 = fixed_plan.history[0].r_con_m
+    assert np.all(r0 >= R_INIT_M) and np.any(r0 > R_INIT_M)
+    assert np.all(r0[:, 0] <= np.maximum(R_INIT_M, reach) + 1e-9)
+    p = plan(scenario, PlannerSettings(rule="fixed", free_space_radii=False, **{**FAST, "max_iterations": 1}))
+    assert np.all(p.history[0].r_con_m == R_INIT_M)

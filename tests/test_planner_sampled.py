@@ -2,12 +2,16 @@
 defaults, every claimed chain step ITM-verified, no violation, and the chain up under ITM on at least
 as many steps as the straight-line relay heuristic reaches.
 
-The cases are sampler seeds whose UAV starts lie above the planner's TIN + d_TIN today (most
-sampled starts lie below it in mountains, where iteration 0 is infeasible until the TIN is
-refined); each plans in seconds on 2 cores.
+Most sampled starts lie below the planner's TIN + d_TIN today (iteration 0 is then infeasible
+until the TIN is refined), so the cases are seeds whose starts are admissible, or are lifted to the
+TIN + d_TIN as the suite bench's ``--raise-starts`` does (a no-op once the starts are admissible);
+each plans in seconds on 2 cores.
 """
 
 from __future__ import annotations
+
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,23 +21,21 @@ from baselines.planner import plan
 from envs.mission.evaluate import score
 from envs.mission.world import World
 from envs.relay_env import RelayEnv
-from envs.scenario.model import scenario_from_dict
-from envs.scenario.sampler import SamplerConfig, ScenarioSampler
 
-CASES = ((2, 16, 30.0), (2, 16, 60.0))
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from bench.bench_planner_suite import case_scenario  # noqa: E402
+
+CASES = ((2, 16, 30.0), (2, 16, 60.0), (4, 16, 30.0))
 """(n_uavs, sampler seed, horizon s)."""
-
-
-def _sampled(n_uavs: int, seed: int, horizon_s: float):
-    sc = ScenarioSampler(SamplerConfig(n_uavs=n_uavs)).sample(seed)
-    d = sc.to_dict()
-    d["time"]["horizon_s"] = horizon_s
-    return scenario_from_dict(d, source_dir=sc.source_dir)
 
 
 @pytest.mark.parametrize(("n_uavs", "seed", "horizon_s"), CASES)
 def test_sampled_scenario_plans_to_convergence(n_uavs, seed, horizon_s):
-    world = World(_sampled(n_uavs, seed, horizon_s))
+    case = {"name": f"k{n_uavs}_s{seed}", "n_uavs": n_uavs, "seed": seed}
+    world = World(case_scenario(case, horizon_s=horizon_s, raise_starts=True))
     st = world.scenario.starts_m
     assert np.all(st[:, 2] >= world.tin.height(st[:, 0], st[:, 1]) + world.scenario.safety.d_tin_m)
     p = plan(world)
