@@ -240,8 +240,8 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f"unknown case(s) {missing}; known: {', '.join(known)}")
         cases = [known[w] for w in want]
     planner = args.planner if args.planner is not None else suite.get("planner")
-    if planner is not None and not Path(planner).is_absolute():
-        planner = str(ROOT / planner) if not Path(planner).is_file() else planner
+    if planner is not None and not Path(planner).is_file():
+        planner = str(ROOT / planner)  # a suite file's path is relative to the repository
     horizon = args.horizon if args.horizon is not None else suite.get("horizon_s")
     raise_starts = bool(args.raise_starts or suite.get("raise_starts"))
     overrides = {"time_limit_s": args.time_limit, "total_time_limit_s": args.total_time_limit}

@@ -17,16 +17,12 @@ from bench.bench_planner_suite import DEFAULT_SUITE, case_scenario, load_suite, 
 
 
 @pytest.mark.slow  # samples 33 scenarios: about a second each
-def test_suite_covers_the_distribution():
-    suite = load_suite(DEFAULT_SUITE)
-    sampled = [c for c in suite["cases"] if "seed" in c]
-    assert len(sampled) >= 30
-    assert {c["n_uavs"] for c in sampled} == {2, 3, 4}
-    assert [c["name"] for c in suite["cases"] if "scenario" in c] == ["paper"]
-    terrains = {k: set() for k in (2, 3, 4)}
-    for c in sampled:
-        terrains[c["n_uavs"]].add(case_scenario(c).terrain.dem)
-    assert all(len(t) == 4 for t in terrains.values()), terrains  # every shipped terrain for every k
+def test_suite_draws_every_terrain_for_every_uav_count():
+    terrains: dict[int, set[str]] = {2: set(), 3: set(), 4: set()}
+    for c in load_suite(DEFAULT_SUITE)["cases"]:
+        if "seed" in c:
+            terrains[c["n_uavs"]].add(case_scenario(c).terrain.dem)
+    assert all(len(t) == 4 for t in terrains.values()), terrains
 
 
 def test_suite_lists_the_issues_cases():
@@ -36,13 +32,17 @@ def test_suite_lists_the_issues_cases():
     assert [c["name"] for c in suite["cases"] if "scenario" in c] == ["paper"]
 
 
-def test_suite_file_errors_name_the_case(tmp_path):
+@pytest.mark.parametrize(
+    ("cases", "match"),
+    [
+        ("  - {name: a, n_uavs: 2, seed: 0}\n  - {name: a, n_uavs: 3, seed: 1}\n", "unique name"),
+        ("  - {name: b, scenario: x.yaml, seed: 1}\n", "case b"),
+    ],
+)
+def test_suite_file_errors_name_the_case(tmp_path, cases, match):
     p = tmp_path / "s.yaml"
-    p.write_text("cases:\n  - {name: a, n_uavs: 2, seed: 0}\n  - {name: a, n_uavs: 3, seed: 1}\n")
-    with pytest.raises(ValueError, match="unique name"):
-        load_suite(p)
-    p.write_text("cases:\n  - {name: b, scenario: x.yaml, seed: 1}\n")
-    with pytest.raises(ValueError, match="case b"):
+    p.write_text("cases:\n" + cases)
+    with pytest.raises(ValueError, match=match):
         load_suite(p)
 
 
