@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run every benchmark and keep its output in bench/results/ (the README's tables come from these
-# files). Usage: bash bench/run_all.sh [quick|milp|milp-cuts|planner|all]   (default: all; long: about 2 h on 2 cores)
+# files). Usage: bash bench/run_all.sh [quick|milp|milp-cuts|planner|planner-suite|all]   (default: all; long: about 2 h on 2 cores)
 # Each MILP solve is single-threaded (PuLP's SCIP_PY); MILP_LANES=2 (default) runs two solves side by
 # side, one per core; MILP_LANES=1 runs them one after another (leaves a core free, takes twice as long).
 set -euo pipefail
@@ -88,4 +88,7 @@ if [[ $what == milp-cuts || $what == all ]]; then
 fi
 if [[ $what == planner || $what == all ]]; then
   { machine; $PY bench/bench_planner.py --json "$out/planner.json"; } | tee "$out/planner.md"
+fi
+if [[ $what == planner-suite ]]; then  # not part of "all": 34 plans of up to a 300 s budget each, up to about 2 h on 2 lanes
+  $PY bench/bench_planner_suite.py --lanes "${SUITE_LANES:-2}" --out "$out/planner_suite"
 fi
