@@ -511,7 +511,7 @@ class _Verdict:
 class _Run:
     """The loop's state: one record, solution and verdict per iteration (None for a failed solve),
     the radii of the next solve, the known-good hop lengths of the adaptive rule and, once the loop
-    has ended, why."""
+    has ended, why; ``check_s``: wall time (s) of the no-chain check before the first solve."""
 
     radii: np.ndarray
     known_good: np.ndarray
@@ -520,6 +520,7 @@ class _Run:
     verdicts: list[_Verdict | None] = field(default_factory=list)
     termination: str = "iteration_cap"
     message: str = ""
+    check_s: float = 0.0
 
     def last_solution(self) -> milp_solve.MILPSolution | None:
         """The latest solution with a plan (the next warm start)."""
@@ -575,7 +576,9 @@ def plan(
     problem, radii = _setup(scenario, settings, start_state, horizon_steps, r_con_m, link_model)
     s = problem.settings
     run = _Run(radii=radii, known_good=np.full(radii.shape, -np.inf))
+    t_check = time.perf_counter()
     reason = _no_chain_reason(problem)
+    run.check_s = time.perf_counter() - t_check
     if reason:
         # no chain can close: plan without one (radii 0: no hop can be claimed), in one solve
         run.radii = np.zeros_like(radii)
@@ -1014,6 +1017,7 @@ def _solver_facts(problem: _Problem, run: _Run, sol: milp_solve.MILPSolution) ->
         "build_time_total_s": float(sum(r.build_time_s for r in hist)),
         "start_time_total_s": float(sum(r.start_time_s for r in hist)),
         "itm_time_total_s": float(sum(r.itm_time_s for r in hist)),
+        "no_chain_check_s": float(run.check_s),
         "n_binaries": int(sol.n_binaries),
         "n_free_binaries": int(sol.n_free_binaries),
         "n_constraints": int(sol.n_constraints),

@@ -9,8 +9,8 @@ heuristic on a fixed list of scenarios (``configs/planner_suite.yaml``).
     python bench/bench_planner_suite.py --sample 2:16,3:0 --horizon 60     # sampled cases outside the suite
 
 For every case, in a fresh process (so that each has its own peak memory): plan found, termination
-(``converged``, ``no_chain``, ...), wall time split into model build, warm start, solve and ITM
-check, solves, J under ITM, steps with the chain up under ITM (and ITM-verified claimed steps),
+(``converged``, ``no_chain``, ...), wall time split into the no-chain check, model build, warm
+start, solve and ITM check, solves, J under ITM, steps with the chain up under ITM (and ITM-verified claimed steps),
 the evaluator's violations, peak resident memory (``ru_maxrss`` after planning), and the straight-line
 relay heuristic's J under ITM, chain steps and violations on the same scenario. Writes
 ``OUT.json`` (every number, the machine from :mod:`bench._machine` and the load average before and
@@ -142,7 +142,7 @@ def run_case(case: dict[str, Any], planner: str | None, horizon_s: float | None,
                 wall_s=time.perf_counter() - t0,
                 build_s=p.solver["build_time_total_s"] - p.solver["start_time_total_s"],
                 start_s=p.solver["start_time_total_s"], solve_s=p.solver["solve_time_total_s"],
-                itm_s=p.solver["itm_time_total_s"], solves=p.n_iterations,
+                itm_s=p.solver["itm_time_total_s"], check_s=p.solver["no_chain_check_s"], solves=p.n_iterations,
                 statuses=[r.status for r in p.history], j_itm=s.J_itm, chain_up_itm=s.steps_chain_up_itm,
                 verified_chain_steps=p.verified_chain_steps, claimed_chain_steps=p.claimed_chain_steps,
                 violations=_violations(s), violation_counts=dict(s.violation_counts), flags=p.flags,
@@ -166,13 +166,13 @@ def _f(x: Any, spec: str = ".1f") -> str:
 def table(rows: list[dict[str, Any]]) -> list[str]:
     """The Markdown table of the rows."""
     out = [
-        "| case | k | terrain | MHz | N | start - TIN [m] | termination | solves | wall [s] | build / start / solve / ITM [s] "
+        "| case | k | terrain | MHz | N | start - TIN [m] | termination | solves | wall [s] | check / build / start / solve / ITM [s] "
         "| J ITM | chain up ITM (verified) | violations | peak RSS [MB] | line: J ITM | line: chain up | line: violations |",
         "|---|---:|---|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         ln = r.get("line") or {}
-        split = " / ".join(_f(r.get(k)) for k in ("build_s", "start_s", "solve_s", "itm_s"))
+        split = " / ".join(_f(r.get(k)) for k in ("check_s", "build_s", "start_s", "solve_s", "itm_s"))
         chain = f"{r['chain_up_itm']} ({r['verified_chain_steps']})" if "chain_up_itm" in r else "-"
         out.append(
             f"| {r['name']} | {r.get('n_uavs', '-')} | {r.get('terrain', '-')} | {_f(r.get('f_mhz'), 'g')} "
