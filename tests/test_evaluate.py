@@ -578,12 +578,8 @@ def test_window_j_is_the_milp_objective_of_the_window(paper, paper_sign, sign):
         inst = instance_from_scenario(sc, r_con_m=r, n_steps=t, start_state=(p[i0], v[i0 - 1], i0))
         milp = check.check_plan(inst, pw, vw).cost_terms
         s = score(sc, pw, vw, r_con_m=r, step_offset=i0, v_prev_mps=v[i0 - 1])
-        gap = 0.0
-        if sign == "paper" and i0 + t < sc.n_steps:
-            # the MILP's printed (12) frees the window's last move even before the mission's end;
-            # the evaluator (and the environment) charge it: only the move into step N is free
-            gap = float(s.per_step_proxy["gravity"][-1])
-            assert gap != 0.0
-        np.testing.assert_allclose(_cost_vector(s.costs_proxy), _cost_vector(milp) + [0, 0, gap, 0], rtol=1e-12,
-                                   atol=1e-9)
+        # under the printed (12) only the mission's move into step N is free: a window that ends
+        # earlier is charged its last move by the MILP, the evaluator and the environment alike
+        assert inst.gravity_last_move_free == (i0 + t == sc.n_steps)
+        np.testing.assert_allclose(_cost_vector(s.costs_proxy), _cost_vector(milp), rtol=1e-12, atol=1e-9)
         assert s.costs_proxy.acceleration > float(np.sum(np.abs(np.diff(vw, axis=0)) * arr.r_acc)) - 1e-12

@@ -499,10 +499,12 @@ def test_free_space_reach_and_initial_radii(scenario, fixed_plan):
     from baselines.planner import free_space_reach_m
     from envs.mission.world import World
 
-    # 915 MHz, 101 dB: the UAV-UAV hop of the paper's budgets closes to about 2.9 km in free space
-    assert free_space_reach_m(np.array([101.0]), 915.0)[0] == pytest.approx(2913.0, abs=1.0)
-    assert free_space_reach_m(101.0 + 6.0, 915.0) == pytest.approx(2.0 * free_space_reach_m(101.0, 915.0), rel=1e-3)
-    assert free_space_reach_m(101.0, 915.0, 6.0) == pytest.approx(free_space_reach_m(107.0, 915.0))
+    # free-space loss 32.45 + 20 log10(f / MHz) + 20 log10(d / km)
+    budget = 32.45 + 20.0 * np.log10(915.0) + 20.0 * np.log10(2.5)
+    assert free_space_reach_m(np.array([budget]), 915.0)[0] == pytest.approx(2500.0, rel=1e-12)
+    six = 20.0 * np.log10(2.0)  # twice the distance
+    assert free_space_reach_m(budget + six, 915.0) == pytest.approx(5000.0, rel=1e-12)
+    assert free_space_reach_m(budget, 915.0, six) == pytest.approx(5000.0, rel=1e-12)
     # without given radii each link starts at max(R_init, its free-space reach): the base and target
     # links of the short case reach 4115 m in free space, above its R_init of 4100 m
     link = World(scenario).link_model
