@@ -9,7 +9,7 @@ The loop (:func:`plan`), one MILP solve per iteration::
             warm-started from the previous plan (the first from the constructive plan)   (IV-B)
         evaluate every directed hop of the plan at steps 1..N with ITM over the terrain   (IV-C)
         failing = hops the MILP claims (b~_pqi = 1, or the chain claimed at i) with L_pqi > L_max_pqi
-        if no hop fails at a step where the chain is claimed: converged
+        if no hop fails at a step where the chain is claimed: converged (no_chain if no step is claimed)
         shrink R at the failing (hop, step) pairs                                         (IV-D)
     until converged, some R_pqi reaches the minimum radius, the iteration cap or the time budget
 
@@ -63,24 +63,45 @@ What the paper leaves open and we decide (documented in the output):
   best earlier iteration by ``J`` under ITM, flagged. If (46) was in force and the solve is
   infeasible or found nothing, one retry without (46) is made first (``retry_without_chain_bound``).
 - When the loop ends without converging (radius floor, iteration cap, time budget) the plan is the
-  iteration with the lowest ``J`` under ITM (ties: the latest), flagged ``not converged``. A
-  converged run returns its last iteration.
+  iteration with the lowest ``J`` under ITM (ties: the latest) among those the evaluator finds no
+  violation in (any, if every one has a violation), flagged ``not converged``. A converged run
+  returns its last iteration.
+- A plan that claims no chain step has nothing that could fail ITM: its run ends as ``no_chain``,
+  not ``converged``, and the message gives the steps with the chain up under ITM of the plan and of
+  the straight-line relay heuristic. Before the first solve of a whole mission the planner checks
+  whether any chain can close (``no_chain_check``): not even in free space, or under ITM at none
+  of some thousands of placements and never along the heuristic's flight; then it plans without a
+  chain (every radius 0) in one solve instead of shrinking radii until the budget is spent.
+- Every plan is checked by the evaluator (:func:`envs.mission.evaluate.score`) as the environment
+  would fly it; the returned plan's violations, if any, are flagged.
+
+The steps of :func:`plan` are functions of their own, in the order they run: :func:`_setup`,
+:func:`_no_chain_reason`, :func:`_out_of_time` (the time budget), :func:`_solve_with_retry` (the
+bound (46) by :func:`_chain_bound`, the model by :func:`_build`, the warm start by
+:func:`_best_start`, the retry without (46)), :func:`_verify` (the ITM check), :func:`_convergence`,
+:func:`_update_radii` (fast-forward and the radius rule), :func:`_radius_floor`, :func:`_select`
+(the plan to return) and :func:`_assemble`.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+import baselines.milp.solve as milp_solve
+from baselines.milp.constructive import constructive_start
+from baselines.milp.instance import MILPInstance
+from baselines.milp.model import MILPModel, build_model
 from envs.core.chain import directed_hops, n_directed_hops
-from envs.core.fileio import read_yaml, validation_message
-from envs.core.polyhedral import direction_set
-from envs.mission.trajectory import flown_velocities
+from envs.core.fileio import read_package_yaml, read_yaml, validation_message, with_defaults
+from envs.mission.cost import CostTerms
+from envs.mission.evaluate import Score, score
+from envs.mission.trajectory import flown_velocities, integrate_positions
 from envs.mission.world import World, as_world
 
 from .plan import IterationRecord, Plan
@@ -93,21 +114,25 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "PlannerError",
     "PlannerConfigError",
+    "PlannerDefaultsError",
     "NoPlanError",
     "AdaptiveSettings",
     "PlannerSettings",
     "load_planner_settings",
-    "default_planner_settings_path",
+    "shipped_defaults",
+    "settings_from_dict",
     "plan",
     "replan",
     "fixed_rule",
     "adaptive_rule",
     "fast_forward_steps",
+    "free_space_reach_m",
     "TERMINATIONS",
 ]
 
-TERMINATIONS = ("converged", "radius_exhausted", "iteration_cap", "time_budget", "solver_failure", "interrupted")
-"""Reason codes of :attr:`Plan.termination`."""
+TERMINATIONS = ("converged", "no_chain", "radius_exhausted", "iteration_cap", "time_budget", "solver_failure", "interrupted")
+"""Reason codes of :attr:`Plan.termination` (``no_chain``: no claimed hop fails because the plan claims
+no chain step at all; ``interrupted``: stopped on request, see ``should_stop``)."""
 
 
 class PlannerError(RuntimeError):
@@ -116,6 +141,11 @@ class PlannerError(RuntimeError):
 
 class PlannerConfigError(ValueError):
     """Invalid planner settings; the message names the field and the reason."""
+
+
+class PlannerDefaultsError(PlannerError):
+    """The shipped default settings are missing or broken (an install problem, not a user's
+    settings: the settings' validation does not catch it)."""
 
 
 class NoPlanError(PlannerError):
@@ -137,8 +167,29 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
 
 
+DEFAULTS_PACKAGE = "baselines.data"
+DEFAULTS_FILE = "planner.yaml"
+"""The planner's default settings ship as package data: ``baselines/data/planner.yaml`` (also
+``configs/planner.yaml``, a link to it). Every field of :class:`PlannerSettings` not given takes its
+value from that file, so ``plan(scenario)`` behaves exactly as ``skyrelay plan``."""
+
+
+def shipped_defaults() -> dict[str, Any]:
+    """The shipped default settings, read from the package data (a fresh dict on each call).
+
+    Raises:
+        PlannerDefaultsError: the file is missing from the installed package, unreadable, or not a
+            mapping of settings.
+    """
+    data = read_package_yaml(DEFAULTS_PACKAGE, DEFAULTS_FILE, what="planner default settings", error=PlannerDefaultsError)
+    if not isinstance(data, dict):
+        raise PlannerDefaultsError(f"{DEFAULTS_PACKAGE}/{DEFAULTS_FILE}: expected a mapping of settings, got {type(data).__name__}")
+    return data
+
+
 class AdaptiveSettings(_Model):
-    """Parameters of the ``adaptive`` radius rule (see the module docstring).
+    """Parameters of the ``adaptive`` radius rule (see the module docstring); fields not given
+    take the shipped defaults (``adaptive:`` of :func:`shipped_defaults`).
 
     Attributes:
         margin_db: aim this far below the budget (dB) when converting the excess loss to a distance.
@@ -149,15 +200,24 @@ class AdaptiveSettings(_Model):
         neighbour_steps: known-good distances of this hop at steps ``i +- k`` count too.
     """
 
-    margin_db: float = Field(0.1, ge=0.0, le=20.0)
-    loss_slope_db_per_decade: float = Field(20.0, ge=10.0, le=80.0)
-    max_shrink_fraction: float = Field(0.1, gt=0.0, lt=1.0)
-    min_step_m: float | None = Field(None, gt=0.0)
-    neighbour_steps: int = Field(3, ge=0, le=20)
+    margin_db: float = Field(ge=0.0, le=20.0)
+    loss_slope_db_per_decade: float = Field(ge=10.0, le=80.0)
+    max_shrink_fraction: float = Field(gt=0.0, lt=1.0)
+    min_step_m: float | None = Field(gt=0.0)
+    neighbour_steps: int = Field(ge=0, le=20)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _fill_defaults(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        base = shipped_defaults().get("adaptive")
+        return with_defaults(base, data) if isinstance(base, dict) else data
 
 
 class PlannerSettings(_Model):
-    """Settings of the iterative planner (``configs/planner.yaml``).
+    """Settings of the iterative planner. Every field not given takes the shipped default
+    (:func:`shipped_defaults`, ``baselines/data/planner.yaml``), which says why each value is so.
 
     Attributes:
         solver: MILP solver (SCIP is far ahead at finding plans here, see the MILP notes).
@@ -168,9 +228,14 @@ class PlannerSettings(_Model):
         seed: solver random seed.
         msg: show the solver log.
         max_iterations: cap on MILP solves.
-        total_time_limit_s: stop before starting a solve once this much wall time has passed.
+        total_time_limit_s: stop before starting a solve once this much wall time has passed
+            (None: no budget).
         rule: radius update rule, ``fixed`` (paper IV-D) or ``adaptive``.
         r_con_init_m: initial radius; None: the scenario's ``milp.r_con_init_m``.
+        free_space_radii: when :func:`plan` is given no radii, raise each directed hop's initial
+            radius to its link's free-space reach (:func:`free_space_reach_m` of the smaller budget
+            of its two directions) where that is longer: a radius below it would exclude
+            placements at which ITM may well close the link.
         r_con_step_m: the fixed rule's ``r_con``; None: the scenario's ``milp.r_con_step_m``.
         min_radius_m: stop ("radius exhausted") when an update takes some ``R_pqi`` to or below it.
         radius_margin_m: the solver gets ``R - radius_margin_m`` (see the module docstring).
@@ -181,34 +246,46 @@ class PlannerSettings(_Model):
         warm_start: start each solve from the previous plan (the first from the constructive plan).
         fast_forward: apply the radius rule ``k`` times at once when the ``k - 1`` solves in between
             could not change the plan (:func:`fast_forward_steps`); the record says ``k``.
+        no_chain_check: before the first solve of a whole mission, check whether a chain can close
+            at all (free-space bound, ITM at candidate placements, the straight-line heuristic);
+            where none does, plan without a chain in one solve (termination ``no_chain``).
         carry_over_s: time limit (s) of the neighbourhood solve that carries the previous plan over
             to the new radii (its motion binaries fixed, the chain re-decided; see the module
             docstring); 0 turns it off. Counted in the iteration's build time.
         adaptive: parameters of the adaptive rule.
     """
 
-    solver: Literal["SCIP", "HIGHS", "CBC"] = "SCIP"
-    formulation: Literal["compact", "paper"] = "compact"
-    time_limit_s: float = Field(60.0, gt=0.0)
-    rel_gap: float = Field(1e-3, ge=0.0, le=1.0)
-    threads: int = Field(1, ge=1, le=256)
-    seed: int | None = 0
-    msg: bool = False
-    max_iterations: int = Field(20, ge=1, le=10000)
-    total_time_limit_s: float | None = Field(None, gt=0.0)
-    rule: Literal["fixed", "adaptive"] = "adaptive"
-    r_con_init_m: float | None = Field(None, gt=0.0)
-    r_con_step_m: float | None = Field(None, gt=0.0)
-    min_radius_m: float = Field(0.0, ge=0.0)
-    radius_margin_m: float = Field(0.01, ge=0.0, le=10.0)
-    epsilon_chain: int | None | Literal["scenario"] = "scenario"
-    retry_without_chain_bound: bool = True
-    preprocess_comm: bool = False
-    preprocess_tin: bool = True
-    warm_start: bool = True
-    fast_forward: bool = True
-    carry_over_s: float = Field(10.0, ge=0.0)
-    adaptive: AdaptiveSettings = AdaptiveSettings()
+    solver: Literal["SCIP", "HIGHS", "CBC"]
+    formulation: Literal["compact", "paper"]
+    time_limit_s: float = Field(gt=0.0)
+    rel_gap: float = Field(ge=0.0, le=1.0)
+    threads: int = Field(ge=1, le=256)
+    seed: int | None
+    msg: bool
+    max_iterations: int = Field(ge=1, le=10000)
+    total_time_limit_s: float | None = Field(gt=0.0)
+    rule: Literal["fixed", "adaptive"]
+    r_con_init_m: float | None = Field(gt=0.0)
+    free_space_radii: bool
+    r_con_step_m: float | None = Field(gt=0.0)
+    min_radius_m: float = Field(ge=0.0)
+    radius_margin_m: float = Field(ge=0.0, le=10.0)
+    epsilon_chain: int | None | Literal["scenario"]
+    retry_without_chain_bound: bool
+    preprocess_comm: bool
+    preprocess_tin: bool
+    warm_start: bool
+    fast_forward: bool
+    no_chain_check: bool
+    carry_over_s: float = Field(ge=0.0)
+    adaptive: AdaptiveSettings
+
+    @model_validator(mode="before")
+    @classmethod
+    def _fill_defaults(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        return with_defaults(shipped_defaults(), data)
 
     @model_validator(mode="after")
     def _check(self) -> "PlannerSettings":
@@ -238,7 +315,8 @@ class PlannerSettings(_Model):
 
 
 def settings_from_dict(data: Any, *, source: str = "planner settings") -> PlannerSettings:
-    """Validate plain data into :class:`PlannerSettings` (errors name every bad field)."""
+    """Validate plain data into :class:`PlannerSettings` (fields not given: the shipped defaults;
+    errors name every bad field)."""
     if data is None:
         data = {}
     if not isinstance(data, dict):
@@ -249,25 +327,19 @@ def settings_from_dict(data: Any, *, source: str = "planner settings") -> Planne
         raise PlannerConfigError(validation_message(exc, title=f"{source}: invalid planner settings", root="(settings)")) from None
 
 
-def default_planner_settings_path() -> Path:
-    """``configs/planner.yaml`` of the repository."""
-    return Path(__file__).resolve().parent.parent / "configs" / "planner.yaml"
-
-
 def load_planner_settings(path: str | Path | None = None) -> PlannerSettings:
-    """Load planner settings from YAML (default ``configs/planner.yaml``; built-in defaults if absent).
+    """Load planner settings from YAML; None: the shipped defaults (what ``PlannerSettings()`` is).
 
-    The file holds the settings at top level or under a ``planner:`` key.
+    The file holds the settings at top level or under a ``planner:`` key; settings it leaves out
+    take the shipped defaults.
 
     Raises:
         PlannerConfigError: unreadable or malformed YAML, unknown keys, values out of range.
+        PlannerDefaultsError: the shipped defaults are missing from the installed package.
     """
     if path is None:
-        p = default_planner_settings_path()
-        if not p.is_file():
-            return PlannerSettings()
-    else:
-        p = Path(path)
+        return settings_from_dict({}, source=f"{DEFAULTS_PACKAGE}/{DEFAULTS_FILE}")
+    p = Path(path)
     data = read_yaml(p, what="planner settings", error=PlannerConfigError)
     if isinstance(data, dict) and set(data) == {"planner"}:
         data = data["planner"]
@@ -355,9 +427,62 @@ def adaptive_rule(
 # --------------------------------------------------------------------------------------------
 
 
-@dataclass
+@dataclass(frozen=True)
+class _Problem:
+    """What every iteration of one run shares: the world, the MILP instance without radii, the
+    settings and their resolved values, the solver options and the link model."""
+
+    world: World
+    base: MILPInstance
+    state: StartState
+    settings: PlannerSettings
+    resolved: dict[str, Any]
+    options: milp_solve.SolverOptions
+    link: Any
+
+    @property
+    def i0(self) -> int:
+        """The mission step of the plan's first position."""
+        return self.state.step
+
+    @property
+    def n_steps(self) -> int:
+        """The plan's horizon ``N`` (steps)."""
+        return self.base.n_steps
+
+    @property
+    def step_m(self) -> float:
+        """``r_con`` of the fixed rule, metres."""
+        return float(self.resolved["r_con_step_m"])
+
+
+@dataclass(frozen=True)
+class _Solve:
+    """One MILP solve of an iteration: its solution, what it started from, its build time (model
+    and warm start, seconds) and the part of it spent on the warm start, its note and the bound
+    (46) in force (None: off)."""
+
+    solution: milp_solve.MILPSolution
+    warm_start: str
+    build_s: float
+    start_s: float
+    note: str
+    j_chain_bound: float | None
+
+
+@dataclass(frozen=True)
 class _Verdict:
-    """The ITM check of one plan (per-hop arrays ``(n_hops, T)``)."""
+    """The check of one plan by the evaluator (:func:`envs.mission.evaluate.score`), per-hop arrays
+    ``(n_hops, T)`` in the MILP's layout.
+
+    Attributes:
+        positions, velocities: the plan as the environment flies it, ``(T+1, n_p, 3)`` m and
+            ``(T, n_p, 3)`` m/s.
+        residual_m: largest change from the solver's positions, metres.
+        hop_up, margin_db, hop_norm_m: ITM verdict, ``L_max - L`` (dB) and polyhedral hop length (m).
+        chain_itm: ``(T,)`` chain up under ITM.
+        score: the evaluator's score (costs, violations) of the plan.
+    """
 
     positions: np.ndarray
     velocities: np.ndarray
@@ -366,10 +491,57 @@ class _Verdict:
     margin_db: np.ndarray
     hop_norm_m: np.ndarray
     chain_itm: np.ndarray
-    cost_itm: dict[str, float]
-    cost_proxy: dict[str, float]
-    score_itm: dict[str, Any]
-    score_proxy: dict[str, Any]
+    score: Score
+
+    @property
+    def cost_itm(self) -> CostTerms:
+        return self.score.costs_itm
+
+    @property
+    def cost_proxy(self) -> CostTerms:
+        return self.score.costs_proxy
+
+    @property
+    def n_violations(self) -> int:
+        """UAV-steps that break a rule of the evaluator (area, no-fly, collision, ground, crash) or
+        fly outside the speed set."""
+        return int(sum(self.score.violation_counts.values())) + int(np.count_nonzero(self.score.speed_infeasible))
+
+
+@dataclass
+class _Run:
+    """The loop's state: one record, solution and verdict per iteration (None for a failed solve),
+    the radii of the next solve, the known-good hop lengths of the adaptive rule and, once the loop
+    has ended, why; ``check_s``: wall time (s) of the no-chain check before the first solve."""
+
+    radii: np.ndarray
+    known_good: np.ndarray
+    history: list[IterationRecord] = field(default_factory=list)
+    solutions: list[milp_solve.MILPSolution | None] = field(default_factory=list)
+    verdicts: list[_Verdict | None] = field(default_factory=list)
+    termination: str = "iteration_cap"
+    message: str = ""
+    check_s: float = 0.0
+
+    def last_solution(self) -> milp_solve.MILPSolution | None:
+        """The latest solution with a plan (the next warm start)."""
+        return next((s for s in reversed(self.solutions) if s is not None), None)
+
+    def add(
+        self, rec: IterationRecord, sol: milp_solve.MILPSolution, verdict: _Verdict | None, neighbour_steps: int
+    ) -> None:
+        """Keep an iteration (a failed solve: ``verdict`` None) and, from its ITM verdict, the hop
+        lengths at which ITM passed (the adaptive rule's known-good radii, spread over
+        ``neighbour_steps`` steps either side)."""
+        self.history.append(rec)
+        self.solutions.append(sol if verdict is not None else None)
+        self.verdicts.append(verdict)
+        if verdict is not None:
+            ok_len = np.where(verdict.hop_up, verdict.hop_norm_m, -np.inf)
+            self.known_good = np.maximum(self.known_good, _spread(ok_len, neighbour_steps))
+
+    def stop(self, termination: str, message: str) -> None:
+        self.termination, self.message = termination, message
 
 
 def plan(
@@ -388,13 +560,13 @@ def plan(
 
     Args:
         scenario: the scenario, or its :class:`~envs.mission.world.World` (terrain, TIN, link model).
-        settings: planner settings (default :class:`PlannerSettings`).
+        settings: planner settings (default: the shipped ones, what ``skyrelay plan`` uses).
         start_state: None (the mission start) or ``(positions (n_p, 3), previous velocities
             (n_p, 3) or None, step i0)`` for a receding-horizon plan (see :func:`replan`).
         horizon_steps: steps to plan (default: to the mission's end).
         r_con_m: initial radii (scalar, per hop, the window or the whole mission ``(n_hops, N)``);
             default ``settings.r_con_init_m`` / the scenario's.
-        link_model: the ITM link model (default ``envs.mission.rules.build_link_model``).
+        link_model: the ITM link model (default: the world's).
         on_solve_start: called as ``f(iteration, R)`` before each solve (progress display).
         on_iteration: called with each :class:`IterationRecord` once its ITM check is done.
         should_stop: asked before each solve; True ends the loop with termination
@@ -405,242 +577,57 @@ def plan(
         KeyboardInterrupt: interrupted before any plan existed.
         ValueError: a bad start state or radius array.
     """
-    from baselines.milp.model import build_model
-    from baselines.milp.solve import SolverOptions, solve
     t_start = time.perf_counter()
-    world = as_world(scenario)
-    scenario = world.scenario
-    s = settings if settings is not None else PlannerSettings()
-    res = s.resolved(scenario)
-    n_p = scenario.n_uavs
-    n_h = n_directed_hops(n_p)
-    state = (
-        StartState(scenario.starts_m, None, 0) if start_state is None else StartState.coerce(start_state, n_p)
-    )
-    i0 = state.step
-    base_inst = instance_from_scenario(world, n_steps=horizon_steps, start_state=state)
-    n = base_inst.n_steps
-    R = radius_window(r_con_m, n_h, scenario.n_steps, i0, n, res["r_con_init_m"])
-    if np.any(R < 0) or not np.all(np.isfinite(R)):
-        raise ValueError("r_con_m: radii must be finite and >= 0")
-    link = link_model if link_model is not None else world.link_model
-    step_m = res["r_con_step_m"]
-    eps_chain = res["epsilon_chain"]
-    options = SolverOptions(
-        solver=s.solver, time_limit_s=s.time_limit_s, rel_gap=s.rel_gap, threads=s.threads, msg=s.msg, seed=s.seed
-    )
-    con_dirs = direction_set(scenario.milp.d_con)
-    hops = directed_hops(n_p)
-
-    history: list[IterationRecord] = []
-    solutions: list[Any] = []  # MILPSolution per record (None for failures), for warm starts
-    verdicts: list[_Verdict | None] = []
-    known_good = np.full((n_h, n), -np.inf)
-    termination, message = "iteration_cap", ""
-    r_next = R.copy()
-
+    problem, radii = _setup(scenario, settings, start_state, horizon_steps, r_con_m, link_model)
+    s = problem.settings
+    run = _Run(radii=radii, known_good=np.full(radii.shape, -np.inf))
+    t_check = time.perf_counter()
+    reason = _no_chain_reason(problem)
+    run.check_s = time.perf_counter() - t_check
+    if reason:
+        # no chain can close: plan without one (radii 0: no hop can be claimed), in one solve
+        run.radii = np.zeros_like(radii)
     for k in range(s.max_iterations):
         if should_stop is not None and should_stop():
-            termination, message = "interrupted", f"interrupted after {k} iteration(s)"
+            run.stop("interrupted", f"interrupted after {k} iteration(s)")
             break
-        # ---- time budget ---------------------------------------------------------------
-        elapsed = time.perf_counter() - t_start
-        if s.total_time_limit_s is not None and k > 0 and elapsed >= s.total_time_limit_s:
-            termination = "time_budget"
-            message = f"time budget of {s.total_time_limit_s:g} s used up after {k} iterations ({elapsed:.1f} s)"
+        over = _out_of_time(s, k, time.perf_counter() - t_start)
+        if over:
+            run.stop("time_budget", over)
             break
         if on_solve_start is not None:
-            on_solve_start(k, R)
-
-        # ---- (46) from the second iteration on ---------------------------------------------
-        j_bound = None
-        prev = _last_good(solutions)
-        if k > 0 and eps_chain is not None and prev is not None and prev.cost_terms is not None:
-            j_bound = float(prev.cost_terms.chain) + float(scenario.milp.gamma_chain) * int(eps_chain)
-
-        # ---- solve ----------------------------------------------------------------------------
-        sol, ws_label, build_s, note = _solve_once(
-            base_inst, R, s, options, j_bound, prev, k, build_model, solve
-        )
-        if not sol.has_solution and j_bound is not None and s.retry_without_chain_bound:
-            first = f"with (46) J_chain <= {j_bound:g}: {sol.status}"
-            sol, ws_label, build_s2, note2 = _solve_once(base_inst, R, s, options, None, prev, k, build_model, solve)
-            build_s += build_s2
-            note = f"{first}; retried without (46)" + (f"; {note2}" if note2 else "")
-            j_bound = None
+            on_solve_start(k, run.radii)
+        solved = _solve_with_retry(problem, run.radii, run.last_solution())
+        sol = solved.solution
         if sol.solver_status == "userinterrupt":  # SCIP caught a Ctrl-C itself and cut the solve short
-            termination, message = "interrupted", f"interrupted (Ctrl-C) during the solve of iteration {k}"
+            run.stop("interrupted", f"interrupted (Ctrl-C) during the solve of iteration {k}")
             break
-        rec = IterationRecord(
-            index=k,
-            r_con_m=R.copy(),
-            status=sol.status,
-            objective=sol.objective,
-            bound=sol.bound,
-            gap=sol.gap,
-            time_limit_s=s.time_limit_s,
-            rel_gap_target=s.rel_gap,
-            build_time_s=build_s,
-            solve_time_s=float(sol.solve_time_s),
-            j_chain_bound=j_bound,
-            warm_start=ws_label,
-            note="; ".join(x for x in (note, sol.message) if x),
-        )
-        if not sol.has_solution:
-            history.append(rec)
-            solutions.append(None)
-            verdicts.append(None)
-            if on_iteration is not None:
-                on_iteration(rec)
-            termination = "solver_failure"
-            message = f"iteration {k}: the solver returned {sol.status!r}" + (f" ({sol.message})" if sol.message else "")
+        rec = _record(k, run.radii, solved, s)
+        verdict = _verify(problem, rec, sol, run.radii) if sol.has_solution else None
+        run.add(rec, sol, verdict, s.adaptive.neighbour_steps)
+        if verdict is None:
+            _notify(on_iteration, rec)
+            run.stop("solver_failure", f"iteration {k}: the solver returned {sol.status!r}" + (f" ({sol.message})" if sol.message else ""))
             break
-        rec.cost_solver = sol.cost_terms.as_dict() if sol.cost_terms is not None else {}
-        rec.b_con = np.asarray(sol.b_con, dtype=np.int8)
-        rec.b_chain = np.asarray(sol.b_chain, dtype=np.int8)
-
-        # ---- ITM check of every directed hop at every step --------------------------------------
-        t0 = time.perf_counter()
-        v = _check(world, base_inst, sol, R, i0, link, con_dirs)
-        rec.itm_time_s = time.perf_counter() - t0
-        rec.positions_m, rec.velocities_mps = v.positions, v.velocities
-        rec.hop_up_itm, rec.margin_db, rec.hop_norm_m = v.hop_up, v.margin_db, v.hop_norm_m
-        rec.j_itm, rec.j_proxy = v.cost_itm["total"], v.cost_proxy["total"]
-        claimed_chain = rec.b_chain > 0
-        claimed = (rec.b_con > 0) | claimed_chain[None, :]
-        failing = claimed & ~v.hop_up
-        rec.failing = failing
-        rec.n_failing = int(failing.sum())
-        rec.n_failing_chain = int(failing[:, claimed_chain].sum())
-        rec.claimed_chain_steps = int(claimed_chain.sum())
-        rec.itm_chain_steps = int(v.chain_itm.sum())
-        rec.verified_chain_steps = int((claimed_chain & v.chain_itm).sum())
-        history.append(rec)
-        solutions.append(sol)
-        verdicts.append(v)
-        # hop lengths at which ITM passed (known-good radii for the adaptive rule)
-        ok_len = np.where(v.hop_up, v.hop_norm_m, -np.inf)
-        known_good = np.maximum(known_good, _spread(ok_len, s.adaptive.neighbour_steps))
-
-        # ---- converged? ----------------------------------------------------------------------
         if rec.n_failing_chain == 0:
-            r_next = R.copy()
-            if on_iteration is not None:
-                on_iteration(rec)
-            termination = "converged"
-            message = (
-                f"converged after {k + 1} iteration(s): every hop of the {rec.claimed_chain_steps} step(s) "
-                f"with a claimed chain meets its ITM budget"
-            )
+            _notify(on_iteration, rec)
+            run.stop(*_convergence(problem, rec, reason))
             break
-
-        # ---- change constraints (IV-D) ------------------------------------------------------------
-        k_ff = fast_forward_steps(R, failing, v.hop_norm_m, step_m, s.radius_margin_m) if s.fast_forward else 1
-        rec.rule_steps = k_ff
-        if s.rule == "fixed" or k_ff > 1:
-            # k_ff > 1: every failing hop lies inside R - r_con, where the adaptive rule cuts r_con too
-            r_new = fixed_rule(R, failing, k_ff * step_m)
-        else:
-            r_new = adaptive_rule(R, failing, v.hop_norm_m, -v.margin_db, known_good, s.adaptive, step_m)
-        changed = r_new < R
-        rec.n_r_changed = int(changed.sum())
-        rec.r_shrink_max_m = float(np.max(R - r_new)) if rec.n_r_changed else 0.0
-        r_next = r_new
-        if on_iteration is not None:
-            on_iteration(rec)
-        floor = r_new <= s.min_radius_m
-        if np.any(floor & changed):
-            h, i = np.argwhere(floor & changed)[0]
-            p_, q_ = hops[h]
-            termination = "radius_exhausted"
-            message = (
-                f"radius exhausted after {k + 1} iteration(s): R[{p_}->{q_}, step {i + 1 + i0}] = "
-                f"{r_new[h, i]:.1f} m <= min radius {s.min_radius_m:g} m; {rec.n_failing_chain} claimed hop(s) still fail ITM"
-            )
+        r_new = _update_radii(problem, run.radii, rec, verdict, run.known_good)
+        _notify(on_iteration, rec)
+        floor = _radius_floor(problem, r_new, run.radii, rec, k)
+        run.radii = r_new
+        if floor:
+            run.stop("radius_exhausted", floor)
             break
-        R = r_new
     else:
-        termination = "iteration_cap"
-        last = history[-1] if history else None
-        message = (
-            f"iteration cap of {s.max_iterations} reached; "
-            f"{last.n_failing_chain if last else '?'} claimed hop(s) still fail ITM"
-        )
-
-    # ---- choose the plan ----------------------------------------------------------------------
-    good = [j for j, v in enumerate(verdicts) if v is not None]
-    if not good and termination == "interrupted":
-        raise KeyboardInterrupt(message)
-    if not good:
-        from baselines.milp.diagnose import diagnose
-        diag = diagnose(base_inst, uav_names=[u.name for u in scenario.uavs]) if history[0].status == "infeasible" else None
-        raise NoPlanError(f"no plan: {message}" + (f"; {diag.summary()}" if diag else ""), history, diag)
-    if termination == "converged":
-        sel = good[-1]
-    else:
-        sel = min(good, key=lambda j: (history[j].j_itm, -j))
-    rec, sol, v = history[sel], solutions[sel], verdicts[sel]
-    flags: list[str] = []
-    if termination != "converged":
-        flags.append(f"not converged ({termination}): plan of iteration {sel}, the lowest J under ITM")
-    if termination == "solver_failure":
-        flags.append(f"solver failure: {message}")
-    hit = [r.index for r in history if r.status == "feasible"]
-    if hit:
-        flags.append(f"time limit hit (status feasible, gap not closed) at iteration(s) {hit}")
-    if rec.n_failing_chain:
-        flags.append(f"{rec.n_failing_chain} hop(s) at claimed chain steps fail ITM in the returned plan")
-    total = time.perf_counter() - t_start
-    solver_facts = {
-        "solver": s.solver,
-        "formulation": s.formulation,
-        "status": sol.status,
-        "objective": sol.objective,
-        "bound": sol.bound,
-        "gap": sol.gap,
-        "solver_status": sol.solver_status,
-        "solve_time_s": float(sol.solve_time_s),
-        "solve_time_total_s": float(sum(r.solve_time_s for r in history)),
-        "build_time_total_s": float(sum(r.build_time_s for r in history)),
-        "itm_time_total_s": float(sum(r.itm_time_s for r in history)),
-        "n_binaries": int(sol.n_binaries),
-        "n_free_binaries": int(sol.n_free_binaries),
-        "n_constraints": int(sol.n_constraints),
-        "n_variables": int(sol.n_variables),
-        "time_limit_s": s.time_limit_s,
-        "rel_gap_target": s.rel_gap,
-        "settings": s.model_dump(),
-        "resolved": res,
-    }
-    return Plan(
-        scenario_name=scenario.name,
-        scenario=scenario.to_dict(),
-        dt_s=float(scenario.time.dt_s),
-        step_offset=i0,
-        positions_m=v.positions,
-        velocities_mps=v.velocities,
-        b_con=rec.b_con,
-        b_chain=rec.b_chain,
-        r_con_m=rec.r_con_m,
-        r_con_next_m=r_next,
-        hop_up_itm=v.hop_up,
-        margin_db=v.margin_db,
-        cost_solver=dict(rec.cost_solver),
-        cost_itm=v.cost_itm,
-        cost_proxy=v.cost_proxy,
-        history=history,
-        selected_iteration=sel,
-        termination=termination,
-        message=message,
-        converged=termination == "converged",
-        flags=flags,
-        solver=solver_facts,
-        score_itm=v.score_itm,
-        score_proxy=v.score_proxy,
-        dynamics_residual_m=v.residual_m,
-        v_prev_mps=state.velocities_mps,
-        total_time_s=total,
-    )
+        last = run.history[-1] if run.history else None
+        run.stop("iteration_cap", f"iteration cap of {s.max_iterations} reached; "
+                 f"{last.n_failing_chain if last else '?'} claimed hop(s) still fail ITM")
+    if not any(v is not None for v in run.verdicts):
+        raise _no_plan(run, problem)
+    sel = _select(run)
+    return _assemble(problem, run, sel, time.perf_counter() - t_start)
 
 
 def replan(
@@ -667,52 +654,446 @@ def replan(
 
 
 # --------------------------------------------------------------------------------------------
-# Helpers
+# The steps of the loop
 # --------------------------------------------------------------------------------------------
 
 
-def _last_good(solutions: list[Any]) -> Any:
-    for sol in reversed(solutions):
-        if sol is not None:
-            return sol
-    return None
-
-
-def _solve_once(base_inst, R, s: PlannerSettings, options, j_bound, prev, k, build_model, solve):
-    """Build and solve one MILP; returns (solution, warm-start label, build time, note)."""
-    r_solve = np.maximum(R - s.radius_margin_m, 0.0)
-    inst = base_inst.replace(r_con_m=r_solve, j_chain_max=j_bound)
-    t0 = time.perf_counter()
-    model = build_model(
-        inst, formulation=s.formulation, preprocess_comm=s.preprocess_comm, preprocess_tin=s.preprocess_tin
+def _setup(
+    scenario: "World | Scenario",
+    settings: PlannerSettings | None,
+    start_state: Any,
+    horizon_steps: int | None,
+    r_con_m: Any,
+    link_model: Any,
+) -> tuple[_Problem, np.ndarray]:
+    """The run's shared data and its initial radii ``(n_hops, N)``, metres."""
+    world = as_world(scenario)
+    sc = world.scenario
+    s = settings if settings is not None else PlannerSettings()
+    res = s.resolved(sc)
+    n_p = sc.n_uavs
+    state = StartState(sc.starts_m, None, 0) if start_state is None else StartState.coerce(start_state, n_p)
+    base = instance_from_scenario(world, n_steps=horizon_steps, start_state=state)
+    radii = radius_window(r_con_m, n_directed_hops(n_p), sc.n_steps, state.step, base.n_steps, res["r_con_init_m"])
+    if np.any(radii < 0) or not np.all(np.isfinite(radii)):
+        raise ValueError("r_con_m: radii must be finite and >= 0")
+    options = milp_solve.SolverOptions(
+        solver=s.solver, time_limit_s=s.time_limit_s, rel_gap=s.rel_gap, threads=s.threads, msg=s.msg, seed=s.seed
     )
-    build_s = time.perf_counter() - t0
+    link = link_model if link_model is not None else world.link_model
+    if r_con_m is None and s.free_space_radii:
+        radii = np.maximum(radii, _link_reach_m(link.l_max_db, float(sc.radio.itm.f_mhz), n_p)[:, None])
+    return _Problem(world, base, state, s, res, options, link), radii
+
+
+def _notify(on_iteration: Callable[[IterationRecord], None] | None, rec: IterationRecord) -> None:
+    if on_iteration is not None:
+        on_iteration(rec)
+
+
+def _out_of_time(s: PlannerSettings, k: int, elapsed_s: float) -> str:
+    """Why no further solve may start (the time budget is used up), or "" (the first always starts)."""
+    if s.total_time_limit_s is None or k == 0 or elapsed_s < s.total_time_limit_s:
+        return ""
+    return f"time budget of {s.total_time_limit_s:g} s used up after {k} iterations ({elapsed_s:.1f} s)"
+
+
+def _no_chain_reason(problem: _Problem) -> str:
+    """Why the run plans without a chain from the start, or "" (the usual loop).
+
+    Off for a receding-horizon window and when ``settings.no_chain_check`` is false. A chain is
+    ruled out when it cannot close even in free space (:func:`_free_space_reach_km`: a proof), or
+    when ITM closes it nowhere among :func:`_candidate_chains` (relays about the stations' line and
+    at random over the area) and the straight-line relay heuristic never has it up (a search: a
+    chain that only rare placements close could be missed; the message says which test decided).
+    """
+    if problem.i0 != 0 or not problem.settings.no_chain_check:
+        return ""
+    sc = problem.world.scenario
+    st = problem.world.stations_m
+    span_km = float(np.hypot(*(st[1, :2] - st[0, :2]))) / 1000.0
+    reach_km = _free_space_reach_km(problem)
+    if reach_km < span_km:
+        return (
+            f"no chain can close: at {sc.radio.itm.f_mhz:g} MHz its {sc.n_uavs + 1} links reach at most "
+            f"{reach_km:.2f} km in all even in free space (+{FREE_SPACE_ALLOWANCE_DB:g} dB), the stations are "
+            f"{span_km:.2f} km apart"
+        )
+    cands = _candidate_chains(problem)
+    if _any_chain_closes(problem, cands):
+        return ""
+    line = _straight_line_chain_steps(problem)
+    if not line.startswith("0 "):
+        return ""
+    return (
+        f"no chain found under ITM: none of {cands.shape[0]} relay placements (about the stations' line and "
+        f"at random over the area) closes it, and the straight-line relay heuristic has it up at {line}"
+    )
+
+
+FREE_SPACE_ALLOWANCE_DB = 10.0
+"""How far below free space (dB) :func:`_free_space_reach_km` lets ITM's loss fall on any link."""
+
+
+def free_space_reach_m(l_max_db: np.ndarray, f_mhz: float, allowance_db: float = 0.0) -> np.ndarray:
+    """The distance (m) at which the free-space loss ``32.45 + 20 log10 f_MHz + 20 log10 d_km``
+    less ``allowance_db`` reaches each budget ``l_max_db`` (dB, any shape; result of the same shape)."""
+    l_max = np.asarray(l_max_db, dtype=np.float64)
+    return 1000.0 * 10.0 ** ((l_max + allowance_db - 32.45 - 20.0 * np.log10(f_mhz)) / 20.0)
+
+
+def _link_reach_m(l_max_db: np.ndarray, f_mhz: float, n_p: int, allowance_db: float = 0.0) -> np.ndarray:
+    """Per directed hop ``(n_hops,)``, the free-space reach (m) of its link: the smaller of its
+    own and its reverse's (a chain needs both directions of every link)."""
+    reach = free_space_reach_m(l_max_db, f_mhz, allowance_db)
+    hops = directed_hops(n_p)
+    index = {h: j for j, h in enumerate(hops)}
+    return np.array([min(reach[j], reach[index[(q, p)]]) for j, (p, q) in enumerate(hops)])
+
+
+def _free_space_reach_km(problem: _Problem) -> float:
+    """An upper bound on the horizontal span of a chain that closes, km.
+
+    Every link of the chain (base - UAV 1 - ... - target) must close its budget both ways, so its
+    length is at most its free-space reach with :data:`FREE_SPACE_ALLOWANCE_DB` (which covers
+    ITM's line-of-sight losses below free space); the sum over the links bounds the span.
+    """
+    sc = problem.world.scenario
+    reach = _link_reach_m(problem.link.l_max_db, float(sc.radio.itm.f_mhz), sc.n_uavs, FREE_SPACE_ALLOWANCE_DB)
+    return float(reach.sum()) / 2000.0  # each link appears as two directed hops
+
+
+def _candidate_chains(problem: _Problem, n_random: int = 4000) -> np.ndarray:
+    """Chain placements to try under ITM, ``(m, n_p + 2, 3)`` node positions (m), base first.
+
+    Structured ones: relays at fractions ``t_j^g`` of the way from base to target (``t_j = j /
+    (n_p + 1)``, ``g`` in 0.8, 1, 1.25), bowed sideways by ``b sin(pi t_j)`` (``b`` in 0, +-0.2,
+    +-0.4 of the stations' distance), at the ceiling less 1 m; then ``n_random`` placements drawn
+    (seeded, so the check is deterministic) uniformly over the area, each relay between
+    ``ground + d_TIN`` and the ceiling less 1 m. Clipped into the area.
+    """
+    sc = problem.world.scenario
+    st = problem.world.stations_m
+    a = sc.area
+    n_p = sc.n_uavs
+    z_top = a.z_max - 1.0
+    d = st[1, :2] - st[0, :2]
+    side = np.array([-d[1], d[0]])
+    t = np.arange(1, n_p + 1) / (n_p + 1)
+    xy = []
+    for g in (0.8, 1.0, 1.25):
+        for b in (0.0, 0.2, -0.2, 0.4, -0.4):
+            tj = t**g
+            xy.append(st[0, :2][None, :] + tj[:, None] * d[None, :] + (b * np.sin(np.pi * tj))[:, None] * side[None, :])
+    rng = np.random.default_rng(0)
+    xy = np.concatenate([np.stack(xy), rng.uniform([a.x_min, a.y_min], [a.x_max, a.y_max], size=(n_random, n_p, 2))])
+    xy[..., 0] = np.clip(xy[..., 0], a.x_min, a.x_max)
+    xy[..., 1] = np.clip(xy[..., 1], a.y_min, a.y_max)
+    ground = problem.world.terrain.height(xy[..., 0].ravel(), xy[..., 1].ravel()).reshape(xy.shape[:2])
+    z = np.full(xy.shape[:2], z_top)
+    lo = np.minimum(ground[-n_random:] + float(sc.safety.d_tin_m), z_top)
+    z[-n_random:] = rng.uniform(lo, z_top)
+    m = xy.shape[0]
+    relays = np.concatenate([xy, z[..., None]], axis=2)
+    return np.concatenate([np.repeat(st[None, :1], m, 0), relays, np.repeat(st[None, 1:], m, 0)], axis=1)
+
+
+def _any_chain_closes(problem: _Problem, nodes_m: np.ndarray, batch: int = 1000) -> bool:
+    """Whether ITM closes every directed hop of some placement ``nodes_m (m, n_p + 2, 3)``,
+    evaluated ``batch`` placements at a time (stops at the first that closes)."""
+    for i in range(0, nodes_m.shape[0], batch):
+        if np.any(problem.link.evaluate(nodes_m[i : i + batch]).chain_up):
+            return True
+    return False
+
+
+def _chain_bound(problem: _Problem, prev: milp_solve.MILPSolution | None) -> float | None:
+    """The bound (46) after a first plan: J_chain of the previous plan + gamma eps_chain (None: off,
+    or no previous plan)."""
+    eps = problem.resolved["epsilon_chain"]
+    if eps is None or prev is None or prev.cost_terms is None:
+        return None
+    return float(prev.cost_terms.chain) + float(problem.world.scenario.milp.gamma_chain) * int(eps)
+
+
+def _solve_with_retry(problem: _Problem, radii: np.ndarray, prev: milp_solve.MILPSolution | None) -> _Solve:
+    """Solve under the bound (46) if in force; if that finds no plan, once more without it."""
+    j_bound = _chain_bound(problem, prev)
+    first = _solve_once(problem, radii, j_bound, prev)
+    if first.solution.has_solution or j_bound is None or not problem.settings.retry_without_chain_bound:
+        return first
+    again = _solve_once(problem, radii, None, prev)
+    note = f"with (46) J_chain <= {j_bound:g}: {first.solution.status}; retried without (46)"
+    return _Solve(again.solution, again.warm_start, first.build_s + again.build_s, first.start_s + again.start_s,
+                  note + (f"; {again.note}" if again.note else ""), None)
+
+
+def _build(inst: MILPInstance, s: PlannerSettings) -> MILPModel:
+    """The MILP of one iteration (the instance carries its radii and bound (46))."""
+    return build_model(inst, formulation=s.formulation, preprocess_comm=s.preprocess_comm, preprocess_tin=s.preprocess_tin)
+
+
+def _solve_once(
+    problem: _Problem, radii: np.ndarray, j_bound: float | None, prev: milp_solve.MILPSolution | None
+) -> _Solve:
+    """Build the MILP for ``radii`` (less the margin) and ``j_bound``, pick its warm start, solve it."""
+    s = problem.settings
+    inst = problem.base.replace(r_con_m=np.maximum(radii - s.radius_margin_m, 0.0), j_chain_max=j_bound)
+    t0 = time.perf_counter()
+    model = _build(inst, s)
+    t1 = time.perf_counter()
     warm, label, note = None, "none", ""
     if s.warm_start:
-        t1 = time.perf_counter()
         warm, label, note = _best_start(model, inst, prev, s.carry_over_s)
-        build_s += time.perf_counter() - t1
-    sol = solve(model, options, warm_start=warm)
+    t2 = time.perf_counter()
+    sol = milp_solve.solve(model, problem.options, warm_start=warm)
     if sol.warm_start and sol.warm_start_violations:
         label += f", {sol.warm_start_violations} violated rows"
     if not sol.has_solution and warm is not None and sol.status == "error" and "warm start" in sol.message:
         # a start the solver interface rejects: solve cold rather than fail
         note = (note + "; " if note else "") + sol.message + "; solved without a warm start"
-        sol = solve(model, options, warm_start=None)
+        sol = milp_solve.solve(model, problem.options, warm_start=None)
         label = "none"
-    return sol, label, build_s, note
+    return _Solve(sol, label, t2 - t0, t2 - t1, note, j_bound)
 
 
-def _constructive(inst) -> tuple[np.ndarray, np.ndarray]:
-    """The constructive plan of an instance (recomputed per solve: its relay stops depend on R)."""
-    from baselines.milp.constructive import constructive_start
+def _record(k: int, radii: np.ndarray, solved: _Solve, s: PlannerSettings) -> IterationRecord:
+    """The iteration's record, with what the solver returned (the ITM check fills in the rest)."""
+    sol = solved.solution
+    rec = IterationRecord(
+        index=k,
+        r_con_m=radii.copy(),
+        status=sol.status,
+        objective=sol.objective,
+        bound=sol.bound,
+        gap=sol.gap,
+        time_limit_s=s.time_limit_s,
+        rel_gap_target=s.rel_gap,
+        build_time_s=solved.build_s,
+        start_time_s=solved.start_s,
+        solve_time_s=float(sol.solve_time_s),
+        j_chain_bound=solved.j_chain_bound,
+        warm_start=solved.warm_start,
+        note="; ".join(x for x in (solved.note, sol.message) if x),
+    )
+    if sol.has_solution:
+        rec.cost_solver = sol.cost_terms.as_dict() if sol.cost_terms is not None else {}
+        rec.b_con = np.asarray(sol.b_con, dtype=np.int8)
+        rec.b_chain = np.asarray(sol.b_chain, dtype=np.int8)
+    return rec
 
-    c = constructive_start(inst)
-    pos, vel = (c.positions_m, c.velocities_mps) if hasattr(c, "positions_m") else (c[0], c[1])
-    return np.asarray(pos), np.asarray(vel)
+
+def _verify(problem: _Problem, rec: IterationRecord, sol: milp_solve.MILPSolution, radii: np.ndarray) -> _Verdict:
+    """The ITM check of every directed hop at every step (IV-C), written into ``rec``."""
+    t0 = time.perf_counter()
+    v = _check(problem, sol, radii)
+    rec.itm_time_s = time.perf_counter() - t0
+    rec.positions_m, rec.velocities_mps = v.positions, v.velocities
+    rec.hop_up_itm, rec.margin_db, rec.hop_norm_m = v.hop_up, v.margin_db, v.hop_norm_m
+    rec.j_itm, rec.j_proxy = v.cost_itm.total, v.cost_proxy.total
+    claimed_chain = rec.b_chain > 0
+    failing = ((rec.b_con > 0) | claimed_chain[None, :]) & ~v.hop_up
+    rec.failing = failing
+    rec.n_failing = int(failing.sum())
+    rec.n_failing_chain = int(failing[:, claimed_chain].sum())
+    rec.claimed_chain_steps = int(claimed_chain.sum())
+    rec.itm_chain_steps = int(v.chain_itm.sum())
+    rec.verified_chain_steps = int((claimed_chain & v.chain_itm).sum())
+    return v
 
 
-def _best_start(model, inst, prev, carry_over_s: float = 0.0) -> tuple[Any, str, str]:
+def _convergence(problem: _Problem, rec: IterationRecord, no_chain_reason: str) -> tuple[str, str]:
+    """Termination and message of a loop in which no claimed hop fails: ``converged``, or
+    ``no_chain`` when the plan claims no chain step at all (nothing claimed, nothing failed)."""
+    k = rec.index
+    if rec.claimed_chain_steps > 0:
+        return "converged", (
+            f"converged after {k + 1} iteration(s): every hop of the {rec.claimed_chain_steps} step(s) "
+            f"with a claimed chain meets its ITM budget"
+        )
+    line = _straight_line_chain_steps(problem)
+    why = no_chain_reason or "the MILP claims a chain at no step at these radii"
+    return "no_chain", (
+        f"no chain after {k + 1} iteration(s): {why}; the plan's chain is up under ITM at "
+        f"{rec.itm_chain_steps} of {problem.n_steps} steps, the straight-line relay heuristic's at {line}"
+    )
+
+
+def _straight_line_chain_steps(problem: _Problem) -> str:
+    """Steps with the chain up under ITM when the straight-line relay heuristic flies the mission
+    (``"k of N"``; not run for a receding-horizon window)."""
+    if problem.i0 != 0:
+        return "(not run for a window)"
+    from baselines.heuristics import StraightLineRelayPolicy, run_episode
+    from envs.relay_env import RelayEnv
+
+    res = run_episode(RelayEnv(scenario=problem.world), StraightLineRelayPolicy(), seed=0)
+    return f"{res.score.steps_chain_up_itm} of {res.score.n_steps} steps"
+
+
+def _update_radii(
+    problem: _Problem, radii: np.ndarray, rec: IterationRecord, v: _Verdict, known_good: np.ndarray
+) -> np.ndarray:
+    """The radii after this iteration (IV-D): the rule, ``rule_steps`` times at once when
+    fast-forward applies; the record gets how many radii changed and by how much."""
+    s, step_m = problem.settings, problem.step_m
+    failing = rec.failing
+    k_ff = fast_forward_steps(radii, failing, v.hop_norm_m, step_m, s.radius_margin_m) if s.fast_forward else 1
+    rec.rule_steps = k_ff
+    if s.rule == "fixed" or k_ff > 1:
+        # k_ff > 1: every failing hop lies inside R - r_con, where the adaptive rule cuts r_con too
+        r_new = fixed_rule(radii, failing, k_ff * step_m)
+    else:
+        r_new = adaptive_rule(radii, failing, v.hop_norm_m, -v.margin_db, known_good, s.adaptive, step_m)
+    changed = r_new < radii
+    rec.n_r_changed = int(changed.sum())
+    rec.r_shrink_max_m = float(np.max(radii - r_new)) if rec.n_r_changed else 0.0
+    return r_new
+
+
+def _radius_floor(problem: _Problem, r_new: np.ndarray, radii: np.ndarray, rec: IterationRecord, k: int) -> str:
+    """Why the loop stops because an update took a radius to the floor, or ""."""
+    hit = (r_new <= problem.settings.min_radius_m) & (r_new < radii)
+    if not np.any(hit):
+        return ""
+    h, i = np.argwhere(hit)[0]
+    p_, q_ = directed_hops(problem.world.scenario.n_uavs)[h]
+    return (
+        f"radius exhausted after {k + 1} iteration(s): R[{p_}->{q_}, step {i + 1 + problem.i0}] = "
+        f"{r_new[h, i]:.1f} m <= min radius {problem.settings.min_radius_m:g} m; "
+        f"{rec.n_failing_chain} claimed hop(s) still fail ITM"
+    )
+
+
+def _no_plan(run: _Run, problem: _Problem) -> Exception:
+    """What a run without any plan raises: KeyboardInterrupt if it was interrupted, else a
+    :class:`NoPlanError` that carries :func:`baselines.milp.diagnose.diagnose` of the instance
+    when the first solve was infeasible."""
+    if run.termination == "interrupted":
+        return KeyboardInterrupt(run.message)
+    from baselines.milp.diagnose import diagnose
+
+    infeasible = bool(run.history) and run.history[0].status == "infeasible"
+    uavs = [u.name for u in problem.world.scenario.uavs]
+    diag = diagnose(problem.base, uav_names=uavs) if infeasible else None
+    return NoPlanError(f"no plan: {run.message}" + (f"; {diag.summary()}" if diag else ""), run.history, diag)
+
+
+def _select(run: _Run) -> int:
+    """The iteration whose plan is returned (at least one iteration has a plan): the last one of a
+    converged (or chain-less) run; otherwise the lowest J under ITM (ties: the latest). Plans the
+    evaluator finds a violation in are chosen only when no other plan exists."""
+    good = [j for j, v in enumerate(run.verdicts) if v is not None]
+    if run.termination in ("converged", "no_chain"):
+        return good[-1]
+    valid = [j for j in good if run.verdicts[j].n_violations == 0] or good  # type: ignore[union-attr]
+    return min(valid, key=lambda j: (run.history[j].j_itm, -j))
+
+
+def _flags(run: _Run, sel: int, v: _Verdict) -> list[str]:
+    """What a user must know about the returned plan."""
+    flags: list[str] = []
+    if run.termination not in ("converged", "no_chain"):
+        flags.append(f"not converged ({run.termination}): plan of iteration {sel}, the lowest J under ITM")
+    if run.termination == "no_chain":
+        flags.append(f"no chain: {run.message}")
+    if run.termination == "solver_failure":
+        flags.append(f"solver failure: {run.message}")
+    hit = [r.index for r in run.history if r.status == "feasible"]
+    if hit:
+        flags.append(f"time limit hit (status feasible, gap not closed) at iteration(s) {hit}")
+    rec = run.history[sel]
+    if rec.n_failing_chain:
+        flags.append(f"{rec.n_failing_chain} hop(s) at claimed chain steps fail ITM in the returned plan")
+    if v.n_violations:
+        counts = {k: n for k, n in v.score.violation_counts.items() if n}
+        n_speed = int(np.count_nonzero(v.score.speed_infeasible))
+        if n_speed:
+            counts["speed set"] = n_speed
+        flags.append("the evaluator finds violations in the returned plan: " + ", ".join(f"{k} {n}" for k, n in counts.items()))
+    return flags
+
+
+def _score_summary(sc: Score, costs: CostTerms, steps_chain_up: int) -> dict[str, Any]:
+    """The evaluator's scalars of one link mode (JSON-ready, :attr:`Plan.score_itm`)."""
+    d = sc.to_dict()
+    keep = ("n_steps", "horizon_steps", "complete", "violation_counts", "min_clearance_m", "n_itm_warnings",
+            "min_margin_db", "penalty_total", "terminated_at", "n_speed_infeasible", "gravity_sign")
+    return {"J": costs.total, "costs": costs.as_dict(), "steps_chain_up": steps_chain_up, **{k: d[k] for k in keep}}
+
+
+def _solver_facts(problem: _Problem, run: _Run, sol: milp_solve.MILPSolution) -> dict[str, Any]:
+    """Solver facts of the returned plan and the run's time split (:attr:`Plan.solver`)."""
+    s, hist = problem.settings, run.history
+    return {
+        "solver": s.solver,
+        "formulation": s.formulation,
+        "status": sol.status,
+        "objective": sol.objective,
+        "bound": sol.bound,
+        "gap": sol.gap,
+        "solver_status": sol.solver_status,
+        "solve_time_s": float(sol.solve_time_s),
+        "solve_time_total_s": float(sum(r.solve_time_s for r in hist)),
+        "build_time_total_s": float(sum(r.build_time_s for r in hist)),
+        "start_time_total_s": float(sum(r.start_time_s for r in hist)),
+        "itm_time_total_s": float(sum(r.itm_time_s for r in hist)),
+        "no_chain_check_s": float(run.check_s),
+        "n_binaries": int(sol.n_binaries),
+        "n_free_binaries": int(sol.n_free_binaries),
+        "n_constraints": int(sol.n_constraints),
+        "n_variables": int(sol.n_variables),
+        "time_limit_s": s.time_limit_s,
+        "rel_gap_target": s.rel_gap,
+        "settings": s.model_dump(),
+        "resolved": problem.resolved,
+    }
+
+
+def _assemble(problem: _Problem, run: _Run, sel: int, total_s: float) -> Plan:
+    """The :class:`Plan` of iteration ``sel``."""
+    rec, sol, v = run.history[sel], run.solutions[sel], run.verdicts[sel]
+    assert sol is not None and v is not None  # _select returns iterations with a plan
+    sc = problem.world.scenario
+    return Plan(
+        scenario_name=sc.name,
+        scenario=sc.to_dict(),
+        dt_s=float(sc.time.dt_s),
+        step_offset=problem.i0,
+        positions_m=v.positions,
+        velocities_mps=v.velocities,
+        b_con=rec.b_con,
+        b_chain=rec.b_chain,
+        r_con_m=rec.r_con_m,
+        r_con_next_m=run.radii.copy(),
+        hop_up_itm=v.hop_up,
+        margin_db=v.margin_db,
+        cost_solver=dict(rec.cost_solver),
+        cost_itm=v.cost_itm.as_dict(),
+        cost_proxy=v.cost_proxy.as_dict(),
+        history=run.history,
+        selected_iteration=sel,
+        termination=run.termination,
+        message=run.message,
+        converged=run.termination == "converged",
+        flags=_flags(run, sel, v),
+        solver=_solver_facts(problem, run, sol),
+        score_itm=_score_summary(v.score, v.cost_itm, v.score.steps_chain_up_itm),
+        score_proxy=_score_summary(v.score, v.cost_proxy, v.score.steps_chain_up_proxy),
+        dynamics_residual_m=v.residual_m,
+        v_prev_mps=problem.state.velocities_mps,
+        total_time_s=total_s,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Helpers
+# --------------------------------------------------------------------------------------------
+
+
+def _best_start(
+    model: MILPModel, inst: MILPInstance, prev: milp_solve.MILPSolution | None, carry_over_s: float = 0.0
+) -> tuple[Any, str, str]:
     """The warm start of a solve: the best (lowest J under this model, violating no row) of
 
     - the previous plan, repaired: its ``b~`` and ``b_chain`` recomputed for the new R (hops now
@@ -724,8 +1105,6 @@ def _best_start(model, inst, prev, carry_over_s: float = 0.0) -> tuple[Any, str,
     - the constructive plan (aimed at the current R).
 
     Returns (start values or None, label, note)."""
-    from baselines.milp.solve import polish_start
-
     cands: list[tuple[str, Any]] = []
     notes = []
     if prev is not None:
@@ -733,7 +1112,7 @@ def _best_start(model, inst, prev, carry_over_s: float = 0.0) -> tuple[Any, str,
             repaired = model.start_values(prev.positions_m, prev.velocities_mps)
             cands.append(("previous plan, repaired for the new R", repaired))
             if carry_over_s > 0:
-                res = polish_start(model, repaired, time_limit_s=carry_over_s, free=model.connectivity_binaries())
+                res = milp_solve.polish_start(model, repaired, time_limit_s=carry_over_s, free=model.connectivity_binaries())
                 if res is not None:
                     cands.append(("previous plan, carried over to the new R", res[0]))
                 else:
@@ -741,7 +1120,7 @@ def _best_start(model, inst, prev, carry_over_s: float = 0.0) -> tuple[Any, str,
         except Exception as exc:  # noqa: BLE001 - a start only costs speed
             notes.append(f"previous plan unusable as a start ({type(exc).__name__}: {exc})")
     try:
-        pos, vel = _constructive(inst)
+        pos, vel = constructive_start(inst)
         cands.append(("constructive plan", model.start_values(pos, vel)))
     except Exception as exc:  # noqa: BLE001 - a missing heuristic only costs speed
         notes.append(f"no constructive start ({type(exc).__name__}: {exc})")
@@ -774,52 +1153,32 @@ def _spread(a: np.ndarray, k: int) -> np.ndarray:
 
 
 def _env_velocities(scenario: "Scenario", v: np.ndarray) -> np.ndarray:
-    """The solver's velocities as the environment applies them (:func:`envs.mission.trajectory.flown_velocities`)."""
+    """The solver's velocities ``(T, n_p, 3)`` m/s as the environment applies them
+    (:func:`envs.mission.trajectory.flown_velocities`)."""
     return flown_velocities(scenario, v)
 
 
-def _check(world: World, inst, sol, R, i0, link, con_dirs) -> _Verdict:
-    """Integrate the plan as the environment would, evaluate it with ITM and the proxy."""
-    from envs.mission.cost import gravity_per_step
-    from envs.mission.evaluate import score
-    from envs.mission.trajectory import integrate_positions
+def _check(problem: _Problem, sol: milp_solve.MILPSolution, radii: np.ndarray) -> _Verdict:
+    """Integrate the plan as the environment would, score it with the evaluator (ITM and proxy).
 
-    scenario = world.scenario
-    vel = _env_velocities(scenario, np.asarray(sol.velocities_mps, dtype=np.float64))
+    The window of mission steps ``i0+1 .. i0+T`` is scored with its radii ``(n_hops, T)``; the
+    step from ``v_prev`` is charged in J_acc, as the MILP (deviation 9) and the environment do,
+    and the gravity (12) of a window that ends before the mission's end charges its last move in
+    the MILP, the environment and the evaluator alike.
+    """
+    inst = problem.base
+    vel = _env_velocities(problem.world.scenario, np.asarray(sol.velocities_mps, dtype=np.float64))
     pos = integrate_positions(inst.p0_m, vel, inst.dt_s)
     resid = float(np.max(np.abs(pos - np.asarray(sol.positions_m))))
-    t = vel.shape[0]
-    # The window of mission steps i0+1..i0+T with its radii R (n_hops, T); the step from v_prev
-    # is charged in J_acc, as the MILP (deviation 9) and the environment do.
-    sc = score(world, pos, vel, link_model=link, r_con_m=R, step_offset=i0, v_prev_mps=inst.v_prev_mps)
-    hop_up = np.asarray(sc.hop_up_itm, dtype=bool).T.copy()
-    margin = np.asarray(sc.margin_db, dtype=np.float64).T.copy()
-    norms = np.asarray(sc.proxy_norm_m, dtype=np.float64).T.copy()
-    c_itm, c_proxy = sc.costs_itm.as_dict(), sc.costs_proxy.as_dict()
-    if inst.gravity_sign == "paper" and i0 + t < scenario.n_steps:
-        # The MILP's printed (12) on a window that ends before the mission frees the window's last
-        # move; the evaluator (like the environment) frees only the mission's move into step N.
-        # Report the MILP's J, as the solver sees it.
-        grav = float(np.sum(gravity_per_step(pos, inst.g_p, "paper")))
-        for c in (c_itm, c_proxy):
-            c["gravity"] = grav
-            c["total"] = c["drag"] + c["acceleration"] + c["gravity"] + c["chain"]
-    d = sc.to_dict()
-    keep = ("n_steps", "horizon_steps", "complete", "violation_counts", "min_clearance_m", "n_itm_warnings",
-            "min_margin_db", "penalty_total", "terminated_at", "n_speed_infeasible", "gravity_sign")
-    common = {k: d[k] for k in keep if k in d}
-    s_itm = {"J": c_itm["total"], "costs": c_itm, "steps_chain_up": int(d["steps_chain_up_itm"]), **common}
-    s_proxy = {"J": c_proxy["total"], "costs": c_proxy, "steps_chain_up": int(d["steps_chain_up_proxy"]), **common}
+    sc = score(problem.world, pos, vel, link_model=problem.link, r_con_m=radii, step_offset=problem.i0,
+               v_prev_mps=inst.v_prev_mps)
     return _Verdict(
         positions=pos,
         velocities=vel,
         residual_m=resid,
-        hop_up=hop_up,
-        margin_db=margin,
-        hop_norm_m=norms,
+        hop_up=np.asarray(sc.hop_up_itm, dtype=bool).T.copy(),
+        margin_db=np.asarray(sc.margin_db, dtype=np.float64).T.copy(),
+        hop_norm_m=np.asarray(sc.proxy_norm_m, dtype=np.float64).T.copy(),
         chain_itm=np.asarray(sc.chain_up_itm, dtype=bool).copy(),
-        cost_itm=c_itm,
-        cost_proxy=c_proxy,
-        score_itm=s_itm,
-        score_proxy=s_proxy,
+        score=sc,
     )

@@ -315,6 +315,7 @@ def _costs(inst: MILPInstance, P: np.ndarray, V: np.ndarray, chain_up: np.ndarra
         gamma_chain=inst.gamma_chain,
         vel_directions=direction_set(inst.d_vel),
         gravity_sign=inst.gravity_sign,  # type: ignore[arg-type]
+        gravity_last_move_free=inst.gravity_last_move_free,
     )
     ct_ = total_costs(per)
     if inst.v_prev_mps is not None:

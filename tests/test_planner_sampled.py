@@ -1,0 +1,65 @@
+"""The planner on sampled scenarios (issue 10): short horizons plan to convergence with the shipped
+defaults, every claimed chain step ITM-verified, no violation, and the chain up under ITM on at least
+as many steps as the straight-line relay heuristic reaches.
+
+Every sampled start is admissible under the planner's TIN (the sampler guarantees it), so
+``raise_starts`` is a no-op here. At a 30 s horizon (N = 10) most sampled scenarios cannot form a
+chain at all (the relays cannot reach their positions in 10 steps: the straight-line heuristic
+reaches none either); the planner must then say ``no_chain`` quickly, not spend its budget. The
+cases were picked from a scan of seeds 0-5 (``bench/bench_planner_suite.py --sample ... --horizon 30``);
+each plans in seconds on 2 cores.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from baselines.heuristics import StraightLineRelayPolicy, run_episode
+from baselines.planner import plan
+from envs.mission.evaluate import score
+from envs.mission.world import World
+from envs.relay_env import RelayEnv
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from bench.bench_planner_suite import case_scenario  # noqa: E402
+
+CASES = ((4, 0, 30.0),)
+"""(n_uavs, sampler seed, horizon s) of scenarios that converge."""
+
+NO_CHAIN = ((2, 0, 30.0), (3, 3, 30.0))
+"""(n_uavs, sampler seed, horizon s) of scenarios where no chain can form within the horizon."""
+
+
+@pytest.mark.parametrize(("n_uavs", "seed", "horizon_s"), CASES)
+def test_sampled_scenario_plans_to_convergence(n_uavs, seed, horizon_s):
+    case = {"name": f"k{n_uavs}_s{seed}", "n_uavs": n_uavs, "seed": seed}
+    world = World(case_scenario(case, horizon_s=horizon_s, raise_starts=True))
+    st = world.scenario.starts_m
+    assert np.all(st[:, 2] >= world.tin.height(st[:, 0], st[:, 1]) + world.scenario.safety.d_tin_m)
+    p = plan(world)
+    assert p.termination == "converged" and p.converged
+    assert p.claimed_chain_steps > 0 and p.verified_chain_steps == p.claimed_chain_steps
+    s = score(world, p.positions_m, p.velocities_mps, r_con_m=p.r_con_m)
+    assert sum(s.violation_counts.values()) == 0 and not np.any(s.speed_infeasible)
+    line = run_episode(RelayEnv(scenario=world), StraightLineRelayPolicy(), seed=0)
+    assert s.steps_chain_up_itm >= line.score.steps_chain_up_itm
+
+
+@pytest.mark.parametrize(("n_uavs", "seed", "horizon_s"), NO_CHAIN)
+def test_sampled_scenario_without_a_chain_says_so(n_uavs, seed, horizon_s):
+    case = {"name": f"k{n_uavs}_s{seed}", "n_uavs": n_uavs, "seed": seed}
+    world = World(case_scenario(case, horizon_s=horizon_s, raise_starts=False))
+    p = plan(world)
+    assert p.termination == "no_chain" and not p.converged
+    assert p.claimed_chain_steps == 0 and len(p.history) <= 3
+    s = score(world, p.positions_m, p.velocities_mps, r_con_m=p.r_con_m)
+    assert sum(s.violation_counts.values()) == 0
+    line = run_episode(RelayEnv(scenario=world), StraightLineRelayPolicy(), seed=0)
+    assert line.score.steps_chain_up_itm == 0 and s.steps_chain_up_itm == 0
