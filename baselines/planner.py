@@ -252,6 +252,9 @@ class PlannerSettings(_Model):
         carry_over_s: time limit (s) of the neighbourhood solve that carries the previous plan over
             to the new radii (its motion binaries fixed, the chain re-decided; see the module
             docstring); 0 turns it off. Counted in the iteration's build time.
+        reuse_model: build the MILP once per run and change only what Algorithm 3 changes between
+            solves (the radii ``R_pqi`` and bound (46): :meth:`~baselines.milp.model.MILPModel.set_radii`,
+            :meth:`~baselines.milp.model.MILPModel.set_chain_bound`); False builds it anew for every solve.
         adaptive: parameters of the adaptive rule.
     """
 
@@ -278,6 +281,7 @@ class PlannerSettings(_Model):
     fast_forward: bool
     no_chain_check: bool
     carry_over_s: float = Field(ge=0.0)
+    reuse_model: bool
     adaptive: AdaptiveSettings
 
     @model_validator(mode="before")
@@ -439,6 +443,8 @@ class _Problem:
     resolved: dict[str, Any]
     options: milp_solve.SolverOptions
     link: Any
+    models: dict[str, MILPModel] = field(default_factory=dict)
+    """The run's MILP, kept between solves when ``settings.reuse_model`` (key ``"milp"``)."""
 
     @property
     def i0(self) -> int:
@@ -828,9 +834,20 @@ def _solve_with_retry(problem: _Problem, radii: np.ndarray, prev: milp_solve.MIL
                   note + (f"; {again.note}" if again.note else ""), None)
 
 
-def _build(inst: MILPInstance, s: PlannerSettings) -> MILPModel:
-    """The MILP of one iteration (the instance carries its radii and bound (46))."""
-    return build_model(inst, formulation=s.formulation, preprocess_comm=s.preprocess_comm, preprocess_tin=s.preprocess_tin)
+def _build(problem: _Problem, inst: MILPInstance) -> MILPModel:
+    """The MILP of one iteration (``inst`` carries its radii and bound (46)): the run's model with
+    those two changed in place when ``reuse_model`` (the first solve builds it), else a new one."""
+    s = problem.settings
+    model = problem.models.get("milp") if s.reuse_model else None
+    if model is None:
+        model = build_model(inst, formulation=s.formulation, preprocess_comm=s.preprocess_comm,
+                            preprocess_tin=s.preprocess_tin)
+        if s.reuse_model:
+            problem.models["milp"] = model
+        return model
+    model.set_radii(inst.r_con_m)
+    model.set_chain_bound(inst.j_chain_max)
+    return model
 
 
 def _solve_once(
@@ -840,7 +857,7 @@ def _solve_once(
     s = problem.settings
     inst = problem.base.replace(r_con_m=np.maximum(radii - s.radius_margin_m, 0.0), j_chain_max=j_bound)
     t0 = time.perf_counter()
-    model = _build(inst, s)
+    model = _build(problem, inst)
     t1 = time.perf_counter()
     warm, label, note = None, "none", ""
     if s.warm_start:

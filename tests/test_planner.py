@@ -514,3 +514,24 @@ def test_free_space_reach_and_initial_radii(scenario, fixed_plan):
     assert np.all(r0[:, 0] <= np.maximum(R_INIT_M, reach) + 1e-9)
     p = plan(scenario, PlannerSettings(rule="fixed", free_space_radii=False, **{**FAST, "max_iterations": 1}))
     assert np.all(p.history[0].r_con_m == R_INIT_M)
+
+
+def test_one_model_per_run_when_reused(scenario, monkeypatch):
+    # reuse_model: the MILP is built once and only its radii and bound (46) change between solves;
+    # without it every solve builds its own. Both runs converge with every claimed step ITM-verified.
+    import baselines.planner as planner_mod
+
+    built = []
+    real = planner_mod.build_model
+
+    def counting(*args, **kwargs):
+        built.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(planner_mod, "build_model", counting)
+    for reuse in (True, False):
+        built.clear()
+        p = plan(scenario, PlannerSettings(rule="fixed", reuse_model=reuse, **FAST))
+        solves = len(p.history)
+        assert p.converged and solves >= 2 and p.verified_chain_steps == p.claimed_chain_steps
+        assert len(built) == (1 if reuse else solves)

@@ -28,6 +28,7 @@ preprocess_comm: false  # Algorithm 1: no gain measured by the paper (Table II)
 preprocess_tin: true    # Algorithm 2: the paper's Table III gain
 warm_start: true        # each solve starts from the previous plan, the first from the constructive plan
 carry_over_s: 10.0       # carry the previous plan over to the new radii (small MILP, motion binaries fixed); 0 = off
+reuse_model: true         # one MILP per run: only the radii and bound (46) change between solves (set_radii)
 no_chain_check: true      # a scenario where no chain closes anywhere (free space, ITM at candidate placements,
                           # the straight-line heuristic) is planned without one in a single solve
 fast_forward: true        # apply the radius rule k times at once when the solves in between cannot change the plan
