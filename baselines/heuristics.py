@@ -48,11 +48,10 @@ Policies
     apart). Besides, every step the UAVs yield to each other: the one with the longest trip keeps
     its velocity, each next one takes the velocity nearest its own that stays clear of the ones
     before it over a few steps of constant-velocity look-ahead (:meth:`StraightLineRelayPolicy._deconflict`);
-    a UAV pushed off its route by a yield plans its route again. Measured when this was written on
-    the first 100 scenarios of :class:`envs.scenario.sampler.ScenarioSampler` (1-6 UAVs, 0-3 boxes): no
-    no-fly, ground or area violation for either policy, collision steps in 2 (with 5 and 6 UAVs).
+    a UAV pushed off its route by a yield plans its route again.
 
-What they achieve on the paper scenario is measured in ``tests/test_heuristics.py``.
+What they achieve is measured in ``tests/test_heuristics.py`` and, beside the planner, by
+``bench/bench_planner_suite.py``.
 """
 
 from __future__ import annotations

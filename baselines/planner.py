@@ -25,9 +25,9 @@ Two radius rules:
   radius: the new radius lies between the known-good and the known-bad one, a bisection-like
   step); and always at least ``r_con``. Where the hop was planned well inside its radius, its
   length is not the cause (terrain is): the rule cuts ``r_con``, exactly like the fixed rule, so
-  the MILP keeps the freedom to move the hop elsewhere (measured on the paper scenario: cutting
-  those straight below ``d`` gave fewer iterations but a much worse plan). So the adaptive radius is
-  never above the fixed rule's at a failing pair.
+  the MILP keeps the freedom to move the hop elsewhere (cutting those straight below ``d`` gives
+  the MILP no room to route the hop around the terrain; see docs/decisions.md). So the adaptive
+  radius is never above the fixed rule's at a failing pair.
 
 Both rules only ever decrease ``R``, and only where ITM failed a claimed hop.
 

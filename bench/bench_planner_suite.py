@@ -220,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--time-limit", type=float, default=None, help="per-solve time limit override, s")
     ap.add_argument("--total-time-limit", type=float, default=None, help="time budget override per plan, s")
     ap.add_argument("--out", default=str(DEFAULT_OUT), help="output stem: writes OUT.json and OUT.md")
+    ap.add_argument("--report", default=None, metavar="PARTIAL_JSONL",
+                    help="write OUT.md / OUT.json from the rows of a (stopped) run's OUT.partial.jsonl, run nothing")
     args = ap.parse_args(argv)
     if args.lanes < 1:
         ap.error("--lanes must be >= 1")
@@ -239,6 +241,8 @@ def main(argv: list[str] | None = None) -> int:
         if missing:
             ap.error(f"unknown case(s) {missing}; known: {', '.join(known)}")
         cases = [known[w] for w in want]
+    if args.report:
+        return _report_partial(Path(args.report), cases, Path(args.out))
     planner = args.planner if args.planner is not None else suite.get("planner")
     if planner is not None and not Path(planner).is_file():
         planner = str(ROOT / planner)  # a suite file's path is relative to the repository
@@ -285,6 +289,28 @@ def main(argv: list[str] | None = None) -> int:
         *summary(ordered),
         "",
     ]
+    out.with_suffix(".md").write_text("\n".join(md))
+    print("\n".join(md))
+    return 0
+
+
+def _report_partial(partial: Path, cases: list[dict[str, Any]], out: Path) -> int:
+    """The table and summary of the cases a stopped run finished (in suite order), saying how many
+    of the suite's cases they are."""
+    rows = {}
+    for line in partial.read_text().splitlines():
+        if line.strip():
+            r = json.loads(line)
+            rows[r["name"]] = r
+    done = [rows[c["name"]] for c in cases if c["name"] in rows]
+    missing = [c["name"] for c in cases if c["name"] not in rows]
+    loads = [r.get("load_now") for r in done]
+    head = [f"incomplete run: {len(done)} of {len(cases)} cases finished (from {partial.name}); "
+            f"not run: {', '.join(missing) or 'none'}; load average when each case finished: "
+            f"{', '.join(str(x) for x in loads if x)}"]
+    out.with_suffix(".json").write_text(json.dumps({"partial": True, "rows": done, "missing": missing}, indent=1,
+                                                    default=str))
+    md = [*head, "", *table(done), "", *summary(done), ""]
     out.with_suffix(".md").write_text("\n".join(md))
     print("\n".join(md))
     return 0

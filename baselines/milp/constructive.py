@@ -1,5 +1,6 @@
-"""A constructive feasible plan, used as the first warm start (milp-facts: a start turns "no
-solution in 600 s" into a small gap in 120 s at N = 50; measured here too: bench/bench_milp.py).
+"""A constructive feasible plan, used as the first warm start: the solvers' own heuristics rarely
+find a first plan for this MILP (the one-of-many binary groups are tied together by the dynamics),
+so a feasible start is what lets a time-limited solve return a plan at all (bench/bench_milp.py).
 
 The idea is the brief's: fly at (near) full speed until the hops are within R, then loiter at
 minimum speed. Raw candidates:

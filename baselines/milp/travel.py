@@ -24,14 +24,8 @@ boxes, collisions and terrain only makes ``delta`` smaller, i.e. the cut weaker,
 Radii and reach are inflated by ``1e-6`` relative (plus 1 um) and ``delta`` deflated likewise, so
 LP tolerances cannot make the cut invalid.
 
-Measured (README, bench/results/): on that setting the root LP bound goes from -4094 to -3595;
-after 10 minutes the best incumbent (-2765.79, SCIP) and the best bound (-2904.65, HiGHS) are both
-with the cuts, although SCIP's own bound ends weaker with them (-3078 against -2943): they change
-its search. At N = 50, R = 3500 a 120 s SCIP solve ends at J = -200.7 / bound -375.3 with them
-against -125.3 / -824.1 without (bench/results/milp_n50_cuts_*.txt), and the planner's solves on
-the paper scenario close their 1 % gap in seconds (the loop converged in 100 s instead of 255 s,
-bench/results/planner_dev_runs.md). The cuts cost N x n_p small LPs: the model build at N = 100
-goes from 0.3 s to 0.7 s (bench/results/lp_bound.md).
+They tighten the LP relaxation (the root bound and the planner's solves: README, MILP and
+planner benchmarks); their price is N x n_p small LPs in the model build.
 """
 
 from __future__ import annotations
