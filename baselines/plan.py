@@ -68,6 +68,7 @@ _REC_ARRAYS = (
     "margin_db",
     "failing",
     "hop_norm_m",
+    "link_floor_m",
 )
 
 
@@ -107,6 +108,10 @@ class IterationRecord:
             the largest decrease.
         rule_steps: how many applications of the radius rule that update made at once (the
             planner's fast-forward; 1 = one iteration of the paper's loop).
+        link_floor_m: ``(n_p, N)`` the link floors this solve used (metres above the datum; None:
+            the rule was off; :mod:`baselines.link_floors`); ``n_floors_raised``,
+            ``floor_raise_max_m``: how many (UAV, step) floors the update after it raised, and
+            the largest rise (m).
         note: anything unusual (a retry without (46), a solver message).
     """
 
@@ -143,6 +148,9 @@ class IterationRecord:
     n_r_changed: int = 0
     r_shrink_max_m: float = 0.0
     rule_steps: int = 1
+    link_floor_m: np.ndarray | None = None
+    n_floors_raised: int = 0
+    floor_raise_max_m: float = 0.0
     note: str = ""
 
     @property

@@ -104,6 +104,7 @@ from envs.mission.evaluate import Score, score
 from envs.mission.trajectory import flown_velocities, integrate_positions
 from envs.mission.world import World, as_world
 
+from .link_floors import LinkFloorSettings, hop_distances_m, obstructed, raise_floors
 from .plan import IterationRecord, Plan
 from .scenario_instance import StartState, instance_from_scenario, radius_window
 
@@ -256,6 +257,9 @@ class PlannerSettings(_Model):
             solves (the radii ``R_pqi`` and bound (46): :meth:`~baselines.milp.model.MILPModel.set_radii`,
             :meth:`~baselines.milp.model.MILPModel.set_chain_bound`); False builds it anew for every solve.
         adaptive: parameters of the adaptive rule.
+        link_floors: the link-floor rule (:mod:`baselines.link_floors`): a claimed hop that ITM
+            refutes because the terrain blocks it raises its UAVs' altitude floors at that step
+            instead of shrinking its radius. ``compact`` only.
     """
 
     solver: Literal["SCIP", "HIGHS", "CBC"]
@@ -283,6 +287,7 @@ class PlannerSettings(_Model):
     carry_over_s: float = Field(ge=0.0)
     reuse_model: bool
     adaptive: AdaptiveSettings
+    link_floors: LinkFloorSettings
 
     @model_validator(mode="before")
     @classmethod
@@ -295,6 +300,8 @@ class PlannerSettings(_Model):
     def _check(self) -> "PlannerSettings":
         if isinstance(self.epsilon_chain, int) and not isinstance(self.epsilon_chain, bool) and self.epsilon_chain < 0:
             raise ValueError(f"epsilon_chain must be a non-negative integer, None or 'scenario', got {self.epsilon_chain}")
+        if self.link_floors.enabled and self.formulation != "compact":
+            raise ValueError("link_floors.enabled needs formulation 'compact' (set link_floors: {enabled: false} for 'paper')")
         return self
 
     def with_overrides(self, **changes: Any) -> "PlannerSettings":
@@ -486,6 +493,7 @@ class _Verdict:
             ``(T, n_p, 3)`` m/s.
         residual_m: largest change from the solver's positions, metres.
         hop_up, margin_db, hop_norm_m: ITM verdict, ``L_max - L`` (dB) and polyhedral hop length (m).
+        loss_db: ITM's basic transmission loss of every hop (dB).
         chain_itm: ``(T,)`` chain up under ITM.
         score: the evaluator's score (costs, violations) of the plan.
     """
@@ -498,6 +506,7 @@ class _Verdict:
     hop_norm_m: np.ndarray
     chain_itm: np.ndarray
     score: Score
+    loss_db: np.ndarray
 
     @property
     def cost_itm(self) -> CostTerms:
@@ -517,11 +526,12 @@ class _Verdict:
 @dataclass
 class _Run:
     """The loop's state: one record, solution and verdict per iteration (None for a failed solve),
-    the radii of the next solve, the known-good hop lengths of the adaptive rule and, once the loop
+    the radii and link floors ``(n_p, N)`` of the next solve, the known-good hop lengths of the adaptive rule and, once the loop
     has ended, why; ``check_s``: wall time (s) of the no-chain check before the first solve."""
 
     radii: np.ndarray
     known_good: np.ndarray
+    floors: np.ndarray
     history: list[IterationRecord] = field(default_factory=list)
     solutions: list[milp_solve.MILPSolution | None] = field(default_factory=list)
     verdicts: list[_Verdict | None] = field(default_factory=list)
@@ -586,7 +596,7 @@ def plan(
     t_start = time.perf_counter()
     problem, radii = _setup(scenario, settings, start_state, horizon_steps, r_con_m, link_model)
     s = problem.settings
-    run = _Run(radii=radii, known_good=np.full(radii.shape, -np.inf))
+    run = _Run(radii=radii, known_good=np.full(radii.shape, -np.inf), floors=np.zeros((problem.base.n_uav, problem.n_steps)))
     t_check = time.perf_counter()
     reason = _no_chain_reason(problem)
     run.check_s = time.perf_counter() - t_check
@@ -603,12 +613,12 @@ def plan(
             break
         if on_solve_start is not None:
             on_solve_start(k, run.radii)
-        solved = _solve_with_retry(problem, run.radii, run.last_solution())
+        solved = _solve_with_retry(problem, run.radii, run.floors, run.last_solution())
         sol = solved.solution
         if sol.solver_status == "userinterrupt":  # SCIP caught a Ctrl-C itself and cut the solve short
             run.stop("interrupted", f"interrupted (Ctrl-C) during the solve of iteration {k}")
             break
-        rec = _record(k, run.radii, solved, s)
+        rec = _record(k, run.radii, run.floors, solved, s)
         verdict = _verify(problem, rec, sol, run.radii) if sol.has_solution else None
         run.add(rec, sol, verdict, s.adaptive.neighbour_steps)
         if verdict is None:
@@ -619,7 +629,8 @@ def plan(
             _notify(on_iteration, rec)
             run.stop(*_convergence(problem, rec, reason))
             break
-        r_new = _update_radii(problem, run.radii, rec, verdict, run.known_good)
+        run.floors, radius_failing = _update_floors(problem, run.floors, rec, verdict)
+        r_new = _update_radii(problem, run.radii, rec, radius_failing, verdict, run.known_good)
         _notify(on_iteration, rec)
         floor = _radius_floor(problem, r_new, run.radii, rec, k)
         run.radii = r_new
@@ -822,13 +833,15 @@ def _chain_bound(problem: _Problem, prev: milp_solve.MILPSolution | None) -> flo
     return float(prev.cost_terms.chain) + float(problem.world.scenario.milp.gamma_chain) * int(eps)
 
 
-def _solve_with_retry(problem: _Problem, radii: np.ndarray, prev: milp_solve.MILPSolution | None) -> _Solve:
+def _solve_with_retry(
+    problem: _Problem, radii: np.ndarray, floors: np.ndarray, prev: milp_solve.MILPSolution | None
+) -> _Solve:
     """Solve under the bound (46) if in force; if that finds no plan, once more without it."""
     j_bound = _chain_bound(problem, prev)
-    first = _solve_once(problem, radii, j_bound, prev)
+    first = _solve_once(problem, radii, floors, j_bound, prev)
     if first.solution.has_solution or j_bound is None or not problem.settings.retry_without_chain_bound:
         return first
-    again = _solve_once(problem, radii, None, prev)
+    again = _solve_once(problem, radii, floors, None, prev)
     note = f"with (46) J_chain <= {j_bound:g}: {first.solution.status}; retried without (46)"
     return _Solve(again.solution, again.warm_start, first.build_s + again.build_s, first.start_s + again.start_s,
                   note + (f"; {again.note}" if again.note else ""), None)
@@ -847,15 +860,18 @@ def _build(problem: _Problem, inst: MILPInstance) -> MILPModel:
         return model
     model.set_radii(inst.r_con_m)
     model.set_chain_bound(inst.j_chain_max)
+    model.set_link_floors(inst.link_floor_m)
     return model
 
 
 def _solve_once(
-    problem: _Problem, radii: np.ndarray, j_bound: float | None, prev: milp_solve.MILPSolution | None
+    problem: _Problem, radii: np.ndarray, floors: np.ndarray, j_bound: float | None, prev: milp_solve.MILPSolution | None
 ) -> _Solve:
-    """Build the MILP for ``radii`` (less the margin) and ``j_bound``, pick its warm start, solve it."""
+    """Build the MILP for ``radii`` (less the margin), the link ``floors`` and ``j_bound``, pick its
+    warm start, solve it."""
     s = problem.settings
-    inst = problem.base.replace(r_con_m=np.maximum(radii - s.radius_margin_m, 0.0), j_chain_max=j_bound)
+    inst = problem.base.replace(r_con_m=np.maximum(radii - s.radius_margin_m, 0.0), j_chain_max=j_bound,
+                                link_floor_m=floors if s.link_floors.enabled else None)
     t0 = time.perf_counter()
     model = _build(problem, inst)
     t1 = time.perf_counter()
@@ -874,12 +890,13 @@ def _solve_once(
     return _Solve(sol, label, t2 - t0, t2 - t1, note, j_bound)
 
 
-def _record(k: int, radii: np.ndarray, solved: _Solve, s: PlannerSettings) -> IterationRecord:
+def _record(k: int, radii: np.ndarray, floors: np.ndarray, solved: _Solve, s: PlannerSettings) -> IterationRecord:
     """The iteration's record, with what the solver returned (the ITM check fills in the rest)."""
     sol = solved.solution
     rec = IterationRecord(
         index=k,
         r_con_m=radii.copy(),
+        link_floor_m=floors.copy() if s.link_floors.enabled else None,
         status=sol.status,
         objective=sol.objective,
         bound=sol.bound,
@@ -948,13 +965,32 @@ def _straight_line_chain_steps(problem: _Problem) -> str:
     return f"{res.score.steps_chain_up_itm} of {res.score.n_steps} steps"
 
 
+def _update_floors(problem: _Problem, floors: np.ndarray, rec: IterationRecord, v: _Verdict) -> tuple[np.ndarray, np.ndarray]:
+    """The link floors after this iteration (:mod:`baselines.link_floors`) and the failing pairs
+    left to the radius rule: the hops that are too long rather than obstructed, and obstructed
+    ones whose UAVs' floors are at the cap already. The record gets how many floors rose and the
+    largest rise."""
+    lf = problem.settings.link_floors
+    failing = np.asarray(rec.failing, dtype=bool)
+    if not lf.enabled or not failing.any():
+        return floors, failing
+    sc = problem.world.scenario
+    dist = hop_distances_m(v.positions[1:], problem.world.stations_m)
+    blocked = failing & obstructed(v.loss_db, dist, float(sc.radio.itm.f_mhz), lf.excess_db)
+    z_cap = float(sc.area.z_max) - lf.ceiling_margin_m
+    new, stuck = raise_floors(floors, blocked, v.positions[1:, :, 2], z_cap, lf)
+    rec.n_floors_raised = int(np.count_nonzero(new > floors))
+    rec.floor_raise_max_m = float(np.max(new - floors)) if rec.n_floors_raised else 0.0
+    return new, (failing & ~blocked) | stuck
+
+
 def _update_radii(
-    problem: _Problem, radii: np.ndarray, rec: IterationRecord, v: _Verdict, known_good: np.ndarray
+    problem: _Problem, radii: np.ndarray, rec: IterationRecord, failing: np.ndarray, v: _Verdict, known_good: np.ndarray
 ) -> np.ndarray:
-    """The radii after this iteration (IV-D): the rule, ``rule_steps`` times at once when
-    fast-forward applies; the record gets how many radii changed and by how much."""
+    """The radii after this iteration (IV-D) at the ``failing`` pairs left to the radius rule: the
+    rule, ``rule_steps`` times at once when fast-forward applies; the record gets how many radii
+    changed and by how much."""
     s, step_m = problem.settings, problem.step_m
-    failing = rec.failing
     k_ff = fast_forward_steps(radii, failing, v.hop_norm_m, step_m, s.radius_margin_m) if s.fast_forward else 1
     rec.rule_steps = k_ff
     if s.rule == "fixed" or k_ff > 1:
@@ -1198,4 +1234,5 @@ def _check(problem: _Problem, sol: milp_solve.MILPSolution, radii: np.ndarray) -
         hop_norm_m=np.asarray(sc.proxy_norm_m, dtype=np.float64).T.copy(),
         chain_itm=np.asarray(sc.chain_up_itm, dtype=bool).copy(),
         score=sc,
+        loss_db=np.asarray(sc.loss_db, dtype=np.float64).T.copy(),
     )

@@ -51,6 +51,7 @@ def _short_scenario(horizon_s: float = HORIZON_S):
 
 
 FAST = dict(time_limit_s=30.0, rel_gap=1e-3, max_iterations=12)
+NO_FLOORS = {"enabled": False}  # the paper's radius-only loop
 
 
 @pytest.fixture(scope="module")
@@ -65,14 +66,14 @@ def fixed_plan(scenario):
 
 @pytest.fixture(scope="module")
 def paper_loop_plan(scenario):
-    """The paper's loop as printed: one cut of r_con per solve, no carry-over start."""
-    return plan(scenario, PlannerSettings(rule="fixed", fast_forward=False, carry_over_s=0.0, **FAST))
+    """The paper's loop as printed: one cut of r_con per solve, no carry-over start, no link floors."""
+    return plan(scenario, PlannerSettings(rule="fixed", fast_forward=False, carry_over_s=0.0, link_floors=NO_FLOORS, **FAST))
 
 
 @pytest.fixture(scope="module")
 def fast_forward_plan(scenario):
-    """The paper's loop with fast-forward only (same starts as the paper's loop)."""
-    return plan(scenario, PlannerSettings(rule="fixed", fast_forward=True, carry_over_s=0.0, **FAST))
+    """The paper's loop with fast-forward only (same starts as the paper's loop, no link floors)."""
+    return plan(scenario, PlannerSettings(rule="fixed", fast_forward=True, carry_over_s=0.0, link_floors=NO_FLOORS, **FAST))
 
 
 @pytest.fixture(scope="module")
@@ -169,12 +170,38 @@ def test_fast_forward_returns_the_papers_plan_in_fewer_solves(fast_forward_plan,
     assert ff.verified_chain_steps == paper.verified_chain_steps
 
 
-def test_default_planner_is_not_worse_than_the_papers_loop(fixed_plan, paper_loop_plan):
-    """Fast-forward + carry-over start (the defaults): converged, fewer solves, J under ITM no worse."""
+@pytest.fixture(scope="module")
+def radius_only_plan(scenario):
+    """The defaults without link floors: fast-forward and the carry-over start on the paper's radius rule."""
+    return plan(scenario, PlannerSettings(rule="fixed", link_floors=NO_FLOORS, **FAST))
+
+
+def test_fast_forward_and_carry_over_are_not_worse_than_the_papers_loop(radius_only_plan, paper_loop_plan):
+    """Fast-forward + carry-over start: converged, fewer solves, J under ITM no worse."""
+    assert radius_only_plan.converged
+    assert radius_only_plan.n_iterations < paper_loop_plan.n_iterations
+    j, j_paper = radius_only_plan.cost_itm["total"], paper_loop_plan.cost_itm["total"]
+    assert j <= j_paper + 1e-3 * max(1.0, abs(j_paper))
+
+
+def test_link_floors_rise_where_terrain_blocks_and_bind_the_claims(fixed_plan, radius_only_plan, paper_loop_plan):
+    """The defaults (link floors on): on this case the first plan's refuted hops are obstructed, the
+    floors rise, the loop converges in fewer solves than without them and than the paper's loop;
+    the trade measured here: J under ITM within 0.5 % of the paper loop's. Every claim made under
+    floors has its UAVs at or above them."""
     assert fixed_plan.converged
+    assert any(r.n_floors_raised > 0 for r in fixed_plan.history)
+    assert fixed_plan.n_iterations < radius_only_plan.n_iterations
     assert fixed_plan.n_iterations < paper_loop_plan.n_iterations
     j, j_paper = fixed_plan.cost_itm["total"], paper_loop_plan.cost_itm["total"]
-    assert j <= j_paper + 1e-3 * max(1.0, abs(j_paper))
+    assert j <= j_paper + 5e-3 * max(1.0, abs(j_paper))
+    for r in fixed_plan.history:
+        assert r.link_floor_m is not None and r.link_floor_m.shape == (fixed_plan.n_uavs, r.r_con_m.shape[1])
+        claimed = r.b_chain > 0
+        z = r.positions_m[1:, :, 2]  # (N, n_p)
+        assert np.all(z[claimed] >= r.link_floor_m.T[claimed] - 1e-3)
+    floors = [r.link_floor_m for r in fixed_plan.history]
+    assert all(np.all(b >= a) for a, b in zip(floors, floors[1:]))  # floors only rise
 
 
 # ------------------------------------------------------------------------------ the loop
@@ -453,7 +480,7 @@ def test_evaluator_violations_are_flagged_and_avoided(scenario, monkeypatch):
     assert any("evaluator finds violations" in f and "area 1" in f for f in p.flags)
     # when the loop does not converge, a plan the evaluator rejects is returned only if no other exists
     rec = [SimpleNamespace(j_itm=j) for j in (-10.0, -5.0, -1.0)]
-    run = planner_mod._Run(radii=np.zeros((6, 2)), known_good=np.zeros((6, 2)), history=rec,
+    run = planner_mod._Run(radii=np.zeros((6, 2)), known_good=np.zeros((6, 2)), floors=np.zeros((2, 2)), history=rec,
                            verdicts=[SimpleNamespace(n_violations=n) for n in (3, 0, 0)], termination="time_budget")
     assert planner_mod._select(run) == 1
     run.verdicts = [SimpleNamespace(n_violations=1) for _ in rec]

@@ -32,6 +32,13 @@ reuse_model: true         # one MILP per run: only the radii and bound (46) chan
 no_chain_check: true      # a scenario where no chain closes anywhere (free space, ITM at candidate placements,
                           # the straight-line heuristic) is planned without one in a single solve
 fast_forward: true        # apply the radius rule k times at once when the solves in between cannot change the plan
+link_floors:              # (ours) a claim ITM refutes because the terrain blocks the hop raises the UAVs' altitude
+  enabled: true           # floor at that step instead of shrinking the radius (baselines/link_floors.py)
+  excess_db: 6.0          # obstructed: ITM loss above free space over the hop's 3-D length by more than this
+  fraction: 0.5           # one update raises a floor by half the gap from the planned altitude to the cap
+  min_raise_m: 25.0
+  neighbour_steps: 2      # the same floor at 2 steps either side
+  ceiling_margin_m: 2.0   # cap: the area's ceiling less this
 adaptive:
   margin_db: 0.1
   loss_slope_db_per_decade: 20.0

@@ -173,6 +173,8 @@ def check_plan(
         res.min_terrain_clearance_m = over_terrain.min_clearance_m
     res.hop_up = _hops_up(inst, P, tp)
     res.chain_up = _chain_up(res.hop_up.T)
+    if inst.link_floor_m is not None:  # a claim needs every UAV at or above its link floor
+        res.chain_up &= np.all(P[1:, :, 2] >= inst.link_floor_m.T - tp, axis=1)
     res.cost_terms = _costs(inst, P, V, res.chain_up)
     res.objective = res.cost_terms.total
     res.violations += _objective_violations(res.objective, objective, optimal)

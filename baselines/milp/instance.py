@@ -148,6 +148,9 @@ class MILPInstance:
             printed; False charges it too: a receding-horizon window that ends before the
             mission's end, whose free move lies in a later window.
         j_chain_max: optional bound (46) on J_chain (None: no bound).
+        link_floor_m: optional ``(n_p, N)`` link floors (not in the paper; metres above the datum,
+            column ``i - 1`` for step i): the chain may be claimed at step i only with every UAV
+            q at ``z_qi >= F_qi`` (:mod:`baselines.link_floors`). None: no floors.
         v_prev_mps: optional ``(n_p, 3)`` velocity before step 0 (receding horizon): adds
             ``r_p . |v_0 - v_prev|`` to J_acc. None: the paper's (9).
         step_offset: index of this instance's step 0 in a longer mission (plots only).
@@ -179,6 +182,7 @@ class MILPInstance:
     gravity_sign: str = "climb"
     gravity_last_move_free: bool = True
     j_chain_max: float | None = None
+    link_floor_m: np.ndarray | None = None
     v_prev_mps: np.ndarray | None = None
     step_offset: int = 0
     _tin_arrays: TINArrays | None = field(default=None, init=False, repr=False, compare=False)
@@ -287,6 +291,9 @@ class MILPInstance:
             if not np.isfinite(jm) or jm < 0:
                 raise InstanceError(f"j_chain_max: must be finite and >= 0, got {self.j_chain_max!r}")
             set_("j_chain_max", jm)
+        if self.link_floor_m is not None:
+            fl = _arr("link_floor_m", self.link_floor_m, (n_p, n))
+            set_("link_floor_m", fl if np.any(fl > 0) else None)
         if self.v_prev_mps is not None:
             set_("v_prev_mps", _arr("v_prev_mps", self.v_prev_mps, (n_p, 3)))
         if isinstance(self.step_offset, bool) or not isinstance(self.step_offset, (int, np.integer)) or self.step_offset < 0:

@@ -65,6 +65,7 @@ from .model_connectivity import (
     ChainReverse,
     Connectivity,
     add_connectivity_step,
+    add_link_floor_step,
     build_connectivity,
     remove_connectivity_step,
 )
@@ -139,6 +140,9 @@ class MILPModel:
     _builder: Builder | None = field(default=None, repr=False)
     _connectivity: Connectivity | None = field(default=None, repr=False)
     _travel_rows: list[list[str]] = field(default_factory=list, repr=False)
+    link_floor_m: np.ndarray | None = None
+    """``(n_p, N)`` link floors in force (metres; None: none), see :meth:`set_link_floors`."""
+    _floor_rows: list[list[str]] = field(default_factory=list, repr=False)
 
     def __post_init__(self) -> None:
         if self.solver_instance is None:
@@ -183,6 +187,37 @@ class MILPModel:
             for i, names in enumerate(_rows_by_step(rows, self.instance.n_steps)):
                 self._travel_rows[i].extend(names)
             self.n_travel_cuts = sum(len(r) for r in self._travel_rows)
+        return changed
+
+    def set_link_floors(self, floors_m: np.ndarray | None) -> np.ndarray:
+        """Set the link floors ``z_qi >= F_qi b_chain_i`` in place (not in the paper; see
+        :func:`.model_connectivity.add_link_floor_step` and :mod:`baselines.link_floors`).
+
+        ``floors_m``: ``(n_p, N)`` metres above the datum (column ``i - 1`` for step i; 0 or below
+        the altitude bound: no row), or None for none. Only the steps whose floors change are
+        rebuilt. ``compact`` only (ValueError otherwise, unless every floor is 0). Returns the
+        1-based steps rebuilt.
+        """
+        n, n_p = self.instance.n_steps, self.instance.n_uav
+        new = np.zeros((n_p, n)) if floors_m is None else np.asarray(floors_m, dtype=np.float64)
+        if new.shape != (n_p, n) or not np.all(np.isfinite(new)):
+            raise ValueError(f"link floors: expected finite metres of shape {(n_p, n)}, got {np.shape(floors_m)}")
+        old = self.link_floor_m if self.link_floor_m is not None else np.zeros((n_p, n))
+        changed = np.nonzero(np.any(new != old, axis=0))[0] + 1
+        if changed.size and self.formulation != "compact":
+            raise ValueError("link floors need the compact formulation")
+        assert self._builder is not None
+        if not self._floor_rows:
+            self._floor_rows = [[] for _ in range(n)]
+        b = self._builder
+        for i in changed:
+            for name in self._floor_rows[i - 1]:
+                b.remove(name)
+            self._floor_rows[i - 1] = add_link_floor_step(b, self.p, self.b_chain, new, int(i))
+        self.link_floor_m = None if not np.any(new > 0) else new.copy()
+        self.instance = self.instance.replace(link_floor_m=self.link_floor_m)
+        self.solver_instance = self.solver_instance.replace(link_floor_m=self.link_floor_m)
+        b.instance = self.solver_instance
         return changed
 
     def set_chain_bound(self, j_chain_max: float | None) -> None:
@@ -337,6 +372,8 @@ class MILPModel:
                 # a shared binary gets the same value from both directions
                 val[var] = min(val.get(var, 1.0), up_v) if var in val else up_v
                 all_up = all_up and up_v == 1.0
+            if self.link_floor_m is not None:
+                all_up = all_up and bool(np.all(P[i, :, 2] >= self.link_floor_m[:, r] - 1e-9))
             bc = self.b_chain[r]
             val[bc] = 0.0 if bc.upBound == 0 else (1.0 if all_up else 0.0)
         return val
@@ -488,6 +525,11 @@ def build_model(
     b.problem.setObjective(affine(obj.terms + [(obj.constant, one)]))
     # (46) J_chain <= J_chain_prev + gamma eps_chain (given as j_chain_max)
     _add_chain_bound(b, con.b_chain, inst.j_chain_max)
+    # link floors (not in the paper): a claimed chain needs every UAV at or above its floor
+    floor_rows = (
+        [add_link_floor_step(b, p, con.b_chain, inst.link_floor_m, i) for i in range(1, inst.n_steps + 1)]
+        if inst.link_floor_m is not None else [[] for _ in range(inst.n_steps)]
+    )
 
     return MILPModel(
         instance=instance,
@@ -527,6 +569,8 @@ def build_model(
         _builder=b,
         _connectivity=con,
         _travel_rows=_rows_by_step(travel_rows, inst.n_steps),
+        link_floor_m=inst.link_floor_m,
+        _floor_rows=floor_rows,
     )
 
 

@@ -228,6 +228,27 @@ def add_connectivity_step(b: Builder, p: np.ndarray, con: Connectivity, fix: Com
     _add_chain_rows(b, con, i)
 
 
+def add_link_floor_step(b: Builder, p: np.ndarray, b_chain: np.ndarray, floors_m: np.ndarray, i: int) -> list[str]:
+    """Link floors at step ``i`` (not in the paper; :mod:`baselines.link_floors` sets them):
+    ``z_qi >= F_qi b_chain_i`` for every UAV q whose floor ``F_qi`` (metres above the datum,
+    ``floors_m (n_p, N)``, column ``i - 1``) lies above its altitude's lower bound at that step.
+
+    A claimed chain then needs every UAV at or above its floor; unclaimed steps are not
+    constrained (``z >= 0`` holds anyway). ``compact`` only: in ``paper`` the reverse rows force
+    ``b_chain = 1`` wherever every hop is inside, so a floor would forbid positions, not claims.
+    Returns the names of the rows added.
+    """
+    if not b.compact:
+        raise ValueError("link floors need the compact formulation (see add_link_floor_step)")
+    names = []
+    for q in range(floors_m.shape[0]):
+        f = float(floors_m[q, i - 1])
+        if not f > float(b.lo[i, q, 2]):
+            continue  # the altitude bound already keeps the UAV above it
+        names.append(b.add(affine([(1.0, p[i, q, 2]), (-f, b_chain[i - 1])]), pulp.LpConstraintGE, 0.0, f"floor_{q + 1}_{i}"))
+    return names
+
+
 def _add_chain_rows(b: Builder, con: Connectivity, i: int) -> None:
     """(28), (29) ``b_chain <= b~`` for every directed hop (once per shared binary); paper: (26)-(27)."""
     hops = directed_hops(b.instance.n_uav)
