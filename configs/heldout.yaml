@@ -1,0 +1,51 @@
+# The held-out benchmark suite of `skyrelay evaluate` (issue 13): 24 sampled scenarios (2, 3 and 4
+# UAVs on each of the four shipped terrains, two seeds each) plus the paper scenario, every method
+# flown and scored by envs.mission.evaluate.score (ITM).
+#   skyrelay evaluate configs/heldout.yaml --out runs/heldout [--cache runs/plan_cache] [--methods planner,bc]
+# Sampler seeds 1000-1023: disjoint from every training seed (configs/demos*.yaml use 0-299, the planner
+# suite 0-10; `skyrelay evaluate` checks this against every training config and reports it, as does
+# tests/test_evaluate_cmd.py). The paper scenario is also one of the demonstrations (configs/demos.yaml):
+# its row is reported, and it is flagged as shared in table.md. Change the list only with a note: results
+# of different lists do not compare.
+# Cost: the full-horizon planner takes minutes per scenario (the planner suite's median was 304 s with the
+# shipped settings), the receding-horizon expert about as long; both are cached in --cache and reused.
+scenarios:
+  sampled:                  # missions of 150 s (N = 50 steps of 3 s), the paper scenario's template otherwise
+    - {name: k2_lothian, seeds: [1000, 1001], sampler: {n_uavs: 2, terrains: [N55W003_lothian]}}
+    - {name: k2_riviera, seeds: [1002, 1003], sampler: {n_uavs: 2, terrains: [N43E007_riviera]}}
+    - {name: k2_pyrenees, seeds: [1004, 1005], sampler: {n_uavs: 2, terrains: [N42E001_pyrenees]}}
+    - {name: k2_white_mountains, seeds: [1006, 1007], sampler: {n_uavs: 2, terrains: [N44W072_white_mountains]}}
+    - {name: k3_lothian, seeds: [1008, 1009], sampler: {n_uavs: 3, terrains: [N55W003_lothian]}}
+    - {name: k3_riviera, seeds: [1010, 1011], sampler: {n_uavs: 3, terrains: [N43E007_riviera]}}
+    - {name: k3_pyrenees, seeds: [1012, 1013], sampler: {n_uavs: 3, terrains: [N42E001_pyrenees]}}
+    - {name: k3_white_mountains, seeds: [1014, 1015], sampler: {n_uavs: 3, terrains: [N44W072_white_mountains]}}
+    - {name: k4_lothian, seeds: [1016, 1017], sampler: {n_uavs: 4, terrains: [N55W003_lothian]}}
+    - {name: k4_riviera, seeds: [1018, 1019], sampler: {n_uavs: 4, terrains: [N43E007_riviera]}}
+    - {name: k4_pyrenees, seeds: [1020, 1021], sampler: {n_uavs: 4, terrains: [N42E001_pyrenees]}}
+    - {name: k4_white_mountains, seeds: [1022, 1023], sampler: {n_uavs: 4, terrains: [N44W072_white_mountains]}}
+  files:
+    - {path: paper.yaml, name: paper, seed: 0}
+planner: {settings: planner.yaml, overrides: {}}   # the shipped settings (what `skyrelay plan` uses)
+expert:                     # the receding-horizon expert (as configs/demos.yaml)
+  kind: receding_horizon
+  horizon_steps: 10
+  execute_steps: 5
+  carry_radii: true
+  planner: planner.yaml
+  planner_overrides: {time_limit_s: 10.0, max_iterations: 8, total_time_limit_s: 60.0}
+methods:
+  - {name: planner, kind: planner}
+  - {name: receding, kind: receding}
+  - {name: straight_line, kind: straight_line}
+  - {name: hover, kind: hover}
+  - {name: random, kind: random, seeds: [0, 1, 2]}
+  # learned policies, one checkpoint per training seed (policy.zip + policy.json, agents/policy_io.py):
+  # - {name: bc, kind: policy, checkpoints: [../runs/bc_s0, ../runs/bc_s1, ../runs/bc_s2]}
+  # - {name: dagger, kind: policy, checkpoints: [../runs/dagger_s0, ../runs/dagger_s1, ../runs/dagger_s2]}
+  # - {name: ppo, kind: policy, checkpoints: [../runs/ppo_s0, ../runs/ppo_s1, ../runs/ppo_s2]}
+  # - {name: bc_ppo, kind: policy, checkpoints: [../runs/bc_ppo_s0, ../runs/bc_ppo_s1, ../runs/bc_ppo_s2]}
+env: {link_mode: itm}
+stats: {confidence: 0.95, n_boot: 2000, seed: 0}
+trajectory_plots: 4         # traj_<scenario>.png for the first four scenarios
+plot_methods: null          # beside the planner: the policies (none listed: straight_line)
+training_configs: null      # null: configs/demos*.yaml, *train*, bc*, dagger*, ppo*, planner_suite*
