@@ -9,6 +9,7 @@ Subcommands:
 - ``skyrelay plan CONFIG --out DIR``: the paper's iterative planner (Algorithm 3).
 - ``skyrelay train [--config configs/ppo.yaml ...]``: shared-parameter PPO (``agents.train_ppo``).
 - ``skyrelay demos CONFIG --out DIR``: expert demonstrations (``agents.demos``, ``docs/dataset.md``).
+- ``skyrelay evaluate CONFIG --out DIR``: the benchmark on a held-out suite (``agents.evaluate_cmd``).
 
 Errors in the user's input (a missing or unreadable file, a broken or implausible tile, an invalid
 scenario, an output that cannot be written) print one clear message to stderr and exit with status
@@ -27,7 +28,7 @@ import warnings
 from pathlib import Path
 from typing import Sequence, TextIO
 
-from agents import demos_cmd
+from agents import demos_cmd, evaluate_cmd
 
 __all__ = ["main", "build_parser"]
 
@@ -146,6 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_arguments(tr)
     tr.set_defaults(func=_cmd_train)
     demos_cmd.add_parser(sub)
+    evaluate_cmd.add_parser(sub)
     return p
 
 

@@ -15,6 +15,12 @@ here in NumPy (the rliable package cannot be installed beside the project's pins
 - :func:`confidence_interval`: the percentile interval of those replicates (95 % by default).
 - :func:`aggregate`: mean, median and IQM with their intervals (:class:`Aggregate`).
 
+What the stratified interval measures: the spread due to the runs *within* the strata (training
+seeds). A method with one run per stratum (a deterministic planner or heuristic) gets an interval
+of zero width. :func:`cluster_bootstrap` answers the other question, how much the statistic
+depends on which strata (scenarios) were drawn: it resamples whole strata with replacement, each
+with all its runs; :class:`Aggregate` carries its IQM interval as :attr:`Aggregate.iqm_ci_strata`.
+
 Everything is seeded (``seed``) and deterministic for a seed. NaN values (a run whose metric is
 undefined) are left out before anything is computed; :attr:`Aggregate.n` counts what was used.
 """
@@ -32,6 +38,7 @@ __all__ = [
     "Aggregate",
     "StatisticName",
     "aggregate",
+    "cluster_bootstrap",
     "confidence_interval",
     "iqm",
     "statistic",
@@ -135,16 +142,41 @@ def stratified_bootstrap(values: Sequence[float] | np.ndarray, strata: Sequence[
     return np.asarray(f(sample, axis=-1), dtype=np.float64).reshape(n_boot)
 
 
+def cluster_bootstrap(values: Sequence[float] | np.ndarray, strata: Sequence[object] | np.ndarray | None,
+                      stat: str | Callable[..., np.ndarray | float] = "iqm", *, n_boot: int = 2000,
+                      seed: int = 0) -> np.ndarray:
+    """The statistic over ``n_boot`` replicates that resample whole strata with replacement (as
+    many strata as the data has, each drawn with all its runs; see the module docstring).
+
+    Args and returns: as :func:`stratified_bootstrap` (``stat`` is applied to each replicate's
+    pooled runs, ``f(x (m,), axis=-1)``).
+    """
+    if n_boot < 1:
+        raise ValueError(f"n_boot must be >= 1, got {n_boot}")
+    f = statistic(stat) if isinstance(stat, str) else stat
+    v, s = _clean(values, strata)
+    if v.size == 0:
+        raise ValueError("no (non-NaN) values to bootstrap")
+    keys = sorted(set(s.tolist()), key=str)
+    groups = [v[np.asarray([x == k for x in s.tolist()])] for k in keys]
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(0, len(groups), size=(n_boot, len(groups)))
+    return np.array([float(f(np.concatenate([groups[g] for g in row]), axis=-1)) for row in picks])
+
+
+def _percentile_interval(reps: np.ndarray, confidence: float) -> tuple[float, float]:
+    tail = 100.0 * (1.0 - confidence) / 2.0
+    lo, hi = np.percentile(reps, [tail, 100.0 - tail])
+    return float(lo), float(hi)
+
+
 def confidence_interval(values: Sequence[float] | np.ndarray, strata: Sequence[object] | np.ndarray | None,
                         stat: str | Callable[..., np.ndarray | float] = "iqm", *, confidence: float = 0.95,
                         n_boot: int = 2000, seed: int = 0) -> tuple[float, float]:
     """The percentile interval ``(lo, hi)`` of :func:`stratified_bootstrap` at ``confidence``."""
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must lie in (0, 1), got {confidence}")
-    reps = stratified_bootstrap(values, strata, stat, n_boot=n_boot, seed=seed)
-    tail = 100.0 * (1.0 - confidence) / 2.0
-    lo, hi = np.percentile(reps, [tail, 100.0 - tail])
-    return float(lo), float(hi)
+    return _percentile_interval(stratified_bootstrap(values, strata, stat, n_boot=n_boot, seed=seed), confidence)
 
 
 @dataclass(frozen=True)
@@ -154,7 +186,8 @@ class Aggregate:
     Attributes:
         n: runs used (non-NaN). n_strata: strata among them.
         mean, median, iqm: point estimates (NaN when ``n == 0``).
-        mean_ci, median_ci, iqm_ci: ``(lo, hi)`` intervals at :attr:`confidence`.
+        mean_ci, median_ci, iqm_ci: ``(lo, hi)`` stratified intervals at :attr:`confidence`.
+        iqm_ci_strata: the IQM's interval when whole strata are resampled (:func:`cluster_bootstrap`).
         confidence: the intervals' level; n_boot, seed: the bootstrap's.
     """
 
@@ -166,6 +199,7 @@ class Aggregate:
     mean_ci: tuple[float, float]
     median_ci: tuple[float, float]
     iqm_ci: tuple[float, float]
+    iqm_ci_strata: tuple[float, float]
     confidence: float
     n_boot: int
     seed: int
@@ -177,6 +211,7 @@ class Aggregate:
             d[name] = getattr(self, name)
             lo, hi = getattr(self, f"{name}_ci")
             d[f"{name}_lo"], d[f"{name}_hi"] = lo, hi
+        d["iqm_strata_lo"], d["iqm_strata_hi"] = self.iqm_ci_strata
         return d
 
 
@@ -193,11 +228,13 @@ def aggregate(values: Sequence[float] | np.ndarray, strata: Sequence[object] | n
     v, s = _clean(values, strata)
     nan = float("nan")
     if v.size == 0:
-        return Aggregate(0, 0, nan, nan, nan, (nan, nan), (nan, nan), (nan, nan), confidence, n_boot, seed)
+        return Aggregate(0, 0, nan, nan, nan, (nan, nan), (nan, nan), (nan, nan), (nan, nan), confidence, n_boot, seed)
     est = {name: float(statistic(name)(v)) for name in STATISTIC_NAMES}
     ci = {name: confidence_interval(v, s, name, confidence=confidence, n_boot=n_boot, seed=seed)
           for name in STATISTIC_NAMES}
     return Aggregate(
         n=int(v.size), n_strata=len(set(s.tolist())), mean=est["mean"], median=est["median"], iqm=est["iqm"],
-        mean_ci=ci["mean"], median_ci=ci["median"], iqm_ci=ci["iqm"], confidence=confidence, n_boot=n_boot, seed=seed,
+        mean_ci=ci["mean"], median_ci=ci["median"], iqm_ci=ci["iqm"],
+        iqm_ci_strata=_percentile_interval(cluster_bootstrap(v, s, "iqm", n_boot=n_boot, seed=seed), confidence),
+        confidence=confidence, n_boot=n_boot, seed=seed,
     )

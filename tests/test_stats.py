@@ -10,6 +10,7 @@ from scipy.stats import trim_mean
 from agents.stats import (
     STATISTIC_NAMES,
     aggregate,
+    cluster_bootstrap,
     confidence_interval,
     iqm,
     statistic,
@@ -112,3 +113,18 @@ def test_nan_runs_are_left_out_and_errors():
         statistic("max")
     with pytest.raises(ValueError):
         confidence_interval([1.0, 2.0], None, confidence=1.0)
+
+
+def test_cluster_bootstrap_resamples_whole_strata():
+    # one run per stratum: the stratified interval has zero width, the one over strata does not
+    v = [0.0, 1.0, 2.0, 3.0]
+    s = ["a", "b", "c", "d"]
+    agg = aggregate(v, s, n_boot=500, seed=0)
+    assert agg.mean_ci == (1.5, 1.5) and agg.iqm_ci == (1.5, 1.5)
+    lo, hi = agg.iqm_ci_strata
+    assert lo < 1.5 < hi and 0.0 <= lo and hi <= 3.0
+    # a replicate keeps the runs of a stratum together: strata {0, 0} and {10, 10} give means 0, 5 or 10
+    reps = cluster_bootstrap([0.0, 0.0, 10.0, 10.0], ["a", "a", "b", "b"], "mean", n_boot=400, seed=1)
+    assert set(np.unique(reps)) == {0.0, 5.0, 10.0}
+    np.testing.assert_array_equal(reps, cluster_bootstrap([0.0, 0.0, 10.0, 10.0], ["a", "a", "b", "b"], "mean",
+                                                          n_boot=400, seed=1))

@@ -1,0 +1,236 @@
+"""``skyrelay evaluate CONFIG --out DIR``: the benchmark of every method on a held-out suite.
+
+Options: ``--cache DIR`` (plans and receding-horizon rollouts, reused on rerun; default
+``<parent of --out>/evaluate_cache``), ``--methods a,b`` (a subset of the config's methods, by
+name), ``--max-scenarios N`` (the first N scenarios), ``--no-progress``.
+
+What it does (:func:`evaluate`): validate the config (:mod:`agents.evaluation`), check its
+sampler seeds against every training config and print the report (:func:`agents.evaluation.check_disjoint`),
+load every checkpoint, then fly every (scenario, method) pair with a tqdm bar
+(:mod:`agents.evaluation_methods`), and write into ``--out`` as one unit
+(:class:`envs.core.fileio.RunFolder`: the previous run or the new one, never a mix; the manifest
+last): ``per_scenario.csv``, ``aggregate.csv``, ``table.md``, ``bars.png``,
+``traj_<scenario>.png`` for the first ``trajectory_plots`` scenarios and ``evaluation.json``
+(config, seed check, methods, cache). Metrics and the table: :mod:`agents.evaluation_report`.
+
+Exit status: 0 done; 1 when no run succeeded; 2 bad input (a bad config, an unknown method, a
+missing or unusable checkpoint, an ``obs_version`` the environment lacks, an output folder that
+cannot be used), one line ``skyrelay: error: ...`` on stderr and nothing written to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+__all__ = ["EvaluationSummary", "add_parser", "evaluate", "is_run_file", "run"]
+
+_OUTPUTS = ("per_scenario.csv", "aggregate.csv", "table.md", "bars.png", "evaluation.json")
+
+
+def is_run_file(name: str) -> bool:
+    """Whether a file name in ``--out`` belongs to a ``skyrelay evaluate`` run (or is a temporary
+    file of one)."""
+    from envs.core.fileio import MANIFEST
+
+    if name in (*_OUTPUTS, MANIFEST):
+        return True
+    if name.startswith("traj_") and name.endswith(".png"):
+        return True
+    return name.startswith(".") and name.endswith(".tmp")
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``evaluate`` subcommand to an ``argparse`` subparsers object."""
+    p = subparsers.add_parser("evaluate", help="benchmark the planner, experts, heuristics and learned policies "
+                              "on a held-out suite", description=__doc__.split("\n\n")[0])
+    p.add_argument("config", help="held-out suite YAML, e.g. configs/heldout.yaml")
+    p.add_argument("--out", required=True, help="output folder (CSV, table.md, plots, manifest)")
+    p.add_argument("--cache", default=None, help="plan cache folder (default: <parent of --out>/evaluate_cache)")
+    p.add_argument("--methods", default=None, help="comma-separated method names (default: all of the config's)")
+    p.add_argument("--max-scenarios", type=int, default=None, help="evaluate only the first N scenarios")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+    return p
+
+
+@dataclass
+class EvaluationSummary:
+    """What :func:`evaluate` did.
+
+    Attributes:
+        out: the output folder. rows: the per-run rows (``per_scenario.csv``). aggregates: the
+            ``aggregate.csv`` rows. table: ``table.md``'s text. disjoint: the seed check's lines.
+        n_ok, n_failed: runs. files: the files written.
+    """
+
+    out: Path
+    rows: list[dict[str, Any]]
+    aggregates: list[dict[str, Any]]
+    table: str
+    disjoint: list[str]
+    n_ok: int
+    n_failed: int
+    files: list[str] = field(default_factory=list)
+
+
+def _bar(total: int, progress: bool) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc="evaluate", unit="run", file=sys.stderr, dynamic_ncols=True, disable=not progress)
+
+
+def _plot_panels(cfg: Any, specs: list[Any]) -> list[str]:
+    """The methods drawn in ``traj_<scenario>.png``: the planner first, then ``plot_methods``, else
+    the policies, else the straight-line heuristic."""
+    names = [m.name for m in specs]
+    first = [m.name for m in specs if m.kind == "planner"][:1]
+    if cfg.plot_methods is not None:
+        rest = [n for n in cfg.plot_methods if n in names and n not in first]
+    else:
+        rest = [m.name for m in specs if m.kind == "policy"] or [m.name for m in specs if m.kind == "straight_line"]
+    return (first + rest)[:5]
+
+
+def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | None = None,
+             methods: list[str] | None = None, max_scenarios: int | None = None, progress: bool = True,
+             stream: TextIO | None = None) -> EvaluationSummary:
+    """Run the benchmark (see the module docstring) and write its outputs into ``out``.
+
+    Args:
+        config: held-out suite YAML. out: output folder. cache_dir: plan cache (default
+            ``<parent of out>/evaluate_cache``). methods: method names (None: all).
+        max_scenarios: evaluate only the first N scenarios. progress: tqdm bar on stderr.
+        stream: where the seed check and the table are printed (default stdout).
+
+    Raises:
+        agents.evaluation.EvaluationError: bad config, method names or checkpoints.
+        envs.core.fileio.OutputError: ``out`` cannot be used.
+    """
+    from agents.demos_config import build_scenario
+    from agents.evaluation import EvaluationError, check_disjoint, load_heldout_config
+    from agents.evaluation_methods import (
+        MethodContext,
+        Run,
+        load_checkpoint,
+        run_method,
+    )
+    from agents.evaluation_report import (
+        ROW_FIELDS,
+        aggregate_rows,
+        bars_figure,
+        normalise,
+        run_rows,
+        table_markdown,
+        trajectory_figure,
+        write_csv,
+        write_png,
+    )
+    from envs.core.fileio import RunFolder, check_output_folder, write_atomic
+    from envs.mission.world import World
+    from envs.scenario.model import ScenarioError
+
+    stream = stream if stream is not None else sys.stdout
+    cfg = load_heldout_config(config)
+    specs = cfg.selected_methods(methods)
+    if max_scenarios is not None and max_scenarios < 1:
+        raise EvaluationError(f"--max-scenarios must be >= 1, got {max_scenarios}")
+    out = Path(out)
+    cache = Path(cache_dir) if cache_dir is not None else out.absolute().parent / "evaluate_cache"
+    check_output_folder(cache, what="--cache")
+    disjoint = check_disjoint(cfg)
+    for line in disjoint.lines():
+        print(line, file=stream)
+    checkpoints = {}
+    for m in specs:
+        for raw in m.checkpoint_list():
+            path = cfg.resolve(raw).resolve()
+            checkpoints[path] = load_checkpoint(path)
+    if checkpoints:
+        import torch
+
+        torch.set_num_threads(1)
+    tasks = cfg.tasks()[: max_scenarios or None]
+    names = [m.name for m in specs]
+    planner = next((m.name for m in specs if m.kind == "planner"), None)
+    random = next((m.name for m in specs if m.kind == "random"), None)
+    panels = _plot_panels(cfg, specs)
+    rows: list[dict[str, Any]] = []
+    with RunFolder(out, is_run_file, what="--out") as folder:
+        assert folder.staging is not None
+        staging = folder.staging
+        plotted = 0
+        bar = _bar(len(tasks) * len(specs), progress)
+        try:
+            for task in tasks:
+                try:
+                    world = World(build_scenario(task))
+                except ScenarioError as exc:
+                    for m in specs:
+                        rows.append({**dict.fromkeys(ROW_FIELDS, float("nan")), "scenario": task.key, "method": m.name,
+                                     "kind": m.kind, "seed": 0, "status": "failed", "reason": f"scenario: {exc}"})
+                        bar.update(1)
+                    continue
+                ctx = MethodContext(config=cfg, world=world, reset_seed=task.seed, cache_dir=cache,
+                                    checkpoints=checkpoints)
+                runs: dict[str, list[Run]] = {}
+                for m in specs:
+                    bar.set_postfix_str(f"{task.key} {m.name}", refresh=False)
+                    runs[m.name] = run_method(m, ctx)
+                    rows += run_rows(task.key, world, runs[m.name])
+                    bar.update(1)
+                if plotted < cfg.trajectory_plots and panels:
+                    fig = trajectory_figure(world, task.key, [(n, runs[n][0]) for n in panels if runs.get(n)])
+                    write_png(fig, staging / f"traj_{task.key}.png")
+                    plotted += 1
+        finally:
+            bar.close()
+        normalise(rows, planner=planner, random=random)
+        st = cfg.stats
+        aggs = aggregate_rows(rows, names, confidence=st.confidence, n_boot=st.n_boot, seed=st.seed)
+        header = [f"# skyrelay evaluate {Path(config).name}: {len(tasks)} scenario(s), {len(names)} method(s)", "",
+                  *disjoint.lines()]
+        table = table_markdown(rows, aggs, names, planner=planner, header_lines=header)
+        write_csv(staging / "per_scenario.csv", rows, ROW_FIELDS)
+        write_csv(staging / "aggregate.csv", aggs, list(aggs[0]) if aggs else ["method", "metric"])
+        write_atomic(staging / "table.md", lambda fh: fh.write(table.encode("utf-8")))
+        write_png(bars_figure(aggs, names), staging / "bars.png")
+        meta = {
+            "config": str(Path(config).resolve()),
+            "validated_config": cfg.model_dump(mode="json"),
+            "methods": names,
+            "scenarios": [t.key for t in tasks],
+            "cache": str(cache.resolve()),
+            "disjoint": {"ok": disjoint.ok, "lines": disjoint.lines()},
+        }
+        text = json.dumps(meta, indent=1, default=str).encode("utf-8")
+        write_atomic(staging / "evaluation.json", lambda fh: fh.write(text))
+        files = sorted(p.name for p in staging.iterdir() if not p.name.startswith("."))
+        n_ok = sum(1 for r in rows if r["status"] == "ok")
+        folder.commit({"status": "done", "runs_ok": n_ok, "runs_failed": len(rows) - n_ok})
+    print(table, file=stream)
+    return EvaluationSummary(out=out, rows=rows, aggregates=aggs, table=table, disjoint=disjoint.lines(), n_ok=n_ok,
+                             n_failed=len(rows) - n_ok, files=files)
+
+
+def run(args: argparse.Namespace) -> int:
+    """The ``evaluate`` subcommand; returns the exit status."""
+    from agents.evaluation import EvaluationError
+    from envs.core.fileio import OutputError
+
+    names = None if args.methods is None else [n.strip() for n in args.methods.split(",") if n.strip()]
+    try:
+        summary = evaluate(args.config, args.out, cache_dir=args.cache, methods=names,
+                           max_scenarios=args.max_scenarios, progress=not args.no_progress)
+    except (EvaluationError, OutputError) as exc:
+        print(f"skyrelay: error: {exc}", file=sys.stderr)
+        return 2
+    for r in summary.rows:
+        if r["status"] != "ok":
+            print(f"failed: {r['scenario']} {r['method']} (seed {r['seed']}): {r['reason']}", file=sys.stderr)
+    print(f"evaluate: {summary.n_ok} run(s) ok, {summary.n_failed} failed; wrote {summary.out}")
+    return 0 if summary.n_ok else 1

@@ -1,0 +1,523 @@
+"""The methods of ``skyrelay evaluate``: each flies a scenario in the environment and returns runs
+scored by :func:`envs.mission.evaluate.score` (through :func:`baselines.heuristics.run_episode`).
+
+Registry (:data:`METHODS`, ``kind`` of :class:`agents.evaluation.MethodSpec` -> function):
+
+- ``planner``: the full-horizon planner, :func:`baselines.planner.plan` with the config's
+  settings. Plans take minutes, so each is cached as a plan folder (:meth:`baselines.plan.Plan.save`)
+  in the cache folder, named by the scenario's fingerprint
+  (:func:`envs.scenario.model.scenario_fingerprint`) and a digest of the settings
+  (:func:`planner_cache_key`), and reused when the same scenario is evaluated with the same
+  settings again. The plan is replayed in the environment (its radii as the proxy's); its compute
+  per episode is the planner's wall time stored in the plan file.
+- ``receding``: the receding-horizon expert (:class:`agents.experts.RecedingHorizonExpert`),
+  cached the same way (one ``.npz`` per scenario and settings), replayed; compute: the sum of its
+  planner calls' wall times, one decision per call.
+- ``straight_line``, ``hover``: :class:`baselines.heuristics.StraightLineRelayPolicy`,
+  :class:`baselines.heuristics.HoverPolicy`.
+- ``random``: uniform actions in ``[-1, 1]^3`` per UAV and step from ``numpy.random.default_rng(seed)``.
+- ``policy``: a learned shared-parameter policy from a checkpoint folder (``policy.zip``, an SB3
+  ``PPO.save``, and ``policy.json``: ``format``, ``algo``, ``obs_version``, ``env``, ``config``,
+  ``train_scenarios``), one run per checkpoint (one per training seed). The environment gets the
+  ``env`` keywords of ``policy.json`` and its ``obs_version`` (:func:`make_env`, the one place that
+  passes it).
+
+Compute per decision: ``time.perf_counter`` around each call of the policy's ``act`` (the whole
+team's decision for one step: the ``n_p`` observations in one forward pass of the shared network,
+one environment, no batching across scenarios; torch on one thread); the environment's step is
+not counted.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import json
+import math
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from agents.evaluation import EvaluationError, HeldoutConfig, MethodSpec
+from agents.experts import ExpertError, make_expert, rollout
+from baselines.heuristics import HoverPolicy, StraightLineRelayPolicy, run_episode
+from baselines.plan import PLAN_JSON, Plan, PlanError
+from baselines.planner import NoPlanError, plan
+from envs.core.command import actions_from_velocities
+from envs.core.fileio import new_file_mode, write_atomic
+from envs.mission.evaluate import Score
+from envs.mission.world import World
+from envs.relay_env import RelayEnv
+from envs.scenario.model import scenario_fingerprint
+
+__all__ = [
+    "METHODS",
+    "POLICY_JSON",
+    "POLICY_ZIP",
+    "Checkpoint",
+    "MethodContext",
+    "RandomPolicy",
+    "ReplayPolicy",
+    "Run",
+    "TimedPolicy",
+    "cached_plan",
+    "cached_receding",
+    "env_obs_versions",
+    "load_checkpoint",
+    "make_env",
+    "planner_cache_key",
+    "receding_cache_key",
+    "run_method",
+]
+
+POLICY_ZIP = "policy.zip"
+POLICY_JSON = "policy.json"
+
+
+@dataclass
+class Run:
+    """One scenario flown by one method with one seed.
+
+    Attributes:
+        method, kind: the method's name and kind. seed: the random seed, the checkpoint's
+            training seed, or 0.
+        status: ``ok`` or ``failed`` (``reason`` says why; no score).
+        score: the evaluator's score of the flown trajectory (ITM and proxy).
+        positions_m: ``(T+1, n_p, 3)`` the flown positions, metres.
+        decision_s: ``(K,)`` wall seconds of each decision (empty for the planner: one solve for
+            the whole mission).
+        episode_compute_s: wall seconds of computing the whole episode's actions.
+        planner_wall_s: the planner's wall time from its plan file (planner runs only).
+        meta: facts to report (cache hit, termination, checkpoint, replay error).
+    """
+
+    method: str
+    kind: str
+    seed: int
+    status: str = "ok"
+    reason: str = ""
+    score: Score | None = None
+    positions_m: np.ndarray | None = None
+    decision_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    episode_compute_s: float = math.nan
+    planner_wall_s: float = math.nan
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Checkpoint:
+    """A loaded learned policy: the SB3 model, its ``policy.json`` and folder."""
+
+    path: Path
+    model: Any
+    meta: dict[str, Any]
+
+    @property
+    def obs_version(self) -> int:
+        return int(self.meta["obs_version"])
+
+    @property
+    def training_seed(self) -> int | None:
+        """``config.seed`` of ``policy.json`` when it is an int, else None."""
+        cfg = self.meta.get("config")
+        s = cfg.get("seed") if isinstance(cfg, dict) else None
+        return s if isinstance(s, int) and not isinstance(s, bool) else None
+
+
+@dataclass
+class MethodContext:
+    """What every method needs for one scenario.
+
+    Attributes:
+        config: the suite. world: the scenario's world (built once for all methods).
+        reset_seed: the environment's reset seed (the task's). cache_dir: plans and rollouts.
+        checkpoints: loaded checkpoints by folder (loaded once per evaluation, shared).
+    """
+
+    config: HeldoutConfig
+    world: World
+    reset_seed: int
+    cache_dir: Path
+    checkpoints: dict[Path, Checkpoint] = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------------------------
+# The environment (the one place that passes obs_version)
+# --------------------------------------------------------------------------------------------
+
+
+def env_obs_versions() -> tuple[int, ...]:
+    """The observation versions :class:`envs.relay_env.RelayEnv` offers: ``(1,)`` when it has no
+    ``obs_version`` keyword, else those its module lists in ``OBS_VERSIONS`` (``(1, 2)`` if it
+    does not list them)."""
+    if "obs_version" not in inspect.signature(RelayEnv.__init__).parameters:
+        return (1,)
+    from envs import relay_env
+
+    return tuple(getattr(relay_env, "OBS_VERSIONS", (1, 2)))
+
+
+def make_env(world: World, *, link_mode: str = "itm", r_con_m: Any = None, obs_version: int | None = None,
+             env_kwargs: Mapping[str, Any] | None = None) -> RelayEnv:
+    """The evaluation environment of ``world``.
+
+    Args:
+        world: the scenario's world.
+        link_mode: the env's link mode (``env_kwargs`` may set it instead).
+        r_con_m: proxy radii (e.g. a plan's ``(n_hops, N)``); None: the scenario's.
+        obs_version: the observation version a policy needs; passed only when the env accepts
+            the keyword (None: the env's default).
+        env_kwargs: more :class:`RelayEnv` keywords (a checkpoint's ``env``).
+
+    Raises:
+        EvaluationError: an ``obs_version`` the env lacks, or keywords it refuses.
+    """
+    kw: dict[str, Any] = {"link_mode": link_mode}
+    kw.update({k: v for k, v in (env_kwargs or {}).items() if k not in ("scenario", "obs_version")})
+    if r_con_m is not None:
+        kw["r_con_m"] = r_con_m
+    if obs_version is not None:
+        versions = env_obs_versions()
+        if obs_version not in versions:
+            raise EvaluationError(f"obs_version {obs_version}: this environment offers observation version(s) "
+                                  f"{list(versions)}")
+        if "obs_version" in inspect.signature(RelayEnv.__init__).parameters:
+            kw["obs_version"] = obs_version
+    if isinstance(kw.get("terrain_lookahead_s"), list):
+        kw["terrain_lookahead_s"] = tuple(kw["terrain_lookahead_s"])
+    try:
+        return RelayEnv(world, **kw)
+    except (TypeError, ValueError) as exc:
+        raise EvaluationError(f"environment keywords {sorted(kw)}: {exc}") from None
+
+
+# --------------------------------------------------------------------------------------------
+# Policies
+# --------------------------------------------------------------------------------------------
+
+
+class RandomPolicy:
+    """Uniform random actions in ``[-1, 1]^3`` per UAV and step, seeded (reproducible per seed)."""
+
+    def __init__(self, seed: int) -> None:
+        self.seed = int(seed)
+        self._rng = np.random.default_rng(self.seed)
+        self._agents: list[str] = []
+
+    def reset(self, env: Any) -> None:
+        self._rng = np.random.default_rng(self.seed)
+        self._agents = list(env.unwrapped.possible_agents)
+
+    def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Any]) -> dict[str, np.ndarray]:
+        a = self._rng.uniform(-1.0, 1.0, size=(len(self._agents), 3))
+        return {name: a[k] for k, name in enumerate(self._agents)}
+
+
+class ReplayPolicy:
+    """Replays a list of per-step action dicts (a plan's :meth:`~baselines.plan.Plan.to_actions`)."""
+
+    def __init__(self, actions: list[dict[str, np.ndarray]]) -> None:
+        self.actions = actions
+        self._i = 0
+
+    def reset(self, env: Any) -> None:
+        self._i = 0
+
+    def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Any]) -> dict[str, np.ndarray]:
+        a = self.actions[self._i]
+        self._i += 1
+        return a
+
+
+class TimedPolicy:
+    """Wraps a policy and records the wall seconds of each ``act`` call (``time.perf_counter``)."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.seconds: list[float] = []
+
+    def reset(self, env: Any) -> None:
+        self.seconds = []
+        self.inner.reset(env)
+
+    def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Any]) -> dict[str, np.ndarray]:
+        t0 = time.perf_counter()
+        out = self.inner.act(observations, infos)
+        self.seconds.append(time.perf_counter() - t0)
+        return out
+
+
+def _fly(ctx: MethodContext, spec: MethodSpec, seed: int, policy: Any, env: RelayEnv) -> Run:
+    """Run one episode of ``policy`` and package it (compute = the act calls)."""
+    timed = TimedPolicy(policy)
+    try:
+        res = run_episode(env, timed, seed=ctx.reset_seed)
+    finally:
+        env.close()
+    t = np.asarray(timed.seconds, dtype=np.float64)
+    return Run(method=spec.name, kind=spec.kind, seed=seed, score=res.score,
+               positions_m=np.asarray(res.trajectory.positions_m), decision_s=t, episode_compute_s=float(t.sum()),
+               meta={"n_projected": res.n_projected})
+
+
+# --------------------------------------------------------------------------------------------
+# Caches of the planner and the receding-horizon expert
+# --------------------------------------------------------------------------------------------
+
+
+def _digest(data: Any) -> str:
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:12]
+
+
+def planner_cache_key(world: World, settings: Any) -> str:
+    """``plan-<scenario fingerprint>-<settings digest>``: the cache folder of a plan."""
+    return f"plan-{scenario_fingerprint(world.scenario)}-{_digest(settings.model_dump(mode='json'))}"
+
+
+def receding_cache_key(world: World, cfg: HeldoutConfig) -> str:
+    """``receding-<scenario fingerprint>-<expert digest>``: the cache file stem of a rollout."""
+    s = cfg.expert.planner_settings(cfg.source_dir).model_dump(mode="json")
+    e = cfg.expert.model_dump(mode="json", exclude={"planner", "planner_overrides"})
+    return f"receding-{scenario_fingerprint(world.scenario)}-{_digest({'expert': e, 'settings': s})}"
+
+
+def cached_plan(world: World, settings: Any, cache_dir: Path) -> tuple[Plan, bool]:
+    """The full-horizon plan of ``world`` under ``settings``, from the cache or solved (and cached).
+
+    Returns:
+        ``(plan, hit)``; ``hit`` is True when the plan came from the cache.
+
+    Raises:
+        baselines.planner.NoPlanError: the planner found no plan (nothing is cached).
+    """
+    d = Path(cache_dir) / planner_cache_key(world, settings)
+    if (d / PLAN_JSON).is_file():
+        try:
+            p = Plan.load(d)
+            p.check_scenario(world.scenario)
+            return p, True
+        except PlanError:
+            pass  # a damaged entry: solve again and replace it
+    p = plan(world, settings)
+    Path(cache_dir).mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{d.name}.partial-", dir=cache_dir))
+    try:
+        p.save(staging)
+        os.chmod(staging, new_file_mode(0o777))
+        if d.exists():
+            shutil.rmtree(d)
+        os.rename(staging, d)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return p, False
+
+
+def cached_receding(world: World, cfg: HeldoutConfig, cache_dir: Path) -> tuple[dict[str, Any], bool]:
+    """The receding-horizon expert's episode of ``world``, from the cache or run (and cached).
+
+    Returns:
+        ``({"velocities_mps" (N, n_p, 3), "positions_m" (N+1, n_p, 3), "r_con_m" (n_hops, N),
+        "label_seconds" (L,), "status" dict}, hit)``.
+
+    Raises:
+        agents.experts.ExpertError: some window had no plan.
+    """
+    f = Path(cache_dir) / (receding_cache_key(world, cfg) + ".npz")
+    if f.is_file():
+        try:
+            with np.load(f, allow_pickle=False) as z:
+                out = {k: np.array(z[k]) for k in ("velocities_mps", "positions_m", "r_con_m", "label_seconds")}
+                out["status"] = json.loads(str(z["status"]))
+            if out["velocities_mps"].shape[:2] == (world.scenario.n_steps, world.scenario.n_uavs):
+                return out, True
+        except (OSError, ValueError, KeyError):
+            pass  # a damaged entry: run again and replace it
+    expert = make_expert(cfg.expert, cfg.source_dir)
+    r = rollout(expert, world)
+    out = {"velocities_mps": r.velocities_mps, "positions_m": r.positions_m, "r_con_m": r.r_con_m,
+           "label_seconds": np.array([rec.seconds for rec in r.labels]), "status": r.status.as_dict()}
+    Path(cache_dir).mkdir(parents=True, exist_ok=True)
+    arrays = {k: v for k, v in out.items() if k != "status"}
+    write_atomic(f, lambda fh: np.savez(fh, status=np.array(json.dumps(out["status"])), **arrays))
+    return out, False
+
+
+def _replay_error(run: Run, positions: np.ndarray) -> float:
+    if run.positions_m is None or run.positions_m.shape != positions.shape:
+        return math.inf
+    return float(np.max(np.abs(run.positions_m - positions)))
+
+
+# --------------------------------------------------------------------------------------------
+# Checkpoints
+# --------------------------------------------------------------------------------------------
+
+
+def load_checkpoint(path: str | Path) -> Checkpoint:
+    """Load a learned policy's checkpoint folder (``policy.zip`` + ``policy.json``).
+
+    Uses :func:`agents.policy_io.load_policy` when that module exists, else reads the two files
+    itself (``stable_baselines3.PPO.load`` on the CPU and the JSON).
+
+    Raises:
+        EvaluationError: a missing folder or file, a ``policy.json`` that is not JSON or lacks
+            ``format: 1`` or an ``obs_version`` of 1 or 2, an ``obs_version`` the environment
+            lacks, a model that cannot be loaded.
+    """
+    d = Path(path)
+    if not d.is_dir():
+        raise EvaluationError(f"checkpoint {d}: no such folder")
+    for name in (POLICY_ZIP, POLICY_JSON):
+        if not (d / name).is_file():
+            raise EvaluationError(f"checkpoint {d}: {name} missing (a checkpoint holds {POLICY_ZIP} and {POLICY_JSON})")
+    try:
+        meta = json.loads((d / POLICY_JSON).read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise EvaluationError(f"checkpoint {d}: {POLICY_JSON} is not readable JSON ({exc})") from None
+    if not isinstance(meta, dict) or meta.get("format") != 1:
+        raise EvaluationError(f"checkpoint {d}: {POLICY_JSON} needs \"format\": 1")
+    ov = meta.get("obs_version")
+    if isinstance(ov, bool) or ov not in (1, 2):
+        raise EvaluationError(f"checkpoint {d}: {POLICY_JSON} obs_version must be 1 or 2, got {ov!r}")
+    if ov not in env_obs_versions():
+        raise EvaluationError(f"checkpoint {d}: obs_version {ov}: this environment offers observation version(s) "
+                              f"{list(env_obs_versions())}")
+    if not isinstance(meta.get("env", {}), dict):
+        raise EvaluationError(f"checkpoint {d}: {POLICY_JSON} env must be a mapping of environment keywords")
+    try:
+        try:
+            from agents.policy_io import load_policy
+        except ImportError:
+            from stable_baselines3 import PPO
+
+            model = PPO.load(str(d / POLICY_ZIP), device="cpu")
+        else:
+            model, meta = load_policy(d)
+    except EvaluationError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a corrupt or foreign zip: SB3 raises many kinds
+        raise EvaluationError(f"checkpoint {d}: cannot load {POLICY_ZIP} ({type(exc).__name__}: {exc})") from None
+    return Checkpoint(path=d, model=model, meta=dict(meta))
+
+
+def _policy_agent(ck: Checkpoint, deterministic: bool) -> Any:
+    """The acting adapter of a checkpoint: :class:`agents.policy_io.PolicyAgent` when it exists,
+    else :class:`agents.train_ppo.SharedPolicy` (the same ``reset`` / ``act`` protocol)."""
+    try:
+        from agents.policy_io import PolicyAgent
+    except ImportError:
+        from agents.train_ppo import SharedPolicy
+
+        return SharedPolicy(ck.model, deterministic=deterministic)
+    try:
+        return PolicyAgent(ck.model, deterministic=deterministic)
+    except TypeError:
+        return PolicyAgent(ck.model)
+
+
+# --------------------------------------------------------------------------------------------
+# The methods
+# --------------------------------------------------------------------------------------------
+
+
+def _planner(spec: MethodSpec, ctx: MethodContext) -> list[Run]:
+    settings = ctx.config.planner.planner_settings(ctx.config.source_dir)
+    try:
+        p, hit = cached_plan(ctx.world, settings, ctx.cache_dir)
+    except NoPlanError as exc:
+        return [Run(spec.name, spec.kind, 0, status="failed", reason=f"no plan: {exc}")]
+    env = make_env(ctx.world, link_mode=ctx.config.env.link_mode, r_con_m=p.r_con_m)
+    run = _fly(ctx, spec, 0, ReplayPolicy(p.to_actions(ctx.world.scenario)), env)
+    run.decision_s = np.zeros(0)
+    run.episode_compute_s = run.planner_wall_s = float(p.total_time_s)
+    run.meta.update(cache_hit=hit, termination=p.termination, converged=p.converged,
+                    plan_J_itm=p.j_itm, plan_chain_steps_itm=p.itm_chain_steps,
+                    replay_error_m=_replay_error(run, p.positions_m))
+    return [run]
+
+
+def _receding(spec: MethodSpec, ctx: MethodContext) -> list[Run]:
+    try:
+        r, hit = cached_receding(ctx.world, ctx.config, ctx.cache_dir)
+    except ExpertError as exc:
+        return [Run(spec.name, spec.kind, 0, status="failed", reason=f"no plan: {exc}")]
+    sc = ctx.world.scenario
+    names = [f"uav_{k}" for k in range(sc.n_uavs)]
+    a = actions_from_velocities(r["velocities_mps"], sc.uav_array("v_max_mps"))
+    actions = [{names[k]: a[i, k].copy() for k in range(sc.n_uavs)} for i in range(a.shape[0])]
+    env = make_env(ctx.world, link_mode=ctx.config.env.link_mode, r_con_m=r["r_con_m"])
+    run = _fly(ctx, spec, 0, ReplayPolicy(actions), env)
+    run.decision_s = np.asarray(r["label_seconds"], dtype=np.float64)
+    run.episode_compute_s = float(run.decision_s.sum())
+    run.meta.update(cache_hit=hit, termination=r["status"].get("termination"),
+                    replay_error_m=_replay_error(run, r["positions_m"]))
+    return [run]
+
+
+def _heuristic(make: Callable[[], Any]) -> Callable[[MethodSpec, MethodContext], list[Run]]:
+    def method(spec: MethodSpec, ctx: MethodContext) -> list[Run]:
+        env = make_env(ctx.world, link_mode=ctx.config.env.link_mode)
+        return [_fly(ctx, spec, 0, make(), env)]
+
+    return method
+
+
+def _random(spec: MethodSpec, ctx: MethodContext) -> list[Run]:
+    return [_fly(ctx, spec, s, RandomPolicy(s), make_env(ctx.world, link_mode=ctx.config.env.link_mode))
+            for s in spec.seed_list()]
+
+
+def _policy(spec: MethodSpec, ctx: MethodContext) -> list[Run]:
+    runs = []
+    for i, raw in enumerate(spec.checkpoint_list()):
+        path = ctx.config.resolve(raw).resolve()
+        ck = ctx.checkpoints.get(path)
+        if ck is None:
+            ck = ctx.checkpoints[path] = load_checkpoint(path)
+        seed = ck.training_seed if ck.training_seed is not None else i
+        env = make_env(ctx.world, link_mode=ctx.config.env.link_mode, obs_version=ck.obs_version,
+                       env_kwargs=ck.meta.get("env") or {})
+        agent = env.possible_agents[0]
+        want, got = tuple(ck.model.observation_space.shape), tuple(env.observation_space(agent).shape)
+        if want != got:
+            env.close()
+            runs.append(Run(spec.name, spec.kind, seed, status="failed",
+                            reason=f"checkpoint {path.name} expects observations of shape {want}, the env gives {got} "
+                                   f"for {ctx.world.scenario.n_uavs} UAVs (obs_version {ck.obs_version})",
+                            meta={"checkpoint": str(path)}))
+            continue
+        run = _fly(ctx, spec, seed, _policy_agent(ck, spec.deterministic), env)
+        run.meta.update(checkpoint=str(path), obs_version=ck.obs_version, algo=ck.meta.get("algo"))
+        runs.append(run)
+    return runs
+
+
+METHODS: Mapping[str, Callable[[MethodSpec, MethodContext], list[Run]]] = MappingProxyType({
+    "planner": _planner,
+    "receding": _receding,
+    "straight_line": _heuristic(StraightLineRelayPolicy),
+    "hover": _heuristic(HoverPolicy),
+    "random": _random,
+    "policy": _policy,
+})
+"""Method kind -> ``f(spec, ctx) -> list[Run]`` (read-only)."""
+
+
+def run_method(spec: MethodSpec, ctx: MethodContext) -> list[Run]:
+    """Fly ``ctx``'s scenario with ``spec``'s method: one :class:`Run` per seed / checkpoint.
+
+    Raises:
+        EvaluationError: a checkpoint that cannot be used (missing, bad ``policy.json``, an
+            ``obs_version`` the env lacks); a scenario the planner finds no plan for is a failed
+            run, not an error.
+    """
+    return METHODS[spec.kind](spec, ctx)

@@ -1,0 +1,336 @@
+"""The outputs of ``skyrelay evaluate``: per-run metrics, aggregates, the table and the plots.
+
+Metrics per run (one row of ``per_scenario.csv``: scenario x method x seed; :func:`run_rows`):
+
+- ``chain_up_frac``: steps with the whole chain up under ITM over the mission's ``N`` steps
+  (steps not flown after a crash count as down); ``chain_up_steps`` the count.
+- ``J_itm`` and its terms ``J_drag``, ``J_acceleration``, ``J_gravity``, ``J_chain`` (45), the
+  chain judged by ITM; ``J_proxy``; ``penalty_total`` and each penalty (``pen_*``, including
+  ``pen_early_end``, the chain cost of steps not flown).
+- ``norm_score = (J_random - J_itm) / (J_random - J_planner)`` with ``J_random`` the mean
+  ``J_itm`` of the random runs of the scenario and ``J_planner`` the planner's: 1 is the
+  planner, 0 random, above 1 better than the planner (NaN when either is missing or they are
+  within 1e-9 of each other). J alone does not charge a crash's lost steps; ``norm_cost`` is
+  the same score on ``J_itm + penalty_total`` (minus the episode's return), which does.
+- ``viol_<kind>``: UAV-steps with each violation (area, no_fly, collision, ground, crash).
+- ``decision_p50_ms``, ``decision_p99_ms``: percentiles of the wall time per decision;
+  ``episode_compute_s``: per episode; ``planner_wall_s``: the planner's wall time on the scenario
+  (from its plan file), and ``compute_ratio = planner_wall_s / episode_compute_s``.
+
+Aggregates (``aggregate.csv``; :func:`aggregate_rows`): per method and metric, over its runs
+(scenarios x seeds), the mean, median and IQM with 95 % stratified bootstrap intervals
+(:mod:`agents.stats`, strata = scenarios). ``table.md`` (:func:`table_markdown`) has one row per
+method: its chain-up steps as a fraction of the planner's in aggregate (sums over the scenarios
+both have, the method's seeds averaged per scenario), the normalised score's IQM [CI], the
+chain-up fraction's IQM [CI], violations summed per kind, the median compute per episode and
+the aggregate compute ratio to the planner (summed planner wall time over summed compute).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.evaluation_methods import Run
+from agents.stats import aggregate
+from envs.core.fileio import write_atomic
+from envs.mission.rules import VIOLATIONS
+from envs.mission.world import World
+
+__all__ = [
+    "AGGREGATED_METRICS",
+    "ROW_FIELDS",
+    "aggregate_rows",
+    "bars_figure",
+    "method_summary",
+    "normalise",
+    "run_rows",
+    "table_markdown",
+    "terrain_name",
+    "trajectory_figure",
+    "write_csv",
+    "write_png",
+]
+
+ROW_FIELDS: tuple[str, ...] = (
+    "scenario", "method", "kind", "seed", "status", "reason", "n_uavs", "terrain", "n_steps", "steps_flown",
+    "chain_up_steps", "chain_up_frac", "J_itm", "J_drag", "J_acceleration", "J_gravity", "J_chain", "J_proxy",
+    "penalty_total", "pen_area", "pen_no_fly", "pen_collision", "pen_ground", "pen_early_end",
+    *(f"viol_{k}" for k in VIOLATIONS), "terminated_at", "J_random", "J_planner", "norm_score", "norm_cost",
+    "decisions", "decision_p50_ms", "decision_p99_ms", "episode_compute_s", "planner_wall_s", "compute_ratio",
+    "cache_hit", "termination", "replay_error_m", "checkpoint",
+)
+"""Columns of ``per_scenario.csv``."""
+
+AGGREGATED_METRICS: tuple[str, ...] = (
+    "norm_score", "norm_cost", "chain_up_frac", "J_itm", "penalty_total", "episode_compute_s", "decision_p50_ms",
+    "decision_p99_ms",
+)
+"""Metrics of ``aggregate.csv``."""
+
+_NAN = float("nan")
+
+
+def terrain_name(world: World) -> str:
+    """The embedded crop's name (``N55W003_lothian``, ...) or the DEM file's stem."""
+    dem = world.scenario.terrain.dem
+    if isinstance(dem, str) and dem.startswith("embedded:"):
+        return dem.split(":", 1)[1]
+    return Path(dem if isinstance(dem, str) else dem[0]).stem
+
+
+def run_rows(key: str, world: World, runs: Sequence[Run]) -> list[dict[str, Any]]:
+    """One row (:data:`ROW_FIELDS`) per run of one scenario (the normalised scores are filled in
+    by :func:`normalise`)."""
+    sc = world.scenario
+    rows = []
+    for r in runs:
+        row: dict[str, Any] = dict.fromkeys(ROW_FIELDS, _NAN)
+        row.update(scenario=key, method=r.method, kind=r.kind, seed=r.seed, status=r.status, reason=r.reason,
+                   n_uavs=sc.n_uavs, terrain=terrain_name(world), n_steps=sc.n_steps,
+                   cache_hit=r.meta.get("cache_hit", ""), termination=r.meta.get("termination", ""),
+                   replay_error_m=r.meta.get("replay_error_m", _NAN), checkpoint=r.meta.get("checkpoint", ""),
+                   planner_wall_s=r.planner_wall_s, terminated_at="")
+        s = r.score
+        if s is not None:
+            c = s.costs_itm
+            row.update(steps_flown=s.n_steps, chain_up_steps=s.steps_chain_up_itm,
+                       chain_up_frac=s.steps_chain_up_itm / sc.n_steps, J_itm=s.J_itm, J_drag=c.drag,
+                       J_acceleration=c.acceleration, J_gravity=c.gravity, J_chain=c.chain, J_proxy=s.J_proxy,
+                       penalty_total=s.penalty_total,
+                       terminated_at="" if s.terminated_at is None else s.terminated_at)
+            for k in ("area", "no_fly", "collision", "ground", "early_end"):
+                row[f"pen_{k}"] = float(s.penalties.get(k, 0.0))
+            for k in VIOLATIONS:
+                row[f"viol_{k}"] = int(s.violation_counts.get(k, 0))
+            d = r.decision_s
+            row["decisions"] = int(d.size)
+            if d.size:
+                row["decision_p50_ms"] = float(np.percentile(d, 50) * 1e3)
+                row["decision_p99_ms"] = float(np.percentile(d, 99) * 1e3)
+            row["episode_compute_s"] = r.episode_compute_s
+        rows.append(row)
+    return rows
+
+
+def normalise(rows: list[dict[str, Any]], *, planner: str | None, random: str | None) -> None:
+    """Fill ``J_random``, ``J_planner``, ``norm_score``, ``norm_cost``, ``planner_wall_s`` and
+    ``compute_ratio`` of every row, per scenario, from the planner's and the random method's rows
+    (their names; None: not evaluated, the scores stay NaN)."""
+    by_scen: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        by_scen.setdefault(r["scenario"], []).append(r)
+
+    def ok(rs: list[dict[str, Any]], name: str | None) -> list[dict[str, Any]]:
+        return [r for r in rs if name is not None and r["method"] == name and r["status"] == "ok"]
+
+    for rs in by_scen.values():
+        rand, plan = ok(rs, random), ok(rs, planner)
+        j_r = float(np.mean([r["J_itm"] for r in rand])) if rand else _NAN
+        c_r = float(np.mean([r["J_itm"] + r["penalty_total"] for r in rand])) if rand else _NAN
+        j_p = plan[0]["J_itm"] if plan else _NAN
+        c_p = plan[0]["J_itm"] + plan[0]["penalty_total"] if plan else _NAN
+        wall = plan[0]["planner_wall_s"] if plan else _NAN
+        for r in rs:
+            r["J_random"], r["J_planner"], r["planner_wall_s"] = j_r, j_p, wall
+            if r["status"] != "ok":
+                continue
+            den, den_c = j_r - j_p, c_r - c_p
+            r["norm_score"] = (j_r - r["J_itm"]) / den if abs(den) > 1e-9 else _NAN
+            r["norm_cost"] = (c_r - (r["J_itm"] + r["penalty_total"])) / den_c if abs(den_c) > 1e-9 else _NAN
+            comp = r["episode_compute_s"]
+            r["compute_ratio"] = wall / comp if comp > 0 and math.isfinite(wall) else _NAN
+
+
+def aggregate_rows(rows: list[dict[str, Any]], methods: Sequence[str], *, confidence: float, n_boot: int,
+                   seed: int) -> list[dict[str, Any]]:
+    """Per method and metric of :data:`AGGREGATED_METRICS`: mean, median, IQM and their intervals
+    over the method's successful runs, stratified by scenario."""
+    out = []
+    for m in methods:
+        mine = [r for r in rows if r["method"] == m and r["status"] == "ok"]
+        strata = [r["scenario"] for r in mine]
+        for metric in AGGREGATED_METRICS:
+            a = aggregate([float(r[metric]) for r in mine], strata, confidence=confidence, n_boot=n_boot, seed=seed)
+            out.append({"method": m, "metric": metric, **a.as_dict()})
+    return out
+
+
+def method_summary(rows: list[dict[str, Any]], method: str, planner: str | None) -> dict[str, Any]:
+    """The aggregate facts of ``table.md`` for one method (see the module docstring)."""
+    mine = [r for r in rows if r["method"] == method and r["status"] == "ok"]
+    failed = sum(1 for r in rows if r["method"] == method and r["status"] != "ok")
+    plan = {r["scenario"]: r for r in rows if planner is not None and r["method"] == planner and r["status"] == "ok"}
+    per_scen: dict[str, list[float]] = {}
+    for r in mine:
+        per_scen.setdefault(r["scenario"], []).append(float(r["chain_up_steps"]))
+    common = [k for k in per_scen if k in plan]
+    p_steps = sum(float(plan[k]["chain_up_steps"]) for k in common)
+    m_steps = sum(float(np.mean(per_scen[k])) for k in common)
+    comp = [float(r["episode_compute_s"]) for r in mine if math.isfinite(float(r["episode_compute_s"]))]
+    wall = sum(float(plan[k]["planner_wall_s"]) for k in common)
+    m_comp = sum(float(np.mean([r["episode_compute_s"] for r in mine if r["scenario"] == k])) for k in common)
+    return {
+        "runs": len(mine),
+        "failed": failed,
+        "scenarios": len(per_scen),
+        "chain_vs_planner": m_steps / p_steps if p_steps > 0 else _NAN,
+        "chain_steps": m_steps,
+        "planner_chain_steps": p_steps,
+        "violations": {k: int(sum(int(r[f"viol_{k}"]) for r in mine)) for k in VIOLATIONS},
+        "compute_median_s": float(np.median(comp)) if comp else _NAN,
+        "compute_ratio": wall / m_comp if m_comp > 0 else _NAN,
+        "decision_p50_ms": float(np.median([r["decision_p50_ms"] for r in mine])) if mine else _NAN,
+        "decision_p99_ms": float(np.max([r["decision_p99_ms"] for r in mine])) if mine else _NAN,
+    }
+
+
+def _fmt(x: float, nd: int = 2) -> str:
+    return "–" if x is None or not math.isfinite(x) else f"{x:.{nd}f}"
+
+
+def _ci(agg: dict[str, Any] | None, nd: int = 2) -> str:
+    if agg is None or agg["n"] == 0:
+        return "–"
+    return (f"{_fmt(agg['iqm'], nd)} [{_fmt(agg['iqm_lo'], nd)}, {_fmt(agg['iqm_hi'], nd)}] "
+            f"({_fmt(agg['iqm_strata_lo'], nd)}, {_fmt(agg['iqm_strata_hi'], nd)})")
+
+
+def _ratio(x: float) -> str:
+    if not math.isfinite(x):
+        return "–"
+    return f"{x:,.0f}x" if x >= 10 else f"{x:.2g}x"
+
+
+def _time(s: float) -> str:
+    if not math.isfinite(s):
+        return "–"
+    return f"{s:.1f} s" if s >= 1.0 else f"{s * 1e3:.2f} ms"
+
+
+def table_markdown(rows: list[dict[str, Any]], aggs: list[dict[str, Any]], methods: Sequence[str], *,
+                   planner: str | None, header_lines: Sequence[str] = ()) -> str:
+    """``table.md``: the header lines, then one row per method (see the module docstring)."""
+    idx = {(a["method"], a["metric"]): a for a in aggs}
+    out = [*header_lines, ""] if header_lines else []
+    out += [
+        ("| method | runs (failed) | chain-up steps, of the planner's | chain-up fraction IQM [95 % CI] (over scenarios) | "
+         "normalised score IQM [95 % CI] (over scenarios) | violations (area / no-fly / collision / ground / crash) | "
+         "compute per episode (median) | planner / compute | decision p50 / p99 |"),
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for m in methods:
+        s = method_summary(rows, m, planner)
+        v = s["violations"]
+        frac = f"{100 * s['chain_vs_planner']:.1f} %" if math.isfinite(s["chain_vs_planner"]) else "–"
+        ratio = _ratio(s["compute_ratio"])
+        dec = (f"{_fmt(s['decision_p50_ms'], 3)} / {_fmt(s['decision_p99_ms'], 3)} ms"
+               if math.isfinite(s["decision_p50_ms"]) else "–")
+        out.append(
+            f"| {m} | {s['runs']} ({s['failed']}) | {frac} | {_ci(idx.get((m, 'chain_up_frac')))} | "
+            f"{_ci(idx.get((m, 'norm_score')))} | {v['area']} / {v['no_fly']} / {v['collision']} / {v['ground']} / "
+            f"{v['crash']} | {_time(s['compute_median_s'])} | {ratio} | {dec} |"
+        )
+    out += [
+        "",
+        "Chain-up steps under ITM, summed over the scenarios both flew (seeds averaged per scenario), as a fraction",
+        "of the planner's. Normalised score (J_random - J) / (J_random - J_planner) per run: 1 = the planner,",
+        "0 = random. IQM = interquartile mean over runs (scenarios x seeds); [95 % CI] from a stratified bootstrap",
+        "(runs resampled within each scenario: the spread over training seeds, zero for a method with one run per",
+        "scenario); (over scenarios): 95 % interval when whole scenarios are resampled. Violations: UAV-steps summed",
+        "over runs. planner / compute: summed",
+        "planner wall time over summed compute per episode on the same scenarios. Decision: wall time of one act",
+        "call (all UAVs of one step), median of the runs' p50 / largest p99 (receding: one planner call).",
+    ]
+    return "\n".join(out) + "\n"
+
+
+def write_csv(path: Path, rows: list[dict[str, Any]], fields: Sequence[str]) -> Path:
+    """Write ``rows`` as CSV (atomically); floats with ``repr`` precision, NaN as empty."""
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(fields), extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: ("" if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()})
+    data = buf.getvalue().encode("utf-8")
+    return write_atomic(path, lambda fh: fh.write(data))
+
+
+# --------------------------------------------------------------------------------------------
+# Figures
+# --------------------------------------------------------------------------------------------
+
+
+def _figure(w: float, h: float) -> Any:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(w, h), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def write_png(fig: Any, path: Path, dpi: int = 110) -> Path:
+    """Write a figure as PNG atomically."""
+    return write_atomic(path, lambda fh: fig.savefig(fh, dpi=dpi, format="png"))
+
+
+def bars_figure(aggs: list[dict[str, Any]], methods: Sequence[str]) -> Any:
+    """Per-method bars (IQM) with their intervals: normalised score and chain-up fraction."""
+    fig = _figure(max(6.0, 1.2 * len(methods) + 3.0), 4.0)
+    idx = {(a["method"], a["metric"]): a for a in aggs}
+    x = np.arange(len(methods))
+    for j, (metric, label) in enumerate((("norm_score", "normalised score (1 = planner, 0 = random)"),
+                                         ("chain_up_frac", "fraction of steps with the chain up (ITM)"))):
+        ax = fig.add_subplot(1, 2, j + 1)
+        vals = np.array([idx[(m, metric)]["iqm"] if (m, metric) in idx else np.nan for m in methods], dtype=float)
+        lo = np.array([idx[(m, metric)]["iqm_lo"] if (m, metric) in idx else np.nan for m in methods], dtype=float)
+        hi = np.array([idx[(m, metric)]["iqm_hi"] if (m, metric) in idx else np.nan for m in methods], dtype=float)
+        shown = np.nan_to_num(vals)
+        err = np.vstack([np.nan_to_num(shown - lo), np.nan_to_num(hi - shown)])
+        ax.bar(x, shown, color="tab:blue", alpha=0.75)
+        ax.errorbar(x, shown, yerr=np.clip(err, 0.0, None), fmt="none", ecolor="k", capsize=4, lw=1)
+        for k, v in enumerate(vals):
+            if not np.isfinite(v):
+                ax.annotate("n/a", (x[k], 0.0), ha="center", va="bottom", fontsize=7)
+        ax.axhline(0.0, color="k", lw=0.6)
+        if metric == "norm_score":
+            ax.axhline(1.0, color="tab:red", lw=0.8, ls="--")
+        ax.set_xticks(x, list(methods), rotation=30, ha="right", fontsize=8)
+        ax.set_title(f"{label}: IQM, 95 % CI", fontsize=9)
+    return fig
+
+
+def trajectory_figure(world: World, key: str, panels: Sequence[tuple[str, Run]]) -> Any:
+    """The flown paths of a scenario, one panel per method on the same map (Fig. 5 style): each
+    UAV's path, filled markers where the chain is up under ITM."""
+    from envs.rendering.scenario_map import draw_scenario
+
+    n = max(1, len(panels))
+    fig = _figure(5.2 * n, 4.8)
+    colours = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink")
+    for j, (name, run) in enumerate(panels):
+        ax = fig.add_subplot(1, n, j + 1)
+        draw_scenario(ax, world, tin=False)
+        if run.positions_m is not None and run.score is not None:
+            p = run.positions_m / 1e3
+            up = np.concatenate([[False], np.asarray(run.score.chain_up_itm, dtype=bool)])
+            for k in range(p.shape[1]):
+                c = colours[k % len(colours)]
+                ax.plot(p[:, k, 0], p[:, k, 1], color=c, lw=1.4, zorder=6)
+                ax.scatter(p[up, k, 0], p[up, k, 1], color=c, s=10, zorder=7)
+            s = run.score
+            ax.set_title(f"{name}: chain up {s.steps_chain_up_itm}/{s.horizon_steps} steps, J_itm {s.J_itm:.0f}",
+                         fontsize=9)
+        else:
+            ax.set_title(f"{name}: {run.status} ({run.reason[:60]})", fontsize=8)
+        if ax.get_legend() is not None:
+            ax.get_legend().remove()
+    fig.suptitle(f"{key}: paths (dots: chain up under ITM)", fontsize=10)
+    return fig
