@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-__all__ = ["EvaluationSummary", "add_parser", "evaluate", "is_run_file", "run"]
+__all__ = ["EvaluationSummary", "add_parser", "evaluate", "is_run_file", "one_line", "run"]
 
 _OUTPUTS = ("per_scenario.csv", "aggregate.csv", "table.md", "bars.png", "evaluation.json")
 
@@ -42,6 +42,12 @@ def is_run_file(name: str) -> bool:
     if name.startswith("traj_") and name.endswith(".png"):
         return True
     return name.startswith(".") and name.endswith(".tmp")
+
+
+def one_line(message: str) -> str:
+    """A message on one line: its non-empty lines joined by "; " (a YAML error's caret line dropped)."""
+    parts = [ln.strip() for ln in message.splitlines()]
+    return "; ".join(p for p in parts if p and set(p) != {"^"})
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -227,7 +233,7 @@ def run(args: argparse.Namespace) -> int:
         summary = evaluate(args.config, args.out, cache_dir=args.cache, methods=names,
                            max_scenarios=args.max_scenarios, progress=not args.no_progress)
     except (EvaluationError, OutputError) as exc:
-        print(f"skyrelay: error: {exc}", file=sys.stderr)
+        print(f"skyrelay: error: {one_line(str(exc))}", file=sys.stderr)
         return 2
     for r in summary.rows:
         if r["status"] != "ok":

@@ -42,6 +42,7 @@ from agents.stats import aggregate
 from envs.core.fileio import write_atomic
 from envs.mission.rules import VIOLATIONS
 from envs.mission.world import World
+from envs.scenario.model import scenario_fingerprint
 
 __all__ = [
     "AGGREGATED_METRICS",
@@ -59,7 +60,7 @@ __all__ = [
 ]
 
 ROW_FIELDS: tuple[str, ...] = (
-    "scenario", "method", "kind", "seed", "status", "reason", "n_uavs", "terrain", "n_steps", "steps_flown",
+    "scenario", "fingerprint", "method", "kind", "seed", "status", "reason", "n_uavs", "terrain", "n_steps", "steps_flown",
     "chain_up_steps", "chain_up_frac", "J_itm", "J_drag", "J_acceleration", "J_gravity", "J_chain", "J_proxy",
     "penalty_total", "pen_area", "pen_no_fly", "pen_collision", "pen_ground", "pen_early_end",
     *(f"viol_{k}" for k in VIOLATIONS), "terminated_at", "J_random", "J_planner", "norm_score", "norm_cost",
@@ -92,7 +93,7 @@ def run_rows(key: str, world: World, runs: Sequence[Run]) -> list[dict[str, Any]
     rows = []
     for r in runs:
         row: dict[str, Any] = dict.fromkeys(ROW_FIELDS, _NAN)
-        row.update(scenario=key, method=r.method, kind=r.kind, seed=r.seed, status=r.status, reason=r.reason,
+        row.update(scenario=key, fingerprint=scenario_fingerprint(sc), method=r.method, kind=r.kind, seed=r.seed, status=r.status, reason=r.reason,
                    n_uavs=sc.n_uavs, terrain=terrain_name(world), n_steps=sc.n_steps,
                    cache_hit=r.meta.get("cache_hit", ""), termination=r.meta.get("termination", ""),
                    replay_error_m=r.meta.get("replay_error_m", _NAN), checkpoint=r.meta.get("checkpoint", ""),
