@@ -178,8 +178,9 @@ def test_normalised_score_and_summary_hand_computed():
 # --------------------------------------------------------------------------------------------
 
 
-def _make_checkpoint(directory: Path, world, seed: int, obs_version: int = 1) -> Path:
-    """An untrained PPO whose spaces are those of the evaluation env, saved as a checkpoint."""
+def _make_checkpoint(directory: Path, world, seed: int, obs_version: int = 1, obs_dim: int | None = None) -> Path:
+    """An untrained PPO whose spaces are those of the evaluation env (or ``obs_dim`` long
+    observations), saved as a checkpoint."""
     import gymnasium as gym
     import torch
     from stable_baselines3 import PPO
@@ -190,6 +191,8 @@ def _make_checkpoint(directory: Path, world, seed: int, obs_version: int = 1) ->
     agent = env.possible_agents[0]
     obs_space, act_space = env.observation_space(agent), env.action_space(agent)
     env.close()
+    if obs_dim is not None:
+        obs_space = gym.spaces.Box(-1.0, 1.0, (obs_dim,), np.float32)
 
     class Spaces(gym.Env):
         observation_space, action_space = obs_space, act_space
@@ -394,3 +397,19 @@ def test_planner_numbers_are_reproduced_and_the_cache_is_reused(tmp_path, monkey
         assert (a["scenario"], a["method"]) == (b["scenario"], b["method"])
         assert a["J_itm"] == b["J_itm"] and a["chain_up_steps"] == b["chain_up_steps"]
         assert a["episode_compute_s"] == b["episode_compute_s"]
+
+
+def test_a_policy_for_another_observation_size_fails_its_runs_not_the_evaluation(tmp_path, tiny_world):
+    n = tiny_world.scenario.n_uavs
+    env = em.make_env(tiny_world)
+    d = env.observation_space(env.possible_agents[0]).shape[0]
+    env.close()
+    ck = _make_checkpoint(tmp_path / "k3", tiny_world, seed=0, obs_dim=d + 3)  # as a v1 policy of n + 1 UAVs
+    cfg = _tiny_config(tmp_path, [{"name": "hover", "kind": "hover"}, {"name": "bc", "kind": "policy",
+                                                                        "checkpoint": str(ck)}])
+    res = evaluate(cfg, tmp_path / "out", cache_dir=tmp_path / "cache", max_scenarios=1, progress=False)
+    bc = [r for r in res.rows if r["method"] == "bc"]
+    assert len(bc) == 1 and bc[0]["status"] == "failed"
+    assert f"({d + 3},)" in bc[0]["reason"] and f"({d},)" in bc[0]["reason"] and f"{n} UAVs" in bc[0]["reason"]
+    assert [r["status"] for r in res.rows if r["method"] == "hover"] == ["ok"]
+    assert "| bc | 0 (1) |" in res.table
