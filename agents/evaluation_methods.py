@@ -418,10 +418,7 @@ def _policy_agent(ck: Checkpoint, deterministic: bool) -> Any:
         from agents.train_ppo import SharedPolicy
 
         return SharedPolicy(ck.model, deterministic=deterministic)
-    try:
-        return PolicyAgent(ck.model, deterministic=deterministic)
-    except TypeError:
-        return PolicyAgent(ck.model)
+    return PolicyAgent(ck.model, ck.meta, deterministic=deterministic)
 
 
 # --------------------------------------------------------------------------------------------

@@ -401,7 +401,7 @@ def test_planner_numbers_are_reproduced_and_the_cache_is_reused(tmp_path, monkey
 
 def test_a_policy_for_another_observation_size_fails_its_runs_not_the_evaluation(tmp_path, tiny_world):
     n = tiny_world.scenario.n_uavs
-    env = em.make_env(tiny_world)
+    env = em.make_env(tiny_world, obs_version=1)  # the checkpoint's version
     d = env.observation_space(env.possible_agents[0]).shape[0]
     env.close()
     ck = _make_checkpoint(tmp_path / "k3", tiny_world, seed=0, obs_dim=d + 3)  # as a v1 policy of n + 1 UAVs
