@@ -245,9 +245,9 @@ def table_markdown(rows: list[dict[str, Any]], aggs: list[dict[str, Any]], metho
         "0 = random. IQM = interquartile mean over runs (scenarios x seeds); [95 % CI] from a stratified bootstrap",
         "(runs resampled within each scenario: the spread over training seeds, zero for a method with one run per",
         "scenario); (over scenarios): 95 % interval when whole scenarios are resampled. Violations: UAV-steps summed",
-        "over runs. planner / compute: summed",
-        "planner wall time over summed compute per episode on the same scenarios. Decision: wall time of one act",
-        "call (all UAVs of one step), median of the runs' p50 / largest p99 (receding: one planner call).",
+        "over runs. planner / compute: summed planner wall time over summed compute per episode on the same",
+        "scenarios. Decision: wall time of one act call (all UAVs of one step), median of the runs' p50 / largest",
+        "p99 (receding: one planner call).",
     ]
     return "\n".join(out) + "\n"
 
