@@ -12,6 +12,10 @@ Constructors::
     from envs.relay_env import parallel_env, env
     penv = parallel_env()                        # ParallelEnv, paper scenario, ITM on
     aenv = env(link_mode="proxy")                # AEC (parallel_to_aec + OrderEnforcingWrapper)
+    penv = parallel_env_v1()                     # the same with the version-1 observation (old models)
+
+Versioned constructors, PettingZoo style: ``parallel_env_v2`` / ``env_v2`` (= ``parallel_env`` /
+``env``, observation version 2) and ``parallel_env_v1`` / ``env_v1`` (observation version 1).
 
 Keyword arguments (both constructors and :class:`RelayEnv`):
 
@@ -40,6 +44,8 @@ Keyword arguments (both constructors and :class:`RelayEnv`):
                             False makes proxy mode ITM-free and faster). Always on in ITM mode.
 ``link_model_factory``      ``f(scenario) -> link model`` (default: the world's
                             :attr:`envs.mission.world.World.link_model`).
+``obs_version``             observation layout: 2 (default; fixed size for any fleet) or 1 (the
+                            layout before issue 13, for old models); see *Observation*.
 ==========================  ====================================================================
 
 Episode
@@ -77,7 +83,52 @@ east at step 0. That pipeline is :mod:`envs.core.command` (the projection alone:
 
 Observation (per agent, float32, ``Box`` with finite bounds; ``n = n_p``, ``K`` look-ahead points)
 -------------------------------------------------------------------------------------------------
+Two layouts, chosen by ``obs_version`` (the constructors :func:`parallel_env_v2` /
+:func:`parallel_env_v1` fix it): **version 2** (the default) has the same size for every fleet, so
+one shared-parameter policy can fly any scenario with 1 to 6 UAVs; **version 1** is the layout
+before issue 13, kept bit for bit for models trained on it (its size grows with ``n``).
+:attr:`RelayEnv.observation_layout` maps the field names of the version in use to slices.
 Extents ``E = area.upper - area.lower`` per axis; all values are clipped to the bounds listed.
+
+What the policy sees, and why (version 2). A relay's job is local: keep its two chain hops up
+(the nodes before and after it in the chain, and the four directed margins of those hops), stay
+clear of the ground ahead (height above the terrain and the look-ahead points along its velocity),
+and not collide with the other UAVs. Those are the chain neighbour vectors, the margins, the terrain
+features and the ``NEIGHBOURS`` = 3 nearest other UAVs (relative position and relative velocity,
+nearest first; a mask bit says which slots hold a UAV, empty slots are zeros: collisions are
+decided by the closest UAVs, and a fixed count keeps the size independent of ``n``).
+The global picture a relay needs to place itself along the corridor is the vectors to the base and
+to the target (which version 1 gave only to the chain's ends). ``chain_index`` and ``fleet_size``
+tell a slot of the shared policy where in which chain it flies; ``time_left`` the horizon; ``chain_up``
+whether the whole chain (judged in ``link_mode``) is up, which no single agent sees otherwise.
+Left out: the other UAVs' margins and any per-UAV identity beyond the chain index (they would tie
+the size to ``n``).
+
+Version 2, size ``48 + K`` (51 for K = 3):
+
+==========================  =====  ==========================================================  ========
+field                       size   value                                                       bounds
+==========================  =====  ==========================================================  ========
+``position``                3      ``2 (p - area.lower) / E - 1`` (in [-1, 1] inside the area)  +-2
+``velocity``                3      last applied velocity ``v_{i-1} / V_max`` (0 at reset)       +-1
+``to_prev``                 3      ``(previous node - p) / E`` (base station for ``uav_0``)     +-2
+``to_next``                 3      ``(next node - p) / E`` (target for the last UAV)            +-2
+``to_base``                 3      ``(base station - p) / E``                                   +-2
+``to_target``               3      ``(target station - p) / E``                                 +-2
+``near_pos``                3 x 3  ``(p_j - p) / E`` of the 3 nearest other UAVs (Euclidean     +-2
+                                   distance, nearest first, ties to the lower index); 0 padded
+``near_vel``                3 x 3  ``(v_j - v) / V_max`` (own ``V_max``) of the same UAVs        +-2
+``near_mask``               3      1 for a slot holding a UAV, 0 for padding                    [0, 1]
+``height_agl``              1      as version 1                                                 +-2
+``lookahead``               K      as version 1                                                 +-2
+``margins``                 4      as version 1                                                 +-1
+``chain_up``                1      as version 1                                                 [0, 1]
+``time_left``               1      ``(N - i) / N``                                              [0, 1]
+``chain_index``             1      ``k / (n - 1)`` for ``uav_k`` (0 if n = 1)                    [0, 1]
+``fleet_size``              1      ``min(n / 6, 1)``                                            [0, 1]
+==========================  =====  ==========================================================  ========
+
+Version 1, size ``20 + 3 (n - 1) + K`` (26 for the paper's 2 UAVs and K = 3):
 
 ==========================  =====  ==========================================================  ========
 field                       size   value                                                       bounds
@@ -98,8 +149,7 @@ field                       size   value                                        
 ``chain_index``             1      ``k / (n - 1)`` for ``uav_k`` (0 if n = 1)                    [0, 1]
 ==========================  =====  ==========================================================  ========
 
-Size ``20 + 3 (n - 1) + K`` (26 for the paper's 2 UAVs and K = 3). :attr:`RelayEnv.observation_layout`
-maps the field names to slices. :meth:`RelayEnv.state` is the global state (``state_space``): all
+:meth:`RelayEnv.state` is the global state (``state_space``): all
 UAV positions (normalised as above), velocities / V_max, the two station positions, every hop's
 margin / 40, every UAV's ``height_agl``, ``chain_up`` and ``time_left``.
 
@@ -173,12 +223,32 @@ from envs.mission.trajectory import Trajectory
 from envs.mission.world import World, as_world
 from envs.scenario.model import Scenario, load_scenario
 
-__all__ = ["RelayEnv", "parallel_env", "env", "observation_size", "GEOM_CLIP"]
+__all__ = [
+    "GEOM_CLIP",
+    "MAX_FLEET",
+    "NEIGHBOURS",
+    "OBS_VERSIONS",
+    "RelayEnv",
+    "env",
+    "env_v1",
+    "env_v2",
+    "observation_size",
+    "parallel_env",
+    "parallel_env_v1",
+    "parallel_env_v2",
+]
 
 GEOM_CLIP = 2.0
 """Bound of the geometric observation features (positions, vectors, heights)."""
 
 DEFAULT_LOOKAHEAD_S = (3.0, 9.0, 27.0)
+
+OBS_VERSIONS = (1, 2)
+"""Observation layouts: 2 (default) has a fixed size for any fleet; 1 is the layout before issue 13."""
+NEIGHBOURS = 3
+"""Version 2: number of nearest other UAVs each agent sees (padded with zeros and masked)."""
+MAX_FLEET = 6
+"""Version 2: ``fleet_size = n_p / MAX_FLEET`` (the fleets a shared policy is meant for: 1 to 6 UAVs)."""
 
 
 def _default_scenario() -> Scenario:
@@ -200,9 +270,34 @@ def _as_world(s: World | Scenario | str | Path | None) -> World:
     raise TypeError(f"scenario must be a World, a Scenario or a path, got {type(s).__name__}")
 
 
-def observation_size(n_uavs: int, n_lookahead: int) -> int:
-    """Length of one agent's observation vector: ``20 + 3 (n - 1) + K``."""
-    return 20 + 3 * (n_uavs - 1) + n_lookahead
+def observation_size(n_uavs: int, n_lookahead: int, obs_version: int = 2) -> int:
+    """Length of one agent's observation vector: ``48 + K`` in version 2 (any fleet size, with
+    :data:`NEIGHBOURS` = 3), ``20 + 3 (n - 1) + K`` in version 1."""
+    if obs_version == 2:
+        return 27 + 7 * NEIGHBOURS + n_lookahead
+    if obs_version == 1:
+        return 20 + 3 * (n_uavs - 1) + n_lookahead
+    raise ValueError(f"obs_version must be 1 or 2, got {obs_version!r}")
+
+
+def _layout_fields(obs_version: int, n_uavs: int, n_lookahead: int) -> tuple[tuple[str, int, float, float], ...]:
+    """``(name, size, low, high)`` of every observation field, in order (the docstring's tables)."""
+    g, kk = GEOM_CLIP, n_lookahead
+    if obs_version == 1:
+        return (
+            ("position", 3, -g, g), ("velocity", 3, -1.0, 1.0), ("to_prev", 3, -g, g), ("to_next", 3, -g, g),
+            ("to_others", 3 * (n_uavs - 1), -g, g), ("height_agl", 1, -g, g), ("lookahead", kk, -g, g),
+            ("margins", 4, -1.0, 1.0), ("chain_up", 1, 0.0, 1.0), ("time_left", 1, 0.0, 1.0),
+            ("chain_index", 1, 0.0, 1.0),
+        )
+    m = NEIGHBOURS
+    return (
+        ("position", 3, -g, g), ("velocity", 3, -1.0, 1.0), ("to_prev", 3, -g, g), ("to_next", 3, -g, g),
+        ("to_base", 3, -g, g), ("to_target", 3, -g, g), ("near_pos", 3 * m, -g, g), ("near_vel", 3 * m, -g, g),
+        ("near_mask", m, 0.0, 1.0), ("height_agl", 1, -g, g), ("lookahead", kk, -g, g), ("margins", 4, -1.0, 1.0),
+        ("chain_up", 1, 0.0, 1.0), ("time_left", 1, 0.0, 1.0), ("chain_index", 1, 0.0, 1.0),
+        ("fleet_size", 1, 0.0, 1.0),
+    )
 
 
 @numba.njit(cache=True)
@@ -250,6 +345,65 @@ def _observe_kernel(p, v, v_max, stations, lo, ext, heights, n_look, margins, ch
                 row[j] = high[j]
 
 
+
+@numba.njit(cache=True)
+def _observe_kernel_v2(p, v, v_max, stations, lo, ext, heights, n_look, margins, chain_up, time_left, chain_index,
+                       fleet_size, n_near, low, high, out):
+    """Version 2: fills ``out (n, D)`` in the order of the version-2 table, clipped to [low, high].
+
+    The ``n_near`` nearest other UAVs (Euclidean distance in metres; ties to the lower index) fill
+    the neighbour slots nearest first; empty slots stay zero with mask 0."""
+    n = p.shape[0]
+    taken = np.zeros(n, dtype=np.bool_)
+    for k in range(n):
+        row = out[k]
+        row[:] = 0.0
+        for a in range(3):
+            row[a] = 2.0 * (p[k, a] - lo[a]) / ext[a] - 1.0
+            row[3 + a] = v[k, a] / v_max[k]
+            prev = stations[0, a] if k == 0 else p[k - 1, a]
+            nxt = stations[1, a] if k == n - 1 else p[k + 1, a]
+            row[6 + a] = (prev - p[k, a]) / ext[a]
+            row[9 + a] = (nxt - p[k, a]) / ext[a]
+            row[12 + a] = (stations[0, a] - p[k, a]) / ext[a]
+            row[15 + a] = (stations[1, a] - p[k, a]) / ext[a]
+        c_pos = 18
+        c_vel = c_pos + 3 * n_near
+        c_mask = c_vel + 3 * n_near
+        taken[:] = False
+        taken[k] = True
+        for slot in range(min(n_near, n - 1)):
+            best = -1
+            best_d = 0.0
+            for j in range(n):
+                if not taken[j]:
+                    d = (p[j, 0] - p[k, 0]) ** 2 + (p[j, 1] - p[k, 1]) ** 2 + (p[j, 2] - p[k, 2]) ** 2
+                    if best < 0 or d < best_d:
+                        best, best_d = j, d
+            taken[best] = True
+            for a in range(3):
+                row[c_pos + 3 * slot + a] = (p[best, a] - p[k, a]) / ext[a]
+                row[c_vel + 3 * slot + a] = (v[best, a] - v[k, a]) / v_max[k]
+            row[c_mask + slot] = 1.0
+        c = c_mask + n_near
+        row[c] = (p[k, 2] - heights[k]) / ext[2]
+        c += 1
+        for q in range(n_look):
+            row[c] = (heights[n + k * n_look + q] - p[k, 2]) / ext[2]
+            c += 1
+        for q in range(4):
+            row[c] = margins[2 * k + q]
+            c += 1
+        row[c] = 1.0 if chain_up else 0.0
+        row[c + 1] = time_left
+        row[c + 2] = chain_index[k]
+        row[c + 3] = fleet_size
+        for j in range(row.shape[0]):
+            if row[j] < low[j]:
+                row[j] = low[j]
+            elif row[j] > high[j]:
+                row[j] = high[j]
+
 class RelayEnv(ParallelEnv):
     """The relay-chain ParallelEnv; see the module docstring for spaces, dynamics, reward and infos."""
 
@@ -275,7 +429,10 @@ class RelayEnv(ParallelEnv):
         speed_tolerance: float = 0.0,
         itm_diagnostics: bool = True,
         link_model_factory: Callable[[Scenario], Any] | None = None,
+        obs_version: int = 2,
     ) -> None:
+        if obs_version not in OBS_VERSIONS or isinstance(obs_version, bool):
+            raise ValueError(f"obs_version must be one of {OBS_VERSIONS}, got {obs_version!r}")
         if link_mode not in ("itm", "proxy"):
             raise ValueError(f"link_mode must be 'itm' or 'proxy', got {link_mode!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -296,6 +453,7 @@ class RelayEnv(ParallelEnv):
 
         self.link_mode = link_mode
         self.render_mode = render_mode
+        self.obs_version = int(obs_version)
         self._r_con_arg = r_con_m
         self._terminate_arg = None if terminate_on is None else tuple(terminate_on)
         self._lookahead = look
@@ -315,23 +473,11 @@ class RelayEnv(ParallelEnv):
 
         # Spaces: declared once, one object per agent.
         n, kk = self._n, look.size
-        self._obs_dim = observation_size(n, kk)
+        self._obs_dim = observation_size(n, kk, self.obs_version)
         layout: dict[str, slice] = {}
         bounds: list[tuple[float, float, int]] = []
         pos = 0
-        for name, size, lo, hi in (
-            ("position", 3, -GEOM_CLIP, GEOM_CLIP),
-            ("velocity", 3, -1.0, 1.0),
-            ("to_prev", 3, -GEOM_CLIP, GEOM_CLIP),
-            ("to_next", 3, -GEOM_CLIP, GEOM_CLIP),
-            ("to_others", 3 * (n - 1), -GEOM_CLIP, GEOM_CLIP),
-            ("height_agl", 1, -GEOM_CLIP, GEOM_CLIP),
-            ("lookahead", kk, -GEOM_CLIP, GEOM_CLIP),
-            ("margins", 4, -1.0, 1.0),
-            ("chain_up", 1, 0.0, 1.0),
-            ("time_left", 1, 0.0, 1.0),
-            ("chain_index", 1, 0.0, 1.0),
-        ):
+        for name, size, lo, hi in _layout_fields(self.obs_version, n, kk):
             layout[name] = slice(pos, pos + size)
             bounds.append((lo, hi, size))
             pos += size
@@ -655,8 +801,14 @@ class RelayEnv(ParallelEnv):
         margins_obs = np.minimum(np.maximum(m, -MARGIN_CLIP_DB), MARGIN_CLIP_DB) / MARGIN_CLIP_DB  # np.clip, faster
         link["margins_obs"] = margins_obs
         obs = np.empty((n, self._obs_dim), dtype=np.float32)
-        _observe_kernel(p, v, w.v_max, w.stations, w.area_lo, self._extent, heights, self._lookahead.size, margins_obs,
-                        link["chain_up"], (self._N - t) / self._N, self._chain_index, self._obs_low, self._obs_high, obs)
+        if self.obs_version == 2:
+            _observe_kernel_v2(p, v, w.v_max, w.stations, w.area_lo, self._extent, heights, self._lookahead.size,
+                               margins_obs, link["chain_up"], (self._N - t) / self._N, self._chain_index,
+                               min(n / MAX_FLEET, 1.0), NEIGHBOURS, self._obs_low, self._obs_high, obs)
+        else:
+            _observe_kernel(p, v, w.v_max, w.stations, w.area_lo, self._extent, heights, self._lookahead.size,
+                            margins_obs, link["chain_up"], (self._N - t) / self._N, self._chain_index, self._obs_low,
+                            self._obs_high, obs)
         return obs, link, rules
 
     def _commit_link(self, t: int, link: dict[str, Any], rules: dict[str, Any]) -> None:
@@ -732,3 +884,29 @@ def parallel_env(**kwargs: Any) -> RelayEnv:
 def env(**kwargs: Any):
     """The AEC version: ``parallel_to_aec(parallel_env(**kwargs))`` (includes ``OrderEnforcingWrapper``)."""
     return parallel_to_aec(parallel_env(**kwargs))
+
+
+def _versioned(kwargs: dict[str, Any], version: int) -> dict[str, Any]:
+    if kwargs.get("obs_version", version) != version:
+        raise ValueError(f"this constructor builds obs_version={version}, got obs_version={kwargs['obs_version']}")
+    return {**kwargs, "obs_version": version}
+
+
+def parallel_env_v2(**kwargs: Any) -> RelayEnv:
+    """The ParallelEnv with the version-2 observation (fixed size for any fleet; the default)."""
+    return RelayEnv(**_versioned(kwargs, 2))
+
+
+def parallel_env_v1(**kwargs: Any) -> RelayEnv:
+    """The ParallelEnv with the version-1 observation (its size depends on ``n_p``; for old models)."""
+    return RelayEnv(**_versioned(kwargs, 1))
+
+
+def env_v2(**kwargs: Any):
+    """The AEC version of :func:`parallel_env_v2`."""
+    return parallel_to_aec(parallel_env_v2(**kwargs))
+
+
+def env_v1(**kwargs: Any):
+    """The AEC version of :func:`parallel_env_v1`."""
+    return parallel_to_aec(parallel_env_v1(**kwargs))

@@ -51,15 +51,16 @@ def compute(*, planner: bool = True) -> dict[str, np.ndarray]:
     from envs.scenario.sampler import SamplerConfig, ScenarioSampler
 
     out: dict[str, np.ndarray] = {}
-    env = parallel_env()
+    v1 = {"obs_version": 1}  # the observations were fingerprinted in the version-1 layout (issue 13 added 2)
+    env = parallel_env(**v1)
     for s in (0, 1):
         _rollout(env, s, f"paper_s{s}", out)
-    _episode(parallel_env(), StraightLineRelayPolicy(), "line", out)
-    _episode(parallel_env(), HoverPolicy(), "hover", out)
+    _episode(parallel_env(**v1), StraightLineRelayPolicy(), "line", out)
+    _episode(parallel_env(**v1), HoverPolicy(), "hover", out)
     for k, seed in SAMPLED:
         sc = ScenarioSampler(SamplerConfig(n_uavs=k)).sample(seed)
-        _rollout(parallel_env(scenario=sc), seed, f"samp{k}_{seed}", out)
-        _episode(parallel_env(scenario=sc), StraightLineRelayPolicy(), f"samp{k}_{seed}_line", out)
+        _rollout(parallel_env(scenario=sc, **v1), seed, f"samp{k}_{seed}", out)
+        _episode(parallel_env(scenario=sc, **v1), StraightLineRelayPolicy(), f"samp{k}_{seed}_line", out)
     if planner:
         sys.path.insert(0, str(Path(__file__).parent))
         from test_planner import FAST, _short_scenario

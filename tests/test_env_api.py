@@ -92,7 +92,7 @@ def test_state_test():
 
 
 def test_spaces_declared_once_and_bounded():
-    e = parallel_env()
+    e = parallel_env(obs_version=1)  # the version-1 layout (version 2: tests/test_obs_v2.py)
     assert e.possible_agents == ["uav_0", "uav_1"]
     assert e.metadata["name"] == "skyrelay_relay_v0"
     assert e.metadata["is_parallelizable"] is True
@@ -104,7 +104,7 @@ def test_spaces_declared_once_and_bounded():
         o, s = e.observation_space(a), e.action_space(a)
         assert o.dtype == np.float32 and np.all(np.isfinite(o.low)) and np.all(np.isfinite(o.high))
         assert s.shape == (3,) and s.dtype == np.float32 and np.all(s.low == -1) and np.all(s.high == 1)
-        assert o.shape == (observation_size(2, 3),) == (26,)
+        assert o.shape == (observation_size(2, 3, obs_version=1),) == (26,)
     assert e.observation_space("uav_0") is not e.observation_space("uav_1")
     assert np.all(np.isfinite(e.state_space.low)) and np.all(np.isfinite(e.state_space.high))
     layout = e.observation_layout
@@ -113,7 +113,7 @@ def test_spaces_declared_once_and_bounded():
 
 
 def test_observation_fields_decode(paper):
-    e = parallel_env()
+    e = parallel_env(obs_version=1)  # version 2 decodes in tests/test_obs_v2.py
     obs, infos = e.reset(seed=0)
     lay = e.observation_layout
     lo, hi = paper.area.lower, paper.area.upper
