@@ -88,15 +88,18 @@ class GenerationSpec:
     Attributes:
         expert: the expert's config. planner: its planner settings, resolved (files read).
         link_mode: how the replay judges the chain (``itm`` or ``proxy``).
+        obs_version: the observation layout recorded (:class:`envs.relay_env.RelayEnv`).
     """
 
     expert: ExpertConfig
     planner: PlannerSettings
     link_mode: str = "itm"
+    obs_version: int = 2
 
     @classmethod
     def of(cls, config: DemosConfig) -> "GenerationSpec":
-        return cls(config.expert, config.expert.planner_settings(config.source_dir), config.env.link_mode)
+        return cls(config.expert, config.expert.planner_settings(config.source_dir), config.env.link_mode,
+                   config.env.obs_version)
 
 
 @dataclass(eq=False)
@@ -134,12 +137,13 @@ def _stack_infos(infos: list[dict[str, Any]], kinds: tuple[str, ...], link_mode:
     return out
 
 
-def _replay(world: Any, ro: ExpertRollout, seed: int, link_mode: str) -> tuple[dict[str, np.ndarray], Any]:
+def _replay(world: Any, ro: ExpertRollout, seed: int, link_mode: str,
+            obs_version: int = 2) -> tuple[dict[str, np.ndarray], Any]:
     """Replay the rollout's actions in the environment; the episode's columns and the env."""
     from envs.mission.rules import VIOLATIONS
     from envs.relay_env import RelayEnv
 
-    env = RelayEnv(world, link_mode=link_mode, r_con_m=ro.r_con_m)
+    env = RelayEnv(world, link_mode=link_mode, r_con_m=ro.r_con_m, obs_version=obs_version)
     agents = list(env.possible_agents)
     obs, infos = env.reset(seed=seed)
     o, s, inf = [np.stack([obs[a] for a in agents])], [env.state()], [infos[agents[0]]]
@@ -253,7 +257,7 @@ def record_episode(task: ScenarioTask, spec: GenerationSpec) -> EpisodeData:
         ro = expert.episode(world)
         stage = "replay"
         t1 = time.perf_counter()
-        cols, env = _replay(world, ro, task.seed, spec.link_mode)
+        cols, env = _replay(world, ro, task.seed, spec.link_mode, spec.obs_version)
         plan_score = score(world, ro.positions_m, ro.velocities_mps, r_con_m=ro.r_con_m)
         flown = env.trajectory()
         flown_score = score(world, flown.positions_m, flown.velocities_mps, r_con_m=ro.r_con_m)
@@ -284,6 +288,8 @@ def record_episode(task: ScenarioTask, spec: GenerationSpec) -> EpisodeData:
         "steps_flown": int(cols["action"].shape[0]),
         "link_mode": spec.link_mode,
         "agents": list(env.possible_agents),
+        "obs_version": spec.obs_version,
+        "terrain_lookahead_s": list(env.terrain_lookahead_s),
         "obs_layout": {k: [v.start, v.stop] for k, v in env.observation_layout.items()},
         "hops": [list(h) for h in directed_hops(scen.n_uavs)],
         "violation_kinds": list(VIOLATIONS),
@@ -323,6 +329,7 @@ def _ok_entry(data: EpisodeData) -> dict[str, Any]:
         "n_uavs": m["n_uavs"],
         "n_steps": m["n_steps"],
         "steps_flown": m["steps_flown"],
+        "obs_version": m["obs_version"],
         "expert": {k: m["expert"][k] for k in ("kind", "status", "termination", "iterations", "labels", "max_gap",
                                                "time_limit_hit", "budget_hit")},
         "J_itm": sc["J_itm"],

@@ -131,9 +131,11 @@ class ScenarioSources(_Model):
 
 
 class EnvSettings(_Model):
-    """How the expert's plan is replayed: ``link_mode`` of :class:`envs.relay_env.RelayEnv`."""
+    """How the expert's plan is replayed: ``link_mode`` and ``obs_version`` (the observation layout
+    stored, 2 by default; 1 for models trained on the old layout) of :class:`envs.relay_env.RelayEnv`."""
 
     link_mode: Literal["itm", "proxy"] = "itm"
+    obs_version: Literal[1, 2] = 2
 
 
 class RaySettings(_Model):
@@ -222,6 +224,8 @@ class DemosConfig(_Model):
                 if isinstance(d, dict):
                     d.pop("_source_dir", None)
         data["expert"]["planner_settings"] = self.expert.planner_settings(self.source_dir).model_dump(mode="json")
+        if data["env"].get("obs_version") == 1:
+            data["env"].pop("obs_version")  # the digest of a config from before obs_version existed: resumable
         text = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode("utf-8")).hexdigest()
 

@@ -12,9 +12,12 @@ and a train / validation split by scenario.
 
 A transition is one agent's step: ``obs[t, k] -> action[t, k]``, ``reward[t, k]``,
 ``next_obs = obs[t + 1, k]``, ``terminated[t, k]``, ``truncated[t, k]`` (columns and units in
-``docs/dataset.md``). The observation length depends on the fleet size (``20 + 3 (n - 1) + K``),
-so :meth:`DemoDataset.transitions` needs episodes of one size (filter by ``n_uavs``);
-:meth:`DemoDataset.iter_transitions` yields one episode's at a time for mixed fleets.
+``docs/dataset.md``). Datasets of format 2 record the observation layout (``obs_version``, 2 by
+default: ``48 + K`` values for every fleet size), so :meth:`DemoDataset.transitions` stacks
+episodes of mixed fleets; in layout 1 (format-1 datasets, or ``env: {obs_version: 1}``) the length
+depends on the fleet size (``20 + 3 (n - 1) + K``), so filter by ``n_uavs`` or use
+:meth:`DemoDataset.iter_transitions` (one episode at a time). Episodes of different layouts are never
+stacked together.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from agents.demos_format import DatasetError, EpisodeData, read_header, read_manifest, read_shard
+from agents.demos_format import DatasetError, EpisodeData, obs_version_of, read_header, read_manifest, read_shard
 
 __all__ = ["DemoDataset", "Transitions", "episode_transitions"]
 
@@ -43,6 +46,7 @@ class Transitions:
         agent: ``(M,)`` int64 agent index ``k`` (``uav_k``, chain order).
         step: ``(M,)`` int64 mission step ``t`` of ``obs``.
         episode: ``(M,)`` int64 index into ``keys``. keys: the episodes' keys.
+        obs_version: the observation layout of ``obs`` (:class:`envs.relay_env.RelayEnv`).
     """
 
     obs: np.ndarray
@@ -55,6 +59,7 @@ class Transitions:
     step: np.ndarray
     episode: np.ndarray
     keys: tuple[str, ...]
+    obs_version: int = 1
 
     _ARRAYS = ("obs", "action", "reward", "next_obs", "terminated", "truncated", "agent", "step", "episode")
 
@@ -67,6 +72,7 @@ class Transitions:
 
         out: dict[str, Any] = {k: torch.from_numpy(np.ascontiguousarray(getattr(self, k))) for k in self._ARRAYS}
         out["keys"] = self.keys
+        out["obs_version"] = self.obs_version
         return out
 
     @classmethod
@@ -74,6 +80,9 @@ class Transitions:
         """Rows of several (episode indices renumbered)."""
         if not parts:
             raise DatasetError("no episodes to take transitions from")
+        versions = sorted({p.obs_version for p in parts})
+        if len(versions) > 1:
+            raise DatasetError(f"episodes of observation layouts {versions}: use one (filter(obs_version=...))")
         dims = sorted({p.obs.shape[1] for p in parts})
         if len(dims) > 1:
             raise DatasetError(f"observation lengths {dims} differ (fleets of different sizes): filter by n_uavs, "
@@ -84,7 +93,7 @@ class Transitions:
             eps.append(p.episode + len(keys))
             keys += list(p.keys)
         cols = {k: np.concatenate([getattr(p, k) for p in parts]) for k in cls._ARRAYS if k != "episode"}
-        return cls(**cols, episode=np.concatenate(eps), keys=tuple(keys))
+        return cls(**cols, episode=np.concatenate(eps), keys=tuple(keys), obs_version=versions[0])
 
 
 def episode_transitions(data: EpisodeData) -> Transitions:
@@ -104,6 +113,7 @@ def episode_transitions(data: EpisodeData) -> Transitions:
         step=steps,
         episode=np.zeros(t * n, dtype=np.int64),
         keys=(str(data.meta["key"]),),
+        obs_version=obs_version_of(data.meta),
     )
 
 
@@ -161,6 +171,7 @@ class DemoDataset:
         n_uavs: int | list[int] | None = None,
         expert_status: str | list[str] | None = None,
         source: str | None = None,
+        obs_version: int | None = None,
         where: Callable[[dict[str, Any]], bool] | None = None,
     ) -> "DemoDataset":
         """The successful episodes whose manifest attributes match (a list: any of its values).
@@ -168,6 +179,7 @@ class DemoDataset:
         Args:
             terrain: terrain name (``N55W003_lothian``, ...). n_uavs: fleet size.
             expert_status: ``converged`` / ``not_converged``. source: ``sampled`` / ``file``.
+            obs_version: the observation layout stored (1 for format-1 episodes).
             where: any predicate of the manifest entry.
         """
 
@@ -177,7 +189,7 @@ class DemoDataset:
         keep = [
             e for e in self.episodes
             if ok(e["terrain"], terrain) and ok(e["n_uavs"], n_uavs) and ok(e["expert"]["status"], expert_status)
-            and ok(e["source"], source) and (where is None or where(e))
+            and ok(e["source"], source) and ok(e.get("obs_version", 1), obs_version) and (where is None or where(e))
         ]
         return self._with(keep)
 
@@ -226,10 +238,10 @@ class DemoDataset:
             yield tr.to_torch() if torch else tr
 
     def transitions(self, *, torch: bool = False) -> Transitions | dict[str, Any]:
-        """Every episode's transitions in one block (episodes of one fleet size).
+        """Every episode's transitions in one block (any fleet sizes in layout 2; one size in layout 1).
 
         Raises:
-            DatasetError: no episodes, or observation lengths that differ.
+            DatasetError: no episodes, observation layouts or lengths that differ.
         """
         tr = Transitions.concatenate([episode_transitions(d) for d in self])
         return tr.to_torch() if torch else tr

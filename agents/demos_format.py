@@ -1,4 +1,5 @@
-"""The on-disk layout of a demonstrations dataset (format ``skyrelay-demos``, version 1).
+"""The on-disk layout of a demonstrations dataset (format ``skyrelay-demos``, version 2; version 1
+is still read).
 
 A dataset folder holds::
 
@@ -36,6 +37,8 @@ from envs.core.fileio import write_atomic
 __all__ = [
     "FORMAT",
     "FORMAT_VERSION",
+    "READ_VERSIONS",
+    "obs_version_of",
     "HEADER",
     "MANIFEST",
     "EPISODES",
@@ -52,7 +55,12 @@ __all__ = [
 ]
 
 FORMAT = "skyrelay-demos"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""Written by this code. Version 2 (issue 13) records the observation layout of the stored ``obs``
+(``meta.obs_version``, ``meta.terrain_lookahead_s``; the config's ``env.obs_version``); version 1
+shards have the version-1 observation and lack those keys."""
+READ_VERSIONS = (1, 2)
+"""Format versions the reader accepts (a folder may hold both after a resumed generation)."""
 HEADER = "dataset.json"
 MANIFEST = "manifest.jsonl"
 EPISODES = "episodes"
@@ -128,10 +136,15 @@ def read_shard(path: str | Path) -> EpisodeData:
         meta = json.loads(str(arrays.pop("meta")))
     except (KeyError, json.JSONDecodeError) as exc:
         raise DatasetError(f"{p}: no readable metadata ({exc})") from None
-    if meta.get("format") != FORMAT or meta.get("format_version") != FORMAT_VERSION:
+    if meta.get("format") != FORMAT or meta.get("format_version") not in READ_VERSIONS:
         raise DatasetError(f"{p}: format {meta.get('format')!r} version {meta.get('format_version')!r}, "
-                           f"expected {FORMAT!r} version {FORMAT_VERSION}")
+                           f"expected {FORMAT!r} version {' or '.join(map(str, READ_VERSIONS))}")
     return EpisodeData(arrays, meta)
+
+
+def obs_version_of(meta: dict[str, Any]) -> int:
+    """The observation layout of a shard's ``obs`` (1 for format-1 shards, which predate version 2)."""
+    return int(meta.get("obs_version", 1))
 
 
 def write_header(root: Path, header: dict[str, Any]) -> None:
@@ -155,8 +168,9 @@ def read_header(root: str | Path) -> dict[str, Any]:
         raise DatasetError(f"{p}: unreadable ({exc})") from None
     if not isinstance(h, dict) or h.get("format") != FORMAT:
         raise DatasetError(f"{p}: not a {FORMAT} dataset")
-    if h.get("format_version") != FORMAT_VERSION:
-        raise DatasetError(f"{p}: format version {h.get('format_version')!r}, this code reads {FORMAT_VERSION}")
+    if h.get("format_version") not in READ_VERSIONS:
+        raise DatasetError(f"{p}: format version {h.get('format_version')!r}, this code reads "
+                           f"{' and '.join(map(str, READ_VERSIONS))}")
     return h
 
 

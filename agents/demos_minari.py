@@ -47,12 +47,15 @@ def _spaces(meta: dict[str, Any]) -> tuple[Any, Any]:
 
     import yaml
 
+    from agents.demos_format import obs_version_of
     from envs.scenario.model import scenario_from_dict
     from envs.wrappers import CentralisedRelayEnv
 
     src = str(Path(meta["path"]).parent) if meta.get("path") else None
     sc = scenario_from_dict(yaml.safe_load(meta["scenario_yaml"]), source_dir=src)
-    env = CentralisedRelayEnv(scenario=sc, link_mode=meta["link_mode"])
+    look = meta.get("terrain_lookahead_s")
+    extra = {"terrain_lookahead_s": tuple(look)} if look else {}
+    env = CentralisedRelayEnv(scenario=sc, link_mode=meta["link_mode"], obs_version=obs_version_of(meta), **extra)
     return env.observation_space, env.action_space
 
 
@@ -77,6 +80,10 @@ def export_minari(dataset: "DemoDataset", dataset_id: str, *, overwrite: bool = 
     eps = dataset.episodes
     if not eps:
         raise ValueError(f"{dataset.root}: no successful episodes to export")
+    layouts = sorted({e.get("obs_version", 1) for e in eps})
+    if len(layouts) > 1:
+        raise ValueError(f"episodes of observation layouts {layouts}: export each separately "
+                         "(dataset.filter(obs_version=...))")
     sizes = sorted({e["n_uavs"] for e in eps})
     if len(sizes) > 1:
         raise ValueError(f"episodes with {sizes} UAVs: a Minari dataset has one observation space; "

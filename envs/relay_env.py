@@ -532,6 +532,11 @@ class RelayEnv(ParallelEnv):
         return self._world
 
     @property
+    def terrain_lookahead_s(self) -> tuple[float, ...]:
+        """The look-ahead times (s) of the observation's ``lookahead`` field."""
+        return tuple(float(t) for t in self._lookahead)
+
+    @property
     def n_steps(self) -> int:
         """The horizon ``N`` of the scenario in use."""
         return self._N

@@ -169,12 +169,13 @@ def test_tiny_config_generates_reloads_and_round_trips(tiny_run, tmp_path):
         data = ds.load(entry["key"])  # checks the digest recorded before the shard was written
         a, m = data.arrays, data.meta
         t, n = m["steps_flown"], m["n_uavs"]
-        assert a["obs"].shape == (t + 1, n, 26) and a["obs"].dtype == np.float32
+        assert m["obs_version"] == entry["obs_version"] == 2 and m["terrain_lookahead_s"] == [3.0, 9.0, 27.0]
+        assert a["obs"].shape == (t + 1, n, 51) and a["obs"].dtype == np.float32
         assert a["action"].shape == (t, n, 3) and a["action"].dtype == np.float64
         assert a["state"].shape[0] == t + 1 and a["margin_db"].shape == (t + 1, 2 * (n + 1))
         assert a["violations"].shape == (t + 1, n, len(m["violation_kinds"]))
         assert np.array_equal(a["action"], a["plan_actions"][:t]) and a["truncated"][-1].all()
-        assert m["obs_layout"]["chain_index"] == [25, 26] and entry["terrain"] == m["terrain"]
+        assert m["obs_layout"]["fleet_size"] == [50, 51] and entry["terrain"] == m["terrain"]
         assert set(m["timings"]) >= {"expert_s", "label_seconds"} and len(m["timings"]["label_seconds"]) == 4
         # write and read again: every array (dtype, shape, bytes) and the metadata come back
         copy = read_shard(write_shard(tmp_path / f"{entry['key']}.npz", data))
@@ -185,11 +186,11 @@ def test_tiny_config_generates_reloads_and_round_trips(tiny_run, tmp_path):
         _assert_return_is_plan_score(data)
         total += t * n
     tr = ds.transitions()
-    assert len(tr) == total and tr.obs.shape == (total, 26) and tr.keys == tuple(ds.keys)
+    assert len(tr) == total and tr.obs.shape == (total, 51) and tr.keys == tuple(ds.keys) and tr.obs_version == 2
     first = episode_transitions(ds.load(ds.keys[0]))
     assert np.array_equal(tr.next_obs[: len(first)], first.next_obs) and tr.agent[:4].tolist() == [0, 1, 0, 1]
     tt = ds.transitions(torch=True)
-    assert tt["obs"].shape == (total, 26) and np.array_equal(tt["reward"].numpy(), tr.reward)
+    assert tt["obs"].shape == (total, 51) and np.array_equal(tt["reward"].numpy(), tr.reward)
 
 
 def test_filter_and_split_by_scenario(tiny_run):
@@ -350,11 +351,11 @@ def test_minari_export_loads(tiny_run, tmp_path, monkeypatch):
     assert m.total_episodes == 2 and m.total_steps == 8
     for ep, data in zip(m.iterate_episodes(), ds):
         a = data.arrays
-        assert np.array_equal(ep.observations, a["obs"].reshape(5, 52))
+        assert np.array_equal(ep.observations, a["obs"].reshape(5, 102))
         assert np.array_equal(ep.actions, a["action"].reshape(4, 6).astype(np.float32))
         assert np.array_equal(ep.rewards, a["reward"][:, 0]) and ep.truncations[-1]
         assert np.array_equal(ep.infos["positions_m"], a["positions_m"])
-    assert m.observation_space.shape == (52,) and m.action_space.shape == (6,)
+    assert m.observation_space.shape == (102,) and m.action_space.shape == (6,)
     with pytest.raises(ValueError, match="already exists"):
         export_minari(ds, "skyrelay/tiny-demos-v0")
     export_minari(ds, "skyrelay/tiny-demos-v0", overwrite=True)
