@@ -7,7 +7,9 @@ Subcommands:
 - ``skyrelay terrain info FILE``: bounds, resolution, samples, voids and elevation statistics of
   an SRTM ``.hgt`` tile (or a GeoTIFF with the ``geotiff`` extra).
 - ``skyrelay plan CONFIG --out DIR``: the paper's iterative planner (Algorithm 3).
-- ``skyrelay train [--config configs/ppo.yaml ...]``: shared-parameter PPO (``agents.train_ppo``).
+- ``skyrelay train CONFIG``: a learned relay policy, ``algo: bc | dagger | ppo | bc_ppo``
+  (``agents.train``); ``skyrelay train [--config configs/ppo.yaml ...]`` (or a CONFIG without
+  ``algo``): the original shared-parameter PPO script (``agents.train_ppo``).
 - ``skyrelay demos CONFIG --out DIR``: expert demonstrations (``agents.demos``, ``docs/dataset.md``).
 
 Errors in the user's input (a missing or unreadable file, a broken or implausible tile, an invalid
@@ -105,6 +107,18 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    if args.train_config is not None:
+        from agents.train import is_learn_config
+
+        if args.config is not None:
+            print("skyrelay train: error: give CONFIG or --config, not both", file=sys.stderr)
+            return 2
+        if is_learn_config(args.train_config):
+            from agents.train import run as run_learn
+
+            return int(run_learn(argparse.Namespace(config=args.train_config, output_dir=args.output_dir,
+                                                    seed=args.seed, no_progress=args.no_progress)) or 0)
+        args.config = args.train_config
     from agents.train_ppo import run
 
     return int(run(args) or 0)
@@ -141,8 +155,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     from agents.train_ppo import DESCRIPTION, add_arguments
 
-    tr = sub.add_parser("train", help="shared-parameter PPO on the relay environment (agents/train_ppo.py)",
+    tr = sub.add_parser("train", help="train a relay policy: CONFIG with algo bc | dagger | ppo | bc_ppo "
+                        "(agents/train.py), or --config for the PPO script (agents/train_ppo.py)",
                         description=DESCRIPTION)
+    tr.add_argument("train_config", nargs="?", default=None, metavar="CONFIG",
+                    help="train YAML with an algo key (configs/bc.yaml, dagger.yaml, bc_ppo.yaml, ppo_v2.yaml)")
     add_arguments(tr)
     tr.set_defaults(func=_cmd_train)
     demos_cmd.add_parser(sub)

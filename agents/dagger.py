@@ -1,0 +1,211 @@
+"""DAgger: fly the current policy, let the receding-horizon expert label the states it visits,
+aggregate with the demonstrations, retrain (behaviour cloning, :mod:`agents.bc`).
+
+One round (:func:`dagger_round`): for each rollout, a training scenario (cycled in order) is flown
+by the current policy (deterministic: the Gaussian's mean) in a :class:`envs.relay_env.RelayEnv`
+with the run's observation layout and link mode (ITM by default); at every ``label_every``-th
+visited state, while the budget lasts, :meth:`agents.experts.RecedingHorizonExpert.label` plans
+from that state (positions, the velocity flown into them, the mission step:
+:meth:`agents.experts.ExpertState.from_info`) and the first action of its plan becomes the label of
+every agent's observation of that state. The episode goes on with the *policy's* action (the
+states are the learner's, not the expert's: that is DAgger's point). A state the planner finds no
+plan from is counted (``failed``) and skipped. Then the policy is trained again on the
+demonstrations plus every label so far (:func:`agents.bc.train_bc`, warm start from the current
+weights, validation on the demonstrations' validation scenarios).
+
+Budget: ``expert_budget`` expert calls over the whole run (failed calls count); the report
+(:class:`DAggerReport`) gives the calls made, the failed ones, the labelled rows and the wall
+seconds per label (mean, median, max), per round and in total.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pydantic import Field
+
+from envs.core.spec import SpecModel
+
+__all__ = ["Aggregate", "DAggerConfig", "DAggerReport", "budget_exhausted", "dagger_round"]
+
+
+class DAggerConfig(SpecModel):
+    """DAgger settings (the ``dagger:`` block of a ``skyrelay train`` config)."""
+
+    rounds: int = Field(3, ge=1, description="rollout-label-retrain rounds")
+    rollouts_per_round: int = Field(2, ge=1, description="episodes of the current policy per round")
+    label_every: int = Field(1, ge=1, description="label every k-th visited state of a rollout")
+    expert_budget: int = Field(100, ge=1, description="expert (planner) calls over the whole run, failed ones included")
+    retrain_epochs: int = Field(50, ge=1, description="BC epochs per retraining (early stopping still applies)")
+    label_weight: int = Field(1, ge=1, description="each labelled row counts this many times in the retraining")
+
+
+@dataclass
+class Aggregate:
+    """The labelled states so far: ``obs (M, D)`` float32, ``action (M, 3)`` float64, and per row
+    the ``round`` and ``scenario`` index."""
+
+    obs: np.ndarray
+    action: np.ndarray
+    round: np.ndarray
+    scenario: np.ndarray
+
+    @classmethod
+    def empty(cls, obs_dim: int) -> Aggregate:
+        return cls(np.zeros((0, obs_dim), np.float32), np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64))
+
+    def __len__(self) -> int:
+        return int(self.obs.shape[0])
+
+    def add(self, obs: np.ndarray, action: np.ndarray, rnd: int, scenario: int) -> None:
+        m = obs.shape[0]
+        self.obs = np.concatenate([self.obs, obs.astype(np.float32)])
+        self.action = np.concatenate([self.action, action.astype(np.float64)])
+        self.round = np.concatenate([self.round, np.full(m, rnd, np.int64)])
+        self.scenario = np.concatenate([self.scenario, np.full(m, scenario, np.int64)])
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        return {"obs": self.obs, "action": self.action, "round": self.round, "scenario": self.scenario}
+
+
+@dataclass
+class DAggerReport:
+    """Expert calls and their cost.
+
+    Attributes:
+        budget: the configured ``expert_budget``. calls: expert calls made (``failed`` of them
+            without a plan). label_seconds: wall seconds of every call, in order.
+        rounds: per round: ``round``, ``calls``, ``failed``, ``rows`` (labelled observation rows),
+            ``episodes``, ``mean_return`` (the policy's own rollouts, team reward),
+            ``mean_chain_up_steps`` (judged in the env's link mode), and after retraining
+            ``val_loss``.
+    """
+
+    budget: int
+    calls: int = 0
+    failed: int = 0
+    label_seconds: list[float] = field(default_factory=list)
+    rounds: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def left(self) -> int:
+        return self.budget - self.calls
+
+    def summary(self) -> dict[str, Any]:
+        s = np.asarray(self.label_seconds, dtype=float)
+        return {
+            "budget": self.budget,
+            "calls": self.calls,
+            "failed": self.failed,
+            "seconds_per_label": {
+                "mean": float(s.mean()) if s.size else None,
+                "median": float(np.median(s)) if s.size else None,
+                "max": float(s.max()) if s.size else None,
+                "total": float(s.sum()),
+            },
+            "rounds": self.rounds,
+        }
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"budget": self.budget, "calls": self.calls, "failed": self.failed,
+                "label_seconds": list(self.label_seconds), "rounds": list(self.rounds)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> DAggerReport:
+        return cls(**d)
+
+
+def dagger_round(
+    rnd: int,
+    agent: Any,
+    scenarios: list[Any],
+    expert: Any,
+    cfg: DAggerConfig,
+    aggregate: Aggregate,
+    report: DAggerReport,
+    *,
+    env_kwargs: dict[str, Any],
+    first_rollout: int = 0,
+    seed: int = 0,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Fly ``cfg.rollouts_per_round`` episodes with ``agent`` and label their states (see the
+    module docstring); ``aggregate`` and ``report`` are extended in place.
+
+    Args:
+        rnd: the round number (recorded per row). agent: a :class:`agents.policy_io.PolicyAgent`.
+        scenarios: the training scenarios (``Scenario`` objects); rollout ``j`` of the run flies
+            ``scenarios[j % len(scenarios)]``. expert: anything with ``label(world, state)``.
+        env_kwargs: :class:`envs.relay_env.RelayEnv` arguments (``obs_version``, ``link_mode``, ...).
+        first_rollout: index of this round's first rollout in the run (cycles the scenarios).
+        seed: reset seed of the rollouts (+ rollout index).
+
+    Returns:
+        The round's record (also appended to ``report.rounds``).
+    """
+    from agents.experts import ExpertError, ExpertState
+    from envs.relay_env import parallel_env
+
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=min(report.left, 10**9), unit="label", desc=f"DAgger round {rnd}", dynamic_ncols=True,
+                   mininterval=0.5)
+    calls0, failed0, rows0 = report.calls, report.failed, len(aggregate)
+    returns, chain = [], []
+    for j in range(first_rollout, first_rollout + cfg.rollouts_per_round):
+        si = j % len(scenarios)
+        env = parallel_env(scenario=scenarios[si], **env_kwargs)
+        world = env.world
+        obs, infos = env.reset(seed=seed + j)
+        agent.reset(env)
+        agents = list(env.possible_agents)
+        ret, up = 0.0, 0
+        while env.agents:
+            info = infos[agents[0]]
+            t = int(info["step"])
+            if report.left > 0 and t % cfg.label_every == 0:
+                t0 = time.perf_counter()
+                try:
+                    label = expert.label(world, ExpertState.from_info(info))
+                except ExpertError:
+                    label = None
+                report.label_seconds.append(time.perf_counter() - t0)
+                report.calls += 1
+                if label is None:
+                    report.failed += 1
+                else:
+                    o = np.stack([obs[a] for a in agents])
+                    for _ in range(cfg.label_weight):
+                        aggregate.add(o, np.asarray(label.action), rnd, si)
+                if bar is not None:
+                    bar.update(1)
+            actions = agent.act(obs, infos)
+            obs, rew, _, _, infos = env.step(actions)
+            ret += float(rew[agents[0]])
+            up += int(bool(infos[agents[0]]["chain_up"]))
+        returns.append(ret)
+        chain.append(up)
+        env.close()
+    if bar is not None:
+        bar.close()
+    rec = {
+        "round": rnd,
+        "calls": report.calls - calls0,
+        "failed": report.failed - failed0,
+        "rows": len(aggregate) - rows0,
+        "episodes": cfg.rollouts_per_round,
+        "mean_return": float(np.mean(returns)),
+        "mean_chain_up_steps": float(np.mean(chain)),
+    }
+    report.rounds.append(rec)
+    return rec
+
+
+def budget_exhausted(report: DAggerReport) -> bool:
+    """No expert call left."""
+    return report.left <= 0
