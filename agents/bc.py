@@ -46,6 +46,7 @@ __all__ = [
     "make_ppo_model",
     "plot_bc_curves",
     "policy_mean",
+    "ppo_from_bc",
     "train_bc",
 ]
 
@@ -134,10 +135,20 @@ def make_ppo_model(hyper: Any, seed: int, *, env: Any = None, observation_space:
     (:class:`agents.train_ppo.PPOHyperparameters`), on ``env`` or, without one, on a spaces-only
     vec env of ``observation_space`` / ``action_space`` (for BC; :meth:`PPO.set_env` attaches a real
     one later)."""
+    import warnings
+
     from stable_baselines3 import PPO
 
-    if env is None:
+    spaces_only = env is None
+    if spaces_only:
         env = _spaces_vec_env(observation_space, action_space)
+    with warnings.catch_warnings():
+        if spaces_only:  # SB3's note that batch_size does not divide n_steps x 1 env: no rollout is ever made
+            warnings.simplefilter("ignore", UserWarning)
+        return _ppo(PPO, env, hyper, seed, tensorboard_log, device)
+
+
+def _ppo(PPO: Any, env: Any, hyper: Any, seed: int, tensorboard_log: str | None, device: str):
     return PPO(
         "MlpPolicy",
         env,
@@ -158,6 +169,14 @@ def make_ppo_model(hyper: Any, seed: int, *, env: Any = None, observation_space:
         tensorboard_log=tensorboard_log,
         verbose=0,
     )
+
+
+def ppo_from_bc(bc_model: Any, hyper: Any, seed: int, env: Any, *, tensorboard_log: str | None = None):
+    """A PPO model on ``env`` whose policy holds ``bc_model``'s weights (actor, critic, ``log_std``):
+    the same network, so it acts exactly as the BC policy until its first update."""
+    ppo = make_ppo_model(hyper, seed, env=env, tensorboard_log=tensorboard_log)
+    ppo.policy.load_state_dict(bc_model.policy.state_dict())
+    return ppo
 
 
 def policy_mean(policy: Any, obs: Any) -> Any:

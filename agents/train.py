@@ -495,12 +495,12 @@ def _anchor_callback_class():
 
             if self._frozen and self.model.num_timesteps >= self.cfg.vf_warmup_timesteps:
                 self._freeze(False)
-            if self.model.num_timesteps == 0 or self._opt is None:
+            if self.model.num_timesteps == 0 or self._opt is None or self._frozen:
                 return
-            # a PPO update has just happened (this is the start of the next rollout)
+            # a PPO update of the (unfrozen) actor has just happened: this is the next rollout's start
             w = self.cfg.bc_coef * self.cfg.bc_decay ** self.updates
             self.updates += 1
-            if w < 1e-3 * self.cfg.bc_coef or self._frozen:
+            if w < 1e-3 * self.cfg.bc_coef:
                 return
             for g in self._opt.param_groups:
                 g["lr"] = self.lr * w
@@ -555,6 +555,20 @@ def _checkpoint_callback_class():
     return Checkpoint
 
 
+def _demo_mse(policy: Any, rows) -> float | None:
+    """MSE between the policy's mean action and the demonstrations' (how far it is from the expert)."""
+    import torch
+
+    from agents.bc import bc_loss
+
+    if rows is None or len(rows[0]) == 0:
+        return None
+    with torch.no_grad():
+        o = torch.as_tensor(rows[0], dtype=torch.float32)
+        a = torch.as_tensor(rows[1], dtype=torch.float32)
+        return float(bc_loss(policy, o, a, "mse"))
+
+
 def _ppo_vec_env(cfg: LearnConfig, scenarios: list[Any]):
     """The shared-parameter vec env: copy ``e`` flies ``scenarios[e % S]`` (one fleet size)."""
     from stable_baselines3.common.vec_env import VecMonitor
@@ -580,7 +594,7 @@ def _ppo_stage(cfg: LearnConfig, run: _Run, model: Any, scenarios: list[Any], de
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from agents.bc import make_ppo_model
+    from agents.bc import make_ppo_model, ppo_from_bc
     from agents.train_ppo import _callback_class
 
     rl, h = cfg.rl, cfg.ppo
@@ -607,9 +621,10 @@ def _ppo_stage(cfg: LearnConfig, run: _Run, model: Any, scenarios: list[Any], de
         ppo = PPO.load(ck_model, env=train_env, device="cpu", tensorboard_log=tb_log)
         st = json.loads(ck_state.read_text())
     else:
-        ppo = make_ppo_model(h, cfg.seed, env=train_env, tensorboard_log=tb_log)
-        if from_bc:
-            ppo.policy.load_state_dict(model.policy.state_dict())  # the same network: BC weights, as they are
+        if from_bc:  # the same network: the BC weights, as they are
+            ppo = ppo_from_bc(model, h, cfg.seed, train_env, tensorboard_log=tb_log)
+        else:
+            ppo = make_ppo_model(h, cfg.seed, env=train_env, tensorboard_log=tb_log)
         st = {"episodes": [], "bc_losses": [], "updates": 0}
     log = _callback_class()(n_agents, rl.total_timesteps, cfg.progress)
     log.episodes = list(st["episodes"])
@@ -648,6 +663,8 @@ def _ppo_stage(cfg: LearnConfig, run: _Run, model: Any, scenarios: list[Any], de
     rets = [e["return"] for e in log.episodes]
     rec = {
         "from_bc": from_bc,
+        "demo_mse_before": _demo_mse(model.policy, demo_rows) if from_bc else None,
+        "demo_mse_after": _demo_mse(ppo.policy, demo_rows),
         "anchor": rl.anchor.model_dump() if from_bc else None,
         "sb3_timesteps": int(ppo.num_timesteps),
         "resumed_at_timestep": done_before if resumed else None,
