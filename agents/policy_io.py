@@ -8,7 +8,13 @@ Checkpoint format 1 (``<dir>`` is any folder)::
                          "obs_version": 1 | 2,
                          "env": {RelayEnv keyword arguments the policy expects, e.g.
                                  "terrain_lookahead_s": [3, 9, 27], "link_mode": "itm"},
-                         "config": {the training config}, "train_scenarios": [seeds / names]}
+                         "config": {the training config}, "train_scenarios": [...]}
+
+``train_scenarios`` (written by :mod:`agents.train`): one object per training scenario; from
+demonstrations ``{"key", "scenario_name", "source" ("sampled" | "file"), "seed" (the sampler seed
+of a sampled scenario), "scenario_sha256", "n_uavs", "terrain"}``, for PPO on scenario files
+``{"scenario_name", "source": "file", "path"}``. A held-out suite is disjoint when no sampled seed
+(and no ``scenario_sha256``) of it appears here.
 
 ``obs_version`` and ``env`` are what is needed to build an environment whose observations the
 network understands: ``envs.relay_env.parallel_env(scenario=..., **env_kwargs(meta))``. Both files are
