@@ -372,6 +372,28 @@ def _demonstrations(cfg: LearnConfig, run: _Run) -> tuple[Any, Any, dict[str, An
     return train_ds, val_ds, facts
 
 
+def _preflight(cfg: LearnConfig) -> None:
+    """Check every input before anything is written: the demonstrations source, the scenario files,
+    TensorBoard. Raises the loaders' errors (one line each)."""
+    from envs.scenario.model import load_scenario
+
+    if cfg.tensorboard:
+        _require_tensorboard()
+    if cfg.demos is not None and cfg.demos.path is not None:
+        from agents.demos_format import read_header
+
+        read_header(cfg.resolve(cfg.demos.path))
+    if cfg.demos is not None and cfg.demos.config is not None:
+        from agents.demos_config import load_demos_config
+
+        dcfg = load_demos_config(cfg.resolve(cfg.demos.config))
+        if dcfg.env.obs_version != cfg.obs_version:
+            raise LearnConfigError(f"{cfg.demos.config}: its env.obs_version is {dcfg.env.obs_version}, the run's "
+                                   f"obs_version is {cfg.obs_version}")
+    for f in [*(cfg.rl.scenarios or []), *cfg.eval.scenarios]:
+        load_scenario(cfg.resolve(f), check_terrain=False)
+
+
 def _rows(ds: Any) -> tuple[np.ndarray, np.ndarray]:
     if not len(ds):
         return np.zeros((0, 1), np.float32), np.zeros((0, 3))
@@ -761,8 +783,7 @@ def train(cfg: LearnConfig) -> dict[str, Any]:
     from envs.scenario.model import default_scenario, load_scenario
 
     torch.set_num_threads(cfg.torch_threads)
-    if cfg.tensorboard:
-        _require_tensorboard()
+    _preflight(cfg)
     run = _Run(cfg)
     tb_dir = run.out / "tb" if cfg.tensorboard else None
     tb = _TB(tb_dir)
@@ -782,7 +803,7 @@ def train(cfg: LearnConfig) -> dict[str, Any]:
         else:
             files = [cfg.resolve(s) for s in (cfg.rl.scenarios or [])]
             scenarios = [load_scenario(f) for f in files] or [default_scenario()]
-            train_ids = [{"scenario_name": sc.name, "source": "file", "path": str(f)}
+            train_ids = [{"scenario_name": sc.name, "source": "file", "path": None if f is None else str(f)}
                          for sc, f in zip(scenarios, files or [None])]
         # ---- the network: the policy of a PPO model
         probe = parallel_env(scenario=scenarios[0], **cfg.env_kwargs())

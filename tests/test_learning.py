@@ -255,10 +255,17 @@ def test_train_command_reports_bad_input_in_one_line(tmp_path, capsys):
     assert main(["train", str(p)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("skyrelay train: error: ") and "Traceback" not in err and "not a demonstrations" in err
+    assert not (tmp_path / "out").exists()  # nothing written for a bad input
     p.write_text(yaml.safe_dump({"algo": "bc", "demos": {"path": "x"}, "bc": {"epochs": "5"}}))
     assert main(["train", str(p)]) == 2
     err = capsys.readouterr().err
     assert "epochs" in err and "string '5'" in err
+    # a CONFIG without algo goes to the PPO script (agents/train_ppo.py), as --config does
+    p.write_text(yaml.safe_dump({"total_timesteps": 10, "lerning_rate": 1e-3}))
+    assert main(["train", str(p), "--output-dir", str(tmp_path / "legacy")]) == 2
+    assert "invalid PPO config" in capsys.readouterr().err and not (tmp_path / "legacy").exists()
+    assert main(["train", str(p), "--config", str(p)]) == 2
+    assert "not both" in capsys.readouterr().err
     tb = {"algo": "ppo", "tensorboard": True, "output_dir": str(tmp_path / "tb")}
     p.write_text(yaml.safe_dump(tb))
     try:
