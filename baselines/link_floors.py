@@ -17,8 +17,11 @@ free-space loss over its 3-D length by more than ``excess_db`` is *obstructed*; 
 from the planned altitude ``z`` towards the ceiling cap ``z_cap``, by a fraction of the gap:
 ``F <- max(F, z + max(min_raise_m, fraction (z_cap - z)))``, capped at ``z_cap``, and spread to
 ``neighbour_steps`` steps either side (the MILP otherwise moves its claims to the next step at the
-same altitude). Like the radii, floors only ever tighten, and only where ITM refuted a claim; an
-obstructed hop whose endpoints' floors are already at the cap gets the radius rule instead.
+same altitude). Like the radii, floors only ever tighten, and only where ITM refuted a claim. An
+obstructed hop that fails again although its UAV endpoints had floors already (or whose floors are
+at the cap) gets the radius rule as well: height alone did not clear it, so the hop may be too long
+for the terrain in between (measured on the suite case ``k2_s1``, Pyrenees: with floors alone the
+claims moved up and failed again for 6 solves while the radii stayed at 4500 m).
 
 Why altitude: line of sight over terrain is bought with height. On the suite case ``k2_s3`` (2 UAVs
 over the White Mountains, 433 MHz) the first MILP plan has the chain down under ITM at all 50
@@ -98,28 +101,27 @@ def raise_floors(
         z_cap_m: the highest floor, metres (the ceiling less ``settings.ceiling_margin_m``).
 
     Returns:
-        ``(new floors (n_p, T), stuck (n_hops, T))``: ``stuck`` marks pairs at which every UAV
-        endpoint's floor was already at the cap (they need the radius rule).
+        ``(new floors (n_p, T), again (n_hops, T))``: ``again`` marks pairs at which every UAV
+        endpoint had a floor already before this update, or has its floor at the cap (they get
+        the radius rule too).
     """
     out = np.array(floors_m, dtype=np.float64, copy=True)
     n_p, T = out.shape
-    stuck = np.zeros(pairs.shape, dtype=bool)
+    again = np.zeros(pairs.shape, dtype=bool)
     want = np.zeros((n_p, T))
     for h, (a, c) in enumerate(directed_hops(n_p)):
+        uavs = [node - 1 for node in (a, c) if 0 < node <= n_p]
         for i in np.nonzero(pairs[h])[0]:
-            raised = False
-            for node in (a, c):
-                q = node - 1
-                if not 0 <= q < n_p or out[q, i] >= z_cap_m - 1e-6:
+            again[h, i] = all(out[q, i] > 0.0 or out[q, i] >= z_cap_m - 1e-6 for q in uavs)
+            for q in uavs:
+                if out[q, i] >= z_cap_m - 1e-6:
                     continue
                 z = float(z_planned_m[i, q])
                 f = min(z_cap_m, max(out[q, i], z + max(settings.min_raise_m, settings.fraction * (z_cap_m - z))))
                 want[q, i] = max(want[q, i], f)
-                raised = True
-            stuck[h, i] = not raised
     k = settings.neighbour_steps
     spread = want.copy()
     for s in range(1, k + 1):
         spread[:, s:] = np.maximum(spread[:, s:], want[:, :-s])
         spread[:, :-s] = np.maximum(spread[:, :-s], want[:, s:])
-    return np.maximum(out, spread), stuck
+    return np.maximum(out, spread), again

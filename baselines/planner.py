@@ -967,9 +967,9 @@ def _straight_line_chain_steps(problem: _Problem) -> str:
 
 def _update_floors(problem: _Problem, floors: np.ndarray, rec: IterationRecord, v: _Verdict) -> tuple[np.ndarray, np.ndarray]:
     """The link floors after this iteration (:mod:`baselines.link_floors`) and the failing pairs
-    left to the radius rule: the hops that are too long rather than obstructed, and obstructed
-    ones whose UAVs' floors are at the cap already. The record gets how many floors rose and the
-    largest rise."""
+    given to the radius rule: the hops that are too long rather than obstructed, and obstructed
+    ones that failed again although their UAVs had floors (or floors at the cap). The record gets
+    how many floors rose and the largest rise."""
     lf = problem.settings.link_floors
     failing = np.asarray(rec.failing, dtype=bool)
     if not lf.enabled or not failing.any():
@@ -978,10 +978,10 @@ def _update_floors(problem: _Problem, floors: np.ndarray, rec: IterationRecord, 
     dist = hop_distances_m(v.positions[1:], problem.world.stations_m)
     blocked = failing & obstructed(v.loss_db, dist, float(sc.radio.itm.f_mhz), lf.excess_db)
     z_cap = float(sc.area.z_max) - lf.ceiling_margin_m
-    new, stuck = raise_floors(floors, blocked, v.positions[1:, :, 2], z_cap, lf)
+    new, again = raise_floors(floors, blocked, v.positions[1:, :, 2], z_cap, lf)
     rec.n_floors_raised = int(np.count_nonzero(new > floors))
     rec.floor_raise_max_m = float(np.max(new - floors)) if rec.n_floors_raised else 0.0
-    return new, (failing & ~blocked) | stuck
+    return new, (failing & ~blocked) | again
 
 
 def _update_radii(

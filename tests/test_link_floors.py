@@ -45,22 +45,25 @@ def test_raise_floors_moves_half_way_to_the_cap_and_spreads():
     pairs = np.zeros((6, T), dtype=bool)
     pairs[0, 3] = True  # base -> UAV 1 at step 4: only UAV 1 (index 0) has a floor to raise
     z = np.full((T, n_p), 500.0)
-    new, stuck = raise_floors(floors, pairs, z, 1000.0, s)
+    new, again = raise_floors(floors, pairs, z, 1000.0, s)
     np.testing.assert_allclose(new[0], [0, 0, 750, 750, 750, 0])
     np.testing.assert_allclose(new[1], 0.0)
-    assert not stuck.any()
+    assert not again.any()  # a first failure: floors only
     # a UAV-UAV hop raises both ends; near the cap the least raise applies, capped at the cap
     pairs[:] = False
     pairs[2, 0] = True
     z[0] = [990.0, 400.0]
-    new2, _ = raise_floors(new, pairs, z, 1000.0, s)
+    new2, again2 = raise_floors(new, pairs, z, 1000.0, s)
     assert new2[0, 0] == pytest.approx(1000.0)  # 990 + max(25, 5) capped at 1000
     assert new2[1, 0] == pytest.approx(700.0)
     assert np.all(new2 >= new)  # floors only rise
-    # every endpoint at the cap: the pair is stuck (left to the radius rule)
+    assert not again2.any()  # UAV 2 had no floor at step 1 yet
+    # failing again where both endpoints had floors: the pair gets the radius rule too
+    _, again3 = raise_floors(new2, pairs, z, 1000.0, s)
+    assert again3[2, 0] and again3.sum() == 1
     at_cap = np.full((n_p, T), 1000.0)
-    _, stuck3 = raise_floors(at_cap, pairs, z, 1000.0, s)
-    assert stuck3[2, 0] and stuck3.sum() == 1
+    new4, again4 = raise_floors(at_cap, pairs, z, 1000.0, s)
+    assert again4[2, 0] and np.array_equal(new4, at_cap)
 
 
 def test_instance_validates_floors():
