@@ -31,7 +31,6 @@ not counted.
 from __future__ import annotations
 
 import hashlib
-import inspect
 import json
 import math
 import os
@@ -155,14 +154,10 @@ class MethodContext:
 
 
 def env_obs_versions() -> tuple[int, ...]:
-    """The observation versions :class:`envs.relay_env.RelayEnv` offers: ``(1,)`` when it has no
-    ``obs_version`` keyword, else those its module lists in ``OBS_VERSIONS`` (``(1, 2)`` if it
-    does not list them)."""
-    if "obs_version" not in inspect.signature(RelayEnv.__init__).parameters:
-        return (1,)
-    from envs import relay_env
+    """The observation versions :class:`envs.relay_env.RelayEnv` offers (``OBS_VERSIONS``)."""
+    from envs.relay_env import OBS_VERSIONS
 
-    return tuple(getattr(relay_env, "OBS_VERSIONS", (1, 2)))
+    return tuple(OBS_VERSIONS)
 
 
 def make_env(world: World, *, link_mode: str = "itm", r_con_m: Any = None, obs_version: int | None = None,
@@ -173,8 +168,7 @@ def make_env(world: World, *, link_mode: str = "itm", r_con_m: Any = None, obs_v
         world: the scenario's world.
         link_mode: the env's link mode (``env_kwargs`` may set it instead).
         r_con_m: proxy radii (e.g. a plan's ``(n_hops, N)``); None: the scenario's.
-        obs_version: the observation version a policy needs; passed only when the env accepts
-            the keyword (None: the env's default).
+        obs_version: the observation version a policy needs (None: the env's default).
         env_kwargs: more :class:`RelayEnv` keywords (a checkpoint's ``env``).
 
     Raises:
@@ -189,8 +183,7 @@ def make_env(world: World, *, link_mode: str = "itm", r_con_m: Any = None, obs_v
         if obs_version not in versions:
             raise EvaluationError(f"obs_version {obs_version}: this environment offers observation version(s) "
                                   f"{list(versions)}")
-        if "obs_version" in inspect.signature(RelayEnv.__init__).parameters:
-            kw["obs_version"] = obs_version
+        kw["obs_version"] = obs_version
     if isinstance(kw.get("terrain_lookahead_s"), list):
         kw["terrain_lookahead_s"] = tuple(kw["terrain_lookahead_s"])
     try:
@@ -363,16 +356,16 @@ def _replay_error(run: Run, positions: np.ndarray) -> float:
 
 
 def load_checkpoint(path: str | Path) -> Checkpoint:
-    """Load a learned policy's checkpoint folder (``policy.zip`` + ``policy.json``).
-
-    Uses :func:`agents.policy_io.load_policy` when that module exists, else reads the two files
-    itself (``stable_baselines3.PPO.load`` on the CPU and the JSON).
+    """Load a learned policy's checkpoint folder (``policy.zip`` + ``policy.json``) with
+    :func:`agents.policy_io.load_policy`.
 
     Raises:
-        EvaluationError: a missing folder or file, a ``policy.json`` that is not JSON or lacks
-            ``format: 1`` or an ``obs_version`` of 1 or 2, an ``obs_version`` the environment
+        EvaluationError: a missing folder or file, a ``policy.json`` that
+            :func:`agents.policy_io.read_policy_meta` rejects, an ``obs_version`` the environment
             lacks, a model that cannot be loaded.
     """
+    from agents.policy_io import PolicyFormatError, load_policy
+
     d = Path(path)
     if not d.is_dir():
         raise EvaluationError(f"checkpoint {d}: no such folder")
@@ -380,44 +373,22 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         if not (d / name).is_file():
             raise EvaluationError(f"checkpoint {d}: {name} missing (a checkpoint holds {POLICY_ZIP} and {POLICY_JSON})")
     try:
-        meta = json.loads((d / POLICY_JSON).read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise EvaluationError(f"checkpoint {d}: {POLICY_JSON} is not readable JSON ({exc})") from None
-    if not isinstance(meta, dict) or meta.get("format") != 1:
-        raise EvaluationError(f"checkpoint {d}: {POLICY_JSON} needs \"format\": 1")
+        model, meta = load_policy(d)
+    except PolicyFormatError as exc:
+        raise EvaluationError(f"checkpoint {d}: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 - a corrupt or foreign zip: SB3 raises many kinds
+        raise EvaluationError(f"checkpoint {d}: cannot load {POLICY_ZIP} ({type(exc).__name__}: {exc})") from None
     ov = meta.get("obs_version")
-    if isinstance(ov, bool) or ov not in (1, 2):
-        raise EvaluationError(f"checkpoint {d}: {POLICY_JSON} obs_version must be 1 or 2, got {ov!r}")
     if ov not in env_obs_versions():
         raise EvaluationError(f"checkpoint {d}: obs_version {ov}: this environment offers observation version(s) "
                               f"{list(env_obs_versions())}")
-    if not isinstance(meta.get("env", {}), dict):
-        raise EvaluationError(f"checkpoint {d}: {POLICY_JSON} env must be a mapping of environment keywords")
-    try:
-        try:
-            from agents.policy_io import load_policy
-        except ImportError:
-            from stable_baselines3 import PPO
-
-            model = PPO.load(str(d / POLICY_ZIP), device="cpu")
-        else:
-            model, meta = load_policy(d)
-    except EvaluationError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - a corrupt or foreign zip: SB3 raises many kinds
-        raise EvaluationError(f"checkpoint {d}: cannot load {POLICY_ZIP} ({type(exc).__name__}: {exc})") from None
     return Checkpoint(path=d, model=model, meta=dict(meta))
 
 
 def _policy_agent(ck: Checkpoint, deterministic: bool) -> Any:
-    """The acting adapter of a checkpoint: :class:`agents.policy_io.PolicyAgent` when it exists,
-    else :class:`agents.train_ppo.SharedPolicy` (the same ``reset`` / ``act`` protocol)."""
-    try:
-        from agents.policy_io import PolicyAgent
-    except ImportError:
-        from agents.train_ppo import SharedPolicy
+    """The acting adapter of a checkpoint (:class:`agents.policy_io.PolicyAgent`)."""
+    from agents.policy_io import PolicyAgent
 
-        return SharedPolicy(ck.model, deterministic=deterministic)
     return PolicyAgent(ck.model, ck.meta, deterministic=deterministic)
 
 

@@ -1,0 +1,27 @@
+# The reference training set (issue 12): the full-horizon expert (Algorithm 3 with link floors) on
+# sampled scenarios with 2-4 UAVs over every shipped terrain, plus the paper scenario. Training
+# seeds 0-299; the held-out suite (configs/heldout.yaml) uses seeds from 1000 on.
+#   skyrelay demos configs/demos_reference.yaml --out runs/demos --workers 2
+# Rerun the same command to resume; a scenario whose expert fails is recorded with its reason.
+# Budget per scenario: solves of at most 10 s, no new solve after 60 s (the shipped planner
+# settings otherwise): a demonstration is the plan the planner returns within that budget, and
+# its expert status (converged / no_chain / time_budget ...) is in the manifest to filter on.
+scenarios:
+  files:
+    - path: paper.yaml
+      name: paper
+      seed: 0
+  sampled:
+    - name: mixed
+      seeds: {start: 0, stop: 300}
+      sampler:
+        n_uavs: [2, 4]
+        n_no_fly: [0, 3]
+expert:
+  kind: full_horizon
+  planner: planner.yaml
+  planner_overrides: {time_limit_s: 10.0, total_time_limit_s: 60.0, carry_over_s: 3.0}
+env: {link_mode: itm, obs_version: 2}
+workers: 1
+backend: process
+ray: {address: null, max_retries: 3, num_cpus_per_task: null}
