@@ -25,7 +25,10 @@ scenarios:
     - {name: k4_white_mountains, seeds: [1022, 1023], sampler: {n_uavs: 4, terrains: [N44W072_white_mountains]}}
   files:
     - {path: paper.yaml, name: paper, seed: 0}
-planner: {settings: planner.yaml, overrides: {}}   # the shipped settings (what `skyrelay plan` uses)
+# The reference: the full-horizon planner with the budget of the demonstrations' expert
+# (configs/demos_reference.yaml: 10 s solves, no new solve after 60 s; the shipped settings allow
+# 30 s and 300 s). `overrides: {}` benchmarks against the shipped settings instead.
+planner: {settings: planner.yaml, overrides: {time_limit_s: 10.0, total_time_limit_s: 60.0, carry_over_s: 3.0}}
 expert:                     # the receding-horizon expert (as configs/demos.yaml)
   kind: receding_horizon
   horizon_steps: 10
