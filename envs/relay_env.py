@@ -301,6 +301,37 @@ def _layout_fields(obs_version: int, n_uavs: int, n_lookahead: int) -> tuple[tup
 
 
 @numba.njit(cache=True)
+def _fill_tail(row, c, k, p, ext, heights, n_look, margins, chain_up, time_left, chain_index):
+    """The terrain and link fields of UAV ``k``'s observation ``row``, both versions, from index
+    ``c``: height_agl, lookahead (``n_look``), margins (4), chain_up, time_left, chain_index.
+    ``heights (n + n n_look,)`` m: the ground under each UAV, then each UAV's lookahead points;
+    ``margins (2 n + 2,)`` normalised hop margins. Returns the index after chain_index."""
+    n = p.shape[0]
+    row[c] = (p[k, 2] - heights[k]) / ext[2]
+    c += 1
+    for q in range(n_look):
+        row[c] = (heights[n + k * n_look + q] - p[k, 2]) / ext[2]
+        c += 1
+    for q in range(4):
+        row[c] = margins[2 * k + q]
+        c += 1
+    row[c] = 1.0 if chain_up else 0.0
+    row[c + 1] = time_left
+    row[c + 2] = chain_index[k]
+    return c + 3
+
+
+@numba.njit(cache=True)
+def _clip_row(row, low, high):
+    """Clips ``row (D,)`` to ``[low, high]`` in place."""
+    for j in range(row.shape[0]):
+        if row[j] < low[j]:
+            row[j] = low[j]
+        elif row[j] > high[j]:
+            row[j] = high[j]
+
+
+@numba.njit(cache=True)
 def _observe_kernel(p, v, v_max, stations, lo, ext, heights, n_look, margins, chain_up, time_left, chain_index,
                     low, high, out):
     """Fills ``out (n, D)`` in the order of the module docstring's table, clipped to [low, high]."""
@@ -327,22 +358,8 @@ def _observe_kernel(p, v, v_max, stations, lo, ext, heights, n_look, margins, ch
                 for a in range(3):
                     row[c + a] = (p[j, a] - p[k, a]) / ext[a]
                 c += 3
-        row[c] = (p[k, 2] - heights[k]) / ext[2]
-        c += 1
-        for q in range(n_look):
-            row[c] = (heights[n + k * n_look + q] - p[k, 2]) / ext[2]
-            c += 1
-        for q in range(4):
-            row[c] = margins[2 * k + q]
-            c += 1
-        row[c] = 1.0 if chain_up else 0.0
-        row[c + 1] = time_left
-        row[c + 2] = chain_index[k]
-        for j in range(row.shape[0]):
-            if row[j] < low[j]:
-                row[j] = low[j]
-            elif row[j] > high[j]:
-                row[j] = high[j]
+        _fill_tail(row, c, k, p, ext, heights, n_look, margins, chain_up, time_left, chain_index)
+        _clip_row(row, low, high)
 
 
 
@@ -386,23 +403,9 @@ def _observe_kernel_v2(p, v, v_max, stations, lo, ext, heights, n_look, margins,
                 row[c_vel + 3 * slot + a] = (v[best, a] - v[k, a]) / v_max[k]
             row[c_mask + slot] = 1.0
         c = c_mask + n_near
-        row[c] = (p[k, 2] - heights[k]) / ext[2]
-        c += 1
-        for q in range(n_look):
-            row[c] = (heights[n + k * n_look + q] - p[k, 2]) / ext[2]
-            c += 1
-        for q in range(4):
-            row[c] = margins[2 * k + q]
-            c += 1
-        row[c] = 1.0 if chain_up else 0.0
-        row[c + 1] = time_left
-        row[c + 2] = chain_index[k]
-        row[c + 3] = fleet_size
-        for j in range(row.shape[0]):
-            if row[j] < low[j]:
-                row[j] = low[j]
-            elif row[j] > high[j]:
-                row[j] = high[j]
+        c = _fill_tail(row, c, k, p, ext, heights, n_look, margins, chain_up, time_left, chain_index)
+        row[c] = fleet_size
+        _clip_row(row, low, high)
 
 class RelayEnv(ParallelEnv):
     """The relay-chain ParallelEnv; see the module docstring for spaces, dynamics, reward and infos."""
