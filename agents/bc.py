@@ -36,6 +36,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field
 
+from agents.train_ppo import build_ppo
 from envs.core.fileio import write_atomic
 from envs.core.spec import SpecModel
 
@@ -137,38 +138,13 @@ def make_ppo_model(hyper: Any, seed: int, *, env: Any = None, observation_space:
     one later)."""
     import warnings
 
-    from stable_baselines3 import PPO
-
     spaces_only = env is None
     if spaces_only:
         env = _spaces_vec_env(observation_space, action_space)
     with warnings.catch_warnings():
         if spaces_only:  # SB3's note that batch_size does not divide n_steps x 1 env: no rollout is ever made
             warnings.simplefilter("ignore", UserWarning)
-        return _ppo(PPO, env, hyper, seed, tensorboard_log, device)
-
-
-def _ppo(PPO: Any, env: Any, hyper: Any, seed: int, tensorboard_log: str | None, device: str):
-    return PPO(
-        "MlpPolicy",
-        env,
-        learning_rate=hyper.learning_rate,
-        n_steps=hyper.n_steps,
-        batch_size=hyper.batch_size,
-        n_epochs=hyper.n_epochs,
-        gamma=hyper.gamma,
-        gae_lambda=hyper.gae_lambda,
-        clip_range=hyper.clip_range,
-        ent_coef=hyper.ent_coef,
-        vf_coef=hyper.vf_coef,
-        max_grad_norm=hyper.max_grad_norm,
-        target_kl=hyper.target_kl,
-        policy_kwargs={"net_arch": list(hyper.net_arch), "log_std_init": hyper.log_std_init},
-        seed=seed,
-        device=device,
-        tensorboard_log=tensorboard_log,
-        verbose=0,
-    )
+        return build_ppo(env, hyper, seed, device=device, tensorboard_log=tensorboard_log)
 
 
 def ppo_from_bc(bc_model: Any, hyper: Any, seed: int, env: Any, *, tensorboard_log: str | None = None):

@@ -60,6 +60,7 @@ __all__ = [
     "build_parser",
     "main",
     "run",
+    "build_ppo",
 ]
 
 DEFAULT_CONFIG_PACKAGE = "agents.data"
@@ -316,6 +317,34 @@ def _score_summary(s) -> dict[str, Any]:
     return {k: d[k] for k in keep}
 
 
+def build_ppo(env: Any, hyper: PPOHyperparameters, seed: int, *, device: str = "cpu",
+              tensorboard_log: str | None = None) -> Any:
+    """The ``stable_baselines3.PPO`` ("MlpPolicy", Gaussian actions) of ``hyper`` on ``env``: the one
+    place every PPO model of the project is built (this script, :func:`agents.bc.make_ppo_model`)."""
+    from stable_baselines3 import PPO
+
+    return PPO(
+        "MlpPolicy",
+        env,
+        learning_rate=hyper.learning_rate,
+        n_steps=hyper.n_steps,
+        batch_size=hyper.batch_size,
+        n_epochs=hyper.n_epochs,
+        gamma=hyper.gamma,
+        gae_lambda=hyper.gae_lambda,
+        clip_range=hyper.clip_range,
+        ent_coef=hyper.ent_coef,
+        vf_coef=hyper.vf_coef,
+        max_grad_norm=hyper.max_grad_norm,
+        target_kl=hyper.target_kl,
+        policy_kwargs={"net_arch": list(hyper.net_arch), "log_std_init": hyper.log_std_init},
+        seed=seed,
+        device=device,
+        tensorboard_log=tensorboard_log,
+        verbose=0,
+    )
+
+
 # --------------------------------------------------------------------------------------------
 # 5. Training
 # --------------------------------------------------------------------------------------------
@@ -324,7 +353,6 @@ def _score_summary(s) -> dict[str, Any]:
 def train(cfg: TrainConfig) -> dict[str, Any]:
     """Train, save model / curve / JSON into ``cfg.output_dir``, evaluate; returns the JSON data."""
     import torch
-    from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
     torch.set_num_threads(cfg.torch_threads)
@@ -341,25 +369,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         raise ValueError(f"ppo.batch_size ({h.batch_size}) exceeds the rollout size n_steps x slots = {rollout}")
     train_env = VecNormalize(env, norm_obs=False, norm_reward=True, gamma=h.gamma) if cfg.normalize_reward else env
 
-    model = PPO(
-        "MlpPolicy",
-        train_env,
-        learning_rate=h.learning_rate,
-        n_steps=h.n_steps,
-        batch_size=h.batch_size,
-        n_epochs=h.n_epochs,
-        gamma=h.gamma,
-        gae_lambda=h.gae_lambda,
-        clip_range=h.clip_range,
-        ent_coef=h.ent_coef,
-        vf_coef=h.vf_coef,
-        max_grad_norm=h.max_grad_norm,
-        target_kl=h.target_kl,
-        policy_kwargs=dict(net_arch=list(h.net_arch), log_std_init=h.log_std_init),
-        seed=cfg.seed,
-        device=cfg.device,
-        verbose=0,
-    )
+    model = build_ppo(train_env, h, cfg.seed, device=cfg.device)
     log = _callback_class()(n_agents, cfg.total_timesteps, cfg.progress)
     t0 = time.perf_counter()
     model.learn(total_timesteps=cfg.total_timesteps, callback=log)
