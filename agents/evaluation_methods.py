@@ -47,7 +47,12 @@ import numpy as np
 
 from agents.evaluation import EvaluationError, HeldoutConfig, MethodSpec
 from agents.experts import ExpertError, make_expert, rollout
-from baselines.heuristics import HoverPolicy, StraightLineRelayPolicy, run_episode
+from baselines.heuristics import (
+    HoverPolicy,
+    RandomPolicy,
+    StraightLineRelayPolicy,
+    run_episode,
+)
 from baselines.plan import PLAN_JSON, Plan, PlanError
 from baselines.planner import NoPlanError, plan
 from envs.core.command import actions_from_velocities
@@ -195,23 +200,6 @@ def make_env(world: World, *, link_mode: str = "itm", r_con_m: Any = None, obs_v
 # --------------------------------------------------------------------------------------------
 # Policies
 # --------------------------------------------------------------------------------------------
-
-
-class RandomPolicy:
-    """Uniform random actions in ``[-1, 1]^3`` per UAV and step, seeded (reproducible per seed)."""
-
-    def __init__(self, seed: int) -> None:
-        self.seed = int(seed)
-        self._rng = np.random.default_rng(self.seed)
-        self._agents: list[str] = []
-
-    def reset(self, env: Any) -> None:
-        self._rng = np.random.default_rng(self.seed)
-        self._agents = list(env.unwrapped.possible_agents)
-
-    def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Any]) -> dict[str, np.ndarray]:
-        a = self._rng.uniform(-1.0, 1.0, size=(len(self._agents), 3))
-        return {name: a[k] for k, name in enumerate(self._agents)}
 
 
 class ReplayPolicy:

@@ -50,6 +50,10 @@ Policies
     before it over a few steps of constant-velocity look-ahead (:meth:`StraightLineRelayPolicy._deconflict`);
     a UAV pushed off its route by a yield plans its route again.
 
+:class:`RandomPolicy`
+    Uniform random actions in ``[-1, 1]^3``, seeded at every reset: the floor every evaluation
+    (``skyrelay train``, ``skyrelay evaluate``) compares against.
+
 What they achieve is measured in ``tests/test_heuristics.py`` and, beside the planner, by
 ``bench/bench_planner_suite.py``.
 """
@@ -73,6 +77,7 @@ __all__ = [
     "Policy",
     "HoverPolicy",
     "StraightLineRelayPolicy",
+    "RandomPolicy",
     "run_episode",
     "EpisodeResult",
     "min_loiter_speed",
@@ -575,6 +580,30 @@ class StraightLineRelayPolicy(_Base):
         nrm = polyhedral_norm(c, w.vel_dirs)
         keep = (nrm <= w.v_max[k] * (1 - 1e-9)) & (w.alpha_vel * nrm >= w.v_min[k] * (1 + 1e-6))
         return c[keep]
+
+
+# --------------------------------------------------------------------------------------------
+# Random actions
+# --------------------------------------------------------------------------------------------
+
+
+class RandomPolicy:
+    """Uniform random actions in ``[-1, 1]^3`` per UAV and step, seeded at every :meth:`reset`
+    (reproducible per seed; the observations and infos are not read)."""
+
+    def __init__(self, seed: int = 0) -> None:
+        self.seed = int(seed)
+        self._rng = np.random.default_rng(self.seed)
+        self._agents: list[str] = []
+
+    def reset(self, env: Any) -> None:
+        self._rng = np.random.default_rng(self.seed)
+        self._agents = list(env.unwrapped.possible_agents)
+
+    def act(self, observations: Mapping[str, np.ndarray],
+            infos: Mapping[str, Any] | None = None) -> dict[str, np.ndarray]:
+        a = self._rng.uniform(-1.0, 1.0, size=(len(self._agents), 3))
+        return {name: a[k] for k, name in enumerate(self._agents)}
 
 
 # --------------------------------------------------------------------------------------------
