@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from envs.core.fileio import write_atomic
+from envs.core.fileio import read_json, write_atomic
 
 __all__ = [
     "FORMAT",
@@ -160,12 +160,7 @@ def read_header(root: str | Path) -> dict[str, Any]:
         DatasetError: missing, unreadable or of another format / version.
     """
     p = Path(root) / HEADER
-    try:
-        h = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DatasetError(f"{p}: missing ({Path(root)} is not a demonstrations dataset)") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DatasetError(f"{p}: unreadable ({exc})") from None
+    h = read_json(p, error=DatasetError, missing=f"{Path(root)} is not a demonstrations dataset")
     if not isinstance(h, dict) or h.get("format") != FORMAT:
         raise DatasetError(f"{p}: not a {FORMAT} dataset")
     if h.get("format_version") not in READ_VERSIONS:

@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from envs.core.fileio import write_atomic
+from envs.core.fileio import read_json, write_atomic
 
 __all__ = [
     "ALGOS",
@@ -130,12 +130,7 @@ def read_policy_meta(directory: str | Path) -> dict[str, Any]:
     """
     d = Path(directory)
     p = d / POLICY_JSON
-    try:
-        meta = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise PolicyFormatError(f"{p}: missing ({d} is not a policy checkpoint)") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise PolicyFormatError(f"{p}: unreadable ({exc})") from None
+    meta = read_json(p, error=PolicyFormatError, missing=f"{d} is not a policy checkpoint")
     if not isinstance(meta, dict) or meta.get("format") != POLICY_FORMAT:
         got = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
         raise PolicyFormatError(f"{p}: policy format {got!r}, this code reads {POLICY_FORMAT}")

@@ -40,7 +40,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from envs.core.fileio import write_temp
+from envs.core.fileio import read_json, write_temp
 from envs.core.command import actions_from_velocities
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -439,10 +439,7 @@ class Plan:
         for p in (jpath, npath):
             if not p.is_file():
                 raise PlanError(f"{p}: missing (a plan folder holds {PLAN_JSON} and {PLAN_NPZ})")
-        try:
-            meta = json.loads(jpath.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise PlanError(f"{jpath}: corrupt or unreadable ({exc})") from None
+        meta = read_json(jpath, error=PlanError, unreadable="corrupt or unreadable")
         if not isinstance(meta, dict) or meta.get("format") != "skyrelay-plan":
             raise PlanError(f"{jpath}: not a skyrelay plan file")
         if meta.get("format_version") != FORMAT_VERSION:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-from envs.core.fileio import read_yaml, validation_message, write_atomic
+from envs.core.fileio import read_json, read_yaml, validation_message, write_atomic
 
 
 class _Err(ValueError):
@@ -28,6 +28,24 @@ def test_read_yaml_names_the_file_and_the_problem(tmp_path):
         read_yaml(binary, what="thing", error=_Err)
     with pytest.raises(_Err, match="cannot read thing"):
         read_yaml(tmp_path, what="thing", error=_Err)  # a folder
+
+
+def test_read_json_names_the_file_and_the_problem(tmp_path):
+    ok = tmp_path / "ok.json"
+    ok.write_text('{"a": [1, 2]}')
+    assert read_json(ok) == {"a": [1, 2]}
+    with pytest.raises(_Err, match=r"none\.json: missing \(not a folder of mine\)$"):
+        read_json(tmp_path / "none.json", error=_Err, missing="not a folder of mine")
+    with pytest.raises(_Err, match=r"none\.json: corrupt \("):
+        read_json(tmp_path / "none.json", error=_Err, unreadable="corrupt")  # no `missing`: unreadable
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"a": ')
+    with pytest.raises(_Err, match=r"bad\.json: unreadable \("):
+        read_json(bad, error=_Err, missing="unused when the file exists")
+    binary = tmp_path / "bin.json"
+    binary.write_bytes(b"\xff\xfe\x00a")
+    with pytest.raises(_Err, match=r"bin\.json: unreadable"):
+        read_json(binary, error=_Err)
 
 
 def test_validation_message_lists_every_field():

@@ -37,6 +37,7 @@ __all__ = [
     "OutputError",
     "read_yaml",
     "read_package_yaml",
+    "read_json",
     "with_defaults",
     "validation_message",
     "current_umask",
@@ -94,6 +95,26 @@ def read_yaml(path: str | Path, *, what: str, error: type[Exception] = ValueErro
         return yaml.load(text, Loader=_UniqueKeyLoader)  # a SafeLoader subclass
     except yaml.YAMLError as exc:
         raise error(f"{p}: malformed YAML: {exc}") from None
+
+
+def read_json(path: str | Path, *, error: type[Exception] = ValueError, missing: str | None = None,
+              unreadable: str = "unreadable") -> Any:
+    """The data of the JSON file ``path``.
+
+    Raises:
+        error: ``"<path>: missing (<missing>)"`` when the file does not exist and ``missing`` is
+            given; else ``"<path>: <unreadable> (<reason>)"`` when it cannot be read, is not UTF-8
+            or not JSON.
+    """
+    p = Path(path)
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        if missing is None:
+            raise error(f"{p}: {unreadable} ({exc})") from None
+        raise error(f"{p}: missing ({missing})") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise error(f"{p}: {unreadable} ({exc})") from None
 
 
 def read_package_yaml(package: str, name: str, *, what: str, error: type[Exception] = ValueError) -> Any:
