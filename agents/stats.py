@@ -109,6 +109,19 @@ def _clean(values: Sequence[float] | np.ndarray, strata: Sequence[object] | np.n
     return v[keep], s[keep]
 
 
+def _bootstrap_input(values: Sequence[float] | np.ndarray, strata: Sequence[object] | np.ndarray | None,
+                     stat: str | Callable[..., np.ndarray | float], n_boot: int):
+    """``(f, v, s)``: the statistic's function, the non-NaN values ``(m,)`` and their strata ``(m,)``
+    of a bootstrap's arguments, checked (``n_boot >= 1``, a known statistic, some values)."""
+    if n_boot < 1:
+        raise ValueError(f"n_boot must be >= 1, got {n_boot}")
+    f = statistic(stat) if isinstance(stat, str) else stat
+    v, s = _clean(values, strata)
+    if v.size == 0:
+        raise ValueError("no (non-NaN) values to bootstrap")
+    return f, v, s
+
+
 def stratified_bootstrap(values: Sequence[float] | np.ndarray, strata: Sequence[object] | np.ndarray | None,
                          stat: str | Callable[..., np.ndarray | float] = "iqm", *, n_boot: int = 2000,
                          seed: int = 0) -> np.ndarray:
@@ -124,12 +137,7 @@ def stratified_bootstrap(values: Sequence[float] | np.ndarray, strata: Sequence[
     Returns:
         ``(n_boot,)`` the statistic of each replicate.
     """
-    if n_boot < 1:
-        raise ValueError(f"n_boot must be >= 1, got {n_boot}")
-    f = statistic(stat) if isinstance(stat, str) else stat
-    v, s = _clean(values, strata)
-    if v.size == 0:
-        raise ValueError("no (non-NaN) values to bootstrap")
+    f, v, s = _bootstrap_input(values, strata, stat, n_boot)
     rng = np.random.default_rng(seed)
     groups: dict[object, list[int]] = {}
     for i, key in enumerate(s.tolist()):
@@ -151,12 +159,7 @@ def cluster_bootstrap(values: Sequence[float] | np.ndarray, strata: Sequence[obj
     Args and returns: as :func:`stratified_bootstrap` (``stat`` is applied to each replicate's
     pooled runs, ``f(x (m,), axis=-1)``).
     """
-    if n_boot < 1:
-        raise ValueError(f"n_boot must be >= 1, got {n_boot}")
-    f = statistic(stat) if isinstance(stat, str) else stat
-    v, s = _clean(values, strata)
-    if v.size == 0:
-        raise ValueError("no (non-NaN) values to bootstrap")
+    f, v, s = _bootstrap_input(values, strata, stat, n_boot)
     keys = sorted(set(s.tolist()), key=str)
     groups = [v[np.asarray([x == k for x in s.tolist()])] for k in keys]
     rng = np.random.default_rng(seed)
