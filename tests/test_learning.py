@@ -18,7 +18,14 @@ import yaml
 torch = pytest.importorskip("torch")
 torch.set_num_threads(1)
 
-from agents.bc import BCConfig, bc_loss, make_ppo_model, ppo_from_bc, train_bc
+from agents.bc import (
+    BCConfig,
+    bc_loss,
+    make_ppo_model,
+    policy_mean,
+    ppo_from_bc,
+    train_bc,
+)
 from agents.dagger import Aggregate, DAggerConfig, DAggerReport, dagger_round
 from agents.policy_io import (
     PolicyAgent,
@@ -28,6 +35,7 @@ from agents.policy_io import (
     save_policy,
 )
 from agents.train import (
+    LearnConfig,
     LearnConfigError,
     RandomPolicy,
     is_learn_config,
@@ -230,6 +238,40 @@ def test_policy_checkpoint_round_trip_and_errors(tmp_path):
 
 
 # ------------------------------------------------------------------------------ configs and the command
+
+
+def test_ppo_trains_on_one_fleet_size_and_demo_mse_measures_the_gap():
+    from agents.train_rl import demo_mse, ppo_scenarios
+    from agents.train_stages import demo_rows
+    from envs.scenario.model import load_scenario
+
+    scs = _scenarios(5)  # fleets 2, 3, 2, 3, 2
+    cfg = LearnConfig(algo="ppo")
+    assert [sc.n_uavs for sc in ppo_scenarios(cfg, scs)] == [2, 2, 2]
+    assert [sc.name for sc in ppo_scenarios(cfg, scs[:4])] == [scs[0].name, scs[2].name]  # tie: the smaller fleet
+    paper = ROOT / "configs" / "paper.yaml"  # bc_ppo with rl.scenarios: those, whatever the demonstrations'
+    over = LearnConfig(algo="bc_ppo", demos={"path": "x"}, rl={"scenarios": [str(paper)]})
+    assert [sc.name for sc in ppo_scenarios(over, scs)] == [load_scenario(paper, check_terrain=False).name]
+
+    class _Empty:
+        def __len__(self):
+            return 0
+
+    o, a = demo_rows(_Empty())
+    assert o.shape == (0, 1) and a.shape == (0, 3)
+    model = make_ppo_model(SMALL, 0, env=None, observation_space=_space(4), action_space=_space(3))
+    obs = np.random.default_rng(0).uniform(-1, 1, (16, 4)).astype(np.float32)
+    with torch.no_grad():
+        mean = policy_mean(model.policy, torch.as_tensor(obs)).numpy()
+    assert demo_mse(model.policy, (obs, mean)) == pytest.approx(0.0, abs=1e-12)
+    assert demo_mse(model.policy, (obs, mean + 0.5)) == pytest.approx(0.25, rel=1e-5)
+    assert demo_mse(model.policy, None) is None and demo_mse(model.policy, (o, a)) is None
+
+
+def _space(n):
+    import gymnasium
+
+    return gymnasium.spaces.Box(-1.0, 1.0, (n,), np.float32)
 
 
 def test_shipped_configs_validate_and_bad_ones_are_refused(tmp_path):

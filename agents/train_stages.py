@@ -1,0 +1,321 @@
+"""The stages of ``skyrelay train CONFIG`` before PPO, and the run folder they share: the inputs'
+preflight, the demonstrations, behaviour cloning, DAgger (:func:`agents.train.train` calls them in
+that order; PPO is in :mod:`agents.train_rl`, the evaluation in :mod:`agents.train_eval`).
+
+Every stage is resumable: it checkpoints into ``<output_dir>/checkpoint/`` and records itself as
+done in ``checkpoint/run.json`` (:class:`TrainRun`), so that rerunning the same command skips or
+continues it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from agents.experts import ExpertConfig
+from agents.train_config import LearnConfig, LearnConfigError
+from envs.core.fileio import write_atomic
+
+__all__ = [
+    "CHECKPOINT",
+    "TensorBoardLog",
+    "TrainRun",
+    "bc_stage",
+    "dagger_expert",
+    "dagger_stage",
+    "demo_rows",
+    "demonstrations",
+    "preflight",
+    "scenario_id",
+    "scenario_of",
+    "torch_load",
+    "torch_save",
+    "write_json",
+]
+
+CHECKPOINT = "checkpoint"
+
+
+# --------------------------------------------------------------------------------------------
+# Small helpers: files, TensorBoard, scenarios
+# --------------------------------------------------------------------------------------------
+
+
+def write_json(path: Path, data: Any) -> None:
+    """``data`` as indented JSON at ``path``, atomically (NaN allowed, numpy scalars as floats)."""
+    text = json.dumps(data, indent=1, allow_nan=True, default=float).encode("utf-8")
+    write_atomic(path, lambda fh: fh.write(text))
+
+
+def torch_save(path: Path, obj: Any) -> None:
+    """``torch.save(obj)`` at ``path``, atomically."""
+    import torch
+
+    write_atomic(path, lambda fh: torch.save(obj, fh))
+
+
+def torch_load(path: Path) -> Any:
+    """What :func:`torch_save` wrote (on the CPU)."""
+    import torch
+
+    return torch.load(path, map_location="cpu", weights_only=False)
+
+
+class TensorBoardLog:
+    """TensorBoard scalars (``torch.utils.tensorboard``), or nothing when ``logdir`` is None."""
+
+    def __init__(self, logdir: Path | None) -> None:
+        self.writer = None
+        if logdir is not None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.writer = SummaryWriter(str(logdir))
+
+    def __call__(self, tag: str, value: float, step: int) -> None:
+        if self.writer is not None and value is not None and math.isfinite(value):
+            self.writer.add_scalar(tag, value, step)
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+def _require_tensorboard() -> None:
+    try:
+        import tensorboard  # noqa: F401
+    except ImportError:
+        raise LearnConfigError("tensorboard: true needs the tensorboard package (pip install tensorboard); "
+                               "or set tensorboard: false") from None
+
+
+def scenario_of(meta: dict[str, Any]) -> Any:
+    """The scenario of a demonstrations shard (its full YAML is in the metadata)."""
+    from envs.scenario.model import scenario_from_dict
+
+    src = str(Path(meta["path"]).parent) if meta.get("path") else None
+    return scenario_from_dict(yaml.safe_load(meta["scenario_yaml"]), source_dir=src)
+
+
+def scenario_id(meta: dict[str, Any]) -> dict[str, Any]:
+    """What identifies a demonstrations shard's scenario (for ``policy.json``'s ``train_scenarios``)."""
+    return {k: meta.get(k) for k in ("key", "scenario_name", "source", "seed", "scenario_sha256", "n_uavs", "terrain")}
+
+
+# --------------------------------------------------------------------------------------------
+# The run folder: config, stage state, resume
+# --------------------------------------------------------------------------------------------
+
+
+class TrainRun:
+    """``<output_dir>``: the config digest and the finished stages in ``checkpoint/run.json``.
+
+    Raises:
+        LearnConfigError: the folder holds a run of another config.
+    """
+
+    def __init__(self, cfg: LearnConfig) -> None:
+        self.cfg = cfg
+        self.out = Path(cfg.output_dir)
+        self.ckpt = self.out / CHECKPOINT
+        self.ckpt.mkdir(parents=True, exist_ok=True)
+        state_path = self.ckpt / "run.json"
+        digest = cfg.digest()
+        if state_path.exists():
+            self.state = json.loads(state_path.read_text())
+            if self.state.get("digest") != digest:
+                raise LearnConfigError(
+                    f"{self.out} holds a run of another config (digest {str(self.state.get('digest'))[:12]}, this "
+                    f"config {digest[:12]}); use another output_dir or delete {self.ckpt}")
+            self.resumed = True
+        else:
+            self.state = {"digest": digest, "algo": cfg.algo, "done": {}}
+            self.resumed = False
+            self.save()
+        cfg_text = yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False).encode()
+        write_atomic(self.out / "config.yaml", lambda fh: fh.write(cfg_text))
+
+    def save(self) -> None:
+        write_json(self.ckpt / "run.json", self.state)
+
+    def done(self, stage: str) -> dict[str, Any] | None:
+        """The record of a finished stage, None if it has not finished."""
+        return self.state["done"].get(stage)
+
+    def finish(self, stage: str, record: dict[str, Any]) -> None:
+        self.state["done"][stage] = record
+        self.save()
+
+
+# --------------------------------------------------------------------------------------------
+# Inputs: preflight, demonstrations
+# --------------------------------------------------------------------------------------------
+
+
+def _demos_config(cfg: LearnConfig) -> Any:
+    """The demonstrations config of ``cfg.demos.config``, checked against the run's obs_version."""
+    from agents.demos_config import load_demos_config
+
+    assert cfg.demos is not None and cfg.demos.config is not None
+    dcfg = load_demos_config(cfg.resolve(cfg.demos.config))
+    if dcfg.env.obs_version != cfg.obs_version:
+        raise LearnConfigError(f"{cfg.demos.config}: its env.obs_version is {dcfg.env.obs_version}, the run's "
+                               f"obs_version is {cfg.obs_version}")
+    return dcfg
+
+
+def preflight(cfg: LearnConfig) -> None:
+    """Check every input before anything is written: the demonstrations source, the scenario files,
+    TensorBoard. Raises the loaders' errors (one line each)."""
+    from envs.scenario.model import load_scenario
+
+    if cfg.tensorboard:
+        _require_tensorboard()
+    if cfg.demos is not None and cfg.demos.path is not None:
+        from agents.demos_format import read_header
+
+        read_header(cfg.resolve(cfg.demos.path))
+    if cfg.demos is not None and cfg.demos.config is not None:
+        _demos_config(cfg)
+    for f in [*(cfg.rl.scenarios or []), *cfg.eval.scenarios]:
+        load_scenario(cfg.resolve(f), check_terrain=False)
+
+
+def demonstrations(cfg: LearnConfig, run: TrainRun) -> tuple[Any, Any, dict[str, Any]]:
+    """(train part, validation part, facts) of the run's demonstrations (generated if asked), split
+    by scenario (:meth:`agents.demos_data.DemoDataset.split`)."""
+    from agents.demos_data import DemoDataset
+
+    src = cfg.demos
+    assert src is not None
+    t0 = time.perf_counter()
+    if src.config is not None:
+        from agents.demos import generate
+
+        dcfg = _demos_config(cfg)
+        root = run.out / "demos"
+        summary = generate(dcfg, root, progress=cfg.progress)
+        gen = {"generated": summary.line()}
+    else:
+        root = cfg.resolve(src.path)
+        gen = {}
+    ds = DemoDataset.open(root)
+    if src.n_uavs is not None:
+        ds = ds.filter(n_uavs=src.n_uavs)
+    if not len(ds):
+        raise LearnConfigError(f"{root}: no successful demonstration episodes (after the n_uavs filter)")
+    versions = {e.get("obs_version", 1) for e in ds.episodes}
+    if versions != {cfg.obs_version}:
+        raise LearnConfigError(f"{root}: episodes of observation layout(s) {sorted(versions)}, the run's obs_version "
+                               f"is {cfg.obs_version}")
+    train_ds, val_ds = ds.split(cfg.bc.val_fraction, cfg.bc.split_seed)
+    facts = {"root": str(root), "episodes": len(ds), "train_episodes": len(train_ds), "val_episodes": len(val_ds),
+             "seconds": time.perf_counter() - t0, **gen}
+    return train_ds, val_ds, facts
+
+
+def demo_rows(ds: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(obs (m, D) float32, action (m, 3))`` of every transition of a demonstrations part
+    (``m = 0`` rows for an empty one)."""
+    if not len(ds):
+        return np.zeros((0, 1), np.float32), np.zeros((0, 3))
+    tr = ds.transitions()
+    return tr.obs, tr.action
+
+
+# --------------------------------------------------------------------------------------------
+# Stages: BC, DAgger
+# --------------------------------------------------------------------------------------------
+
+
+def bc_stage(cfg: LearnConfig, run: TrainRun, model: Any, train_rows, val_rows, tb: TensorBoardLog) -> dict[str, Any]:
+    """Behaviour cloning of ``model.policy`` (:func:`agents.bc.train_bc`), resumable per epoch;
+    writes ``bc_curves.png``; returns the stage's record."""
+    from agents.bc import BCHistory, plot_bc_curves, train_bc
+
+    final = run.ckpt / "bc_final.pt"
+    rec = run.done("bc")
+    if rec is not None and final.exists():
+        model.policy.load_state_dict(torch_load(final))
+        return rec
+    path = run.ckpt / "bc.pt"
+    resume = torch_load(path) if path.exists() else None
+    t0 = time.perf_counter()
+    hist: BCHistory = train_bc(model.policy, train_rows, val_rows, cfg.bc, seed=cfg.seed, progress=cfg.progress,
+                               resume=resume, on_epoch=lambda st: torch_save(path, st), log=tb)
+    torch_save(final, model.policy.state_dict())
+    plot_bc_curves(hist, run.out / "bc_curves.png", title=f"behaviour cloning ({cfg.bc.loss}), seed {cfg.seed}")
+    rec = {**hist.as_dict(), "resumed_from_epoch": int(resume["epoch"]) if resume else 0,
+           "seconds": time.perf_counter() - t0}
+    run.finish("bc", rec)
+    return rec
+
+
+def dagger_expert(cfg: LearnConfig) -> Any:
+    """DAgger's labeller: ``cfg.expert``, else the demonstrations config's expert, else the default;
+    it must be the receding-horizon expert."""
+    from agents.experts import make_expert
+
+    ecfg = cfg.expert
+    base = cfg.source_dir
+    if ecfg is None and cfg.demos is not None and cfg.demos.config is not None:
+        dcfg = _demos_config(cfg)
+        ecfg, base = dcfg.expert, dcfg.source_dir
+    if ecfg is None:
+        ecfg = ExpertConfig()
+    if ecfg.kind != "receding_horizon":
+        raise LearnConfigError(f"DAgger labels with the receding-horizon expert; expert.kind is {ecfg.kind}")
+    return make_expert(ecfg, base_dir=base)
+
+
+def dagger_stage(cfg: LearnConfig, run: TrainRun, model: Any, demo_rows, val_rows, scenarios: list[Any],
+                 expert: Any, tb: TensorBoardLog) -> dict[str, Any]:
+    """DAgger rounds after BC (:func:`agents.dagger.dagger_round`, then BC on the demonstrations plus
+    everything aggregated), resumable per round; returns the stage's record."""
+    from agents.bc import train_bc
+    from agents.dagger import Aggregate, DAggerReport, dagger_round
+    from agents.policy_io import PolicyAgent
+
+    rec = run.done("dagger")
+    final = run.ckpt / "dagger_final.pt"
+    if rec is not None and final.exists():
+        model.policy.load_state_dict(torch_load(final))
+        return rec
+    path = run.ckpt / "dagger.pt"
+    d = cfg.dagger
+    if path.exists():
+        st = torch_load(path)
+        model.policy.load_state_dict(st["policy"])
+        agg = Aggregate(**st["aggregate"])
+        report = DAggerReport.from_dict(st["report"])
+        start = int(st["round"])
+    else:
+        agg = Aggregate.empty(demo_rows[0].shape[1])
+        report = DAggerReport(budget=d.expert_budget)
+        start = 0
+    retrain = cfg.bc.model_copy(update={"epochs": d.retrain_epochs})
+    t0 = time.perf_counter()
+    for rnd in range(start + 1, d.rounds + 1):
+        if report.left <= 0:
+            break
+        agent = PolicyAgent(model, deterministic=True)
+        r = dagger_round(rnd, agent, scenarios, expert, d, agg, report, env_kwargs=cfg.env_kwargs(),
+                         first_rollout=(rnd - 1) * d.rollouts_per_round, seed=cfg.seed + 1000,
+                         progress=cfg.progress)
+        rows = (np.concatenate([demo_rows[0], agg.obs]), np.concatenate([demo_rows[1], agg.action]))
+        hist = train_bc(model.policy, rows, val_rows, retrain, seed=cfg.seed + rnd)
+        r["val_loss"] = hist.best_val_loss
+        r["train_rows"] = int(rows[0].shape[0])
+        for k in ("calls", "rows", "mean_return", "mean_chain_up_steps", "val_loss"):
+            tb(f"dagger/{k}", r[k], rnd)
+        torch_save(path, {"round": rnd, "policy": model.policy.state_dict(), "aggregate": agg.as_dict(),
+                          "report": report.as_dict()})
+    torch_save(final, model.policy.state_dict())
+    rec = {**report.summary(), "aggregated_rows": len(agg), "seconds": time.perf_counter() - t0}
+    run.finish("dagger", rec)
+    return rec
