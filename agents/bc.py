@@ -202,6 +202,7 @@ def train_bc(
     resume: dict[str, Any] | None = None,
     on_epoch: Callable[[dict[str, Any]], None] | None = None,
     log: Callable[[str, float, int], None] | None = None,
+    keep_initial: bool = True,
 ) -> BCHistory:
     """Fit ``policy`` (an SB3 ``ActorCriticPolicy``, changed in place) to the expert's actions.
 
@@ -214,6 +215,11 @@ def train_bc(
         on_epoch: called after every epoch with the resumable state (``epoch``, ``policy``,
             ``optimizer``, ``best``, ``history``, ``generator``: state dicts and a dict).
         log: ``log(tag, value, epoch)`` for scalars (TensorBoard).
+        keep_initial: the weights before the first update compete with the epochs' (True: an
+            untrained network that no epoch beats is kept). DAgger's retraining passes False: its
+            starting weights are the previous round's policy, whose rows did not include the new
+            labels, so the best epoch of the retraining is kept even if it is worse on the
+            validation rows than the policy it started from.
 
     Returns:
         The history; ``policy`` holds the weights of the best epoch.
@@ -241,7 +247,7 @@ def train_bc(
         start = int(resume["epoch"])
     else:
         hist.initial_val_loss, hist.initial_val_mse = _evaluate(policy, o_va, a_va, cfg.loss)
-        hist.best_val_loss = hist.initial_val_loss
+        hist.best_val_loss = hist.initial_val_loss if keep_initial else math.inf
         best_state = copy.deepcopy(policy.state_dict())
     t0 = time.perf_counter() - (hist.epochs[-1]["seconds"] if hist.epochs else 0.0)
     bar = None

@@ -9,9 +9,19 @@ from that state (positions, the velocity flown into them, the mission step:
 :meth:`agents.experts.ExpertState.from_info`) and the first action of its plan becomes the label of
 every agent's observation of that state. The episode goes on with the *policy's* action (the
 states are the learner's, not the expert's: that is DAgger's point). A state the planner finds no
-plan from is counted (``failed``) and skipped. Then the policy is trained again on the
-demonstrations plus every label so far (:func:`agents.bc.train_bc`, warm start from the current
-weights, validation on the demonstrations' validation scenarios).
+plan from is counted (``failed``); if some UAV is then below ``d_TIN + recovery_margin_m`` over the
+real terrain (``recovery_labels``), the state is labelled with the recovery the planner's own
+model implies: those UAVs climb at full vertical speed (action ``(0, 0, 1)``), the others hold the
+velocity they flew into the state. The planner cannot plan from such a state (its terrain rows
+(41) fail at the first step), and these are exactly the states where a cloned policy drifts into
+the ground; without them its crashes are never labelled (measured on the reference set: 20 of 60
+calls failed, and the retrained policy crashed where BC did). Then the policy is trained again on
+the demonstrations plus every label so far (:func:`agents.bc.train_bc`, warm start from the
+current weights); the validation rows are the demonstrations' validation scenarios plus the labels
+of every ``val_every_scenario``-th training scenario, and the best epoch of the retraining is kept
+even when the weights it started from scored better (``keep_initial=False``: with the starting
+weights competing, early stopping kept the pre-DAgger policy in every measured round, so DAgger
+changed nothing).
 
 Budget: ``expert_budget`` expert calls over the whole run (failed calls count); the report
 (:class:`DAggerReport`) gives the calls made, the failed ones, the labelled rows and the wall
@@ -41,6 +51,11 @@ class DAggerConfig(SpecModel):
     expert_budget: int = Field(100, ge=1, description="expert (planner) calls over the whole run, failed ones included")
     retrain_epochs: int = Field(50, ge=1, description="BC epochs per retraining (early stopping still applies)")
     label_weight: int = Field(1, ge=1, description="each labelled row counts this many times in the retraining")
+    recovery_labels: bool = Field(True, description="label a state the planner finds no plan from, with a UAV "
+                                  "below d_TIN + recovery_margin_m over the real terrain, with a climb (see module docstring)")
+    recovery_margin_m: float = Field(50.0, ge=0.0, allow_inf_nan=False)
+    val_every_scenario: int = Field(5, ge=2, description="labels of every k-th training scenario (index 0, k, 2k, ...) "
+                                    "validate the retraining, beside the demonstrations' validation rows")
 
 
 @dataclass
@@ -77,7 +92,7 @@ class DAggerReport:
 
     Attributes:
         budget: the configured ``expert_budget``. calls: expert calls made (``failed`` of them
-            without a plan). label_seconds: wall seconds of every call, in order.
+            without a plan; ``recovery`` of those labelled with the recovery climb). label_seconds: wall seconds of every call, in order.
         rounds: per round: ``round``, ``calls``, ``failed``, ``rows`` (labelled observation rows),
             ``episodes``, ``mean_return`` (the policy's own rollouts, team reward),
             ``mean_chain_up_steps`` (judged in the env's link mode), and after retraining
@@ -87,6 +102,7 @@ class DAggerReport:
     budget: int
     calls: int = 0
     failed: int = 0
+    recovery: int = 0
     label_seconds: list[float] = field(default_factory=list)
     rounds: list[dict[str, Any]] = field(default_factory=list)
 
@@ -100,6 +116,7 @@ class DAggerReport:
             "budget": self.budget,
             "calls": self.calls,
             "failed": self.failed,
+            "recovery_labels": self.recovery,
             "seconds_per_label": {
                 "mean": float(s.mean()) if s.size else None,
                 "median": float(np.median(s)) if s.size else None,
@@ -110,7 +127,7 @@ class DAggerReport:
         }
 
     def as_dict(self) -> dict[str, Any]:
-        return {"budget": self.budget, "calls": self.calls, "failed": self.failed,
+        return {"budget": self.budget, "calls": self.calls, "failed": self.failed, "recovery": self.recovery,
                 "label_seconds": list(self.label_seconds), "rounds": list(self.rounds)}
 
     @classmethod
@@ -155,7 +172,7 @@ def dagger_round(
 
         bar = tqdm(total=min(report.left, 10**9), unit="label", desc=f"DAgger round {rnd}", dynamic_ncols=True,
                    mininterval=0.5)
-    calls0, failed0, rows0 = report.calls, report.failed, len(aggregate)
+    calls0, failed0, rec0, rows0 = report.calls, report.failed, report.recovery, len(aggregate)
     returns, chain = [], []
     for j in range(first_rollout, first_rollout + cfg.rollouts_per_round):
         si = j % len(scenarios)
@@ -171,17 +188,20 @@ def dagger_round(
             if report.left > 0 and t % cfg.label_every == 0:
                 t0 = time.perf_counter()
                 try:
-                    label = expert.label(world, ExpertState.from_info(info))
+                    act = np.asarray(expert.label(world, ExpertState.from_info(info)).action, dtype=np.float64)
                 except ExpertError:
-                    label = None
+                    act = None
                 report.label_seconds.append(time.perf_counter() - t0)
                 report.calls += 1
-                if label is None:
+                if act is None:
                     report.failed += 1
-                else:
+                    act = recovery_label(world, info, cfg.recovery_margin_m) if cfg.recovery_labels else None
+                    if act is not None:
+                        report.recovery += 1
+                if act is not None:
                     o = np.stack([obs[a] for a in agents])
                     for _ in range(cfg.label_weight):
-                        aggregate.add(o, np.asarray(label.action), rnd, si)
+                        aggregate.add(o, act, rnd, si)
                 if bar is not None:
                     bar.update(1)
             actions = agent.act(obs, infos)
@@ -197,6 +217,7 @@ def dagger_round(
         "round": rnd,
         "calls": report.calls - calls0,
         "failed": report.failed - failed0,
+        "recovery_labels": report.recovery - rec0,
         "rows": len(aggregate) - rows0,
         "episodes": cfg.rollouts_per_round,
         "mean_return": float(np.mean(returns)),
@@ -204,6 +225,24 @@ def dagger_round(
     }
     report.rounds.append(rec)
     return rec
+
+
+def recovery_label(world: Any, info: dict[str, Any], margin_m: float) -> np.ndarray | None:
+    """The recovery label of a state the planner has no plan from (module docstring), ``(n_p, 3)``
+    actions, or None when no UAV is below ``d_TIN + margin_m`` over the real terrain.
+
+    Args:
+        world: the scenario's :class:`envs.mission.world.World`.
+        info: an agent's info at the state (``clearance_m (n_p,)``, ``velocities_mps (n_p, 3)``).
+    """
+    sc = world.scenario
+    low = np.asarray(info["clearance_m"], dtype=float) < float(sc.safety.d_tin_m) + float(margin_m)
+    if not low.any():
+        return None
+    v_max = np.array([float(u.v_max_mps) for u in sc.uavs])
+    act = np.clip(np.asarray(info["velocities_mps"], dtype=float) / v_max[:, None], -1.0, 1.0)
+    act[low] = (0.0, 0.0, 1.0)
+    return act
 
 
 def budget_exhausted(report: DAggerReport) -> bool:

@@ -307,8 +307,12 @@ def dagger_stage(cfg: LearnConfig, run: TrainRun, model: Any, demo_rows, val_row
         r = dagger_round(rnd, agent, scenarios, expert, d, agg, report, env_kwargs=cfg.env_kwargs(),
                          first_rollout=(rnd - 1) * d.rollouts_per_round, seed=cfg.seed + 1000,
                          progress=cfg.progress)
-        rows = (np.concatenate([demo_rows[0], agg.obs]), np.concatenate([demo_rows[1], agg.action]))
-        hist = train_bc(model.policy, rows, val_rows, retrain, seed=cfg.seed + rnd)
+        # labels of every k-th training scenario validate (with the demonstrations' validation rows)
+        held = agg.scenario % d.val_every_scenario == 0
+        rows = (np.concatenate([demo_rows[0], agg.obs[~held]]), np.concatenate([demo_rows[1], agg.action[~held]]))
+        val = (np.concatenate([val_rows[0], agg.obs[held]]), np.concatenate([val_rows[1], agg.action[held]])) \
+            if val_rows is not None and len(val_rows[0]) else (agg.obs[held], agg.action[held])
+        hist = train_bc(model.policy, rows, val, retrain, seed=cfg.seed + rnd, keep_initial=False)
         r["val_loss"] = hist.best_val_loss
         r["train_rows"] = int(rows[0].shape[0])
         for k in ("calls", "rows", "mean_return", "mean_chain_up_steps", "val_loss"):
