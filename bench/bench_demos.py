@@ -57,6 +57,8 @@ def run_one(cfg: Any, workers: int) -> dict[str, Any]:
         ok = [e for e in entries if e.get("status") == "ok"]
         sizes = [(Path(tmp) / e["shard"]).stat().st_size for e in ok]
         steps = sum(int(e.get("steps_flown", 0)) * int(e.get("n_uavs", 0)) for e in ok)
+        per_key = {e["key"]: {"J_itm": float(e.get("J_itm", float("nan"))), "chain_steps_itm": int(e.get("chain_steps_itm", 0))}
+                   for e in ok}
         statuses: dict[str, int] = {}
         for e in ok:
             st = (e.get("expert") or {}).get("status", "?")
@@ -70,6 +72,7 @@ def run_one(cfg: Any, workers: int) -> dict[str, Any]:
             "agent_steps": steps,
             "bytes_per_episode": (sum(sizes) / len(sizes)) if sizes else float("nan"),
             "expert_status": statuses,
+            "episodes": per_key,
             "load_before": load_before,
             "load_after": loadavg(),
         }
@@ -90,6 +93,13 @@ def markdown(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
             f"{r['demos_per_hour']:.1f} | {per:.1f} | {r['bytes_per_episode'] / 1000:.0f} | {st} | "
             f"{r['load_before']} -> {r['load_after']} |"
         )
+    lines += ["", "Per episode (the same scenarios for every row): J under ITM / steps with the chain up under ITM", ""]
+    keys = sorted({k for r in rows for k in r.get("episodes", {})})
+    lines += ["| expert | workers | " + " | ".join(keys) + " |", "|---|---:|" + "---:|" * len(keys)]
+    for r in rows:
+        cells = [f"{r['episodes'][k]['J_itm']:.1f} / {r['episodes'][k]['chain_steps_itm']}" if k in r.get("episodes", {}) else "-"
+                 for k in keys]
+        lines.append(f"| {r['expert']} | {r['workers']} | " + " | ".join(cells) + " |")
     lines += ["", "Extrapolated (not measured): from the 1-worker run's seconds per episode, one solve per core, no contention:"]
     for r in rows:
         if r["workers"] == 1 and r["episodes_ok"]:

@@ -42,9 +42,11 @@ methods:
   - {name: straight_line, kind: straight_line}
   - {name: hover, kind: hover}
   - {name: random, kind: random, seeds: [0, 1, 2]}
-  # learned policies, one checkpoint per training seed (policy.zip + policy.json, agents/policy_io.py):
-  # - {name: bc, kind: policy, checkpoints: [../runs/bc_s0, ../runs/bc_s1, ../runs/bc_s2]}
-  # - {name: dagger, kind: policy, checkpoints: [../runs/dagger_s0, ../runs/dagger_s1, ../runs/dagger_s2]}
+  # learned policies, one checkpoint per training seed (policy.zip + policy.json, agents/policy_io.py); the
+  # shipped ones (agents/data/checkpoints/) come from configs/bc_headline.yaml and configs/dagger_headline.yaml
+  # on the reference training set (configs/demos_reference.yaml), --seed 0, 1, 2
+  - {name: bc, kind: policy, checkpoints: [../agents/data/checkpoints/bc_s0, ../agents/data/checkpoints/bc_s1, ../agents/data/checkpoints/bc_s2]}
+  - {name: dagger, kind: policy, checkpoints: [../agents/data/checkpoints/dagger_s0, ../agents/data/checkpoints/dagger_s1, ../agents/data/checkpoints/dagger_s2]}
   # - {name: ppo, kind: policy, checkpoints: [../runs/ppo_s0, ../runs/ppo_s1, ../runs/ppo_s2]}
   # - {name: bc_ppo, kind: policy, checkpoints: [../runs/bc_ppo_s0, ../runs/bc_ppo_s1, ../runs/bc_ppo_s2]}
 env: {link_mode: itm}
