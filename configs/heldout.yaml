@@ -43,12 +43,13 @@ methods:
   - {name: hover, kind: hover}
   - {name: random, kind: random, seeds: [0, 1, 2]}
   # learned policies, one checkpoint per training seed (policy.zip + policy.json, agents/policy_io.py); the
-  # shipped ones (agents/data/checkpoints/) come from configs/bc_headline.yaml and configs/dagger_headline.yaml
-  # on the reference training set (configs/demos_reference.yaml), --seed 0, 1, 2
+  # shipped ones (agents/data/checkpoints/) come from configs/bc_headline.yaml, dagger_headline.yaml and
+  # bc_ppo_headline.yaml on the reference training set (configs/demos_reference.yaml), and ppo_v2.yaml (PPO from
+  # scratch on the paper scenario, proxy links), each with --seed 0, 1, 2
   - {name: bc, kind: policy, checkpoints: [../agents/data/checkpoints/bc_s0, ../agents/data/checkpoints/bc_s1, ../agents/data/checkpoints/bc_s2]}
   - {name: dagger, kind: policy, checkpoints: [../agents/data/checkpoints/dagger_s0, ../agents/data/checkpoints/dagger_s1, ../agents/data/checkpoints/dagger_s2]}
-  # - {name: ppo, kind: policy, checkpoints: [../runs/ppo_s0, ../runs/ppo_s1, ../runs/ppo_s2]}
-  # - {name: bc_ppo, kind: policy, checkpoints: [../runs/bc_ppo_s0, ../runs/bc_ppo_s1, ../runs/bc_ppo_s2]}
+  - {name: ppo, kind: policy, checkpoints: [../agents/data/checkpoints/ppo_s0, ../agents/data/checkpoints/ppo_s1, ../agents/data/checkpoints/ppo_s2]}
+  - {name: bc_ppo, kind: policy, checkpoints: [../agents/data/checkpoints/bc_ppo_s0, ../agents/data/checkpoints/bc_ppo_s1, ../agents/data/checkpoints/bc_ppo_s2]}
 env: {link_mode: itm}
 stats: {confidence: 0.95, n_boot: 2000, seed: 0}
 trajectory_plots: 4         # traj_<scenario>.png for the first four scenarios

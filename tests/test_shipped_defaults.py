@@ -87,5 +87,9 @@ def test_ppo_config_defaults_to_the_shipped_file(monkeypatch):
 
 
 def test_shipped_data_is_declared_as_package_data():
-    text = (ROOT / "pyproject.toml").read_text(encoding="utf-8")
-    assert '"baselines.data" = ["*.yaml"]' in text and '"agents.data" = ["*.yaml"]' in text
+    import tomllib
+
+    data = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]["package-data"]
+    assert "*.yaml" in data["baselines.data"] and "*.yaml" in data["agents.data"]
+    # the headline checkpoints ship too (skyrelay evaluate configs/heldout.yaml needs them)
+    assert {"checkpoints/*/policy.zip", "checkpoints/*/policy.json"} <= set(data["agents.data"])

@@ -1,0 +1,45 @@
+"""The shipped headline checkpoints (agents/data/checkpoints/): they load as package data, fly the
+environment they were trained for, and configs/heldout.yaml names exactly them."""
+
+from __future__ import annotations
+
+from importlib.resources import files
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from agents.policy_io import PolicyAgent
+from envs.relay_env import parallel_env
+
+ROOT = Path(__file__).resolve().parents[1]
+CKPT = Path(str(files("agents.data") / "checkpoints"))
+NAMES = sorted(p.name for p in CKPT.iterdir() if p.is_dir())
+
+
+def test_the_headline_checkpoints_ship():
+    assert NAMES == sorted(f"{a}_s{s}" for a in ("bc", "dagger", "bc_ppo", "ppo") for s in range(3))
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_a_shipped_checkpoint_flies_its_env(name):
+    agent = PolicyAgent.load(CKPT / name)
+    assert agent.meta["obs_version"] == 2 and agent.meta["algo"] == name.rsplit("_s", 1)[0]
+    env = parallel_env(**{**agent.env_kwargs, "link_mode": "proxy", "itm_diagnostics": False})
+    obs, infos = env.reset(seed=0)
+    agent.reset(env)
+    for _ in range(3):
+        act = agent.act(obs, infos)
+        assert set(act) == set(env.agents)
+        assert all(a.shape == (3,) and np.all(np.abs(a) <= 1.0) for a in act.values())
+        obs, _, _, _, infos = env.step(act)
+
+
+def test_heldout_config_names_the_shipped_checkpoints():
+    cfg = yaml.safe_load((ROOT / "configs" / "heldout.yaml").read_text())
+    named = [Path(c).name for m in cfg["methods"] if m.get("kind") == "policy" for c in m["checkpoints"]]
+    assert sorted(named) == NAMES
+    for m in cfg["methods"]:
+        for c in m.get("checkpoints", []):
+            assert (ROOT / "configs" / c).resolve() == (CKPT / Path(c).name).resolve()
