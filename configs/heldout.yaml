@@ -7,8 +7,8 @@
 # tests/test_evaluate_cmd.py). The paper scenario is also one of the demonstrations (configs/demos.yaml):
 # its row is reported, and it is flagged as shared in table.md. Change the list only with a note: results
 # of different lists do not compare.
-# Cost: the full-horizon planner takes minutes per scenario (the planner suite's median was 304 s with the
-# shipped settings), the receding-horizon expert about as long; both are cached in --cache and reused.
+# Cost: the reference planner (the budget below) about 35 s a scenario, the receding-horizon expert about 150 s;
+# both are cached in --cache and reused.
 scenarios:
   sampled:                  # missions of 150 s (N = 50 steps of 3 s), the paper scenario's template otherwise
     - {name: k2_lothian, seeds: [1000, 1001], sampler: {n_uavs: 2, terrains: [N55W003_lothian]}}

@@ -155,8 +155,11 @@ def test_tiny_time_limit_is_never_optimal(solver):
     sol2 = solve(m, SolverOptions(solver=solver, time_limit_s=1.0), warm_start=constructive_start(hard))
     if solver == "CBC" and sol2.status == "error":
         # the bundled CBC sometimes writes an infeasible point when its postsolve fails at a time
-        # limit; solve() verifies every returned point and says so instead of passing it on
-        assert "postsolve" in sol2.message and sol2.positions_m is None
+        # limit, or exits abnormally when stopped there (seen in a fresh-clone CI run under load:
+        # PuLP's "Error while trying to execute"); solve() reports either as a CBC error and passes
+        # no point on
+        assert ("postsolve" in sol2.message or "CBC failed" in sol2.message) and sol2.positions_m is None
+        assert sol2.objective is None
         return
     assert sol2.status == "feasible", (sol2.status, sol2.message)
     assert sol2.objective <= sol2.warm_start_objective + 1e-6
