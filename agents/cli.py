@@ -109,7 +109,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 def _cmd_train(args: argparse.Namespace) -> int:
     if args.train_config is not None:
-        from agents.train import is_learn_config
+        from agents.train_config import is_learn_config
 
         if args.config is not None:
             print("skyrelay train: error: give CONFIG or --config, not both", file=sys.stderr)

@@ -68,7 +68,6 @@ __all__ = [
     "POLICY_ZIP",
     "Checkpoint",
     "MethodContext",
-    "RandomPolicy",
     "ReplayPolicy",
     "Run",
     "TimedPolicy",

@@ -58,17 +58,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from agents.train_config import (
-    ALGOS,
-    AnchorConfig,
-    DemosSource,
-    EvalSettings,
-    LearnConfig,
-    LearnConfigError,
-    RLSettings,
-    is_learn_config,
-    load_learn_config,
-)
+from agents.train_config import LearnConfig, LearnConfigError, load_learn_config
 from agents.train_eval import evaluate, plot_curves
 from agents.train_rl import ppo_scenarios, ppo_stage
 from agents.train_stages import (
@@ -84,20 +74,9 @@ from agents.train_stages import (
     scenario_of,
     write_json,
 )
-from baselines.heuristics import RandomPolicy
 
 __all__ = [
-    "ALGOS",
-    "AnchorConfig",
-    "DemosSource",
-    "EvalSettings",
-    "LearnConfig",
-    "LearnConfigError",
-    "RLSettings",
-    "RandomPolicy",
     "add_arguments",
-    "is_learn_config",
-    "load_learn_config",
     "main",
     "run",
     "train",

@@ -24,6 +24,7 @@ from agents.evaluation import (
     training_seeds,
 )
 from agents.evaluation_report import method_summary, normalise
+from baselines.heuristics import RandomPolicy
 from baselines.plan import Plan
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -247,7 +248,7 @@ def test_load_checkpoint_errors(tmp_path, tiny_world, monkeypatch):
 def test_random_policy_is_seeded(tiny_world):
     env = em.make_env(tiny_world)
     env.reset(seed=0)
-    a, b, c = em.RandomPolicy(5), em.RandomPolicy(5), em.RandomPolicy(6)
+    a, b, c = RandomPolicy(5), RandomPolicy(5), RandomPolicy(6)
     for p in (a, b, c):
         p.reset(env)
     x, y, z = (p.act({}, {}) for p in (a, b, c))

@@ -34,15 +34,14 @@ from agents.policy_io import (
     read_policy_meta,
     save_policy,
 )
-from agents.train import (
+from agents.train_config import (
     LearnConfig,
     LearnConfigError,
-    RandomPolicy,
     is_learn_config,
     load_learn_config,
 )
 from agents.train_ppo import PPOHyperparameters
-from baselines.heuristics import StraightLineRelayPolicy, run_episode
+from baselines.heuristics import RandomPolicy, StraightLineRelayPolicy, run_episode
 from envs.relay_env import parallel_env
 from envs.scenario.sampler import SamplerConfig, ScenarioSampler
 
