@@ -20,14 +20,14 @@ from the planned altitude ``z`` towards the ceiling cap ``z_cap``, by a fraction
 same altitude). Like the radii, floors only ever tighten, and only where ITM refuted a claim. An
 obstructed hop that fails again although its UAV endpoints had floors already (or whose floors are
 at the cap) gets the radius rule as well: height alone did not clear it, so the hop may be too long
-for the terrain in between (measured on the suite case ``k2_s1``, Pyrenees: with floors alone the
+for the terrain in between (the iteration records of suite case ``k2_s1``, Pyrenees, with floors alone:
+the
 claims moved up and failed again for 6 solves while the radii stayed at 4500 m).
 
-Why altitude: line of sight over terrain is bought with height. On the suite case ``k2_s3`` (2 UAVs
-over the White Mountains, 433 MHz) the first MILP plan has the chain down under ITM at all 50
-steps; the same horizontal positions lifted to half-way between the straight-line heuristic's
-relay altitude and the ceiling have it up at all 50 (``/work/golden``-style experiment, recorded in
-``bench/results/planner_suite.md``'s notes).
+Why altitude: line of sight over terrain is bought with height. On the planner suite case ``k2_s3``
+(2 UAVs over the White Mountains, 433 MHz; ``bench/bench_planner_suite.py``, ``bench/results/planner_suite.md``)
+the radius-only loop ended after 12 solves with the chain verified at no step; with link floors it
+converged in 2 solves with the chain up under ITM at 47 of 50 steps.
 """
 
 from __future__ import annotations
