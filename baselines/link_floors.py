@@ -20,9 +20,8 @@ from the planned altitude ``z`` towards the ceiling cap ``z_cap``, by a fraction
 same altitude). Like the radii, floors only ever tighten, and only where ITM refuted a claim. An
 obstructed hop that fails again although its UAV endpoints had floors already (or whose floors are
 at the cap) gets the radius rule as well: height alone did not clear it, so the hop may be too long
-for the terrain in between (the iteration records of suite case ``k2_s1``, Pyrenees, with floors alone:
-the
-claims moved up and failed again for 6 solves while the radii stayed at 4500 m).
+for the terrain in between (the iteration records of suite case ``k2_s1``, Pyrenees, with floors
+alone: the claims moved up and failed again for 6 solves while the radii stayed at 4500 m).
 
 Why altitude: line of sight over terrain is bought with height. On the planner suite case ``k2_s3``
 (2 UAVs over the White Mountains, 433 MHz; ``bench/bench_planner_suite.py``, ``bench/results/planner_suite.md``)
