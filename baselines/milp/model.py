@@ -204,7 +204,9 @@ class MILPModel:
             raise ValueError(f"link floors: expected finite metres of shape {(n_p, n)}, got {np.shape(floors_m)}")
         old = self.link_floor_m if self.link_floor_m is not None else np.zeros((n_p, n))
         changed = np.nonzero(np.any(new != old, axis=0))[0] + 1
-        if changed.size and self.formulation != "compact":
+        if changed.size == 0:
+            return changed  # the instances already carry these floors
+        if self.formulation != "compact":
             raise ValueError("link floors need the compact formulation")
         assert self._builder is not None
         if not self._floor_rows:
