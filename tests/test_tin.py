@@ -211,3 +211,48 @@ def test_tolerance_grid_arguments(terrain: Terrain) -> None:
         build_tin(terrain, tolerance_grid_m=np.ones((3, 3)))
     with pytest.raises(ValueError, match="infinite"):
         build_tin(terrain, max_vertices=None, tolerance_grid_m=np.full(terrain.elevation_m.shape, np.inf))
+
+
+# ------------------------------------------------------------------ bound between grid points
+def _dense_gap(tin: TIN, t: Terrain, n: int = 301) -> float:
+    """min (upper) of TIN - bilinear terrain on a dense lattice over the area, edges included, metres."""
+    x0, x1, y0, y1 = tin.area_m
+    xx, yy = np.meshgrid(np.linspace(x0, x1, n), np.linspace(y0, y1, n))
+    return float((tin.height(xx.ravel(), yy.ravel()) - t.height(xx.ravel(), yy.ravel())).min())
+
+
+def _twist_bound(t: Terrain) -> float:
+    """A quarter of the largest cell twist |z00 - z10 - z01 + z11|: the bilinear terrain's largest
+    rise above a chord of a cell (the residual the module docstring states), metres."""
+    z = t.elevation_m
+    return float(np.abs(z[:-1, :-1] - z[1:, :-1] - z[:-1, 1:] + z[1:, 1:]).max()) / 4.0
+
+
+def test_upper_bound_holds_on_an_area_off_the_grid_lines(terrain: Terrain) -> None:
+    """A sampled area's side (6370.2 m here) is not a multiple of the 30 m grid: the strip past
+    the last grid line and the folds of thin edge triangles must stay above the terrain. (Before
+    the edge points and the TIN-edge crossings were bounded this TIN fell hundreds of metres
+    under the terrain there.)"""
+    x0, _, y0, _ = terrain.area_m
+    area = (x0 + 3.7, x0 + 3.7 + 6370.2 * 0.8, y0 + 11.1, y0 + 11.1 + 6370.2 * 0.8)
+    tin = build_tin(terrain, max_vertices=64, bound="upper", area_m=area, tolerance_m=150.0)
+    assert _dense_gap(tin, terrain) >= -_twist_bound(terrain) - 1e-6
+    x, y, z = grid_points(terrain, area)
+    assert (tin.height(x, y) - z).min() >= 0.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    nx=st.integers(3, 14), ny=st.integers(3, 14), seed=st.integers(0, 2**31 - 1), budget=st.integers(4, 24),
+    bound=st.sampled_from(["upper", "lower"]), f=st.tuples(*[st.floats(0.0, 0.45)] * 4),
+)
+def test_bound_holds_between_grid_points(nx: int, ny: int, seed: int, budget: int, bound: str, f: tuple) -> None:
+    rng = np.random.default_rng(seed)
+    t = Terrain.from_array(rng.normal(0, 80, size=(ny, nx)), resolution_m=30.0)
+    gx0, gx1, gy0, gy1 = t.bounds_m
+    area = (gx0 + f[0] * (gx1 - gx0), gx1 - f[1] * (gx1 - gx0), gy0 + f[2] * (gy1 - gy0), gy1 - f[3] * (gy1 - gy0))
+    tin = build_tin(t, max_vertices=budget, bound=bound, area_m=area)  # type: ignore[arg-type]
+    x0, x1, y0, y1 = area
+    xx, yy = np.meshgrid(np.linspace(x0, x1, 121), np.linspace(y0, y1, 121))
+    gap = tin.height(xx.ravel(), yy.ravel()) - t.height(xx.ravel(), yy.ravel())
+    assert (gap if bound == "upper" else -gap).min() >= -_twist_bound(t) - 1e-6

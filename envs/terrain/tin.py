@@ -15,11 +15,17 @@ solved again, within the budget.
 Frame: the local frame of :mod:`envs.terrain.geodesy` (x east, y north in metres; heights in metres above the
 vertical datum of the DEM, not strict ENU up).
 
-Guarantees are stated at the terrain's grid points. Between grid points the terrain is the bilinear
-interpolant of the grid; inside a grid cell that lies in a single triangle the bound carries over
-exactly (a bilinear function minus a linear one takes its extrema at the cell corners). In cells
-crossed by a TIN edge the bilinear terrain can exceed an upper TIN by a small amount (of the order
-of the curvature within one cell); the planner's clearance absorbs it.
+Guarantees are stated for the bilinear terrain (:meth:`Terrain.height`), not only at grid points.
+The bound LP holds the TIN on its side of the terrain at every grid point of the area, where the
+area's edges cross the grid lines (an area whose side is not a multiple of the resolution leaves
+a strip past the last grid line) and where the TIN's edges cross the grid lines. On each piece
+of a grid cell inside one triangle, ``TIN - terrain`` is a linear minus a bilinear function,
+which has no interior extremum and is linear along the grid lines, so the bound holds on every
+grid line and on the area's edges. The only residual is along a TIN edge crossing a cell
+diagonally, where the bilinear terrain is a parabola: at most a quarter of the cell's twist
+``|z00 - z10 - z01 + z11|`` (a few decimetres on the shipped tiles), which the planner's
+clearance absorbs. Before the crossings were bounded, thin triangles along the area's edges
+could fold hundreds of metres under the terrain between two bounded grid points.
 """
 
 from __future__ import annotations
@@ -445,8 +451,95 @@ class _Fit:
     one_sided: np.ndarray  # (n,) the error the bound is judged by (|diff|, TIN - grid, grid - TIN)
 
 
+def _affine_of(v: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """(T, 6) barycentric maps ``x0, y0, m00, m01, m10, m11`` of the triangles (for :func:`_locate`)."""
+    affine = np.empty((tris.shape[0], 6))
+    for k in range(tris.shape[0]):
+        affine[k] = _barycentric_setup(v[tris[k], :2])[:6]
+    return affine
+
+
+def _boundary_points(win: _Window) -> tuple[np.ndarray, np.ndarray]:
+    """Where the area's edges cross the grid lines, when an edge is not itself a grid line.
+
+    An area whose sides are not multiples of the grid resolution has a strip between its last
+    grid line and its edge with no grid point in it. Along an edge the bilinear terrain is
+    piecewise linear with kinks only at these crossings, and inside each clipped cell of the
+    strip it takes its extrema at the cell's corners (grid points and these crossings), so a
+    bound that holds here and at the grid points holds over the whole strip.
+
+    Returns:
+        ``(xy (b, 2), h (b,))``: positions and bilinear terrain heights, metres.
+    """
+    t = win.terrain
+    x0, x1, y0, y1 = win.area
+    tol = 1e-6 * t.resolution_m
+    xs = np.r_[x0, t.x_m[win.i_lo : win.i_hi + 1], x1]
+    ys = np.r_[y0, t.y_m[win.j_lo : win.j_hi + 1], y1]
+    pts: list[np.ndarray] = []
+    for y_edge, on_grid in ((y0, abs(t.y_m[win.j_lo] - y0) <= tol), (y1, abs(t.y_m[win.j_hi] - y1) <= tol)):
+        if not on_grid:
+            pts.append(np.column_stack([xs, np.full(xs.size, y_edge)]))
+    for x_edge, on_grid in ((x0, abs(t.x_m[win.i_lo] - x0) <= tol), (x1, abs(t.x_m[win.i_hi] - x1) <= tol)):
+        if not on_grid:
+            pts.append(np.column_stack([np.full(ys.size, x_edge), ys]))
+    if not pts:
+        return np.zeros((0, 2)), np.zeros(0)
+    xy = np.unique(np.concatenate(pts), axis=0)
+    return xy, np.asarray(t.height(xy[:, 0], xy[:, 1]), dtype=np.float64)
+
+
+def _edge_crossings(win: _Window, v: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Where the TIN's edges cross the grid lines inside the area (grid points excluded).
+
+    Inside one grid cell the TIN is linear on each triangle's part, so ``TIN - terrain`` is a
+    linear function minus a bilinear one; it has no interior minimum, and along a grid line it
+    is linear between the grid points and these crossings. Bounding here as well keeps a TIN
+    edge that crosses a cell from folding below the terrain between two bounded grid points.
+
+    Returns:
+        ``(cols (c, 3), w (c, 3), xy (c, 2), h (c,), tri (c,))``: the edge's two vertices (and a
+        third with weight 0), the interpolation weights, the positions (metres), the bilinear
+        terrain heights (metres) and a triangle holding the edge.
+    """
+    t = win.terrain
+    gx0, gy0, res = t.bounds_m[0], t.bounds_m[2], t.resolution_m
+    edges: dict[tuple[int, int], tuple[int, int]] = {}
+    for k, s in enumerate(tris):
+        for a in range(3):
+            u, w_ = int(s[a]), int(s[(a + 1) % 3])
+            edges.setdefault((min(u, w_), max(u, w_)), (k, int(s[(a + 2) % 3])))
+    cols, ws, xys, tri = [], [], [], []
+    for (u, w_), (k, third) in edges.items():
+        pu, pw = v[u, :2], v[w_, :2]
+        params = []
+        for ax, g0, lo, hi in ((0, gx0, win.i_lo, win.i_hi), (1, gy0, win.j_lo, win.j_hi)):
+            a_, b_ = sorted((pu[ax], pw[ax]))
+            if b_ - a_ <= 1e-9 * res:
+                continue
+            first = max(lo, int(math.ceil((a_ - g0) / res + 1e-9)))
+            last = min(hi, int(math.floor((b_ - g0) / res - 1e-9)))
+            lines = g0 + res * np.arange(first, last + 1)
+            params.append((lines - pu[ax]) / (pw[ax] - pu[ax]))
+        if not params:
+            continue
+        tt = np.concatenate(params)
+        tt = tt[(tt > 0.0) & (tt < 1.0)]
+        cols.append(np.tile([u, w_, third], (tt.size, 1)))
+        ws.append(np.column_stack([1.0 - tt, tt, np.zeros(tt.size)]))
+        xys.append(pu[None, :] + tt[:, None] * (pw - pu)[None, :])
+        tri.append(np.full(tt.size, k))
+    if not cols:
+        return np.zeros((0, 3), np.int64), np.zeros((0, 3)), np.zeros((0, 2)), np.zeros(0), np.zeros(0, np.int64)
+    xy = np.concatenate(xys)
+    return (np.concatenate(cols).astype(np.int64), np.concatenate(ws), xy,
+            np.asarray(t.height(xy[:, 0], xy[:, 1]), dtype=np.float64), np.concatenate(tri).astype(np.int64))
+
+
 def _fit(win: _Window, v: np.ndarray, tris: np.ndarray, bound: Bound) -> _Fit:
-    """Locate the grid points in ``tris`` and, for a bounded TIN, solve the bound LP."""
+    """Locate the grid points in ``tris`` and, for a bounded TIN, solve the bound LP (which also
+    holds the bound where the area's edges and the TIN's edges cross the grid lines:
+    :func:`_boundary_points`, :func:`_edge_crossings`)."""
     z, *rest = win.args()
     ny, nx = z.shape
     tri_of, lam = _assign_grid(ny, nx, *rest, v, tris)
@@ -459,7 +552,16 @@ def _fit(win: _Window, v: np.ndarray, tris: np.ndarray, bound: Bound) -> _Fit:
     interp0 = np.sum(v[:, 2][cols] * w, axis=1)
     v = v.copy()
     if bound != "none":
-        v[:, 2] = _solve_bound(v[:, 2], cols, w, zg, win.xy(), t_idx, bound)
+        xy_b, z_b = _boundary_points(win)
+        tri_b, w_b = _locate(np.ascontiguousarray(xy_b[:, 0]), np.ascontiguousarray(xy_b[:, 1]), _affine_of(v, tris))
+        if np.any(tri_b < 0):
+            raise TerrainError("internal error: some edge points of the area are not covered by the TIN")
+        cols_e, w_e, xy_e, z_e, tri_e = _edge_crossings(win, v, tris)
+        v[:, 2] = _solve_bound(
+            v[:, 2], np.concatenate([cols, tris[tri_b], cols_e]), np.concatenate([w, w_b, w_e]),
+            np.concatenate([zg, z_b, z_e]), np.concatenate([win.xy(), xy_b, xy_e]),
+            np.concatenate([t_idx, tri_b, tri_e]), bound,
+        )
     diff = np.sum(v[:, 2][cols] * w, axis=1) - zg
     one_sided = np.abs(diff) if bound == "none" else (diff if bound == "upper" else -diff)
     return _Fit(vertices=v, triangles=tris, tri_of=t_idx, interp0=interp0, diff=diff, one_sided=one_sided)
