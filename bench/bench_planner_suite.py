@@ -7,6 +7,7 @@ heuristic on a fixed list of scenarios (``configs/planner_suite.yaml``).
     python bench/bench_planner_suite.py --horizon 60 --raise-starts  # shorter, starts lifted to the TIN
     python bench/bench_planner_suite.py --planner configs/planner_exact.yaml --out bench/results/x
     python bench/bench_planner_suite.py --sample 2:16,3:0 --horizon 60     # sampled cases outside the suite
+    python bench/bench_planner_suite.py --cases k2_s1,k3_s3 --gamma-chain 300  # another chain weight (eq. (30))
 
 For every case, in a fresh process (so that each has its own peak memory): plan found, termination
 (``converged``, ``no_chain``, ...), wall time split into the no-chain check, model build, warm
@@ -67,8 +68,10 @@ def load_suite(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def case_scenario(case: dict[str, Any], horizon_s: float | None = None, raise_starts: bool = False):
-    """The scenario of a case, with the horizon overridden and the starts lifted if asked.
+def case_scenario(case: dict[str, Any], horizon_s: float | None = None, raise_starts: bool = False,
+                  gamma_chain: float | None = None):
+    """The scenario of a case, with the horizon and the chain weight (``milp.gamma_chain``, eq. (30))
+    overridden and the starts lifted if asked.
 
     ``raise_starts`` lifts every UAV start below the planner's TIN + d_TIN to 10 m above it (at
     most to 1 m under the ceiling): an experiment's work-around while the TIN lies above the
@@ -85,11 +88,13 @@ def case_scenario(case: dict[str, Any], horizon_s: float | None = None, raise_st
         sc = load_scenario(path if path.is_absolute() else ROOT / path)
     else:
         sc = ScenarioSampler(SamplerConfig(n_uavs=int(case["n_uavs"]))).sample(int(case["seed"]))
-    if horizon_s is None and not raise_starts:
+    if horizon_s is None and not raise_starts and gamma_chain is None:
         return sc
     d = sc.to_dict()
     if horizon_s is not None:
         d["time"]["horizon_s"] = float(horizon_s)
+    if gamma_chain is not None:
+        d["milp"]["gamma_chain"] = float(gamma_chain)
     if raise_starts:
         tin = World(sc).tin
         floor = float(sc.safety.d_tin_m) + 10.0
@@ -107,7 +112,7 @@ def _violations(score: Any) -> int:
 
 
 def run_case(case: dict[str, Any], planner: str | None, horizon_s: float | None, raise_starts: bool,
-             overrides: dict[str, Any]) -> dict[str, Any]:
+             overrides: dict[str, Any], gamma_chain: float | None = None) -> dict[str, Any]:
     """One case: the planner, then the straight-line heuristic (the row of the table)."""
     import numpy as np
 
@@ -119,7 +124,7 @@ def run_case(case: dict[str, Any], planner: str | None, horizon_s: float | None,
 
     row: dict[str, Any] = {"name": case["name"]}
     try:
-        sc = case_scenario(case, horizon_s, raise_starts)
+        sc = case_scenario(case, horizon_s, raise_starts, gamma_chain)
         world = World(sc)
         st = sc.starts_m
         row.update(n_uavs=sc.n_uavs, terrain=sc.terrain.dem.split(":")[-1], f_mhz=sc.radio.itm.f_mhz,
@@ -194,10 +199,14 @@ def summary(rows: list[dict[str, Any]]) -> list[str]:
     walls = [r["wall_s"] for r in rows if r.get("wall_s") is not None]
     paper = [r for r in rows if r["name"] == "paper" and r.get("wall_s") is not None]
     worse = [r["name"] for r in found if r.get("line") and r["chain_up_itm"] < r["line"]["chain_up_itm"]]
+    nochain_both = [r for r in nochain if r.get("line") and r["line"]["chain_up_itm"] == 0]
     return [
         f"- plan found: {len(found)} of {n} (target: all)",
         f"- converged: {len(conv)} of {n} ({100 * len(conv) / max(n, 1):.0f} %, target >= 90 %); "
         f"no chain (nothing claimed): {len(nochain)} ({', '.join(r['name'] for r in nochain) or '-'})",
+        f"- every claimed chain step ITM-verified (the issue's sense of convergence: converged or no chain): "
+        f"{len(conv) + len(nochain)} of {n} ({100 * (len(conv) + len(nochain)) / max(n, 1):.0f} %); of the no-chain "
+        f"cases the straight-line heuristic has no chain step either in {len(nochain_both)}",
         f"- wall time: median {_f(statistics.median(walls) if walls else None)} s (target <= 60 s)"
         + (f", paper {paper[0]['wall_s']:.1f} s (target <= 60 s)" if paper else ""),
         f"- violations in returned plans: {sum(r.get('violations', 0) for r in found)} (target 0)",
@@ -217,6 +226,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--planner", default=None, help="planner settings YAML (default: the suite's, else the shipped defaults)")
     ap.add_argument("--horizon", type=float, default=None, help="horizon (s) for every case (default: the suite's)")
     ap.add_argument("--raise-starts", action="store_true", help="lift starts under the TIN + d_TIN (experiments)")
+    ap.add_argument("--gamma-chain", type=float, default=None,
+                    help="chain weight gamma_chain of eq. (30) for every case (experiments; J is scored with it)")
     ap.add_argument("--time-limit", type=float, default=None, help="per-solve time limit override, s")
     ap.add_argument("--total-time-limit", type=float, default=None, help="time budget override per plan, s")
     ap.add_argument("--out", default=str(DEFAULT_OUT), help="output stem: writes OUT.json and OUT.md")
@@ -259,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
     rows: dict[str, dict[str, Any]] = {}
     ctx = mp.get_context("spawn")
     with cf.ProcessPoolExecutor(max_workers=args.lanes, mp_context=ctx, max_tasks_per_child=1) as pool:
-        futs = {pool.submit(run_case, c, planner, horizon, raise_starts, overrides): c["name"] for c in cases}
+        futs = {pool.submit(run_case, c, planner, horizon, raise_starts, overrides, args.gamma_chain): c["name"] for c in cases}
         for fut in cf.as_completed(futs):
             r = fut.result()
             rows[r["name"]] = r
@@ -276,13 +287,13 @@ def main(argv: list[str] | None = None) -> int:
         "wall_s": time.perf_counter() - t0, "date_utc": time.strftime("%Y-%m-%dT%H:%MZ", time.gmtime()),
     }
     run = {"suite": str(args.suite), "planner": planner or "shipped defaults", "horizon_s": horizon,
-           "raise_starts": raise_starts, "overrides": {k: v for k, v in overrides.items() if v is not None}}
+           "raise_starts": raise_starts, "gamma_chain": args.gamma_chain, "overrides": {k: v for k, v in overrides.items() if v is not None}}
     out.with_suffix(".json").write_text(json.dumps({"machine": machine, "run": run, "rows": ordered}, indent=1, default=str))
     md = [
         f"machine: {machine['nproc']} CPUs (nproc), {machine['cpu']}; Python {machine['python']}, PuLP {machine['pulp']}; "
         f"load {machine['load_before']} before, {machine['load_after']} after; {args.lanes} lane(s); {machine['date_utc']}",
         f"suite {run['suite']}; planner settings: {run['planner']}; horizon {horizon or 'as sampled'}; "
-        f"starts raised: {raise_starts}; overrides {run['overrides'] or 'none'}",
+        f"starts raised: {raise_starts}; gamma_chain {args.gamma_chain or 'as sampled'}; overrides {run['overrides'] or 'none'}",
         "",
         *table(ordered),
         "",

@@ -57,6 +57,9 @@ def test_case_scenario_overrides_horizon_and_lifts_starts():
     floor = tin.height(st[:, 0], st[:, 1]) + sc.safety.d_tin_m
     assert ((st[:, 2] >= floor) | (st[:, 2] == sc.area.z_max - 1.0)).all()
     assert (st[:, :2] == raw.starts_m[:, :2]).all() and (st[:, 2] >= raw.starts_m[:, 2]).all()
+    weighted = case_scenario(case, gamma_chain=300.0)
+    assert weighted.milp.gamma_chain == 300.0 and raw.milp.gamma_chain == 60.0
+    assert (weighted.starts_m == raw.starts_m).all() and weighted.n_steps == raw.n_steps
 
 
 def test_table_and_summary_report_against_the_targets():
@@ -72,5 +75,7 @@ def test_table_and_summary_report_against_the_targets():
     assert len(t) == 2 + len(rows) and all(r["name"] in "".join(t) for r in rows)
     s = "\n".join(summary(rows))
     assert "plan found: 2 of 3" in s and "converged: 1 of 3" in s and "no chain (nothing claimed): 1 (k2_s0)" in s
+    assert "ITM-verified (the issue's sense of convergence: converged or no chain): 2 of 3 (67 %)" in s
+    assert "no chain step either in 0" in s
     assert "median 50.0 s" in s and "paper 50.0 s" in s and "violations in returned plans: 1" in s
     assert "heuristic's: k2_s0" in s and "k3_s1 (infeasible)" in s
