@@ -256,3 +256,15 @@ def test_bound_holds_between_grid_points(nx: int, ny: int, seed: int, budget: in
     xx, yy = np.meshgrid(np.linspace(x0, x1, 121), np.linspace(y0, y1, 121))
     gap = tin.height(xx.ravel(), yy.ravel()) - t.height(xx.ravel(), yy.ravel())
     assert (gap if bound == "upper" else -gap).min() >= -_twist_bound(t) - 1e-6
+
+
+@pytest.mark.parametrize("n_uavs,seed", [(4, 10), (2, 1), (2, 4), (2, 7), (2, 9)])
+def test_sampled_scenarios_tin_is_above_the_terrain(n_uavs: int, seed: int) -> None:
+    """The planner suite's cases whose TIN fell 58-434 m under the terrain along the area's edges
+    (k4_s10, k2_s1, k2_s4, k2_s7, k2_s9): the planner's TIN now stays above the bilinear terrain
+    everywhere but for the cell-twist residual."""
+    from envs.mission.world import World
+    from envs.scenario.sampler import SamplerConfig, ScenarioSampler
+
+    world = World(ScenarioSampler(SamplerConfig(n_uavs=n_uavs)).sample(seed))
+    assert _dense_gap(world.tin, world.terrain, 401) >= -_twist_bound(world.terrain) - 1e-6
