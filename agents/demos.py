@@ -472,6 +472,33 @@ def _prepare(root: Path, config: DemosConfig) -> None:
         tmp.unlink(missing_ok=True)
 
 
+def _check_same_scenarios(root: Path, tasks: list[ScenarioTask]) -> None:
+    """Refuse to extend a dataset whose scenarios this code would not draw again.
+
+    The config digest covers the scenario sources, not the code that turns a sampler seed into a
+    scenario (the sampler, the terrain model the starts are placed over): after a change there,
+    resuming would mix episodes of two scenario distributions under one config. The first finished
+    sampled episode's stored scenario (``scenario_sha256``) is compared with a fresh draw of its key
+    (one sample, about a second).
+
+    Raises:
+        DatasetError: the fresh draw differs; the message names the key and what to do.
+    """
+    by_key = {t.key: t for t in tasks if t.source == "sampled"}
+    done = [e for e in read_manifest(root) if e.get("status") == "ok" and e.get("key") in by_key]
+    if not done or "scenario_sha256" not in done[0]:
+        return
+    entry = done[0]
+    yaml_text = build_scenario(by_key[entry["key"]]).to_yaml()
+    if hashlib.sha256(yaml_text.encode("utf-8")).hexdigest() != entry["scenario_sha256"]:
+        raise DatasetError(
+            f"{root}: episode {entry['key']!r} was generated from another scenario than this version of the code "
+            f"samples for it (scenario sha256 {str(entry['scenario_sha256'])[:12]}, now "
+            f"{hashlib.sha256(yaml_text.encode('utf-8')).hexdigest()[:12]}): the sampler or the terrain model changed "
+            f"since; generate into a new --out instead of extending this dataset"
+        )
+
+
 def _todo(root: Path, tasks: list[ScenarioTask], retry_failed: bool) -> list[ScenarioTask]:
     last = {e["key"]: e for e in read_manifest(root)}
     out = []
@@ -523,6 +550,8 @@ def generate(
     try:
         _prepare(root, config)
         todo = _todo(root, tasks, retry_failed)
+        if todo:
+            _check_same_scenarios(root, tasks)
         summary.skipped = len(tasks) - len(todo)
         if limit is not None:
             todo = todo[: max(int(limit), 0)]
