@@ -66,7 +66,8 @@ def test_default_coarse_tin_like_the_paper(terrain: Terrain) -> None:
     tin = build_tin(terrain)  # 16 vertices, like Fig. 3(b)
     assert tin.n_vertices == 16
     assert 22 <= tin.n_triangles <= 26  # the paper's has 24
-    assert tin.bound == "none" and tin.area_m == (0.0, 7000.0, 0.0, 7000.0)
+    # the 7000 m area is snapped outward to the 30 m grid lines (the grid starts at -300 m)
+    assert tin.bound == "none" and tin.area_m == (0.0, 7020.0, 0.0, 7020.0)
     check_structure(tin)
     check_errors(tin, terrain)
     # Vertices of an interpolating TIN lie on the terrain.
@@ -118,8 +119,8 @@ def test_point_location_and_clamping(terrain: Terrain) -> None:
     np.testing.assert_allclose(tin.height(x, y), np.sum(planes[tri] * np.column_stack([x, y, np.ones(500)]), axis=1), atol=1e-6)
     # Vertices are reproduced exactly (up to rounding).
     np.testing.assert_allclose(tin.height(tin.vertices_m[:, 0], tin.vertices_m[:, 1]), tin.vertices_m[:, 2], atol=1e-9)
-    # Outside the area: find_triangle says -1, height clamps to the edge.
-    np.testing.assert_array_equal(tin.find_triangle([-1.0, 3000.0, 7000.5], [10.0, 7001.0, 10.0]), [-1, -1, -1])
+    # Outside the (snapped, 0-7020 m) area: find_triangle says -1, height clamps to the edge.
+    np.testing.assert_array_equal(tin.find_triangle([-1.0, 3000.0, 7020.5], [10.0, 7021.0, 10.0]), [-1, -1, -1])
     assert float(tin.height(-500.0, 3000.0)) == pytest.approx(float(tin.height(0.0, 3000.0)))
     assert tin.height(np.zeros((2, 2)), 1.0).shape == (2, 2)
 
@@ -236,6 +237,8 @@ def test_upper_bound_holds_on_an_area_off_the_grid_lines(terrain: Terrain) -> No
     x0, _, y0, _ = terrain.area_m
     area = (x0 + 3.7, x0 + 3.7 + 6370.2 * 0.8, y0 + 11.1, y0 + 11.1 + 6370.2 * 0.8)
     tin = build_tin(terrain, max_vertices=64, bound="upper", area_m=area, tolerance_m=150.0)
+    a = tin.area_m  # snapped outward to the grid lines: it holds the area, by less than a cell
+    assert a[0] <= area[0] < a[0] + 30 and a[1] - 30 < area[1] <= a[1] and a[2] <= area[2] < a[2] + 30
     assert _dense_gap(tin, terrain) >= -_twist_bound(terrain) - 1e-6
     x, y, z = grid_points(terrain, area)
     assert (tin.height(x, y) - z).min() >= 0.0

@@ -15,17 +15,17 @@ solved again, within the budget.
 Frame: the local frame of :mod:`envs.terrain.geodesy` (x east, y north in metres; heights in metres above the
 vertical datum of the DEM, not strict ENU up).
 
-Guarantees are stated for the bilinear terrain (:meth:`Terrain.height`), not only at grid points.
-The bound LP holds the TIN on its side of the terrain at every grid point of the area, where the
-area's edges cross the grid lines (an area whose side is not a multiple of the resolution leaves
-a strip past the last grid line) and where the TIN's edges cross the grid lines. On each piece
-of a grid cell inside one triangle, ``TIN - terrain`` is a linear minus a bilinear function,
+The TIN covers the requested area snapped outward to the grid lines (``TIN.area_m``), so that
+no strip of the area lies past the last grid line. Guarantees are stated for the bilinear terrain
+(:meth:`Terrain.height`), not only at grid points: the bound LP holds the TIN on its side of the
+terrain at every grid point of that area and where the TIN's edges cross the grid lines. On each
+piece of a grid cell inside one triangle, ``TIN - terrain`` is a linear minus a bilinear function,
 which has no interior extremum and is linear along the grid lines, so the bound holds on every
-grid line and on the area's edges. The only residual is along a TIN edge crossing a cell
-diagonally, where the bilinear terrain is a parabola: at most a quarter of the cell's twist
-``|z00 - z10 - z01 + z11|`` (a few decimetres on the shipped tiles), which the planner's
-clearance absorbs. Before the crossings were bounded, thin triangles along the area's edges
-could fold hundreds of metres under the terrain between two bounded grid points.
+grid line. The only residual is along a TIN edge crossing a cell diagonally, where the bilinear
+terrain is a parabola: at most a quarter of the cell's twist ``|z00 - z10 - z01 + z11|`` (a few
+decimetres on the shipped tiles), which the planner's clearance absorbs. Before the area was
+snapped and the crossings bounded, thin triangles along the edges of an area whose side is not a
+multiple of the resolution folded hundreds of metres under the terrain between bounded grid points.
 """
 
 from __future__ import annotations
@@ -207,7 +207,8 @@ class TIN:
             ``max(grid - TIN)`` for "lower".
         mean_abs_error_m: mean ``|TIN - grid|`` over the grid points in the area.
         bound: "none", "upper" or "lower".
-        area_m: ``(x_min, x_max, y_min, y_max)`` covered by the triangles, metres.
+        area_m: ``(x_min, x_max, y_min, y_max)`` covered by the triangles, metres: the requested
+            area snapped outward to the terrain's grid lines (it contains the requested area).
         tolerance_m: the requested tolerance (None: vertex budget only, or a tolerance grid).
         within_tolerance: whether the one-sided error meets the requested tolerance (or
             tolerance grid) at every grid point; None when no tolerance was asked for.
@@ -349,7 +350,14 @@ class _Window:
 
 
 def _window(terrain: Terrain, area_m: tuple[float, float, float, float] | None) -> _Window:
-    """The area (default ``terrain.area_m``), checked to lie inside the grid, and its grid points."""
+    """The area (default ``terrain.area_m``), checked to lie inside the grid and snapped outward to
+    the grid lines, and its grid points.
+
+    Snapping leaves no strip between the last grid line and an edge of the area (a sampled area's
+    side is rarely a multiple of the resolution): every point of the area lies in a grid cell the
+    TIN covers whole, and the TIN's edges along the boundary can have vertices at grid points
+    instead of running straight from corner to corner over whatever terrain the edge crosses.
+    """
     area = tuple(float(v) for v in (area_m if area_m is not None else terrain.area_m))
     ax0, ax1, ay0, ay1 = area
     gx0, gx1, gy0, gy1 = terrain.bounds_m
@@ -360,14 +368,12 @@ def _window(terrain: Terrain, area_m: tuple[float, float, float, float] | None) 
         raise TerrainError(f"TIN area {area} is not inside the terrain grid {terrain.bounds_m}")
     res = terrain.resolution_m
     ny, nx = terrain.elevation_m.shape
-    return _Window(
-        terrain=terrain,
-        area=area,  # type: ignore[arg-type]
-        i_lo=max(0, int(math.ceil((ax0 - gx0) / res - 1e-9))),
-        i_hi=min(nx - 1, int(math.floor((ax1 - gx0) / res + 1e-9))),
-        j_lo=max(0, int(math.ceil((ay0 - gy0) / res - 1e-9))),
-        j_hi=min(ny - 1, int(math.floor((ay1 - gy0) / res + 1e-9))),
-    )
+    i_lo = max(0, int(math.floor((ax0 - gx0) / res + 1e-9)))
+    i_hi = min(nx - 1, int(math.ceil((ax1 - gx0) / res - 1e-9)))
+    j_lo = max(0, int(math.floor((ay0 - gy0) / res + 1e-9)))
+    j_hi = min(ny - 1, int(math.ceil((ay1 - gy0) / res - 1e-9)))
+    snapped = (float(terrain.x_m[i_lo]), float(terrain.x_m[i_hi]), float(terrain.y_m[j_lo]), float(terrain.y_m[j_hi]))
+    return _Window(terrain=terrain, area=snapped, i_lo=i_lo, i_hi=i_hi, j_lo=j_lo, j_hi=j_hi)
 
 
 class _Greedy:
@@ -451,44 +457,6 @@ class _Fit:
     one_sided: np.ndarray  # (n,) the error the bound is judged by (|diff|, TIN - grid, grid - TIN)
 
 
-def _affine_of(v: np.ndarray, tris: np.ndarray) -> np.ndarray:
-    """(T, 6) barycentric maps ``x0, y0, m00, m01, m10, m11`` of the triangles (for :func:`_locate`)."""
-    affine = np.empty((tris.shape[0], 6))
-    for k in range(tris.shape[0]):
-        affine[k] = _barycentric_setup(v[tris[k], :2])[:6]
-    return affine
-
-
-def _boundary_points(win: _Window) -> tuple[np.ndarray, np.ndarray]:
-    """Where the area's edges cross the grid lines, when an edge is not itself a grid line.
-
-    An area whose sides are not multiples of the grid resolution has a strip between its last
-    grid line and its edge with no grid point in it. Along an edge the bilinear terrain is
-    piecewise linear with kinks only at these crossings, and inside each clipped cell of the
-    strip it takes its extrema at the cell's corners (grid points and these crossings), so a
-    bound that holds here and at the grid points holds over the whole strip.
-
-    Returns:
-        ``(xy (b, 2), h (b,))``: positions and bilinear terrain heights, metres.
-    """
-    t = win.terrain
-    x0, x1, y0, y1 = win.area
-    tol = 1e-6 * t.resolution_m
-    xs = np.r_[x0, t.x_m[win.i_lo : win.i_hi + 1], x1]
-    ys = np.r_[y0, t.y_m[win.j_lo : win.j_hi + 1], y1]
-    pts: list[np.ndarray] = []
-    for y_edge, on_grid in ((y0, abs(t.y_m[win.j_lo] - y0) <= tol), (y1, abs(t.y_m[win.j_hi] - y1) <= tol)):
-        if not on_grid:
-            pts.append(np.column_stack([xs, np.full(xs.size, y_edge)]))
-    for x_edge, on_grid in ((x0, abs(t.x_m[win.i_lo] - x0) <= tol), (x1, abs(t.x_m[win.i_hi] - x1) <= tol)):
-        if not on_grid:
-            pts.append(np.column_stack([np.full(ys.size, x_edge), ys]))
-    if not pts:
-        return np.zeros((0, 2)), np.zeros(0)
-    xy = np.unique(np.concatenate(pts), axis=0)
-    return xy, np.asarray(t.height(xy[:, 0], xy[:, 1]), dtype=np.float64)
-
-
 def _edge_crossings(win: _Window, v: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, ...]:
     """Where the TIN's edges cross the grid lines inside the area (grid points excluded).
 
@@ -538,8 +506,7 @@ def _edge_crossings(win: _Window, v: np.ndarray, tris: np.ndarray) -> tuple[np.n
 
 def _fit(win: _Window, v: np.ndarray, tris: np.ndarray, bound: Bound) -> _Fit:
     """Locate the grid points in ``tris`` and, for a bounded TIN, solve the bound LP (which also
-    holds the bound where the area's edges and the TIN's edges cross the grid lines:
-    :func:`_boundary_points`, :func:`_edge_crossings`)."""
+    holds the bound where the TIN's edges cross the grid lines, :func:`_edge_crossings`)."""
     z, *rest = win.args()
     ny, nx = z.shape
     tri_of, lam = _assign_grid(ny, nx, *rest, v, tris)
@@ -552,15 +519,10 @@ def _fit(win: _Window, v: np.ndarray, tris: np.ndarray, bound: Bound) -> _Fit:
     interp0 = np.sum(v[:, 2][cols] * w, axis=1)
     v = v.copy()
     if bound != "none":
-        xy_b, z_b = _boundary_points(win)
-        tri_b, w_b = _locate(np.ascontiguousarray(xy_b[:, 0]), np.ascontiguousarray(xy_b[:, 1]), _affine_of(v, tris))
-        if np.any(tri_b < 0):
-            raise TerrainError("internal error: some edge points of the area are not covered by the TIN")
         cols_e, w_e, xy_e, z_e, tri_e = _edge_crossings(win, v, tris)
         v[:, 2] = _solve_bound(
-            v[:, 2], np.concatenate([cols, tris[tri_b], cols_e]), np.concatenate([w, w_b, w_e]),
-            np.concatenate([zg, z_b, z_e]), np.concatenate([win.xy(), xy_b, xy_e]),
-            np.concatenate([t_idx, tri_b, tri_e]), bound,
+            v[:, 2], np.concatenate([cols, cols_e]), np.concatenate([w, w_e]), np.concatenate([zg, z_e]),
+            np.concatenate([win.xy(), xy_e]), np.concatenate([t_idx, tri_e]), bound,
         )
     diff = np.sum(v[:, 2][cols] * w, axis=1) - zg
     one_sided = np.abs(diff) if bound == "none" else (diff if bound == "upper" else -diff)
@@ -618,7 +580,7 @@ def build_tin(
 ) -> TIN:
     """Greedy Delaunay TIN of ``terrain`` over ``area_m`` (default ``terrain.area_m``).
 
-    Starts from the area's four corners (heights from ``terrain.height``) and repeatedly inserts
+    Starts from the four corners of the area snapped outward to the grid lines and repeatedly inserts
     the grid point (inside the area) with the largest absolute vertical error, at its grid height,
     re-triangulating each time, until the max error is <= the tolerance or ``max_vertices``
     vertices are placed. With a tolerance grid the point inserted is the one whose error exceeds
