@@ -258,7 +258,7 @@ class TINSpec(SpecModel):
     bound: Literal["none", "upper", "lower"] = "upper"
 
     def build(self, terrain: "Terrain", *, starts_xy_m: np.ndarray, stations_xy_m: np.ndarray) -> "TIN":
-        """The TIN of this spec over ``terrain.area_m``.
+        """The TIN of this spec over ``terrain.area_m`` (snapped outward to the grid lines, :func:`build_tin`).
 
         Args:
             terrain: the scenario's terrain grid.
