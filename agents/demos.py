@@ -489,12 +489,12 @@ def _check_same_scenarios(root: Path, tasks: list[ScenarioTask]) -> None:
     if not done or "scenario_sha256" not in done[0]:
         return
     entry = done[0]
-    yaml_text = build_scenario(by_key[entry["key"]]).to_yaml()
-    if hashlib.sha256(yaml_text.encode("utf-8")).hexdigest() != entry["scenario_sha256"]:
+    now = hashlib.sha256(build_scenario(by_key[entry["key"]]).to_yaml().encode("utf-8")).hexdigest()
+    if now != entry["scenario_sha256"]:
         raise DatasetError(
             f"{root}: episode {entry['key']!r} was generated from another scenario than this version of the code "
-            f"samples for it (scenario sha256 {str(entry['scenario_sha256'])[:12]}, now "
-            f"{hashlib.sha256(yaml_text.encode('utf-8')).hexdigest()[:12]}): the sampler or the terrain model changed "
+            f"samples for it (scenario sha256 {str(entry['scenario_sha256'])[:12]}, now {now[:12]}): the sampler or "
+            f"the terrain model changed "
             f"since; generate into a new --out instead of extending this dataset"
         )
 

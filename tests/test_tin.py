@@ -263,8 +263,8 @@ def test_bound_holds_between_grid_points(nx: int, ny: int, seed: int, budget: in
 
 @pytest.mark.parametrize("n_uavs,seed", [(4, 10), (2, 1), (2, 4), (2, 7), (2, 9)])
 def test_sampled_scenarios_tin_is_above_the_terrain(n_uavs: int, seed: int) -> None:
-    """The planner suite's cases whose TIN fell 58-434 m under the terrain along the area's edges
-    (k4_s10, k2_s1, k2_s4, k2_s7, k2_s9): the planner's TIN now stays above the bilinear terrain
+    """The planner suite's cases whose TIN fell 230-780 m under the terrain along the area's edges
+    (k4_s10, k2_s1, k2_s4, k2_s7, k2_s9; bench/results/tin_bound.md): the planner's TIN now stays above the bilinear terrain
     everywhere but for the cell-twist residual."""
     from envs.mission.world import World
     from envs.scenario.sampler import SamplerConfig, ScenarioSampler

@@ -22,8 +22,9 @@ terrain at every grid point of that area and where the TIN's edges cross the gri
 piece of a grid cell inside one triangle, ``TIN - terrain`` is a linear minus a bilinear function,
 which has no interior extremum and is linear along the grid lines, so the bound holds on every
 grid line. The only residual is along a TIN edge crossing a cell diagonally, where the bilinear
-terrain is a parabola: at most a quarter of the cell's twist ``|z00 - z10 - z01 + z11|`` (a few
-decimetres on the shipped tiles), which the planner's clearance absorbs. Before the area was
+terrain is a parabola: at most a quarter of the cell's twist ``|z00 - z10 - z01 + z11|`` (1.0-4.8 m
+for the steepest cells of the planner suite's crops, 0.29 m under the terrain at worst measured there:
+``bench/bench_tin_bound.py``), which the planner's clearance absorbs. Before the area was
 snapped and the crossings bounded, thin triangles along the edges of an area whose side is not a
 multiple of the resolution folded hundreds of metres under the terrain between bounded grid points.
 """
@@ -594,10 +595,10 @@ def build_tin(
             exceeded and the budget allows, each triangle where it is gets a vertex at its grid
             point of largest interpolation error and the LP is solved again.
         max_vertices: vertex budget (>= 4), None for no budget (then a tolerance is needed).
-        bound: "none" (interpolating), "upper" (TIN >= grid at every grid point of the area) or
-            "lower" (TIN <= grid). Bounds are exact: vertex heights solve the LP "minimise the
-            summed over-estimate over all grid points (a weighted sum of vertex lifts) subject
-            to TIN >= grid at every grid point", with HiGHS.
+        bound: "none" (interpolating), "upper" (TIN >= terrain at every grid point of the area and
+            where the TIN's edges cross grid lines) or "lower" (the mirror image). Bounds are exact:
+            vertex heights solve the LP "minimise the summed over-estimate over all grid points (a
+            weighted sum of vertex lifts) subject to TIN >= terrain at those points", with HiGHS.
         area_m: ``(x_min, x_max, y_min, y_max)`` inside the terrain grid.
         tolerance_grid_m: optional tolerance per grid point, metres, shape of
             ``terrain.elevation_m`` (``inf``: no requirement there); replaces ``tolerance_m``
