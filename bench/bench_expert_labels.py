@@ -3,12 +3,22 @@ full-horizon expert's, on the scenarios of a demonstrations config.
 
     python bench/bench_expert_labels.py                                  # configs/demos_tiny.yaml, N = 8
     python bench/bench_expert_labels.py --horizon-s 60 --windows 5:1,10:5 --json bench/results/expert_labels.json
+    python bench/bench_expert_labels.py --suite configs/planner_suite.yaml --config configs/demos_reference.yaml \
+        --windows 10:5 --lanes 1 --out bench/results/expert_suite          # the planner suite, whole missions
 
 For every scenario of the config (its mission cut to ``--horizon-s``): the full-horizon expert once,
 then the receding-horizon expert for each ``--windows`` entry ``H:k`` (plan H steps, take k), each
 with the config's planner settings. Prints a Markdown table: labels, seconds per label (median,
 mean, max), MILP solves, the expert's status, J under ITM and ITM chain steps of the flown episode,
 and the machine. A quick measurement, not the issue's throughput benchmark.
+
+With ``--suite``, the cases of a planner suite (``bench/bench_planner_suite.py``) instead, their whole
+missions (unless ``--horizon-s``), each case in a fresh process (``--lanes`` at a time), the receding
+expert only (``--full`` adds the full-horizon expert at the same settings), with the reference
+planner's row of the suite's last run (``--reference``, default ``bench/results/planner_suite.json``:
+the shipped planner settings, 30 s solves and a 300 s budget) beside it: how close the cheap labeller
+comes to the reference plan's J and ITM chain steps. Writes ``OUT.md``, ``OUT.json`` and, row by row,
+``OUT.partial.jsonl``.
 """
 
 from __future__ import annotations
@@ -39,16 +49,192 @@ def _row(name: str, window: str, ro, world) -> dict:
         "s_per_label_max": max(secs), "episode_s": ro.seconds, "solves": ro.status.iterations,
         "status": ro.status.status, "time_limit_hit": ro.status.time_limit_hit,
         "J_itm": s.J_itm, "chain_steps_itm": s.steps_chain_up_itm, "n_steps": world.scenario.n_steps,
+        "seconds": secs,
     }
+
+
+def _windows(spec: str) -> list[tuple[int, int]]:
+    """``"10:5,6:1"`` -> ``[(10, 5), (6, 1)]`` (plan H steps, take k)."""
+    out = []
+    for w in spec.split(","):
+        h, k = (int(x) for x in w.split(":"))
+        if not 1 <= k <= h:
+            raise ValueError(f"window {w!r}: need 1 <= k <= H")
+        out.append((h, k))
+    return out
+
+
+def run_suite_case(case: dict, config: str, windows: list[tuple[int, int]], horizon_s: float | None,
+                   full: bool) -> list[dict]:
+    """One suite case in this process: the receding expert for every window (and the full-horizon
+    expert if ``full``) with the demonstrations config's planner settings; a window whose label
+    found no plan is a row with ``status`` ``"failed"`` and the reason."""
+    import torch
+
+    torch.set_num_threads(1)
+    from agents.demos_config import load_demos_config
+    from agents.experts import ExpertError, FullHorizonExpert, RecedingHorizonExpert, rollout
+    from bench.bench_planner_suite import case_scenario
+    from envs.mission.world import World
+
+    cfg = load_demos_config(config)
+    settings = cfg.expert.planner_settings(cfg.source_dir)
+    world = World(case_scenario(case, horizon_s=horizon_s))
+    world.tin, world.link_model  # built once, outside the timings
+    experts = [("full horizon", FullHorizonExpert(settings))] if full else []
+    experts += [(f"receding H={h} k={k}", RecedingHorizonExpert(settings, horizon_steps=h, execute_steps=k))
+                for h, k in windows]
+    rows = []
+    for name, ex in experts:
+        t0 = time.perf_counter()
+        try:
+            rows.append(_row(case["name"], name, rollout(ex, world), world))
+        except ExpertError as e:
+            rows.append({"scenario": case["name"], "expert": name, "status": "failed", "reason": str(e),
+                         "episode_s": time.perf_counter() - t0, "n_steps": world.scenario.n_steps})
+    return rows
+
+
+def _suite_table(rows: list[dict], ref: dict[str, dict]) -> list[str]:
+    out = ["| case | expert | N | labels | s/label median | max | episode [s] | status | J ITM | ITM chain steps "
+           "| reference: J ITM | reference: ITM chain steps | reference: wall [s] |",
+           "|---|---|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        f = ref.get(r["scenario"], {})
+        rj = f"{f['j_itm']:.2f}" if f.get("j_itm") is not None else "-"
+        rc = str(f.get("chain_up_itm", "-"))
+        rw = f"{f['wall_s']:.1f}" if f.get("wall_s") is not None else "-"
+        if r["status"] == "failed":
+            out.append(f"| {r['scenario']} | {r['expert']} | {r['n_steps']} | - | - | - | {r['episode_s']:.1f} "
+                       f"| failed: {r['reason'][:80]} | - | - | {rj} | {rc} | {rw} |")
+            continue
+        flag = " (time limit hit)" if r["time_limit_hit"] else ""
+        out.append(f"| {r['scenario']} | {r['expert']} | {r['n_steps']} | {r['labels']} | {r['s_per_label_median']:.2f} "
+                   f"| {r['s_per_label_max']:.2f} | {r['episode_s']:.1f} | {r['status']}{flag} | {r['J_itm']:.2f} "
+                   f"| {r['chain_steps_itm']} | {rj} | {rc} | {rw} |")
+    return out
+
+
+def _suite_summary(rows: list[dict], ref: dict[str, dict]) -> list[str]:
+    out = []
+    for expert in dict.fromkeys(r["expert"] for r in rows):
+        rs = [r for r in rows if r["expert"] == expert]
+        ok = [r for r in rs if r["status"] != "failed"]
+        both = [r for r in ok if r["scenario"] in ref and ref[r["scenario"]].get("j_itm") is not None]
+        chain = sum(r["chain_steps_itm"] for r in both)
+        chain_ref = sum(int(ref[r["scenario"]]["chain_up_itm"]) for r in both)
+        d_j = [r["J_itm"] - ref[r["scenario"]]["j_itm"] for r in both]
+        secs = [s for r in ok for s in r.get("seconds", [])]
+        out += [
+            f"- {expert}: {len(ok)} of {len(rs)} episodes flown ({len(rs) - len(ok)} failed: "
+            f"{', '.join(r['scenario'] for r in rs if r['status'] == 'failed') or 'none'})",
+            f"  - ITM chain steps {chain} against the reference plans' {chain_ref} on the same {len(both)} cases"
+            + (f" ({100.0 * chain / chain_ref:.1f} %)" if chain_ref else ""),
+            f"  - J ITM minus the reference's: median {statistics.median(d_j):+.1f}, "
+            f"better (lower) on {sum(d < 0 for d in d_j)} of {len(d_j)} cases" if d_j else "  - no reference rows",
+            f"  - cases with more ITM chain steps than the reference: "
+            f"{', '.join(r['scenario'] for r in both if r['chain_steps_itm'] > ref[r['scenario']]['chain_up_itm']) or 'none'};"
+            f" fewer: {', '.join(r['scenario'] for r in both if r['chain_steps_itm'] < ref[r['scenario']]['chain_up_itm']) or 'none'}",
+        ]
+        if secs:
+            out.append(f"  - seconds per label: median {statistics.median(secs):.2f}, mean {statistics.fmean(secs):.2f}, "
+                       f"max {max(secs):.2f} ({len(secs)} labels); seconds per episode: median "
+                       f"{statistics.median(r['episode_s'] for r in ok):.1f}")
+    return out
+
+
+def main_suite(args: argparse.Namespace) -> int:
+    """``--suite`` mode (see the module docstring)."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    from bench._machine import loadavg
+    from bench.bench_planner_suite import load_suite
+
+    cases = load_suite(args.suite)["cases"]
+    if args.cases:
+        known = {c["name"]: c for c in cases}
+        want = [w.strip() for w in args.cases.split(",") if w.strip()]
+        if missing := [w for w in want if w not in known]:
+            raise SystemExit(f"unknown case(s) {missing}; known: {', '.join(known)}")
+        cases = [known[w] for w in want]
+    ref_path = Path(args.reference)
+    ref = {r["name"]: r for r in json.loads(ref_path.read_text())["rows"]} if ref_path.is_file() else {}
+    if args.horizon_s is not None:
+        ref = {}  # the suite's reference plans fly the whole missions: no comparison with cut ones
+    ref_head = (json.loads(ref_path.read_text()).get("machine", {}) if ref else {})
+    windows = _windows(args.windows)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    partial = out.with_suffix(".partial.jsonl")
+    partial.write_text("")
+    load_before, t0 = loadavg(), time.perf_counter()
+    by_case: dict[str, list[dict]] = {}
+    ctx = mp.get_context("spawn")
+    with cf.ProcessPoolExecutor(max_workers=args.lanes, mp_context=ctx, max_tasks_per_child=1) as pool:
+        futs = {pool.submit(run_suite_case, c, args.config, windows, args.horizon_s, args.full): c["name"] for c in cases}
+        for fut in cf.as_completed(futs):
+            rows = fut.result()
+            by_case[futs[fut]] = rows
+            with partial.open("a") as fh:
+                for r in rows:
+                    fh.write(json.dumps({**r, "load_now": loadavg()}) + "\n")
+            print(f"# {futs[fut]}: " + "; ".join(f"{r['expert']} {r['status']} {r['episode_s']:.0f} s" for r in rows),
+                  file=sys.stderr, flush=True)
+    rows = [r for c in cases for r in by_case[c["name"]]]
+    from agents.demos_config import load_demos_config
+
+    cfg = load_demos_config(args.config)
+    s = cfg.expert.planner_settings(cfg.source_dir)
+    machine = {"nproc": os.cpu_count(), "cpu": cpu_model(), "load_before": load_before, "load_after": loadavg(),
+               "lanes": args.lanes, "wall_s": time.perf_counter() - t0,
+               "date_utc": time.strftime("%Y-%m-%dT%H:%MZ", time.gmtime())}
+    md = [
+        f"machine: {machine['nproc']} CPUs, {machine['cpu']}; load {load_before} before, {machine['load_after']} after; "
+        f"{args.lanes} lane(s); {machine['wall_s'] / 60:.0f} min; {machine['date_utc']}",
+        f"suite {Path(args.suite).name}, missions {'cut to %g s' % args.horizon_s if args.horizon_s else 'whole'}; "
+        f"expert settings from {Path(args.config).name}: solver {s.solver}, {s.time_limit_s:g} s and gap {s.rel_gap:g} "
+        f"per solve, no new solve after {s.total_time_limit_s:g} s, at most {s.max_iterations} solves",
+        f"reference: {ref_path} (the planner suite's run of {ref_head.get('date_utc', '?')}, its own settings)",
+        "",
+        *_suite_table(rows, ref),
+        "",
+        *_suite_summary(rows, ref),
+        "",
+    ]
+    out.with_suffix(".json").write_text(json.dumps({"machine": machine, "rows": rows}, indent=1))
+    out.with_suffix(".md").write_text("\n".join(md))
+    print("\n".join(md))
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--config", default=str(ROOT / "configs" / "demos_tiny.yaml"))
-    ap.add_argument("--horizon-s", type=float, default=24.0, help="mission length, s (default 24: N = 8)")
-    ap.add_argument("--windows", default="2:1,4:1,4:2", help="receding windows H:k, comma-separated")
+    ap.add_argument("--config", default=None,
+                    help="demonstrations config: scenarios and expert settings (default configs/demos_tiny.yaml; "
+                         "with --suite configs/demos_reference.yaml, its expert settings only)")
+    ap.add_argument("--horizon-s", type=float, default=None,
+                    help="mission length, s (default 24, N = 8; with --suite: each case's own)")
+    ap.add_argument("--windows", default=None, help="receding windows H:k, comma-separated (default 2:1,4:1,4:2; "
+                                                    "with --suite 10:5)")
     ap.add_argument("--json", default=None, help="also write the rows as JSON")
+    ap.add_argument("--suite", default=None, help="a planner suite YAML: run its cases instead (see above)")
+    ap.add_argument("--cases", default=None, help="--suite: comma-separated case names (default all)")
+    ap.add_argument("--lanes", type=int, default=1, help="--suite: cases at a time, one process each")
+    ap.add_argument("--full", action="store_true", help="--suite: also the full-horizon expert at the same settings")
+    ap.add_argument("--reference", default=str(ROOT / "bench" / "results" / "planner_suite.json"),
+                    help="--suite: the planner suite's JSON to compare with")
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "expert_suite"), help="--suite: output stem")
     args = ap.parse_args(argv)
+    if args.suite:
+        args.config = args.config or str(ROOT / "configs" / "demos_reference.yaml")
+        args.windows = args.windows or "10:5"
+        if args.lanes < 1:
+            ap.error("--lanes must be >= 1")
+        return main_suite(args)
+    args.config = args.config or str(ROOT / "configs" / "demos_tiny.yaml")
+    args.horizon_s = 24.0 if args.horizon_s is None else args.horizon_s
+    args.windows = args.windows or "2:1,4:1,4:2"
 
     from agents.demos_config import build_scenario, deep_merge, load_demos_config
     from agents.experts import FullHorizonExpert, RecedingHorizonExpert, rollout
