@@ -14,8 +14,10 @@ real terrain (``recovery_labels``), the state is labelled with the recovery the 
 model implies: those UAVs climb at full vertical speed (action ``(0, 0, 1)``), the others hold the
 velocity they flew into the state. The planner cannot plan from such a state (its terrain rows
 (41) fail at the first step), and these are exactly the states where a cloned policy drifts into
-the ground; without them its crashes are never labelled (measured on the reference set: 20 of 60
-calls failed, and the retrained policy crashed where BC did). Then the policy is trained again on
+the ground; without them its crashes are never labelled (the shipped headline runs on the reference set,
+``configs/dagger_headline.yaml`` seeds 0-2: 17, 8 and 11 of their 60 calls found no plan, and
+every one was such a state, labelled with the climb; their ``report.json``, ``dagger.failed`` and
+``dagger.recovery_labels``). Then the policy is trained again on
 the demonstrations plus every label so far (:func:`agents.bc.train_bc`, warm start from the
 current weights); the validation rows are the demonstrations' validation scenarios plus the labels
 of every ``val_every_scenario``-th training scenario, and the best epoch of the retraining is kept

@@ -112,6 +112,10 @@ class IterationRecord:
             the rule was off; :mod:`baselines.link_floors`); ``n_floors_raised``,
             ``floor_raise_max_m``: how many (UAV, step) floors the update after it raised, and
             the largest rise (m).
+        anchored_claims: claimed steps at which the MILP used the anchor boxes (``b_anchor = 1``,
+            :mod:`baselines.anchors`); ``anchor_steps_refuted``: those whose claim ITM refuted
+            (anchored claims are forbidden there from the next solve on); ``anchor_steps_allowed``:
+            steps at which this solve allowed anchored claims (0: no anchors).
         note: anything unusual (a retry without (46), a solver message).
     """
 
@@ -151,6 +155,9 @@ class IterationRecord:
     link_floor_m: np.ndarray | None = None
     n_floors_raised: int = 0
     floor_raise_max_m: float = 0.0
+    anchored_claims: int = 0
+    anchor_steps_refuted: int = 0
+    anchor_steps_allowed: int = 0
     note: str = ""
 
     @property

@@ -104,6 +104,7 @@ from envs.mission.evaluate import Score, score
 from envs.mission.trajectory import flown_velocities, integrate_positions
 from envs.mission.world import World, as_world
 
+from .anchors import AnchorSettings, HeuristicFlight, anchor_boxes, fly_straight_line, refuted_anchor_steps
 from .link_floors import LinkFloorSettings, hop_distances_m, obstructed, raise_floors
 from .plan import IterationRecord, Plan
 from .scenario_instance import StartState, instance_from_scenario, radius_window
@@ -260,6 +261,9 @@ class PlannerSettings(_Model):
         link_floors: the link-floor rule (:mod:`baselines.link_floors`): a claimed hop that ITM
             refutes because the terrain blocks it raises its UAVs' altitude floors at that step
             instead of shrinking its radius. ``compact`` only.
+        anchors: anchored claims (:mod:`baselines.anchors`): the MILP may also claim the chain with
+            every UAV in a box about the straight-line relay heuristic's ITM-verified relay
+            positions, and the first solve may start from the heuristic's flight. ``compact`` only.
     """
 
     solver: Literal["SCIP", "HIGHS", "CBC"]
@@ -288,6 +292,7 @@ class PlannerSettings(_Model):
     reuse_model: bool
     adaptive: AdaptiveSettings
     link_floors: LinkFloorSettings
+    anchors: AnchorSettings
 
     @model_validator(mode="before")
     @classmethod
@@ -302,6 +307,8 @@ class PlannerSettings(_Model):
             raise ValueError(f"epsilon_chain must be a non-negative integer, None or 'scenario', got {self.epsilon_chain}")
         if self.link_floors.enabled and self.formulation != "compact":
             raise ValueError("link_floors.enabled needs formulation 'compact' (set link_floors: {enabled: false} for 'paper')")
+        if self.anchors.enabled and self.formulation != "compact":
+            raise ValueError("anchors.enabled needs formulation 'compact' (set anchors: {enabled: false} for 'paper')")
         return self
 
     def with_overrides(self, **changes: Any) -> "PlannerSettings":
@@ -452,6 +459,18 @@ class _Problem:
     link: Any
     models: dict[str, MILPModel] = field(default_factory=dict)
     """The run's MILP, kept between solves when ``settings.reuse_model`` (key ``"milp"``)."""
+    _flight: HeuristicFlight | None = None
+    _flight_polished: tuple[np.ndarray, np.ndarray] | None = None
+    anchor_box_m: np.ndarray | None = None
+    """``(n_p, 2, 3)`` the run's anchor boxes (:mod:`baselines.anchors`), None: none."""
+
+    @property
+    def flight(self) -> HeuristicFlight:
+        """The straight-line relay heuristic's whole mission under ITM (flown once per run)."""
+        if self._flight is None:
+            object.__setattr__(self, "_flight", fly_straight_line(self.world))  # a cache on a frozen record
+        assert self._flight is not None
+        return self._flight
 
     @property
     def i0(self) -> int:
@@ -538,6 +557,8 @@ class _Run:
     termination: str = "iteration_cap"
     message: str = ""
     check_s: float = 0.0
+    anchor_ok: np.ndarray | None = None
+    """``(N,)`` bool: steps at which anchored claims are still allowed (None: no anchors)."""
 
     def last_solution(self) -> milp_solve.MILPSolution | None:
         """The latest solution with a plan (the next warm start)."""
@@ -603,6 +624,10 @@ def plan(
     if reason:
         # no chain can close: plan without one (radii 0: no hop can be claimed), in one solve
         run.radii = np.zeros_like(radii)
+    elif s.anchors.enabled:
+        object.__setattr__(problem, "anchor_box_m", anchor_boxes(problem.flight, s.anchors))
+        if problem.anchor_box_m is not None:
+            run.anchor_ok = np.ones(problem.n_steps, dtype=bool)
     for k in range(s.max_iterations):
         if should_stop is not None and should_stop():
             run.stop("interrupted", f"interrupted after {k} iteration(s)")
@@ -613,13 +638,15 @@ def plan(
             break
         if on_solve_start is not None:
             on_solve_start(k, run.radii)
-        solved = _solve_with_retry(problem, run.radii, run.floors, run.last_solution())
+        solved = _solve_with_retry(problem, run.radii, run.floors, run.anchor_ok, run.last_solution())
         sol = solved.solution
         if sol.solver_status == "userinterrupt":  # SCIP caught a Ctrl-C itself and cut the solve short
             run.stop("interrupted", f"interrupted (Ctrl-C) during the solve of iteration {k}")
             break
         rec = _record(k, run.radii, run.floors, solved, s)
+        rec.anchor_steps_allowed = int(run.anchor_ok.sum()) if run.anchor_ok is not None else 0
         verdict = _verify(problem, rec, sol, run.radii) if sol.has_solution else None
+        refuted = _refute_anchors(run, rec, sol) if verdict is not None else None
         run.add(rec, sol, verdict, s.adaptive.neighbour_steps)
         if verdict is None:
             _notify(on_iteration, rec)
@@ -630,7 +657,8 @@ def plan(
             run.stop(*_convergence(problem, rec, reason))
             break
         run.floors, radius_failing = _update_floors(problem, run.floors, rec, verdict)
-        r_new = _update_radii(problem, run.radii, rec, radius_failing, verdict, run.known_good)
+        r_new = _update_radii(problem, run.radii, rec, radius_failing, verdict, run.known_good,
+                              fast_forward=refuted is None or not refuted.any())
         _notify(on_iteration, rec)
         floor = _radius_floor(problem, r_new, run.radii, rec, k)
         run.radii = r_new
@@ -834,14 +862,15 @@ def _chain_bound(problem: _Problem, prev: milp_solve.MILPSolution | None) -> flo
 
 
 def _solve_with_retry(
-    problem: _Problem, radii: np.ndarray, floors: np.ndarray, prev: milp_solve.MILPSolution | None
+    problem: _Problem, radii: np.ndarray, floors: np.ndarray, anchor_ok: np.ndarray | None,
+    prev: milp_solve.MILPSolution | None,
 ) -> _Solve:
     """Solve under the bound (46) if in force; if that finds no plan, once more without it."""
     j_bound = _chain_bound(problem, prev)
-    first = _solve_once(problem, radii, floors, j_bound, prev)
+    first = _solve_once(problem, radii, floors, anchor_ok, j_bound, prev)
     if first.solution.has_solution or j_bound is None or not problem.settings.retry_without_chain_bound:
         return first
-    again = _solve_once(problem, radii, floors, None, prev)
+    again = _solve_once(problem, radii, floors, anchor_ok, None, prev)
     note = f"with (46) J_chain <= {j_bound:g}: {first.solution.status}; retried without (46)"
     return _Solve(again.solution, again.warm_start, first.build_s + again.build_s, first.start_s + again.start_s,
                   note + (f"; {again.note}" if again.note else ""), None)
@@ -861,23 +890,30 @@ def _build(problem: _Problem, inst: MILPInstance) -> MILPModel:
     model.set_radii(inst.r_con_m)
     model.set_chain_bound(inst.j_chain_max)
     model.set_link_floors(inst.link_floor_m)
+    model.set_anchor_steps(inst.anchor_steps)
     return model
 
 
 def _solve_once(
-    problem: _Problem, radii: np.ndarray, floors: np.ndarray, j_bound: float | None, prev: milp_solve.MILPSolution | None
+    problem: _Problem, radii: np.ndarray, floors: np.ndarray, anchor_ok: np.ndarray | None, j_bound: float | None,
+    prev: milp_solve.MILPSolution | None,
 ) -> _Solve:
-    """Build the MILP for ``radii`` (less the margin), the link ``floors`` and ``j_bound``, pick its
-    warm start, solve it."""
+    """Build the MILP for ``radii`` (less the margin), the link ``floors``, the anchor boxes at the
+    steps ``anchor_ok`` and ``j_bound``, pick its warm start, solve it."""
     s = problem.settings
+    anchored = problem.anchor_box_m is not None
     inst = problem.base.replace(r_con_m=np.maximum(radii - s.radius_margin_m, 0.0), j_chain_max=j_bound,
-                                link_floor_m=floors if s.link_floors.enabled else None)
+                                link_floor_m=floors if s.link_floors.enabled else None,
+                                anchor_box_m=problem.anchor_box_m if anchored else None,
+                                anchor_steps=anchor_ok if anchored else None)
     t0 = time.perf_counter()
     model = _build(problem, inst)
     t1 = time.perf_counter()
     warm, label, note = None, "none", ""
     if s.warm_start:
-        warm, label, note = _best_start(model, inst, prev, s.carry_over_s)
+        extra = _heuristic_starts(problem, model, first=prev is None) if anchored and s.anchors.warm_start and problem.i0 == 0 else []
+        judge = _itm_judge(problem, model, radii) if anchored else None
+        warm, label, note = _best_start(model, inst, prev, s.carry_over_s, extra, judge)
     t2 = time.perf_counter()
     sol = milp_solve.solve(model, problem.options, warm_start=warm)
     if sol.warm_start and sol.warm_start_violations:
@@ -936,6 +972,19 @@ def _verify(problem: _Problem, rec: IterationRecord, sol: milp_solve.MILPSolutio
     return v
 
 
+def _refute_anchors(run: _Run, rec: IterationRecord, sol: milp_solve.MILPSolution) -> np.ndarray | None:
+    """Count the iteration's anchored claims and forbid anchored claims, from the next solve on, at
+    the steps where ITM refuted one (:func:`baselines.anchors.refuted_anchor_steps`). Returns those
+    steps ``(N,)`` (None without anchors)."""
+    if run.anchor_ok is None or sol.b_anchor is None:
+        return None
+    refuted = refuted_anchor_steps(sol.b_anchor, rec.b_chain, rec.failing)
+    rec.anchored_claims = int(np.count_nonzero((sol.b_anchor > 0) & (rec.b_chain > 0)))
+    rec.anchor_steps_refuted = int(np.count_nonzero(refuted))
+    run.anchor_ok = run.anchor_ok & ~refuted
+    return refuted
+
+
 def _convergence(problem: _Problem, rec: IterationRecord, no_chain_reason: str) -> tuple[str, str]:
     """Termination and message of a loop in which no claimed hop fails: ``converged``, or
     ``no_chain`` when the plan claims no chain step at all (nothing claimed, nothing failed)."""
@@ -958,11 +1007,8 @@ def _straight_line_chain_steps(problem: _Problem) -> str:
     (``"k of N"``; not run for a receding-horizon window)."""
     if problem.i0 != 0:
         return "(not run for a window)"
-    from baselines.heuristics import StraightLineRelayPolicy, run_episode
-    from envs.relay_env import RelayEnv
-
-    res = run_episode(RelayEnv(scenario=problem.world), StraightLineRelayPolicy(), seed=0)
-    return f"{res.score.steps_chain_up_itm} of {res.score.n_steps} steps"
+    f = problem.flight
+    return f"{f.steps_chain_up_itm} of {f.chain_up_itm.shape[0]} steps"
 
 
 def _update_floors(problem: _Problem, floors: np.ndarray, rec: IterationRecord, v: _Verdict) -> tuple[np.ndarray, np.ndarray]:
@@ -985,13 +1031,16 @@ def _update_floors(problem: _Problem, floors: np.ndarray, rec: IterationRecord, 
 
 
 def _update_radii(
-    problem: _Problem, radii: np.ndarray, rec: IterationRecord, failing: np.ndarray, v: _Verdict, known_good: np.ndarray
+    problem: _Problem, radii: np.ndarray, rec: IterationRecord, failing: np.ndarray, v: _Verdict, known_good: np.ndarray,
+    fast_forward: bool = True,
 ) -> np.ndarray:
     """The radii after this iteration (IV-D) at the ``failing`` pairs left to the radius rule: the
-    rule, ``rule_steps`` times at once when fast-forward applies; the record gets how many radii
+    rule, ``rule_steps`` times at once when fast-forward applies (not after anchored claims were
+    refuted: the next solve forbids them, so the plan changes); the record gets how many radii
     changed and by how much."""
     s, step_m = problem.settings, problem.step_m
-    k_ff = fast_forward_steps(radii, failing, v.hop_norm_m, step_m, s.radius_margin_m) if s.fast_forward else 1
+    ff = s.fast_forward and fast_forward
+    k_ff = fast_forward_steps(radii, failing, v.hop_norm_m, step_m, s.radius_margin_m) if ff else 1
     rec.rule_steps = k_ff
     if s.rule == "fixed" or k_ff > 1:
         # k_ff > 1: every failing hop lies inside R - r_con, where the adaptive rule cuts r_con too
@@ -1145,7 +1194,9 @@ def _assemble(problem: _Problem, run: _Run, sel: int, total_s: float) -> Plan:
 
 
 def _best_start(
-    model: MILPModel, inst: MILPInstance, prev: milp_solve.MILPSolution | None, carry_over_s: float = 0.0
+    model: MILPModel, inst: MILPInstance, prev: milp_solve.MILPSolution | None, carry_over_s: float = 0.0,
+    extra: list[tuple[str, np.ndarray, np.ndarray, bool]] | None = None,
+    judge: Callable[[dict[Any, float]], float] | None = None,
 ) -> tuple[Any, str, str]:
     """The warm start of a solve: the best (lowest J under this model, violating no row) of
 
@@ -1155,10 +1206,19 @@ def _best_start(
       box sides, triangles) fixed, a small MILP re-decides the chain and moves the trajectory
       within that pattern (:func:`baselines.milp.solve.polish_start` with the connectivity
       binaries free), so a chain that a short move restores under the new R is kept;
-    - the constructive plan (aimed at the current R).
+    - the constructive plan (aimed at the current R);
+    - ``extra`` trajectories ``(label, positions (N+1, n_p, 3), velocities (N, n_p, 3), preferred)``:
+      the straight-line heuristic's flight with anchors (:func:`_heuristic_starts`). A preferred
+      candidate that violates no row is taken before any other (the lowest J among them).
+
+    ``judge`` (with anchors, :func:`_itm_judge`) ranks the candidates by J under ITM instead of the
+    MILP's J: the MILP credits every claim, the constructive plan's guesses included, and a start
+    whose claims ITM refutes then wins over a plan whose chain ITM verified, sending the next solve
+    back to claims that fail (measured on suite case ``k3_s1``; :mod:`baselines.anchors`).
 
     Returns (start values or None, label, note)."""
     cands: list[tuple[str, Any]] = []
+    preferred: set[str] = set()
     notes = []
     if prev is not None:
         try:
@@ -1177,21 +1237,84 @@ def _best_start(
         cands.append(("constructive plan", model.start_values(pos, vel)))
     except Exception as exc:  # noqa: BLE001 - a missing heuristic only costs speed
         notes.append(f"no constructive start ({type(exc).__name__}: {exc})")
+    for name, pos, vel, pref in extra or []:
+        if pref:
+            preferred.add(name)
+        try:
+            cands.append((name, model.start_values(pos, vel)))
+        except Exception as exc:  # noqa: BLE001 - a start only costs speed
+            notes.append(f"{name} unusable as a start ({type(exc).__name__}: {exc})")
     best = None
     for name, vals in cands:
         try:
             n_bad = len(model.start_violations(vals))
-            j = model.objective_of(vals)
+            j = model.objective_of(vals) if judge is None else judge(vals)
         except Exception as exc:  # noqa: BLE001
             notes.append(f"{name} unusable as a start ({type(exc).__name__}: {exc})")
             continue
-        key = (n_bad > 0, j)
+        key = (n_bad > 0, name not in preferred, j)
         if best is None or key < best[0]:
             best = (key, name, vals, j)
     if best is None:
         return None, "none", "; ".join(notes)
-    (bad, j), name, vals, _ = best
+    name, vals, j = best[1], best[2], best[3]
     return vals, f"{name} (J = {j:.1f})", "; ".join(notes)
+
+
+def _heuristic_starts(problem: _Problem, model: MILPModel, first: bool) -> list[tuple[str, np.ndarray, np.ndarray, bool]]:
+    """Warm-start candidates from the straight-line heuristic's flight (:mod:`baselines.anchors`):
+    the flight itself, and the flight *polished* once per run (every binary fixed at the flight's
+    pattern, its anchored claims included, and the LP over positions and velocities solved: it
+    keeps the claims and sheds part of the full-speed transit's drag; :func:`baselines.milp.solve.polish_start`).
+    Later solves get the polished trajectory again, repaired for their radii and anchor steps.
+
+    At the ``first`` solve the candidates are *preferred* (:func:`_best_start`): the first solve
+    starts from the heuristic's ITM-verified chain rather than from the constructive plan, whose
+    claims are guesses at the initial radii (measured on suite case ``k3_s1``: started from the
+    constructive plan, the solve's optimum claims the chain on all 50 steps at J = -3717 under the
+    radius model, ITM refutes every claim, and the next solve, started from that plan carried over,
+    ends without a chain; started from the heuristic, the run converges with 46 verified claims).
+    """
+    f = problem.flight
+    out = [("straight-line heuristic's flight", f.positions_m, f.velocities_mps, first)]
+    if problem._flight_polished is None:
+        try:
+            res = milp_solve.polish_start(model, model.start_values(f.positions_m, f.velocities_mps),
+                                          time_limit_s=max(problem.settings.carry_over_s, 1.0))
+        except Exception:  # noqa: BLE001 - a start only costs speed
+            res = None
+        if res is None:
+            return out
+        object.__setattr__(problem, "_flight_polished", _trajectory_of(model, res[0]))
+    assert problem._flight_polished is not None
+    pos, vel = problem._flight_polished
+    return out + [("straight-line heuristic's flight, polished", pos, vel, first)]
+
+
+def _itm_judge(problem: _Problem, model: MILPModel, radii: np.ndarray) -> Callable[[dict[Any, float]], float]:
+    """J under ITM (the evaluator's, claims judged by ITM) of an assignment of ``model``, flown as
+    the environment flies it (:func:`_check`'s integration)."""
+    inst = problem.base
+
+    def j_itm(values: dict[Any, float]) -> float:
+        _, vel = _trajectory_of(model, values)
+        vel = _env_velocities(problem.world.scenario, vel)
+        pos = integrate_positions(inst.p0_m, vel, inst.dt_s)
+        sc = score(problem.world, pos, vel, link_model=problem.link, r_con_m=radii, step_offset=problem.i0,
+                   v_prev_mps=inst.v_prev_mps)
+        return float(sc.J_itm)
+
+    return j_itm
+
+
+def _trajectory_of(model: MILPModel, values: dict[Any, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Positions ``(N+1, n_p, 3)`` and velocities ``(N, n_p, 3)`` of an assignment of ``model``."""
+    def val(x: Any) -> float:
+        return float(values[x]) if not isinstance(x, (int, float, np.floating)) else float(x)
+
+    P = np.vectorize(val, otypes=[float])(model.p)
+    V = np.vectorize(val, otypes=[float])(model.v)
+    return P, V
 
 
 def _spread(a: np.ndarray, k: int) -> np.ndarray:

@@ -121,4 +121,4 @@ def test_paper_formulation_refuses_floors():
         m.set_link_floors(np.full((2, 4), 300.0))
     with pytest.raises(ValueError, match="compact"):
         PlannerSettings(formulation="paper")
-    assert PlannerSettings(formulation="paper", link_floors={"enabled": False}).formulation == "paper"
+    assert PlannerSettings(formulation="paper", link_floors={"enabled": False}, anchors={"enabled": False}).formulation == "paper"

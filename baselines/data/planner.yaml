@@ -39,6 +39,12 @@ link_floors:              # (ours) a claim ITM refutes because the terrain block
   min_raise_m: 25.0
   neighbour_steps: 2      # the same floor at 2 steps either side
   ceiling_margin_m: 2.0   # cap: the area's ceiling less this
+anchors:                  # (ours) the chain may also be claimed with every UAV in a box about the straight-line relay
+  enabled: true           # heuristic's ITM-verified relay positions (baselines/anchors.py); ITM still checks every claim
+  pad_m: 5.0              # margin around the heuristic's verified positions (its last verified steps) ...
+  max_extent_m: 400.0     # ... as many as keep every UAV's box within 400 m horizontally
+  max_z_extent_m: 60.0    # ... and 60 m vertically
+  warm_start: true        # the heuristic's flight is a warm-start candidate of the first solve
 adaptive:
   margin_db: 0.1
   loss_slope_db_per_decade: 20.0

@@ -139,7 +139,8 @@ def check_plan(
 
     Steps: shapes; the start and the dynamics (2); the area (13)-(15); the speed set (4)-(7), (20);
     the no-fly boxes (16)-(19); the collision boxes (31)-(34); the clearance over the TIN (35)-(41)
-    and, separately, over the real terrain; the chain (21)-(29) from the geometry; J (45) with
+    and, separately, over the real terrain; the chain (21)-(29) from the geometry (with link floors,
+    and anchored claims where every UAV is in its anchor box, if the instance has them); J (45) with
     :mod:`envs.mission.cost`, and its comparison with the solver's.
 
     Args:
@@ -175,6 +176,11 @@ def check_plan(
     res.chain_up = _chain_up(res.hop_up.T)
     if inst.link_floor_m is not None:  # a claim needs every UAV at or above its link floor
         res.chain_up &= np.all(P[1:, :, 2] >= inst.link_floor_m.T - tp, axis=1)
+    if inst.anchor_box_m is not None:  # or every UAV in its anchor box, at an allowed step (floors do not apply)
+        box = inst.anchor_box_m
+        inside = np.all((P[1:] >= box[None, :, 0] - tp) & (P[1:] <= box[None, :, 1] + tp), axis=(1, 2))
+        allowed = inst.anchor_steps if inst.anchor_steps is not None else np.ones(inst.n_steps, dtype=bool)
+        res.chain_up |= inside & allowed
     res.cost_terms = _costs(inst, P, V, res.chain_up)
     res.objective = res.cost_terms.total
     res.violations += _objective_violations(res.objective, objective, optimal)

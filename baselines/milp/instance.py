@@ -151,6 +151,12 @@ class MILPInstance:
         link_floor_m: optional ``(n_p, N)`` link floors (not in the paper; metres above the datum,
             column ``i - 1`` for step i): the chain may be claimed at step i only with every UAV
             q at ``z_qi >= F_qi`` (:mod:`baselines.link_floors`). None: no floors.
+        anchor_box_m: optional ``(n_p, 2, 3)`` anchor boxes (not in the paper; ``[q, 0]`` the low
+            and ``[q, 1]`` the high corner of UAV q's box, metres): the chain may also be claimed at
+            step i with every UAV inside its box (``b_anchor_i = 1``), whatever the hop lengths: the
+            boxes enclose positions where ITM found the chain up (:mod:`baselines.anchors`). None: none.
+        anchor_steps: optional ``(N,)`` bool, the steps at which an anchored claim is allowed
+            (None: every step, when there are boxes).
         v_prev_mps: optional ``(n_p, 3)`` velocity before step 0 (receding horizon): adds
             ``r_p . |v_0 - v_prev|`` to J_acc. None: the paper's (9).
         step_offset: index of this instance's step 0 in a longer mission (plots only).
@@ -183,6 +189,8 @@ class MILPInstance:
     gravity_last_move_free: bool = True
     j_chain_max: float | None = None
     link_floor_m: np.ndarray | None = None
+    anchor_box_m: np.ndarray | None = None
+    anchor_steps: np.ndarray | None = None
     v_prev_mps: np.ndarray | None = None
     step_offset: int = 0
     _tin_arrays: TINArrays | None = field(default=None, init=False, repr=False, compare=False)
@@ -294,6 +302,16 @@ class MILPInstance:
         if self.link_floor_m is not None:
             fl = _arr("link_floor_m", self.link_floor_m, (n_p, n))
             set_("link_floor_m", fl if np.any(fl > 0) else None)
+        if self.anchor_box_m is not None:
+            box = _arr("anchor_box_m", self.anchor_box_m, (n_p, 2, 3))
+            if np.any(box[:, 0] > box[:, 1]):
+                raise InstanceError("anchor_box_m: a box's low corner lies above its high corner")
+            set_("anchor_box_m", box)
+        if self.anchor_steps is not None:
+            steps = np.asarray(self.anchor_steps)
+            if steps.shape != (n,) or steps.dtype != bool:
+                raise InstanceError(f"anchor_steps: expected a bool array of shape {(n,)}, got {steps.dtype} {steps.shape}")
+            set_("anchor_steps", steps.copy())
         if self.v_prev_mps is not None:
             set_("v_prev_mps", _arr("v_prev_mps", self.v_prev_mps, (n_p, 3)))
         if isinstance(self.step_offset, bool) or not isinstance(self.step_offset, (int, np.integer)) or self.step_offset < 0:

@@ -143,6 +143,11 @@ class MILPModel:
     link_floor_m: np.ndarray | None = None
     """``(n_p, N)`` link floors in force (metres; None: none), see :meth:`set_link_floors`."""
     _floor_rows: list[list[str]] = field(default_factory=list, repr=False)
+    b_anchor: np.ndarray | None = None
+    """``(N,)`` the anchored-claim binaries ``b_anchor_i`` (None: no anchor boxes), see
+    :func:`.model_connectivity.build_anchor` and :meth:`set_anchor_steps`."""
+    anchor_reachable: np.ndarray | None = None
+    """``(N,)`` bool: every UAV's anchor box meets its position bounds at step i (None: no boxes)."""
 
     def __post_init__(self) -> None:
         if self.solver_instance is None:
@@ -215,12 +220,31 @@ class MILPModel:
         for i in changed:
             for name in self._floor_rows[i - 1]:
                 b.remove(name)
-            self._floor_rows[i - 1] = add_link_floor_step(b, self.p, self.b_chain, new, int(i))
+            self._floor_rows[i - 1] = add_link_floor_step(b, self.p, self.b_chain, new, int(i), self.b_anchor)
         self.link_floor_m = None if not np.any(new > 0) else new.copy()
         self.instance = self.instance.replace(link_floor_m=self.link_floor_m)
         self.solver_instance = self.solver_instance.replace(link_floor_m=self.link_floor_m)
         b.instance = self.solver_instance
         return changed
+
+    def set_anchor_steps(self, allowed: np.ndarray | None) -> int:
+        """Allow anchored claims at the steps where ``allowed`` ``(N,)`` is True (None: every step)
+        and forbid them elsewhere (``b_anchor_i = 0``), in place; steps whose boxes the UAVs cannot
+        reach stay forbidden. No-op without anchor boxes. Returns the steps now allowed."""
+        if self.b_anchor is None:
+            return 0
+        n = self.instance.n_steps
+        ok = np.ones(n, dtype=bool) if allowed is None else np.asarray(allowed, dtype=bool)
+        if ok.shape != (n,):
+            raise ValueError(f"anchor steps: expected shape {(n,)}, got {ok.shape}")
+        assert self.anchor_reachable is not None and self.solver_instance is not None
+        ok = ok & self.anchor_reachable
+        for r in range(n):
+            self.b_anchor[r].upBound = 1 if ok[r] else 0
+        steps = None if allowed is None else np.asarray(allowed, dtype=bool).copy()
+        self.instance = self.instance.replace(anchor_steps=steps)
+        self.solver_instance = self.solver_instance.replace(anchor_steps=steps)
+        return int(ok.sum())
 
     def set_chain_bound(self, j_chain_max: float | None) -> None:
         """Set the bound (46) ``J_chain <= j_chain_max`` (J's units; None: no bound) in place, for
@@ -265,10 +289,12 @@ class MILPModel:
         }
 
     def connectivity_binaries(self) -> list[pulp.LpVariable]:
-        """The binaries of (21)-(29): ``b~`` (each shared one once), ``b_pqikl`` (paper) and ``b_chain``."""
+        """The binaries of (21)-(29): ``b~`` (each shared one once), ``b_pqikl`` (paper), ``b_chain``
+        and ``b_anchor`` (anchored claims, if any)."""
         seen: set[str] = set()
         out: list[pulp.LpVariable] = []
         arrays = [self.b_con_tilde, self.b_chain] + ([self.b_con] if self.b_con is not None else [])
+        arrays += [self.b_anchor] if self.b_anchor is not None else []
         for arr in arrays:
             for var in np.asarray(arr, dtype=object).ravel():
                 if var is not None and var.name not in seen:
@@ -283,7 +309,8 @@ class MILPModel:
         ``V_approx = max(N_vel(v), V_min)`` with ``b_vel`` on a maximising direction; ``w = |dv|``;
         each disjunct's binary is 0 where its side holds, else 1; ``b_tin``/``lam_tin`` from the
         triangle under the UAV (barycentric weights); ``b~`` (and ``b_pqikl``) from the geometry;
-        ``b_chain`` = all hops up. Binaries fixed by preprocessing keep their fixed values. If the
+        ``b_anchor`` = every UAV in its anchor box (if the model has boxes); ``b_chain`` = all hops
+        up or anchored (and every UAV at its link floor). Binaries fixed by preprocessing keep their fixed values. If the
         trajectory is feasible, so is the assignment (check with :meth:`start_violations`).
         """
         inst = self.solver_instance
@@ -374,7 +401,14 @@ class MILPModel:
                 # a shared binary gets the same value from both directions
                 val[var] = min(val.get(var, 1.0), up_v) if var in val else up_v
                 all_up = all_up and up_v == 1.0
-            if self.link_floor_m is not None:
+            if self.b_anchor is not None:
+                # anchored claim: every UAV in its box (and the step allowed)
+                box = inst.anchor_box_m
+                inside = bool(np.all(P[i] >= box[:, 0] - 1e-9) and np.all(P[i] <= box[:, 1] + 1e-9))
+                anc = 1.0 if inside and self.b_anchor[r].upBound != 0 else 0.0
+                val[self.b_anchor[r]] = anc
+                all_up = all_up or anc == 1.0
+            if self.link_floor_m is not None and not (self.b_anchor is not None and val[self.b_anchor[r]] == 1.0):
                 all_up = all_up and bool(np.all(P[i, :, 2] >= self.link_floor_m[:, r] - 1e-9))
             bc = self.b_chain[r]
             val[bc] = 0.0 if bc.upBound == 0 else (1.0 if all_up else 0.0)
@@ -513,7 +547,7 @@ def build_model(
     b_col, pairs = build_collision(b, p)
     # (35)-(41)
     lam, btin, h = build_terrain(b, p, tin_fix)
-    # (21)-(29)
+    # (21)-(29), and anchored claims (ours) if the instance has anchor boxes
     con = build_connectivity(b, p, comm_fix, chain_reverse)
     # valid cuts (not in the paper): chain at step i => the drag of the flight to the chain
     use_travel = (formulation == "compact") if travel_cuts is None else bool(travel_cuts)
@@ -529,7 +563,7 @@ def build_model(
     _add_chain_bound(b, con.b_chain, inst.j_chain_max)
     # link floors (not in the paper): a claimed chain needs every UAV at or above its floor
     floor_rows = (
-        [add_link_floor_step(b, p, con.b_chain, inst.link_floor_m, i) for i in range(1, inst.n_steps + 1)]
+        [add_link_floor_step(b, p, con.b_chain, inst.link_floor_m, i, con.b_anchor) for i in range(1, inst.n_steps + 1)]
         if inst.link_floor_m is not None else [[] for _ in range(inst.n_steps)]
     )
 
@@ -573,6 +607,8 @@ def build_model(
         _travel_rows=_rows_by_step(travel_rows, inst.n_steps),
         link_floor_m=inst.link_floor_m,
         _floor_rows=floor_rows,
+        b_anchor=con.b_anchor,
+        anchor_reachable=con.anchor_reachable,
     )
 
 

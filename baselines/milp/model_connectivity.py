@@ -1,4 +1,4 @@
-"""Connectivity (21)-(25), the chain (26)-(29) and its cost (30), the bound (46).
+"""Connectivity (21)-(25), the chain (26)-(29) and its cost (30), the bound (46); anchored claims (ours).
 
 Hop geometry: ``chi_pqi = pos_p(i) - pos_q(i)`` for directed hop (p, q) of
 :func:`envs.core.chain.directed_hops`, step i = 1..N; the hop is up iff ``chi . xi_kl <= R_pqi`` for every
@@ -94,6 +94,10 @@ class Connectivity:
         big_m, small_m: ``(n_hops, N, K)`` the big-M values ``M_pqkl`` and ``m_pqkl`` of (22)-(23), m.
         rows: per step (row ``i - 1``), the names of the rows of that step.
         chain_reverse: how the paper formulation writes (26)-(27).
+        b_anchor: ``(N,)`` object array of ``b_anchor`` (anchored claims, :func:`build_anchor`), or
+            None when the instance has no anchor boxes.
+        anchor_reachable: ``(N,)`` bool, every UAV's box meets its position bounds at step i (an
+            anchored claim is possible at all), or None.
     """
 
     b_con_tilde: np.ndarray
@@ -104,6 +108,8 @@ class Connectivity:
     small_m: np.ndarray
     rows: list[list[str]]
     chain_reverse: ChainReverse
+    b_anchor: np.ndarray | None = None
+    anchor_reachable: np.ndarray | None = None
 
 
 def build_connectivity(
@@ -130,6 +136,8 @@ def build_connectivity(
         rows=[[] for _ in range(n)],
         chain_reverse=chain_reverse,
     )
+    if inst.anchor_box_m is not None:
+        con.b_anchor, con.anchor_reachable = build_anchor(b, p)
     for i in range(1, n + 1):
         con.b_chain[i - 1] = b.var(f"b_chain_{i}", None, None, binary=True)
         for h, (a, c) in enumerate(hops):
@@ -170,8 +178,8 @@ def add_connectivity_step(b: Builder, p: np.ndarray, con: Connectivity, fix: Com
     bt, bkl, bc = con.b_con_tilde, con.b_con, con.b_chain
     rows = con.rows[r]
     bc[r].lowBound, bc[r].upBound = 0, 1
-    if fix is not None and fix.b_chain_zero[r]:
-        bc[r].upBound = 0  # Algorithm 1: some hop certainly out
+    if fix is not None and fix.b_chain_zero[r] and not (con.anchor_reachable is not None and con.anchor_reachable[r]):
+        bc[r].upBound = 0  # Algorithm 1: some hop certainly out (and no anchored claim possible)
     for h, (a, c) in enumerate(hops):
         R = float(inst.r_con_m[h, r])
         clo, chi_hi = _chi_bounds(b, a, c, i)
@@ -228,38 +236,95 @@ def add_connectivity_step(b: Builder, p: np.ndarray, con: Connectivity, fix: Com
     _add_chain_rows(b, con, i)
 
 
-def add_link_floor_step(b: Builder, p: np.ndarray, b_chain: np.ndarray, floors_m: np.ndarray, i: int) -> list[str]:
+def add_link_floor_step(b: Builder, p: np.ndarray, b_chain: np.ndarray, floors_m: np.ndarray, i: int,
+                        b_anchor: np.ndarray | None = None) -> list[str]:
     """Link floors at step ``i`` (not in the paper; :mod:`baselines.link_floors` sets them):
     ``z_qi >= F_qi b_chain_i`` for every UAV q whose floor ``F_qi`` (metres above the datum,
     ``floors_m (n_p, N)``, column ``i - 1``) lies above its altitude's lower bound at that step.
 
     A claimed chain then needs every UAV at or above its floor; unclaimed steps are not
-    constrained (``z >= 0`` holds anyway). ``compact`` only: in ``paper`` the reverse rows force
-    ``b_chain = 1`` wherever every hop is inside, so a floor would forbid positions, not claims.
-    Returns the names of the rows added.
+    constrained (``z >= 0`` holds anyway). With anchor boxes (``b_anchor``, :func:`build_anchor`)
+    the row is ``z_qi >= F_qi (b_chain_i - b_anchor_i)``: the floors answer refuted claims judged by
+    hop length, and an anchored claim stands on the heuristic's ITM evidence at its own altitude
+    (where it is refuted, the anchor goes instead). ``compact`` only: in ``paper`` the reverse rows
+    force ``b_chain = 1`` wherever every hop is inside, so a floor would forbid positions, not
+    claims. Returns the names of the rows added.
     """
     if not b.compact:
         raise ValueError("link floors need the compact formulation (see add_link_floor_step)")
     names = []
+    anchor = [(1.0, b_anchor[i - 1])] if b_anchor is not None else []
     for q in range(floors_m.shape[0]):
         f = float(floors_m[q, i - 1])
         if not f > float(b.lo[i, q, 2]):
             continue  # the altitude bound already keeps the UAV above it
-        names.append(b.add(affine([(1.0, p[i, q, 2]), (-f, b_chain[i - 1])]), pulp.LpConstraintGE, 0.0, f"floor_{q + 1}_{i}"))
+        terms = [(1.0, p[i, q, 2]), (-f, b_chain[i - 1])] + [(f * c, v) for c, v in anchor]
+        names.append(b.add(affine(terms), pulp.LpConstraintGE, 0.0, f"floor_{q + 1}_{i}"))
     return names
 
 
+def build_anchor(b: Builder, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Anchored claims (not in the paper; :mod:`baselines.anchors`): a binary ``b_anchor_i`` per
+    step i = 1..N with, for every UAV q and axis j,
+
+        ``p_qij <= hi_qj + (ub_qij - hi_qj)(1 - b_anchor_i)``,  ``p_qij >= lo_qj - (lo_qj - lb_qij)(1 - b_anchor_i)``
+
+    (``[lo_q, hi_q]`` q's box of ``instance.anchor_box_m``, ``[lb, ub]`` the position bounds the
+    big-M values derive from; a side the bounds already keep is dropped), so ``b_anchor_i = 1``
+    puts every UAV in its box. (28)-(29) then read ``b_chain_i <= b~_pqi + b_anchor_i``
+    (:func:`_add_chain_rows`): the chain may be claimed with every hop inside its radius, or with
+    every UAV in its box. Where some box misses the bounds at step i, or ``instance.anchor_steps``
+    forbids the step, ``b_anchor_i = 0`` is fixed. The rows do not depend on the radii: a radius
+    change keeps them. ``compact`` only. Returns the variables ``(N,)`` and whether each step's
+    boxes meet the bounds ``(N,)``.
+    """
+    inst = b.instance
+    if not b.compact:
+        raise ValueError("anchor boxes need the compact formulation")
+    box = inst.anchor_box_m
+    assert box is not None
+    n, n_p = inst.n_steps, inst.n_uav
+    allowed = inst.anchor_steps if inst.anchor_steps is not None else np.ones(n, dtype=bool)
+    b_anchor = np.empty(n, dtype=object)
+    reachable = np.zeros(n, dtype=bool)
+    for i in range(1, n + 1):
+        var = b.var(f"b_anchor_{i}", None, None, binary=True)
+        b_anchor[i - 1] = var
+        lb, ub = b.lo[i], b.hi[i]  # (n_p, 3)
+        lo, hi = box[:, 0], box[:, 1]
+        ok = bool(np.all(hi >= lb) and np.all(lo <= ub))
+        reachable[i - 1] = ok
+        var.upBound = 1 if ok and bool(allowed[i - 1]) else 0
+        if not ok:
+            continue
+        for q in range(n_p):
+            for j in range(3):
+                m_hi = float(ub[q, j] - hi[q, j])
+                if m_hi > 0:
+                    # p <= hi + M (1 - b_anchor)
+                    b.add(affine([(1.0, p[i, q, j]), (m_hi, var)]), pulp.LpConstraintLE, float(ub[q, j]),
+                          f"anchor_hi_{q + 1}_{j}_{i}")
+                m_lo = float(lo[q, j] - lb[q, j])
+                if m_lo > 0:
+                    # p >= lo - M (1 - b_anchor)
+                    b.add(affine([(1.0, p[i, q, j]), (-m_lo, var)]), pulp.LpConstraintGE, float(lb[q, j]),
+                          f"anchor_lo_{q + 1}_{j}_{i}")
+    return b_anchor, reachable
+
+
 def _add_chain_rows(b: Builder, con: Connectivity, i: int) -> None:
-    """(28), (29) ``b_chain <= b~`` for every directed hop (once per shared binary); paper: (26)-(27)."""
+    """(28), (29) ``b_chain <= b~`` for every directed hop (once per shared binary), with
+    ``+ b_anchor`` on the right when there are anchor boxes (:func:`build_anchor`); paper: (26)-(27)."""
     hops = directed_hops(b.instance.n_uav)
     r = i - 1
     bt, bc, rows = con.b_con_tilde, con.b_chain, con.rows[r]
+    anchor = [(-1.0, con.b_anchor[r])] if con.b_anchor is not None else []
     seen: set[int] = set()
     for h, (a, c) in enumerate(hops):
         if id(bt[h, r]) in seen:
             continue
         seen.add(id(bt[h, r]))
-        rows.append(b.add(affine([(1.0, bc[r]), (-1.0, bt[h, r])]), pulp.LpConstraintLE, 0.0, f"chain28_{a}_{c}_{i}"))
+        rows.append(b.add(affine([(1.0, bc[r]), (-1.0, bt[h, r])] + anchor), pulp.LpConstraintLE, 0.0, f"chain28_{a}_{c}_{i}"))
     if b.compact:
         return
     if con.chain_reverse == "printed":

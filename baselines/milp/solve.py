@@ -135,6 +135,7 @@ class MILPSolution:
     V_approx: np.ndarray | None = None
     b_con: np.ndarray | None = None
     b_chain: np.ndarray | None = None
+    b_anchor: np.ndarray | None = None
     cost_terms: CostTerms | None = None
     solver_status: str = ""
     message: str = ""
@@ -559,7 +560,7 @@ def _accept_values(model: MILPModel, opts: SolverOptions, sol: MILPSolution) -> 
     except Exception as exc:  # noqa: BLE001
         sol.status = "error"
         sol.message = f"solver reported a solution but its values are unusable: {exc}"
-        for k in ("positions_m", "velocities_mps", "V_approx", "b_con", "b_chain", "cost_terms"):
+        for k in ("positions_m", "velocities_mps", "V_approx", "b_con", "b_chain", "b_anchor", "cost_terms"):
             setattr(sol, k, None)
 
 
@@ -725,6 +726,7 @@ def _extract(model: MILPModel, sol: MILPSolution) -> None:
     sol.positions_m, sol.velocities_mps, sol.V_approx = P, V, Va
     sol.b_con = np.round(bt).astype(np.int8)
     sol.b_chain = np.round(bc).astype(np.int8)
+    sol.b_anchor = np.round(vec(model.b_anchor)).astype(np.int8) if model.b_anchor is not None else None
     acc = 0.0
     for arr in (model.w_acc, model.w_acc_prev):
         if arr is None:

@@ -24,6 +24,10 @@ boxes, collisions and terrain only makes ``delta`` smaller, i.e. the cut weaker,
 Radii and reach are inflated by ``1e-6`` relative (plus 1 um) and ``delta`` deflated likewise, so
 LP tolerances cannot make the cut invalid.
 
+With anchor boxes (:func:`.model_connectivity.build_anchor`, ours) a chain may also be claimed
+with every UAV in its box: ``delta`` is then the smaller of the above and the least distance from
+the start to the box, and a step is impossible only if neither way is open (:func:`_with_anchors`).
+
 They tighten the LP relaxation (the root bound and the planner's solves: README, MILP and
 planner benchmarks); their price is N x n_p small LPs in the model build.
 """
@@ -143,7 +147,38 @@ def chain_travel_bounds(
                 continue
             delta[i - 1, q] = max(0.0, float(res.fun) * (1 - _REL) - _ABS)
     delta[impossible] = np.inf
+    if inst.anchor_box_m is not None:
+        _with_anchors(inst, delta, impossible, todo, xv, lo, hi)
     return TravelBounds(delta_m=delta, chain_impossible=impossible)
+
+
+def _with_anchors(inst: MILPInstance, delta: np.ndarray, impossible: np.ndarray, todo: Iterable[int],
+                  xv: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Anchored claims (:func:`.model_connectivity.build_anchor`): at a step where every UAV can
+    reach its box, a chain may also be claimed with every UAV in its box, so the cut's distance is
+    the smaller of the two, ``delta_qi <- min(delta_qi, d_q)`` with ``d_q`` the least ``N_vel``
+    distance from q's start to its box (one LP per UAV), and the step is no longer impossible.
+    In place, for the 1-based steps ``todo``."""
+    box = inst.anchor_box_m
+    assert box is not None
+    n_p = inst.n_uav
+    allowed = inst.anchor_steps if inst.anchor_steps is not None else np.ones(inst.n_steps, dtype=bool)
+    d = np.full(n_p, np.inf)
+    for q in range(n_p):
+        blo, bhi = np.maximum(box[q, 0], lo), np.minimum(box[q, 1], hi)
+        if np.any(blo > bhi):
+            return  # some box lies outside the position bounds: no anchored claim anywhere
+        # min t  s.t.  xi . x - t <= xi . p_q0, x in the box
+        A = np.c_[xv, -np.ones(xv.shape[0])]
+        res = linprog(np.r_[0.0, 0.0, 0.0, 1.0], A_ub=A, b_ub=xv @ inst.p0_m[q],
+                      bounds=[(float(blo[j]), float(bhi[j])) for j in range(3)] + [(0.0, None)], method="highs")
+        d[q] = max(0.0, float(res.fun) * (1 - _REL) - _ABS) if res.status == 0 else 0.0
+    for i in todo:
+        reach = i * inst.dt_s * inst.v_max_mps * (1 + _REL) + _ABS
+        if not allowed[i - 1] or np.any(d > reach):
+            continue
+        delta[i - 1] = np.minimum(delta[i - 1], d)
+        impossible[i - 1] = False
 
 
 def build_travel_cuts(

@@ -1,0 +1,139 @@
+"""Anchored claims: the planner's use of the straight-line relay heuristic's ITM-verified chain (ours,
+not in the paper).
+
+Why. The paper's MILP judges a hop by its length alone (``N_con(chi) <= R_pqi``), and Algorithm 3
+answers a claim that ITM refutes by shrinking radii (and, ours, by link floors:
+:mod:`baselines.link_floors`). On sampled mountain scenarios that loop found no ITM-verified chain
+on 12 of the 34 planner-suite cases where the straight-line relay heuristic
+(:class:`baselines.heuristics.StraightLineRelayPolicy`: relays evenly on the stations' line, high,
+loitering) holds one under ITM on 1-49 steps. It was not the objective: on suite case ``k3_s1``
+(3 UAVs, Pyrenees, 433 MHz) the radius-only planner returned a chainless plan with J = -719 under
+ITM, while the planner given the heuristic's relay positions (below) converged with the chain up
+under ITM on 49 of 50 steps and J = -1413 (the heuristic's own flight: J = 3311, it transits at
+full speed). The distance model cannot see *where* over the terrain a chain closes; the heuristic's
+flight shows one place where it does, measured by ITM.
+
+What. The heuristic flies the mission once in the environment with ITM links
+(:func:`fly_straight_line`). The *anchor boxes* (:func:`anchor_boxes`) are, per UAV, the bounding
+box, grown by ``pad_m``, of the positions it held at the last ``m`` steps where ITM had the whole
+chain up, ``m`` as large as every UAV's box stays within ``max_extent_m`` horizontally and
+``max_z_extent_m`` vertically: one compact configuration of the fleet at which ITM verified the
+chain (the heuristic loitering on its relay points, or the last steps of a transit). The MILP may then claim the chain at step ``i`` either as the paper does
+(every hop inside its radius) or with every UAV inside its box (``b_anchor_i = 1``,
+:func:`baselines.milp.model_connectivity.build_anchor`); the travel cuts account for both
+(:mod:`baselines.milp.travel`). The heuristic's flight itself is offered as a warm start of the
+first solve (``warm_start``): a feasible plan of the MILP that holds those claims, which the
+solver then improves (slower transit, lower drag).
+
+ITM still decides. Every claimed step is checked as before; an anchored claim that ITM refutes at
+step ``i`` (a box corner the heuristic never flew, a different approach) forbids anchored claims
+at that step from the next solve on (:func:`refuted_anchor_steps`; ``anchor_steps`` of the
+instance), and the radius rule and link floors apply to the failing hops as usual. Anchors only
+ever get fewer, like the radii, so the loop ends as before. A scenario where the heuristic never
+holds the chain near its relay points has no anchors, and the planner is the one without them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+if TYPE_CHECKING:  # pragma: no cover
+    from envs.mission.world import World
+
+__all__ = ["AnchorSettings", "HeuristicFlight", "anchor_boxes", "fly_straight_line", "refuted_anchor_steps"]
+
+
+class AnchorSettings(BaseModel):
+    """Settings of anchored claims (module docstring); ``enabled: false`` gives the planner without
+    them. No field has a default here: :class:`baselines.planner.PlannerSettings` fills them from the
+    shipped ``anchors:`` block (``baselines/data/planner.yaml``)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    enabled: bool
+    pad_m: float = Field(ge=0.0, le=1000.0, allow_inf_nan=False)
+    """Margin added on every side of the box of the heuristic's verified positions, metres."""
+    max_extent_m: float = Field(gt=0.0, allow_inf_nan=False)
+    """Largest horizontal extent (x and y) of a UAV's box before the pad, metres."""
+    max_z_extent_m: float = Field(ge=0.0, allow_inf_nan=False)
+    """Largest vertical extent of a UAV's box before the pad, metres."""
+    warm_start: bool
+    """Offer the heuristic's flight as a warm start of the first solve of a whole mission."""
+
+
+@dataclass(frozen=True)
+class HeuristicFlight:
+    """The straight-line relay heuristic's mission, flown in the environment with ITM links.
+
+    Attributes:
+        positions_m: ``(N+1, n_p, 3)`` metres; velocities_mps: ``(N, n_p, 3)`` m/s as flown.
+        chain_up_itm: ``(N,)`` bool, the whole chain up under ITM at step i (row ``i - 1``).
+        relay_points_m: ``(n_p, 3)`` the relay points the heuristic loiters about, metres.
+        loiter_radius_m: ``(n_p,)`` its loiter circle radii, metres.
+        j_itm: J (45) of the flight under ITM; violations: UAV-steps breaking a rule of the evaluator.
+    """
+
+    positions_m: np.ndarray
+    velocities_mps: np.ndarray
+    chain_up_itm: np.ndarray
+    relay_points_m: np.ndarray
+    loiter_radius_m: np.ndarray
+    j_itm: float
+    violations: int
+
+    @property
+    def steps_chain_up_itm(self) -> int:
+        return int(np.count_nonzero(self.chain_up_itm))
+
+
+def fly_straight_line(world: "World") -> HeuristicFlight:
+    """Fly :class:`~baselines.heuristics.StraightLineRelayPolicy` over the whole mission of
+    ``world`` (ITM links, seed 0) and keep what the planner uses of it."""
+    from baselines.heuristics import StraightLineRelayPolicy, run_episode
+    from envs.relay_env import RelayEnv
+
+    policy = StraightLineRelayPolicy()
+    res = run_episode(RelayEnv(scenario=world, link_mode="itm"), policy, seed=0)
+    sc = res.score
+    return HeuristicFlight(
+        positions_m=np.array(res.trajectory.positions_m),
+        velocities_mps=np.array(res.trajectory.velocities_mps),
+        chain_up_itm=np.asarray(sc.chain_up_itm, dtype=bool).copy(),
+        relay_points_m=np.array(policy.relay_points_m, dtype=np.float64),
+        loiter_radius_m=np.array(policy._r_loiter, dtype=np.float64).reshape(-1),
+        j_itm=float(sc.J_itm),
+        violations=int(sum(sc.violation_counts.values())),
+    )
+
+
+def anchor_boxes(flight: HeuristicFlight, settings: AnchorSettings) -> np.ndarray | None:
+    """The anchor boxes ``(n_p, 2, 3)`` (per UAV the low and the high corner, metres; module
+    docstring), or None when ITM never had the heuristic's chain up (or the flight broke a rule:
+    its positions are then no evidence of a safe chain)."""
+    if flight.violations > 0 or not flight.chain_up_itm.any():
+        return None
+    pos = flight.positions_m[1:]  # step i at row i - 1
+    steps = np.nonzero(flight.chain_up_itm)[0][::-1]  # the verified steps, the last first
+    lim = np.array([settings.max_extent_m, settings.max_extent_m, settings.max_z_extent_m])
+    m = 1
+    while m < steps.size:
+        sel = pos[steps[: m + 1]]  # (m + 1, n_p, 3)
+        if np.any(sel.max(axis=0) - sel.min(axis=0) > lim[None, :]):
+            break
+        m += 1
+    sel = pos[steps[:m]]
+    return np.stack([sel.min(axis=0) - settings.pad_m, sel.max(axis=0) + settings.pad_m], axis=1)
+
+
+def refuted_anchor_steps(b_anchor: np.ndarray | None, b_chain: np.ndarray, failing: np.ndarray) -> np.ndarray:
+    """Steps ``(N,)`` bool at which an anchored claim (``b_anchor_i = b_chain_i = 1``) has a hop
+    that ITM refutes (``failing`` ``(n_hops, N)``): anchored claims there are forbidden from the
+    next solve on."""
+    n = np.asarray(b_chain).shape[0]
+    if b_anchor is None:
+        return np.zeros(n, dtype=bool)
+    return (np.asarray(b_anchor) > 0) & (np.asarray(b_chain) > 0) & np.asarray(failing, dtype=bool).any(axis=0)

@@ -1,0 +1,137 @@
+"""Anchored claims (baselines/anchors.py, model_connectivity.build_anchor): the boxes, the MILP rows,
+the travel cuts, the checker, link floors and the planner's use of them."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from baselines.anchors import HeuristicFlight, anchor_boxes, refuted_anchor_steps
+from baselines.milp.check import check_plan
+from baselines.milp.instance import InstanceError
+from baselines.milp.model import build_model
+from baselines.milp.solve import SolverOptions, solve
+from baselines.milp.synthetic import small_instance
+from baselines.planner import PlannerSettings, load_planner_settings
+
+OPTS = SolverOptions(solver="SCIP", rel_gap=1e-4, time_limit_s=60)
+# boxes about the two UAVs' starts of small_instance (2600, 2300, 250) and (2600, 2000, 250)
+BOXES = np.array([
+    [[2450.0, 2150.0, 200.0], [2750.0, 2450.0, 320.0]],
+    [[2450.0, 1850.0, 200.0], [2750.0, 2150.0, 320.0]],
+])
+
+
+def _flight(pos: np.ndarray, up: np.ndarray, violations: int = 0) -> HeuristicFlight:
+    n_p = pos.shape[1]
+    return HeuristicFlight(positions_m=pos, velocities_mps=np.zeros((pos.shape[0] - 1, n_p, 3)), chain_up_itm=up,
+                           relay_points_m=np.array([[1000.0, 0.0, 500.0], [2000.0, 0.0, 500.0]][:n_p]),
+                           loiter_radius_m=np.full(n_p, 50.0), j_itm=0.0, violations=violations)
+
+
+def test_anchor_boxes_enclose_the_last_verified_configuration():
+    s = load_planner_settings().anchors.model_copy(update={"pad_m": 5.0, "max_extent_m": 100.0, "max_z_extent_m": 20.0})
+    T = 6
+    pos = np.zeros((T + 1, 2, 3))
+    pos[:, 1] = [2000.0, 0.0, 500.0]
+    for i, x in enumerate([0.0, 300.0, 600.0, 900.0, 960.0, 1000.0, 1040.0]):  # UAV 1 arrives, then loiters
+        pos[i, 0] = [x, 0.0, 500.0]
+    pos[5, 1, 2] = 510.0
+    up = np.array([True, False, True, True, True, False])  # steps 1, 3, 4, 5 verified
+    box = anchor_boxes(_flight(pos, up), s)
+    assert box is not None and box.shape == (2, 2, 3)
+    # the last verified steps first: 5 (x 1000), 4 (960), 3 (900); step 1 (x 300) would exceed 100 m
+    np.testing.assert_allclose(box[0], [[900.0 - 5, -5.0, 495.0], [1000.0 + 5, 5.0, 505.0]])
+    np.testing.assert_allclose(box[1], [[1995.0, -5.0, 495.0], [2005.0, 5.0, 515.0]])
+    # a vertical spread over the limit stops the window too
+    s2 = s.model_copy(update={"max_z_extent_m": 5.0})
+    np.testing.assert_allclose(anchor_boxes(_flight(pos, up), s2)[1], [[1995.0, -5.0, 505.0], [2005.0, 5.0, 515.0]])
+    # no verified step, or a flight with violations: no anchors
+    assert anchor_boxes(_flight(pos, np.zeros(T, dtype=bool)), s) is None
+    assert anchor_boxes(_flight(pos, up, violations=1), s) is None
+
+
+def test_refuted_anchor_steps_are_anchored_claims_with_a_failing_hop():
+    b_anchor = np.array([1, 1, 0, 1], dtype=np.int8)
+    b_chain = np.array([1, 1, 1, 0], dtype=np.int8)
+    failing = np.zeros((6, 4), dtype=bool)
+    failing[2, 1] = failing[0, 2] = failing[1, 3] = True
+    np.testing.assert_array_equal(refuted_anchor_steps(b_anchor, b_chain, failing), [False, True, False, False])
+    assert not refuted_anchor_steps(None, b_chain, failing).any()
+
+
+def test_instance_validates_anchor_boxes():
+    inst = small_instance(4, 3000.0)
+    with pytest.raises(InstanceError, match="anchor_box_m"):
+        inst.replace(anchor_box_m=np.zeros((3, 2, 3)))
+    with pytest.raises(InstanceError, match="low corner"):
+        inst.replace(anchor_box_m=BOXES[:, ::-1])
+    with pytest.raises(InstanceError, match="anchor_steps"):
+        inst.replace(anchor_box_m=BOXES, anchor_steps=np.ones(3, dtype=bool))
+
+
+def test_anchored_claims_hold_the_chain_where_no_hop_fits_its_radius():
+    # radius 0: no hop can be claimed by its length; the boxes about the starts are the only way
+    inst = small_instance(4, 0.0).replace(anchor_box_m=BOXES)
+    m = build_model(inst)
+    sol = solve(m, OPTS)
+    assert sol.status == "optimal"
+    assert np.all(np.asarray(sol.b_chain) == 1) and np.all(np.asarray(sol.b_anchor) == 1)
+    P = np.asarray(sol.positions_m)[1:]
+    assert np.all(P >= BOXES[None, :, 0] - 1e-4) and np.all(P <= BOXES[None, :, 1] + 1e-4)
+    assert sol.cost_terms.chain == pytest.approx(0.0, abs=1e-9)
+    # the checker credits the anchored claims and reproduces the solver's J
+    chk = check_plan(m.instance, np.asarray(sol.positions_m), np.asarray(sol.velocities_mps))
+    assert chk.ok and np.all(chk.chain_up)
+    assert chk.objective == pytest.approx(sol.objective, rel=1e-6, abs=1e-3)
+    # the travel cuts account for the anchors: the same optimum without them
+    plain = solve(build_model(inst, travel_cuts=False), OPTS)
+    assert plain.objective == pytest.approx(sol.objective, rel=1e-5, abs=1e-3)
+    # the solution is its own feasible warm start
+    vals = m.start_values(np.asarray(sol.positions_m), np.asarray(sol.velocities_mps))
+    assert not m.start_violations(vals, tol=1e-5)
+    assert m.objective_of(vals) == pytest.approx(sol.objective, rel=1e-6, abs=1e-3)
+
+
+def test_forbidden_anchor_steps_are_not_claimed_and_match_a_fresh_build():
+    inst = small_instance(4, 0.0).replace(anchor_box_m=BOXES)
+    m = build_model(inst)
+    allowed = np.array([True, False, True, False])
+    assert m.set_anchor_steps(allowed) == 2
+    got = solve(m, OPTS)
+    ref = solve(build_model(inst.replace(anchor_steps=allowed)), OPTS)
+    assert got.status == ref.status == "optimal"
+    np.testing.assert_array_equal(np.asarray(got.b_chain), [1, 0, 1, 0])
+    assert got.objective == pytest.approx(ref.objective, rel=1e-6, abs=1e-6)
+    # no anchors anywhere: the model without boxes (no claim possible at radius 0)
+    m.set_anchor_steps(np.zeros(4, dtype=bool))
+    none = solve(m, OPTS)
+    bare = solve(build_model(small_instance(4, 0.0)), OPTS)
+    assert not np.any(np.asarray(none.b_chain)) and none.objective == pytest.approx(bare.objective, rel=1e-6, abs=1e-6)
+
+
+def test_link_floors_do_not_bind_anchored_claims():
+    inst = small_instance(4, 0.0).replace(anchor_box_m=BOXES)
+    m = build_model(inst)
+    m.set_link_floors(np.full((2, 4), 450.0))  # above the boxes' tops (320 m)
+    sol = solve(m, OPTS)
+    assert np.all(np.asarray(sol.b_chain) == 1)  # still claimed, in the boxes, below the floors
+    assert np.all(np.asarray(sol.positions_m)[1:, :, 2] <= 320.0 + 1e-4)
+
+
+def test_boxes_out_of_reach_allow_no_claim():
+    far = BOXES.copy()
+    far[:, :, 0] -= 2400.0  # 2.4 km west: out of reach in 4 steps at these speeds for the first steps
+    inst = small_instance(4, 0.0).replace(anchor_box_m=far)
+    m = build_model(inst)
+    assert m.anchor_reachable is not None and not m.anchor_reachable[0]
+    sol = solve(m, OPTS)
+    assert sol.status == "optimal" and np.asarray(sol.b_chain)[0] == 0
+
+
+def test_paper_formulation_refuses_anchors():
+    inst = small_instance(4, 3000.0).replace(anchor_box_m=BOXES)
+    with pytest.raises(ValueError, match="compact"):
+        build_model(inst, formulation="paper")
+    with pytest.raises(ValueError, match="anchors.enabled needs formulation 'compact'"):
+        PlannerSettings(formulation="paper", link_floors={"enabled": False})
