@@ -69,8 +69,8 @@ def _fmt(x: Any, spec: str = ".2f", none: str = "-") -> str:
 def iteration_table(records: "Sequence[IterationRecord]") -> list[str]:
     """The per-iteration table (Markdown) of a plan's history."""
     lines = [
-        "| it | R min..max [m] | R cut after it: pairs (max dR m) x cuts | status | gap | time [s] (limit) | J solver | J ITM | failing hops (chain) | chain steps claimed / ITM / verified | warm start |",
-        "|---:|---|---|---|---:|---:|---:|---:|---|---|---|",
+        "| it | R min..max [m] | R cut after it: pairs (max dR m) x cuts | status | gap | time [s] (limit) | J solver | J ITM | failing hops (chain) | chain steps claimed / ITM / verified | anchored claims (refuted) | warm start |",
+        "|---:|---|---|---|---:|---:|---:|---:|---|---|---|---|",
     ]
     for r in records:
         rr = r.r_con_m
@@ -80,7 +80,7 @@ def iteration_table(records: "Sequence[IterationRecord]") -> list[str]:
             f"| {r.index} | {rr.min():.0f}..{rr.max():.0f} | {r.n_r_changed} ({_fmt(r.r_shrink_max_m, '.0f')}) x {r.rule_steps} | {r.status} "
             f"| {_fmt(r.gap, '.2e')} | {t:.1f} ({_fmt(r.time_limit_s, 'g')}) | {_fmt(j_sol)} | {_fmt(r.j_itm)} "
             f"| {r.n_failing} ({r.n_failing_chain}) | {r.claimed_chain_steps} / {r.itm_chain_steps} / {r.verified_chain_steps} "
-            f"| {r.warm_start} |"
+            f"| {f'{r.anchored_claims} ({r.anchor_steps_refuted})' if r.anchor_steps_allowed else '-'} | {r.warm_start} |"
         )
     return lines
 

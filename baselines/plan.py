@@ -69,6 +69,7 @@ _REC_ARRAYS = (
     "failing",
     "hop_norm_m",
     "link_floor_m",
+    "b_anchor",
 )
 
 
@@ -112,6 +113,7 @@ class IterationRecord:
             the rule was off; :mod:`baselines.link_floors`); ``n_floors_raised``,
             ``floor_raise_max_m``: how many (UAV, step) floors the update after it raised, and
             the largest rise (m).
+        b_anchor: ``(N,)`` the MILP's ``b_anchor`` (None: no anchor boxes).
         anchored_claims: claimed steps at which the MILP used the anchor boxes (``b_anchor = 1``,
             :mod:`baselines.anchors`); ``anchor_steps_refuted``: those whose claim ITM refuted
             (anchored claims are forbidden there from the next solve on); ``anchor_steps_allowed``:
@@ -138,6 +140,7 @@ class IterationRecord:
     velocities_mps: np.ndarray | None = None
     b_con: np.ndarray | None = None
     b_chain: np.ndarray | None = None
+    b_anchor: np.ndarray | None = None
     hop_up_itm: np.ndarray | None = None
     margin_db: np.ndarray | None = None
     hop_norm_m: np.ndarray | None = None

@@ -72,6 +72,10 @@ What the paper leaves open and we decide (documented in the output):
   whether any chain can close (``no_chain_check``): not even in free space, or under ITM at none
   of some thousands of placements and never along the heuristic's flight; then it plans without a
   chain (every radius 0) in one solve instead of shrinking radii until the budget is spent.
+- Anchored claims (ours, ``anchors``; :mod:`baselines.anchors`): the MILP may also claim the chain
+  with every UAV in a box about the straight-line relay heuristic's ITM-verified positions; the
+  first solve starts from the heuristic's flight, later solves rank their starts by J under ITM,
+  and an anchored claim that ITM refutes forbids anchored claims at its step from then on.
 - Every plan is checked by the evaluator (:func:`envs.mission.evaluate.score`) as the environment
   would fly it; the returned plan's violations, if any, are flagged.
 
@@ -85,6 +89,7 @@ bound (46) by :func:`_chain_bound`, the model by :func:`_build`, the warm start 
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -616,33 +621,52 @@ def plan(
     """
     t_start = time.perf_counter()
     problem, radii = _setup(scenario, settings, start_state, horizon_steps, r_con_m, link_model)
-    s = problem.settings
-    run = _Run(radii=radii, known_good=np.full(radii.shape, -np.inf), floors=np.zeros((problem.base.n_uav, problem.n_steps)))
+    run = _new_run(problem, radii)
     t_check = time.perf_counter()
     reason = _no_chain_reason(problem)
     run.check_s = time.perf_counter() - t_check
     if reason:
         # no chain can close: plan without one (radii 0: no hop can be claimed), in one solve
         run.radii = np.zeros_like(radii)
-    elif s.anchors.enabled:
-        object.__setattr__(problem, "anchor_box_m", anchor_boxes(problem.flight, s.anchors))
-        if problem.anchor_box_m is not None:
-            run.anchor_ok = np.ones(problem.n_steps, dtype=bool)
-    for k in range(s.max_iterations):
+    calls = (on_solve_start, on_iteration, should_stop)
+    _loop(problem, run, reason, t_start, 0, calls)
+    if not any(v is not None for v in run.verdicts):
+        raise _no_plan(run, problem)
+    sel = _select(run)
+    if not reason:
+        run, sel = _anchored_phase(problem, run, sel, radii, t_start, calls)
+    return _assemble(problem, run, sel, time.perf_counter() - t_start)
+
+
+def _new_run(problem: _Problem, radii: np.ndarray) -> _Run:
+    return _Run(radii=radii.copy(), known_good=np.full(radii.shape, -np.inf),
+                floors=np.zeros((problem.base.n_uav, problem.n_steps)))
+
+
+_Callbacks = tuple[Callable[[int, np.ndarray], None] | None, Callable[[IterationRecord], None] | None, Callable[[], bool] | None]
+
+
+def _loop(problem: _Problem, run: _Run, reason: str, t_start: float, k0: int, calls: _Callbacks) -> None:
+    """Algorithm 3's loop from iteration ``k0`` (module docstring), into ``run``: until converged,
+    a radius at the floor, the iteration cap or the time budget (both counted from the run's start
+    ``t_start``, over every phase), a solver failure or an interrupt."""
+    s = problem.settings
+    on_solve_start, on_iteration, should_stop = calls
+    for k in range(k0, s.max_iterations):
         if should_stop is not None and should_stop():
             run.stop("interrupted", f"interrupted after {k} iteration(s)")
-            break
+            return
         over = _out_of_time(s, k, time.perf_counter() - t_start)
         if over:
             run.stop("time_budget", over)
-            break
+            return
         if on_solve_start is not None:
             on_solve_start(k, run.radii)
         solved = _solve_with_retry(problem, run.radii, run.floors, run.anchor_ok, run.last_solution())
         sol = solved.solution
         if sol.solver_status == "userinterrupt":  # SCIP caught a Ctrl-C itself and cut the solve short
             run.stop("interrupted", f"interrupted (Ctrl-C) during the solve of iteration {k}")
-            break
+            return
         rec = _record(k, run.radii, run.floors, solved, s)
         rec.anchor_steps_allowed = int(run.anchor_ok.sum()) if run.anchor_ok is not None else 0
         verdict = _verify(problem, rec, sol, run.radii) if sol.has_solution else None
@@ -651,11 +675,11 @@ def plan(
         if verdict is None:
             _notify(on_iteration, rec)
             run.stop("solver_failure", f"iteration {k}: the solver returned {sol.status!r}" + (f" ({sol.message})" if sol.message else ""))
-            break
+            return
         if rec.n_failing_chain == 0:
             _notify(on_iteration, rec)
             run.stop(*_convergence(problem, rec, reason))
-            break
+            return
         run.floors, radius_failing = _update_floors(problem, run.floors, rec, verdict)
         r_new = _update_radii(problem, run.radii, rec, radius_failing, verdict, run.known_good,
                               fast_forward=refuted is None or not refuted.any())
@@ -664,15 +688,57 @@ def plan(
         run.radii = r_new
         if floor:
             run.stop("radius_exhausted", floor)
-            break
-    else:
-        last = run.history[-1] if run.history else None
-        run.stop("iteration_cap", f"iteration cap of {s.max_iterations} reached; "
-                 f"{last.n_failing_chain if last else '?'} claimed hop(s) still fail ITM")
-    if not any(v is not None for v in run.verdicts):
-        raise _no_plan(run, problem)
-    sel = _select(run)
-    return _assemble(problem, run, sel, time.perf_counter() - t_start)
+            return
+    last = run.history[-1] if run.history else None
+    run.stop("iteration_cap", f"iteration cap of {s.max_iterations} reached; "
+             f"{last.n_failing_chain if last else '?'} claimed hop(s) still fail ITM")
+
+
+def _anchored_phase(problem: _Problem, run: _Run, sel: int, radii: np.ndarray, t_start: float,
+                    calls: _Callbacks) -> tuple[_Run, int]:
+    """The anchored phase (:mod:`baselines.anchors`): when the loop's plan holds no ITM-verified
+    claim while the straight-line heuristic's flight has the chain up under ITM, run the loop again
+    with anchor boxes, within what is left of the iteration cap and the time budget, and return the
+    better plan under ITM (no violation first, then the lower J under ITM; ties: the first phase's).
+    Returns the run to assemble (both phases' records, numbered on) and its selected iteration."""
+    s = problem.settings
+    rec = run.history[sel]
+    k0 = len(run.history)
+    if (not s.anchors.enabled or problem.i0 != 0 or run.termination == "interrupted" or rec.verified_chain_steps > 0
+            or k0 >= s.max_iterations or _out_of_time(s, k0, time.perf_counter() - t_start)):
+        return run, sel
+    if problem.flight.steps_chain_up_itm == 0:
+        return run, sel
+    boxes = anchor_boxes(problem.flight, s.anchors)
+    if boxes is None:
+        return run, sel
+    anchored = dataclasses.replace(problem, models={}, anchor_box_m=boxes)
+    run2 = _new_run(problem, radii)
+    run2.anchor_ok = np.ones(problem.n_steps, dtype=bool)
+    _loop(anchored, run2, "", t_start, k0, calls)
+    good = [j for j, v in enumerate(run2.verdicts) if v is not None]
+    if not good:
+        run.message += f"; an anchored phase found no plan ({run2.termination}: {run2.message})"
+        return run, sel
+    sel2 = _select(run2)
+    v1, v2 = run.verdicts[sel], run2.verdicts[sel2]
+    assert v1 is not None and v2 is not None
+    r2 = run2.history[sel2]
+    second = (v2.n_violations == 0, -(r2.j_itm if r2.j_itm is not None else np.inf)) > (
+        v1.n_violations == 0, -(rec.j_itm if rec.j_itm is not None else np.inf))
+    merged = _Run(radii=run.radii, known_good=run.known_good, floors=run.floors, history=run.history + run2.history,
+                  solutions=run.solutions + run2.solutions, verdicts=run.verdicts + run2.verdicts,
+                  termination=run.termination, message=run.message, check_s=run.check_s, anchor_ok=run2.anchor_ok)
+    if second:
+        merged.radii, merged.known_good, merged.floors = run2.radii, run2.known_good, run2.floors
+        merged.termination = run2.termination
+        merged.message = (f"{run2.message} (anchored phase, iterations {k0}..{k0 + len(run2.history) - 1}; the "
+                          f"radius-only loop before it: {run.termination}, J under ITM {rec.j_itm:.1f}, no verified claim)")
+        return merged, k0 + sel2
+    merged.message = (f"{run.message}; an anchored phase (iterations {k0}..{k0 + len(run2.history) - 1}, "
+                      f"{run2.termination}) found no better plan under ITM (J {r2.j_itm:.1f}, "
+                      f"{r2.itm_chain_steps} steps with the chain up under ITM)")
+    return merged, sel
 
 
 def replan(
@@ -950,6 +1016,7 @@ def _record(k: int, radii: np.ndarray, floors: np.ndarray, solved: _Solve, s: Pl
         rec.cost_solver = sol.cost_terms.as_dict() if sol.cost_terms is not None else {}
         rec.b_con = np.asarray(sol.b_con, dtype=np.int8)
         rec.b_chain = np.asarray(sol.b_chain, dtype=np.int8)
+        rec.b_anchor = np.asarray(sol.b_anchor, dtype=np.int8) if sol.b_anchor is not None else None
     return rec
 
 

@@ -135,3 +135,24 @@ def test_paper_formulation_refuses_anchors():
         build_model(inst, formulation="paper")
     with pytest.raises(ValueError, match="anchors.enabled needs formulation 'compact'"):
         PlannerSettings(formulation="paper", link_floors={"enabled": False})
+
+
+def test_warm_start_prefers_the_heuristic_first_and_ranks_by_the_judge():
+    from baselines.milp.constructive import constructive_start
+    from baselines.planner import _best_start
+
+    inst = small_instance(4, 3000.0).replace(anchor_box_m=BOXES)
+    m = build_model(inst)
+    opt = solve(m, OPTS)
+    pos_c, vel_c = constructive_start(inst)
+    j_c = m.objective_of(m.start_values(pos_c, vel_c))
+    assert opt.objective < j_c - 1e-6  # the optimum is the better start by the MILP's J
+    # a preferred candidate that violates no row is taken even with the higher J
+    extra = [("heuristic", pos_c, vel_c, True)]
+    _, label, _ = _best_start(m, inst, opt, 0.0, extra)
+    assert label.startswith("heuristic")
+    _, label, _ = _best_start(m, inst, opt, 0.0, [("heuristic", pos_c, vel_c, False)])
+    assert label.startswith("previous plan")
+    # a judge (the planner's: J under ITM) ranks instead of the MILP's J: here it reverses the order
+    _, label, _ = _best_start(m, inst, opt, 0.0, None, judge=lambda vals: -m.objective_of(vals))
+    assert label.startswith("constructive plan")

@@ -51,7 +51,8 @@ def _short_scenario(horizon_s: float = HORIZON_S):
 
 
 FAST = dict(time_limit_s=30.0, rel_gap=1e-3, max_iterations=12)
-NO_FLOORS = {"enabled": False}  # the paper's radius-only loop
+NO_FLOORS = {"enabled": False}  # the paper's radius-only loop ...
+NO_ANCHORS = {"enabled": False}  # ... has no anchored claims either
 
 
 @pytest.fixture(scope="module")
@@ -67,13 +68,13 @@ def fixed_plan(scenario):
 @pytest.fixture(scope="module")
 def paper_loop_plan(scenario):
     """The paper's loop as printed: one cut of r_con per solve, no carry-over start, no link floors."""
-    return plan(scenario, PlannerSettings(rule="fixed", fast_forward=False, carry_over_s=0.0, link_floors=NO_FLOORS, **FAST))
+    return plan(scenario, PlannerSettings(rule="fixed", fast_forward=False, carry_over_s=0.0, link_floors=NO_FLOORS, anchors=NO_ANCHORS, **FAST))
 
 
 @pytest.fixture(scope="module")
 def fast_forward_plan(scenario):
     """The paper's loop with fast-forward only (same starts as the paper's loop, no link floors)."""
-    return plan(scenario, PlannerSettings(rule="fixed", fast_forward=True, carry_over_s=0.0, link_floors=NO_FLOORS, **FAST))
+    return plan(scenario, PlannerSettings(rule="fixed", fast_forward=True, carry_over_s=0.0, link_floors=NO_FLOORS, anchors=NO_ANCHORS, **FAST))
 
 
 @pytest.fixture(scope="module")
@@ -173,7 +174,7 @@ def test_fast_forward_returns_the_papers_plan_in_fewer_solves(fast_forward_plan,
 @pytest.fixture(scope="module")
 def radius_only_plan(scenario):
     """The defaults without link floors: fast-forward and the carry-over start on the paper's radius rule."""
-    return plan(scenario, PlannerSettings(rule="fixed", link_floors=NO_FLOORS, **FAST))
+    return plan(scenario, PlannerSettings(rule="fixed", link_floors=NO_FLOORS, anchors=NO_ANCHORS, **FAST))
 
 
 def test_fast_forward_and_carry_over_are_not_worse_than_the_papers_loop(radius_only_plan, paper_loop_plan):
@@ -198,6 +199,8 @@ def test_link_floors_rise_where_terrain_blocks_and_bind_the_claims(fixed_plan, r
     for r in fixed_plan.history:
         assert r.link_floor_m is not None and r.link_floor_m.shape == (fixed_plan.n_uavs, r.r_con_m.shape[1])
         claimed = r.b_chain > 0
+        if r.b_anchor is not None:
+            claimed &= r.b_anchor == 0  # anchored claims stand on the heuristic's ITM evidence, not on floors
         z = r.positions_m[1:, :, 2]  # (N, n_p)
         assert np.all(z[claimed] >= r.link_floor_m.T[claimed] - 1e-3)
     floors = [r.link_floor_m for r in fixed_plan.history]
