@@ -156,3 +156,42 @@ def test_warm_start_prefers_the_heuristic_first_and_ranks_by_the_judge():
     # a judge (the planner's: J under ITM) ranks instead of the MILP's J: here it reverses the order
     _, label, _ = _best_start(m, inst, opt, 0.0, None, judge=lambda vals: -m.objective_of(vals))
     assert label.startswith("constructive plan")
+
+
+def _short_paper(horizon_s: float = 24.0, gamma_chain: float = 600.0):
+    """The paper scenario cut to N = 8, with a chain weight (eq. (30)) at which the heuristic's
+    late chain (steps 6-8 under ITM) pays for the flight to it."""
+    from envs.scenario.model import default_scenario, scenario_from_dict
+
+    base = default_scenario()
+    d = base.to_dict()
+    d["time"]["horizon_s"] = horizon_s
+    d["milp"]["gamma_chain"] = gamma_chain
+    return scenario_from_dict(d, source_dir=base.source_dir)
+
+
+def test_the_anchored_phase_finds_the_chain_the_radius_loop_cannot():
+    """Radii of 100 m: no hop fits, the paper's loop claims nothing (no chain); the anchored phase
+    flies to the heuristic's verified configuration and holds the chain there, ITM-verified."""
+    from envs.mission.evaluate import score
+    from envs.mission.world import World
+
+    from baselines.planner import plan
+
+    world = World(_short_paper())
+    tight = dict(r_con_init_m=100.0, free_space_radii=False, time_limit_s=20.0, max_iterations=8)
+    off = plan(world, load_planner_settings().with_overrides(anchors={**load_planner_settings().anchors.model_dump(), "enabled": False}, **tight))
+    assert off.termination == "no_chain" and off.verified_chain_steps == 0
+    p = plan(world, load_planner_settings().with_overrides(**tight))
+    first = [r for r in p.history if r.anchor_steps_allowed == 0]
+    second = [r for r in p.history if r.anchor_steps_allowed > 0]
+    assert first and second and first[-1].index < second[0].index  # the radius-only loop, then the anchored one
+    assert [r.index for r in p.history] == list(range(len(p.history)))
+    assert "anchored phase" in p.message
+    assert p.converged and p.verified_chain_steps > 0
+    assert p.verified_chain_steps == p.claimed_chain_steps  # every claim ITM-verified
+    assert p.history[p.selected_iteration].anchored_claims > 0
+    sc = score(world, p.positions_m, p.velocities_mps, r_con_m=p.r_con_m)
+    assert sum(sc.violation_counts.values()) == 0
+    assert sc.steps_chain_up_itm >= p.verified_chain_steps
+    assert sc.J_itm < score(world, off.positions_m, off.velocities_mps, r_con_m=off.r_con_m).J_itm  # a better J under ITM

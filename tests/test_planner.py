@@ -275,7 +275,8 @@ def test_converged_plan_claimed_chain_passes_itm(which, fixed_plan, adaptive_pla
 
 
 def test_radius_exhausted_and_iteration_cap(scenario):
-    s = PlannerSettings(rule="fixed", min_radius_m=R_INIT_M - 50.0, **{**FAST, "max_iterations": 5})
+    # the radius loop's own stops (anchors off: an anchored phase would follow a plan without a verified claim)
+    s = PlannerSettings(rule="fixed", min_radius_m=R_INIT_M - 50.0, anchors=NO_ANCHORS, **{**FAST, "max_iterations": 5})
     p = plan(scenario, s)
     assert p.termination == "radius_exhausted" and p.n_iterations == 1
     assert "min radius" in p.message and p.flags and not p.converged
@@ -299,7 +300,8 @@ def test_solver_failure_mid_run_returns_best_plan_flagged(scenario, monkeypatch)
         return sol
 
     monkeypatch.setattr(solve_mod, "solve", flaky)
-    p = plan(scenario, PlannerSettings(rule="fixed", **FAST))
+    # anchors off: the returned plan holds no verified claim, and an anchored phase would follow
+    p = plan(scenario, PlannerSettings(rule="fixed", anchors=NO_ANCHORS, **FAST))
     assert p.termination == "solver_failure"
     assert "infeasible" in p.message
     assert p.n_iterations == 2 and p.history[1].status == "infeasible" and not p.history[1].has_plan
