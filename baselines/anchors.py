@@ -18,12 +18,20 @@ What. The heuristic flies the mission once in the environment with ITM links
 box, grown by ``pad_m``, of the positions it held at the last ``m`` steps where ITM had the whole
 chain up, ``m`` as large as every UAV's box stays within ``max_extent_m`` horizontally and
 ``max_z_extent_m`` vertically: one compact configuration of the fleet at which ITM verified the
-chain (the heuristic loitering on its relay points, or the last steps of a transit). The MILP may then claim the chain at step ``i`` either as the paper does
+chain (the heuristic loitering on its relay points, or the last steps of a transit). The MILP may
+then claim the chain at step ``i`` either as the paper does
 (every hop inside its radius) or with every UAV inside its box (``b_anchor_i = 1``,
 :func:`baselines.milp.model_connectivity.build_anchor`); the travel cuts account for both
 (:mod:`baselines.milp.travel`). The heuristic's flight itself is offered as a warm start of the
 first solve (``warm_start``): a feasible plan of the MILP that holds those claims, which the
 solver then improves (slower transit, lower drag).
+
+When. Not in every run: in an *anchored phase* after the paper's loop (with the planner's
+additions), only when that loop's plan holds no ITM-verified claim while the heuristic's flight
+has the chain up under ITM, within the remaining iteration cap and time budget; the better plan of
+the two phases under ITM is returned (:func:`baselines.planner.plan`). In every run, the
+heuristic-first start made the paper scenario's converged plan far worse (J = -186.5 with 40
+chain steps against -1790.9 with 46; ``bench/results/planner_suite_dev_runs.md``).
 
 ITM still decides. Every claimed step is checked as before; an anchored claim that ITM refutes at
 step ``i`` (a box corner the heuristic never flew, a different approach) forbids anchored claims

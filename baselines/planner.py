@@ -696,15 +696,17 @@ def _loop(problem: _Problem, run: _Run, reason: str, t_start: float, k0: int, ca
 
 def _anchored_phase(problem: _Problem, run: _Run, sel: int, radii: np.ndarray, t_start: float,
                     calls: _Callbacks) -> tuple[_Run, int]:
-    """The anchored phase (:mod:`baselines.anchors`): when the loop's plan holds no ITM-verified
-    claim while the straight-line heuristic's flight has the chain up under ITM, run the loop again
+    """The anchored phase (:mod:`baselines.anchors`; whole missions only): when the loop's plan holds
+    no ITM-verified claim while the straight-line heuristic's flight has the chain up under ITM, run the loop again
     with anchor boxes, within what is left of the iteration cap and the time budget, and return the
     better plan under ITM (no violation first, then the lower J under ITM; ties: the first phase's).
     Returns the run to assemble (both phases' records, numbered on) and its selected iteration."""
     s = problem.settings
     rec = run.history[sel]
     k0 = len(run.history)
-    if (not s.anchors.enabled or problem.i0 != 0 or run.termination == "interrupted" or rec.verified_chain_steps > 0
+    # the heuristic flies the whole mission: its boxes and flight mean nothing to a window
+    whole_mission = problem.i0 == 0 and problem.n_steps == problem.world.scenario.n_steps
+    if (not s.anchors.enabled or not whole_mission or run.termination == "interrupted" or rec.verified_chain_steps > 0
             or k0 >= s.max_iterations or _out_of_time(s, k0, time.perf_counter() - t_start)):
         return run, sel
     if problem.flight.steps_chain_up_itm == 0:
@@ -977,7 +979,8 @@ def _solve_once(
     t1 = time.perf_counter()
     warm, label, note = None, "none", ""
     if s.warm_start:
-        extra = _heuristic_starts(problem, model, first=prev is None) if anchored and s.anchors.warm_start and problem.i0 == 0 else []
+        use_flight = anchored and s.anchors.warm_start and problem.i0 == 0
+        extra = _heuristic_starts(problem, model, first=prev is None) if use_flight else []
         judge = _itm_judge(problem, model, radii) if anchored else None
         warm, label, note = _best_start(model, inst, prev, s.carry_over_s, extra, judge)
     t2 = time.perf_counter()

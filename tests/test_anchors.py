@@ -180,7 +180,8 @@ def test_the_anchored_phase_finds_the_chain_the_radius_loop_cannot():
 
     world = World(_short_paper())
     tight = dict(r_con_init_m=100.0, free_space_radii=False, time_limit_s=20.0, max_iterations=8)
-    off = plan(world, load_planner_settings().with_overrides(anchors={**load_planner_settings().anchors.model_dump(), "enabled": False}, **tight))
+    no_anchors = {**load_planner_settings().anchors.model_dump(), "enabled": False}
+    off = plan(world, load_planner_settings().with_overrides(anchors=no_anchors, **tight))
     assert off.termination == "no_chain" and off.verified_chain_steps == 0
     p = plan(world, load_planner_settings().with_overrides(**tight))
     first = [r for r in p.history if r.anchor_steps_allowed == 0]
