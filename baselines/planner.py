@@ -714,6 +714,7 @@ def _anchored_phase(problem: _Problem, run: _Run, sel: int, radii: np.ndarray, t
     boxes = anchor_boxes(problem.flight, s.anchors)
     if boxes is None:
         return run, sel
+    problem.models.clear()  # the first phase's MILP is done with: free it before the anchored one is built
     anchored = dataclasses.replace(problem, models={}, anchor_box_m=boxes)
     run2 = _new_run(problem, radii)
     run2.anchor_ok = np.ones(problem.n_steps, dtype=bool)

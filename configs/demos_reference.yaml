@@ -3,8 +3,9 @@
 # seeds 0-299; the held-out suite (configs/heldout.yaml) uses seeds from 1000 on.
 #   skyrelay demos configs/demos_reference.yaml --out datasets/demos_reference --workers 2
 # Rerun the same command to resume; a scenario whose expert fails is recorded with its reason.
-# datasets/demos_reference ships the first 38 episodes (seeds 0-37; its STATS.md); the same command
-# adds the rest (about 70 s an episode on one core, bench/results/demos_throughput.md).
+# datasets/demos_reference ships the first 38 episodes (seeds 0-37; its STATS.md), generated before
+# the planner's anchored phase: the command refuses to extend it (the expert changed); generate the
+# whole set into a new --out (about 70 s an episode on one core, bench/results/demos_throughput.md).
 # Budget per scenario: solves of at most 10 s, no new solve after 60 s (the shipped planner
 # settings otherwise): a demonstration is the plan the planner returns within that budget, and
 # its expert status (converged / no_chain / time_budget ...) is in the manifest to filter on.
