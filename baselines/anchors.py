@@ -80,16 +80,12 @@ class HeuristicFlight:
     Attributes:
         positions_m: ``(N+1, n_p, 3)`` metres; velocities_mps: ``(N, n_p, 3)`` m/s as flown.
         chain_up_itm: ``(N,)`` bool, the whole chain up under ITM at step i (row ``i - 1``).
-        relay_points_m: ``(n_p, 3)`` the relay points the heuristic loiters about, metres.
-        loiter_radius_m: ``(n_p,)`` its loiter circle radii, metres.
         j_itm: J (45) of the flight under ITM; violations: UAV-steps breaking a rule of the evaluator.
     """
 
     positions_m: np.ndarray
     velocities_mps: np.ndarray
     chain_up_itm: np.ndarray
-    relay_points_m: np.ndarray
-    loiter_radius_m: np.ndarray
     j_itm: float
     violations: int
 
@@ -111,8 +107,6 @@ def fly_straight_line(world: "World") -> HeuristicFlight:
         positions_m=np.array(res.trajectory.positions_m),
         velocities_mps=np.array(res.trajectory.velocities_mps),
         chain_up_itm=np.asarray(sc.chain_up_itm, dtype=bool).copy(),
-        relay_points_m=np.array(policy.relay_points_m, dtype=np.float64),
-        loiter_radius_m=np.array(policy._r_loiter, dtype=np.float64).reshape(-1),
         j_itm=float(sc.J_itm),
         violations=int(sum(sc.violation_counts.values())),
     )

@@ -1368,9 +1368,7 @@ def _itm_judge(problem: _Problem, model: MILPModel, radii: np.ndarray) -> Callab
     inst = problem.base
 
     def j_itm(values: dict[Any, float]) -> float:
-        _, vel = _trajectory_of(model, values)
-        vel = _env_velocities(problem.world.scenario, vel)
-        pos = integrate_positions(inst.p0_m, vel, inst.dt_s)
+        pos, vel = _flown(problem, _trajectory_of(model, values)[1])
         sc = score(problem.world, pos, vel, link_model=problem.link, r_con_m=radii, step_offset=problem.i0,
                    v_prev_mps=inst.v_prev_mps)
         return float(sc.J_itm)
@@ -1405,6 +1403,13 @@ def _env_velocities(scenario: "Scenario", v: np.ndarray) -> np.ndarray:
     return flown_velocities(scenario, v)
 
 
+def _flown(problem: _Problem, velocities_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The solver's velocities ``(T, n_p, 3)`` as the environment flies them, and the positions
+    ``(T+1, n_p, 3)`` integrated from them by eq. (2)."""
+    vel = _env_velocities(problem.world.scenario, velocities_mps)
+    return integrate_positions(problem.base.p0_m, vel, problem.base.dt_s), vel
+
+
 def _check(problem: _Problem, sol: milp_solve.MILPSolution, radii: np.ndarray) -> _Verdict:
     """Integrate the plan as the environment would, score it with the evaluator (ITM and proxy).
 
@@ -1414,8 +1419,7 @@ def _check(problem: _Problem, sol: milp_solve.MILPSolution, radii: np.ndarray) -
     the MILP, the environment and the evaluator alike.
     """
     inst = problem.base
-    vel = _env_velocities(problem.world.scenario, np.asarray(sol.velocities_mps, dtype=np.float64))
-    pos = integrate_positions(inst.p0_m, vel, inst.dt_s)
+    pos, vel = _flown(problem, np.asarray(sol.velocities_mps, dtype=np.float64))
     resid = float(np.max(np.abs(pos - np.asarray(sol.positions_m))))
     sc = score(problem.world, pos, vel, link_model=problem.link, r_con_m=radii, step_offset=problem.i0,
                v_prev_mps=inst.v_prev_mps)

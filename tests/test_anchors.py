@@ -25,8 +25,7 @@ BOXES = np.array([
 def _flight(pos: np.ndarray, up: np.ndarray, violations: int = 0) -> HeuristicFlight:
     n_p = pos.shape[1]
     return HeuristicFlight(positions_m=pos, velocities_mps=np.zeros((pos.shape[0] - 1, n_p, 3)), chain_up_itm=up,
-                           relay_points_m=np.array([[1000.0, 0.0, 500.0], [2000.0, 0.0, 500.0]][:n_p]),
-                           loiter_radius_m=np.full(n_p, 50.0), j_itm=0.0, violations=violations)
+                           j_itm=0.0, violations=violations)
 
 
 def test_anchor_boxes_enclose_the_last_verified_configuration():
