@@ -163,7 +163,7 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
     tasks = cfg.tasks()[: max_scenarios or None]
     names = [m.name for m in specs]
     planner = next((m.name for m in specs if m.kind == "planner"), None)
-    random = next((m.name for m in specs if m.kind == "random"), None)
+    random = next((m.name for m in specs if m.kind == "random" and not m.shield), None)
     panels = _plot_panels(cfg, specs)
     rows: list[dict[str, Any]] = []
     with RunFolder(out, is_run_file, what="--out") as folder:

@@ -94,6 +94,9 @@ class MethodSpec(SpecModel):
             (each holds ``policy.zip`` and ``policy.json``).
         seeds: ``random`` only: the action seeds (one run each; default ``[0, 1, 2]``).
         deterministic: ``policy`` only: act with the policy's mean action (default) or sample.
+        shield: ``policy``, ``straight_line``, ``hover`` and ``random`` only: pass the actions through
+            the safety shield (:class:`envs.safety.ShieldedPolicy`, default settings); its cost is
+            part of the compute per decision.
     """
 
     name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$", max_length=64)
@@ -102,9 +105,13 @@ class MethodSpec(SpecModel):
     checkpoints: list[str] | None = None
     seeds: list[int] | None = None
     deterministic: bool = True
+    shield: bool = False
 
     @model_validator(mode="after")
     def _fields_of_kind(self) -> MethodSpec:
+        if self.shield and self.kind in ("planner", "receding"):
+            raise ValueError(f"method {self.name!r}: shield applies to policies, heuristics and random actions, "
+                             f"not to a {self.kind} method (its plan is replayed as planned)")
         if self.kind == "policy":
             if (self.checkpoint is None) == (self.checkpoints is None):
                 raise ValueError(f"method {self.name!r}: a policy needs exactly one of checkpoint or checkpoints")

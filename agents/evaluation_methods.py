@@ -60,6 +60,7 @@ from envs.core.fileio import new_file_mode, write_atomic
 from envs.mission.evaluate import Score
 from envs.mission.world import World
 from envs.relay_env import RelayEnv
+from envs.safety import ShieldedPolicy
 from envs.scenario.model import scenario_fingerprint
 
 __all__ = [
@@ -236,8 +237,10 @@ class TimedPolicy:
 
 
 def _fly(ctx: MethodContext, spec: MethodSpec, seed: int, policy: Any, env: RelayEnv) -> Run:
-    """Run one episode of ``policy`` and package it (compute = the act calls)."""
-    timed = TimedPolicy(policy)
+    """Run one episode of ``policy`` (behind the safety shield when ``spec.shield``) and package it
+    (compute = the act calls, the shield's included)."""
+    shielded = ShieldedPolicy(policy) if spec.shield else None
+    timed = TimedPolicy(shielded if shielded is not None else policy)
     try:
         res = run_episode(env, timed, seed=ctx.reset_seed)
     finally:
@@ -245,7 +248,8 @@ def _fly(ctx: MethodContext, spec: MethodSpec, seed: int, policy: Any, env: Rela
     t = np.asarray(timed.seconds, dtype=np.float64)
     return Run(method=spec.name, kind=spec.kind, seed=seed, score=res.score,
                positions_m=np.asarray(res.trajectory.positions_m), decision_s=t, episode_compute_s=float(t.sum()),
-               meta={"n_projected": res.n_projected})
+               meta={"n_projected": res.n_projected, **({"shield_changed": shielded.n_changed,
+                     "shield_unsafe": shielded.n_unsafe} if shielded is not None else {})})
 
 
 # --------------------------------------------------------------------------------------------

@@ -50,6 +50,13 @@ methods:
   - {name: dagger, kind: policy, checkpoints: [../agents/data/checkpoints/dagger_s0, ../agents/data/checkpoints/dagger_s1, ../agents/data/checkpoints/dagger_s2]}
   - {name: ppo, kind: policy, checkpoints: [../agents/data/checkpoints/ppo_s0, ../agents/data/checkpoints/ppo_s1, ../agents/data/checkpoints/ppo_s2]}
   - {name: bc_ppo, kind: policy, checkpoints: [../agents/data/checkpoints/bc_ppo_s0, ../agents/data/checkpoints/bc_ppo_s1, ../agents/data/checkpoints/bc_ppo_s2]}
+  # the same behind the safety shield (envs/safety.py: an unsafe action is replaced by the nearest safe one;
+  # its cost is in the compute per decision)
+  - {name: straight_line_shield, kind: straight_line, shield: true}
+  - {name: bc_shield, kind: policy, shield: true, checkpoints: [../agents/data/checkpoints/bc_s0, ../agents/data/checkpoints/bc_s1, ../agents/data/checkpoints/bc_s2]}
+  - {name: dagger_shield, kind: policy, shield: true, checkpoints: [../agents/data/checkpoints/dagger_s0, ../agents/data/checkpoints/dagger_s1, ../agents/data/checkpoints/dagger_s2]}
+  - {name: ppo_shield, kind: policy, shield: true, checkpoints: [../agents/data/checkpoints/ppo_s0, ../agents/data/checkpoints/ppo_s1, ../agents/data/checkpoints/ppo_s2]}
+  - {name: bc_ppo_shield, kind: policy, shield: true, checkpoints: [../agents/data/checkpoints/bc_ppo_s0, ../agents/data/checkpoints/bc_ppo_s1, ../agents/data/checkpoints/bc_ppo_s2]}
 env: {link_mode: itm}
 stats: {confidence: 0.95, n_boot: 2000, seed: 0}
 trajectory_plots: 4         # traj_<scenario>.png for the first four scenarios

@@ -545,6 +545,17 @@ class RelayEnv(ParallelEnv):
         return self._N
 
     @property
+    def speed_change_limit_mps(self) -> np.ndarray:
+        """``(n_p,)`` the largest change per axis and step of the applied velocity (``max_accel_mps2``
+        times ``dt``), m/s; negative: no limit. Not applied at step 0. A copy."""
+        return self._accel_lim.copy()
+
+    @property
+    def speed_tolerance(self) -> float:
+        """The ``speed_tolerance`` of the command pipeline (see the constructor's arguments)."""
+        return self._speed_tol
+
+    @property
     def step_index(self) -> int:
         """Steps taken in the current episode (time index ``i`` of the current positions)."""
         return self._t

@@ -103,6 +103,7 @@ def test_check_disjoint_finds_overlaps_in_any_training_config(tmp_path):
         ({"methods": [{"name": "p", "kind": "policy"}]}, "exactly one of checkpoint"),
         ({"methods": [{"name": "h", "kind": "hover", "checkpoint": "x"}]}, "only a policy"),
         ({"methods": [{"name": "h", "kind": "hover", "seeds": [1]}]}, "only a random"),
+        ({"methods": [{"name": "p", "kind": "planner", "shield": True}]}, "shield applies"),
         ({"methods": [{"name": "h", "kind": "magic"}]}, "kind"),
         ({"stats": {"n_boot": "many"}}, "n_boot"),
         ({"trajectory_plots": True}, "trajectory_plots"),
@@ -287,6 +288,7 @@ def test_evaluate_end_to_end_with_cheap_methods_and_a_policy(tmp_path, tiny_worl
         {"name": "hover", "kind": "hover"},
         {"name": "random", "kind": "random", "seeds": [0, 1]},
         {"name": "bc", "kind": "policy", "checkpoints": [str(c) for c in cks]},
+        {"name": "bc_shield", "kind": "policy", "checkpoints": [str(c) for c in cks], "shield": True},
     ])
     out = tmp_path / "out"
     rc = cli.main(["evaluate", str(cfg), "--out", str(out), "--cache", str(tmp_path / "cache"), "--no-progress"])
@@ -300,7 +302,11 @@ def test_evaluate_end_to_end_with_cheap_methods_and_a_policy(tmp_path, tiny_worl
     manifest = json.loads((out / "manifest.json").read_text())
     assert set(manifest["files"]) == files - {"manifest.json"} and manifest["runs_failed"] == 0
     rows = _csv(out / "per_scenario.csv")
-    assert len(rows) == 2 * (1 + 1 + 2 + 2)
+    assert len(rows) == 2 * (1 + 1 + 2 + 2 + 2)
+    shielded = [r for r in rows if r["method"] == "bc_shield"]
+    assert len(shielded) == 4 and all(r["shield_changed"].isdigit() for r in shielded)
+    assert all(r["shield_changed"] == "" for r in rows if r["method"] != "bc_shield")
+    assert all(sum(int(r[f"viol_{k}"]) for k in ("area", "no_fly", "collision", "ground", "crash")) == 0 for r in shielded)
     assert {(r["method"], r["seed"]) for r in rows if r["method"] in ("bc", "random")} == {
         ("bc", "0"), ("bc", "1"), ("random", "0"), ("random", "1")}
     for r in rows:
@@ -317,7 +323,7 @@ def test_evaluate_end_to_end_with_cheap_methods_and_a_policy(tmp_path, tiny_worl
     assert bc["n"] == "4" and bc["n_strata"] == "2"
     assert float(bc["iqm_lo"]) <= float(bc["iqm"]) <= float(bc["iqm_hi"])
     table = (out / "table.md").read_text()
-    for m in ("straight_line", "hover", "random", "bc"):
+    for m in ("straight_line", "hover", "random", "bc", "bc_shield"):
         assert f"| {m} |" in table
     # a rerun replaces the run as a whole
     rc = cli.main(["evaluate", str(cfg), "--out", str(out), "--methods", "hover", "--max-scenarios", "1",

@@ -39,7 +39,8 @@ def test_a_shipped_checkpoint_flies_its_env(name):
 def test_heldout_config_names_the_shipped_checkpoints():
     cfg = yaml.safe_load((ROOT / "configs" / "heldout.yaml").read_text())
     named = [Path(c).name for m in cfg["methods"] if m.get("kind") == "policy" for c in m["checkpoints"]]
-    assert sorted(named) == NAMES
+    assert sorted(set(named)) == NAMES  # each once, and once more behind the shield
+    assert sorted(named) == sorted(NAMES * 2)
     for m in cfg["methods"]:
         for c in m.get("checkpoints", []):
             assert (ROOT / "configs" / c).resolve() == (CKPT / Path(c).name).resolve()

@@ -71,6 +71,11 @@ def _height_kernel(
     return out
 
 
+height_kernel = _height_kernel
+"""Bilinear heights ``(zp, nx, ny, x0, y0, inv_res, xs, ys) -> (k,)`` m, compiled (arguments from
+:meth:`Terrain.height_kernel_args`): what :meth:`Terrain.height` computes, callable from numba code."""
+
+
 @numba.njit(cache=True)
 def _profiles_setup(
     a: np.ndarray, b: np.ndarray, step_scalar: float, step_arr: np.ndarray, max_points: int
@@ -281,6 +286,11 @@ class Terrain:
 
     def _kernel_grid(self) -> tuple[np.ndarray, int, int, float, float, float]:
         return (self._padded, self.x_m.size, self.y_m.size, float(self.x_m[0]), float(self.y_m[0]), 1.0 / self.resolution_m)
+
+    def height_kernel_args(self) -> tuple[np.ndarray, int, int, float, float, float]:
+        """The grid as compiled callers pass it to :func:`height_kernel` (``height_kernel(*args, xs, ys)``
+        is :meth:`height` for flat float64 arrays, inside numba code)."""
+        return self._kernel_grid()
 
     # ---- construction -----------------------------------------------------------------------
     @classmethod

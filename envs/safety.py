@@ -1,0 +1,342 @@
+"""A safety shield: a one-step filter on any policy's actions that keeps every UAV's next position
+clear of the rules the evaluator scores (area (13)-(15), no-fly boxes (16)-(19), collision boxes
+(31)-(34), ground clearance (41) and crashes), and changes nothing when the action is already safe.
+
+Why a filter and not a better policy: a learned policy (BC, DAgger, PPO) imitates an expert that flies
+at its minimum clearance, so its small errors become ground, area and no-fly violations and crashes
+(README, held-out benchmark). The filter is the standard remedy of safe reinforcement learning (a
+*shield*): it sees the same state as the environment and overrides only what would break a rule.
+It is ours, not the paper's; :class:`ShieldedPolicy` puts it in front of any policy with the
+``reset(env)`` / ``act(observations, infos)`` protocol of :func:`baselines.heuristics.run_episode`.
+
+The model is the environment's own. An action ``a`` becomes the applied velocity ``v`` through the
+command pipeline (:func:`envs.core.command.command_step`: the action box, the optional acceleration
+limit, the projection onto the speed set (4)-(7), (20)), and ``p_{i+1} = p_i + dt v`` (eq. 2). The
+rules are scored at step positions only. For each UAV, in index order, a candidate action is judged
+by its next position ``p'``:
+
+1. *static*: inside the area shrunk by ``margin_m``, outside every no-fly box grown by ``margin_m``,
+   and at least ``d_TIN + ground_margin_m`` above the real terrain (bilinear, as the environment);
+2. *recoverable*: some action of a small escape set (8 headings x climb / level / descent, plus a
+   vertical climb and descent) leads from ``p'`` to a statically safe position one step later, so the
+   filter does not fly into a corner that the minimum speed ``V_min`` cannot leave;
+3. *clear*: outside the collision box (31)-(34), grown by ``margin_m``, of every UAV already decided
+   this step (lower index) and of the proposed next positions of the others.
+
+The proposed action passes all three: it is returned unchanged (bit for bit). Otherwise the UAV's
+candidates (the proposal and a grid of headings x horizontal fractions x climb fractions, in action
+units) are ranked by (not static, not recoverable, conflicts with decided UAVs, conflicts with
+proposals, distance of the applied velocity to the proposal's, m/s), and the first is taken: the
+nearest safe action, or the least unsafe one when no candidate is safe (the result says so).
+
+What it does not guarantee: the look-ahead is two steps, so terrain that rises faster than the UAV
+can climb over more than two steps, or two UAVs boxed in by each other and a wall, can still end in
+a violation; the evaluator counts every one as usual (:func:`envs.mission.evaluate.score`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numba
+import numpy as np
+
+from envs.core.command import command_step
+from envs.mission.world import World
+from envs.terrain.grid import height_kernel
+
+__all__ = ["ShieldSettings", "ShieldResult", "SafetyShield", "ShieldedPolicy"]
+
+
+@dataclass(frozen=True)
+class ShieldSettings:
+    """Margins and candidate grids of :class:`SafetyShield`.
+
+    Attributes:
+        margin_m: distance kept inside the area, outside no-fly boxes and outside collision boxes, m.
+        ground_margin_m: clearance kept above ``d_TIN`` over the real terrain, m.
+        n_headings: headings of the candidate grid (evenly spaced from east).
+        horizontal_fractions: horizontal action magnitudes of the grid (fractions of ``V_max``).
+        climb_fractions: vertical actions of the grid (fractions of ``V_max``; negative: descend).
+        escape_headings: headings of the escape set of the recoverability test.
+    """
+
+    margin_m: float = 2.0
+    ground_margin_m: float = 10.0
+    n_headings: int = 16
+    horizontal_fractions: tuple[float, ...] = (1.0, 0.6, 0.3)
+    climb_fractions: tuple[float, ...] = (1.0, 0.5, 0.0, -0.5, -1.0)
+    escape_headings: int = 8
+
+    def __post_init__(self) -> None:
+        for name in ("margin_m", "ground_margin_m"):
+            x = getattr(self, name)
+            if not (isinstance(x, (int, float)) and math.isfinite(x) and x >= 0):
+                raise ValueError(f"ShieldSettings.{name} must be a finite distance >= 0 in metres, got {x!r}")
+        for name in ("n_headings", "escape_headings"):
+            x = getattr(self, name)
+            if not (isinstance(x, int) and not isinstance(x, bool) and x >= 4):
+                raise ValueError(f"ShieldSettings.{name} must be an integer >= 4, got {x!r}")
+        for name in ("horizontal_fractions", "climb_fractions"):
+            xs = tuple(getattr(self, name))
+            if not xs or not all(isinstance(x, (int, float)) and -1.0 <= x <= 1.0 for x in xs):
+                raise ValueError(f"ShieldSettings.{name} must be a non-empty list of fractions in [-1, 1], got {xs!r}")
+
+
+def _heading_grid(n_headings: int, horizontal: tuple[float, ...], climb: tuple[float, ...]) -> np.ndarray:
+    """``(n_headings * len(horizontal) * len(climb) + 2, 3)`` actions: every heading x horizontal
+    fraction x climb fraction, then a vertical climb and a vertical descent."""
+    ang = 2.0 * np.pi * np.arange(n_headings) / n_headings
+    h = np.asarray(horizontal, dtype=np.float64)
+    c = np.asarray(climb, dtype=np.float64)
+    a = np.empty((ang.size, h.size, c.size, 3))
+    a[..., 0] = (np.cos(ang)[:, None, None] * h[None, :, None])
+    a[..., 1] = (np.sin(ang)[:, None, None] * h[None, :, None])
+    a[..., 2] = c[None, None, :]
+    return np.concatenate([a.reshape(-1, 3), [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]])
+
+
+@numba.njit(cache=True)
+def _static_kernel(p, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, out):
+    """Test 1 for positions ``p (m, 3)``: inside ``lo..hi``, outside every (grown) no-fly box, at
+    least ``min_clear`` above the terrain; written into ``out (m,)``."""
+    m = p.shape[0]
+    h = height_kernel(zp, nx, ny, x0, y0, inv_res, np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]))
+    for r in range(m):
+        ok = p[r, 2] - h[r] >= min_clear
+        for a in range(3):
+            if p[r, a] < lo[a] or p[r, a] > hi[a]:
+                ok = False
+        if ok:
+            for b in range(no_fly.shape[0]):
+                if (no_fly[b, 0] < p[r, 0] < no_fly[b, 1] and no_fly[b, 2] < p[r, 1] < no_fly[b, 3]
+                        and no_fly[b, 4] < p[r, 2] < no_fly[b, 5]):
+                    ok = False
+                    break
+        out[r] = ok
+
+
+@numba.njit(cache=True)
+def _judge_kernel(acts, prev, p0, v_min, v_max, lim, lim_next, alpha, dirs, tol, dt, lo, hi, no_fly, min_clear,
+                  zp, nx, ny, x0, y0, inv_res, escape, v_out, p_out, static_out, rec_out):
+    """Rows ``r``: the command pipeline on ``acts[r]`` after ``prev[r]`` (limit ``lim[r]``), the next
+    position from ``p0[r]`` (eq. 2), test 1, and for rows that pass it test 2 (every ``escape``
+    action after the row's velocity, limit ``lim_next[r]``)."""
+    m = acts.shape[0]
+    cmd = np.empty((m, 3))
+    moved = np.empty(m, dtype=np.bool_)
+    command_step(acts, prev, v_min, v_max, alpha, dirs, lim, tol, cmd, v_out, moved)
+    for r in range(m):
+        for a in range(3):
+            p_out[r, a] = p0[r, a] + dt * v_out[r, a]
+    _static_kernel(p_out, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, static_out)
+    e = escape.shape[0]
+    e_prev = np.empty((e, 3))
+    e_vmin = np.empty(e)
+    e_vmax = np.empty(e)
+    e_lim = np.empty(e)
+    e_cmd = np.empty((e, 3))
+    e_v = np.empty((e, 3))
+    e_moved = np.empty(e, dtype=np.bool_)
+    e_p = np.empty((e, 3))
+    e_ok = np.empty(e, dtype=np.bool_)
+    for r in range(m):
+        rec_out[r] = False
+        if not static_out[r]:
+            continue
+        for q in range(e):
+            for a in range(3):
+                e_prev[q, a] = v_out[r, a]
+            e_vmin[q] = v_min[r]
+            e_vmax[q] = v_max[r]
+            e_lim[q] = lim_next[r]
+        command_step(escape, e_prev, e_vmin, e_vmax, alpha, dirs, e_lim, tol, e_cmd, e_v, e_moved)
+        for q in range(e):
+            for a in range(3):
+                e_p[q, a] = p_out[r, a] + dt * e_v[q, a]
+        _static_kernel(e_p, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, e_ok)
+        for q in range(e):
+            if e_ok[q]:
+                rec_out[r] = True
+                break
+
+
+@dataclass(frozen=True)
+class ShieldResult:
+    """What :meth:`SafetyShield.filter` returns.
+
+    Attributes:
+        actions: ``(n_p, 3)`` the actions to send (the proposal's row where it was safe).
+        changed: ``(n_p,)`` bool, whether a UAV's action was replaced.
+        safe: ``(n_p,)`` bool, whether the sent action passed every test (False: no candidate did,
+            the least unsafe one was sent).
+    """
+
+    actions: np.ndarray
+    changed: np.ndarray
+    safe: np.ndarray
+
+
+class SafetyShield:
+    """The one-step safety filter of the module docstring, for one world.
+
+    Args:
+        world: the scenario's world (terrain, area, no-fly boxes, collision box, ``d_TIN``, speeds).
+        settings: margins and grids (default :class:`ShieldSettings`).
+        accel_limit_mps: ``(n_p,)`` the environment's largest velocity change per axis and step, m/s
+            (``max_accel_mps2 x dt``; negative or None: no limit). Not applied at the first step.
+        speed_tolerance: the environment's ``speed_tolerance`` (see :class:`envs.relay_env.RelayEnv`).
+    """
+
+    def __init__(self, world: World, settings: ShieldSettings | None = None, *,
+                 accel_limit_mps: np.ndarray | None = None, speed_tolerance: float = 0.0) -> None:
+        self.settings = settings if settings is not None else ShieldSettings()
+        s = self.settings
+        w = world.arrays
+        self._w = w
+        self._terrain = world.terrain
+        n = w.n_uavs
+        lim = np.full(n, -1.0) if accel_limit_mps is None else np.asarray(accel_limit_mps, dtype=np.float64).reshape(n)
+        self._lim = lim
+        self._tol = float(speed_tolerance)
+        m = float(s.margin_m)
+        self._lo = w.area_lo + m
+        self._hi = w.area_hi - m
+        nf = np.asarray(w.no_fly, dtype=np.float64).reshape(-1, 6).copy()
+        nf[:, 0::2] -= m
+        nf[:, 1::2] += m
+        self._no_fly = nf
+        self._col = np.asarray(w.collision_box, dtype=np.float64) + m
+        self._min_clear = float(w.d_tin) + float(s.ground_margin_m)
+        self._grid = _heading_grid(s.n_headings, s.horizontal_fractions, s.climb_fractions)
+        self._uavs = np.arange(n)
+        self._escape = _heading_grid(s.escape_headings, (0.5,), (1.0, 0.0, -1.0))
+        self._dirs = np.ascontiguousarray(w.vel_dirs, dtype=np.float64)
+        self._grid_args = world.terrain.height_kernel_args()
+
+    @classmethod
+    def for_env(cls, env: Any, settings: ShieldSettings | None = None) -> "SafetyShield":
+        """The shield of a :class:`envs.relay_env.RelayEnv` (or a wrapper of one) for its current
+        scenario, with the env's acceleration limit and speed tolerance."""
+        u = getattr(env, "unwrapped", env)
+        return cls(u.world, settings, accel_limit_mps=u.speed_change_limit_mps, speed_tolerance=u.speed_tolerance)
+
+    # ---- the model --------------------------------------------------------------------------
+    def _judge(self, actions: np.ndarray, uav: np.ndarray, positions: np.ndarray, v_prev: np.ndarray,
+               first_step: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Rows ``r``: action ``actions[r]`` of UAV ``uav[r]`` from ``positions[r]`` after ``v_prev[r]``
+        (all ``(m, 3)``). Returns the applied velocities ``(m, 3)`` m/s, the next positions ``(m, 3)``
+        m, and the tests 1 (static) and 2 (recoverable), ``(m,)`` bool each."""
+        w = self._w
+        m = actions.shape[0]
+        v = np.empty((m, 3))
+        p1 = np.empty((m, 3))
+        static = np.empty(m, dtype=np.bool_)
+        rec = np.empty(m, dtype=np.bool_)
+        lim_next = self._lim[uav]
+        lim = np.full(m, -1.0) if first_step else lim_next
+        _judge_kernel(np.ascontiguousarray(actions, dtype=np.float64), np.ascontiguousarray(v_prev, dtype=np.float64),
+                      np.ascontiguousarray(positions, dtype=np.float64), w.v_min[uav], w.v_max[uav], lim, lim_next,
+                      float(w.alpha_vel), self._dirs, self._tol, float(w.dt_s), self._lo, self._hi, self._no_fly,
+                      self._min_clear, *self._grid_args, self._escape, v, p1, static, rec)
+        return v, p1, static, rec
+
+    def _conflicts(self, p: np.ndarray, others: np.ndarray) -> np.ndarray:
+        """``(m,)`` int: how many of ``others (j, 3)`` lie inside the grown collision box of each of ``p (m, 3)``."""
+        if others.shape[0] == 0:
+            return np.zeros(p.shape[0], dtype=np.int64)
+        close = np.all(np.abs(p[:, None, :] - others[None, :, :]) < self._col, axis=2)
+        return np.count_nonzero(close, axis=1)
+
+    # ---- the filter -------------------------------------------------------------------------
+    def filter(self, positions_m: np.ndarray, v_prev_mps: np.ndarray, actions: np.ndarray, *,
+               first_step: bool) -> ShieldResult:
+        """The safe actions for one step.
+
+        Args:
+            positions_m: ``(n_p, 3)`` the UAVs' positions now, m.
+            v_prev_mps: ``(n_p, 3)`` the velocities flown in the last step, m/s (zeros at the start).
+            actions: ``(n_p, 3)`` the proposed actions (environment units, ``[-1, 1]``).
+            first_step: whether the next step is the episode's first (no acceleration limit).
+
+        Returns:
+            :class:`ShieldResult`.
+        """
+        w = self._w
+        n = w.n_uavs
+        p = np.asarray(positions_m, dtype=np.float64).reshape(n, 3)
+        vp = np.asarray(v_prev_mps, dtype=np.float64).reshape(n, 3)
+        a0 = np.asarray(actions, dtype=np.float64).reshape(n, 3)
+        if not np.all(np.isfinite(a0)):
+            return ShieldResult(a0.copy(), np.zeros(n, dtype=bool), np.zeros(n, dtype=bool))  # the env reports it
+        # The fast path: every proposal at once.
+        v0, p1, static0, rec0 = self._judge(a0, self._uavs, p, vp, first_step)
+        ok = static0 & rec0
+        if n > 1:
+            close = np.all(np.abs(p1[:, None, :] - p1[None, :, :]) < self._col, axis=2)
+            np.fill_diagonal(close, False)
+            ok &= ~np.any(close, axis=1)
+        out = a0.copy()
+        changed = np.zeros(n, dtype=bool)
+        safe = ok.copy()
+        if ok.all():
+            return ShieldResult(out, changed, safe)
+        # The slow path: UAVs in index order, each against the decided ones and the others' proposals.
+        nxt = p1.copy()
+        for k in range(n):
+            if ok[k] and not (np.any(self._conflicts(nxt[k:k + 1], nxt[:k])) if k else False):
+                continue
+            cand = np.concatenate([a0[k:k + 1], self._grid])
+            mc = cand.shape[0]
+            vc, pc, static, rec = self._judge(cand, np.full(mc, k), np.repeat(p[k:k + 1], mc, axis=0),
+                                              np.repeat(vp[k:k + 1], mc, axis=0), first_step)
+            done = self._conflicts(pc, nxt[:k])
+            rest = self._conflicts(pc, nxt[k + 1:])
+            dist = np.linalg.norm(vc - v0[k], axis=1)
+            order = np.lexsort((dist, rest, done, ~rec, ~static))
+            j = int(order[0])
+            safe[k] = bool(static[j] and rec[j] and done[j] == 0 and rest[j] == 0)
+            if j != 0:
+                out[k] = cand[j]
+                changed[k] = True
+            nxt[k] = pc[j]
+        return ShieldResult(out, changed, safe)
+
+
+class ShieldedPolicy:
+    """Any policy with the ``reset(env)`` / ``act(observations, infos)`` protocol, its actions
+    passed through a :class:`SafetyShield` built for the env at every ``reset``.
+
+    Attributes:
+        inner: the wrapped policy. settings: the shield's settings.
+        n_changed: UAV-steps whose action the shield replaced in the current episode.
+        n_unsafe: UAV-steps at which no candidate passed every test.
+    """
+
+    def __init__(self, inner: Any, settings: ShieldSettings | None = None) -> None:
+        self.inner = inner
+        self.settings = settings
+        self.shield: SafetyShield | None = None
+        self._agents: list[str] = []
+        self.n_changed = 0
+        self.n_unsafe = 0
+
+    def reset(self, env: Any) -> None:
+        self.inner.reset(env)
+        self.shield = SafetyShield.for_env(env, self.settings)
+        self._agents = list(getattr(env, "unwrapped", env).possible_agents)
+        self.n_changed = self.n_unsafe = 0
+
+    def act(self, observations: Mapping[str, np.ndarray], infos: Mapping[str, Any]) -> dict[str, np.ndarray]:
+        if self.shield is None:
+            raise RuntimeError("ShieldedPolicy.act before reset(env)")
+        proposed = self.inner.act(observations, infos)
+        info = infos[self._agents[0]]
+        a = np.stack([np.asarray(proposed[name], dtype=np.float64).reshape(3) for name in self._agents])
+        res = self.shield.filter(info["positions_m"], info["velocities_mps"], a, first_step=int(info["step"]) == 0)
+        self.n_changed += int(np.count_nonzero(res.changed))
+        self.n_unsafe += int(np.count_nonzero(~res.safe))
+        return {name: (res.actions[k] if res.changed[k] else proposed[name]) for k, name in enumerate(self._agents)}
