@@ -25,9 +25,10 @@ by its next position ``p'``:
 
 The proposed action passes all three: it is returned unchanged (bit for bit). Otherwise the UAV's
 candidates (the proposal and a grid of headings x horizontal fractions x climb fractions, in action
-units) are ranked by (not static, not recoverable, conflicts with decided UAVs, conflicts with
-proposals, distance of the applied velocity to the proposal's, m/s), and the first is taken: the
-nearest safe action, or the least unsafe one when no candidate is safe (the result says so).
+units) are tried by the distance of their applied velocity to the proposal's (m/s), nearest first,
+and the first that passes all three is taken; when none does, the least unsafe one by (not static,
+not recoverable, conflicts with decided UAVs, conflicts with proposals, distance), and the result
+says so. Both paths are compiled (numba); loading them is paid when a shield is built.
 
 What it does not guarantee: the look-ahead is two steps, so terrain that rises faster than the UAV
 can climb over more than two steps, or two UAVs boxed in by each other and a wall, can still end in
@@ -120,11 +121,43 @@ def _static_kernel(p, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, ou
 
 
 @numba.njit(cache=True)
+def _recoverable_one(p, v, v_min, v_max, lim_next, alpha, dirs, tol, dt, lo, hi, no_fly, min_clear,
+                     zp, nx, ny, x0, y0, inv_res, escape):
+    """Test 2 for one UAV at ``p (3,)`` flown at ``v (3,)``: some ``escape`` action (limit
+    ``lim_next``) reaches a position that passes test 1."""
+    e = escape.shape[0]
+    prev = np.empty((e, 3))
+    for q in range(e):
+        prev[q, 0], prev[q, 1], prev[q, 2] = v[0], v[1], v[2]
+    cmd = np.empty((e, 3))
+    ve = np.empty((e, 3))
+    moved = np.empty(e, dtype=np.bool_)
+    command_step(escape, prev, np.full(e, v_min), np.full(e, v_max), alpha, dirs, np.full(e, lim_next), tol,
+                 cmd, ve, moved)
+    pe = np.empty((e, 3))
+    for q in range(e):
+        for a in range(3):
+            pe[q, a] = p[a] + dt * ve[q, a]
+    ok = np.empty(e, dtype=np.bool_)
+    _static_kernel(pe, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, ok)
+    return np.any(ok)
+
+
+@numba.njit(cache=True)
+def _conflicts_one(p, others, col):
+    """How many rows of ``others (j, 3)`` lie inside the collision box ``col (3,)`` around ``p (3,)``."""
+    c = 0
+    for j in range(others.shape[0]):
+        if abs(p[0] - others[j, 0]) < col[0] and abs(p[1] - others[j, 1]) < col[1] and abs(p[2] - others[j, 2]) < col[2]:
+            c += 1
+    return c
+
+
+@numba.njit(cache=True)
 def _judge_kernel(acts, prev, p0, v_min, v_max, lim, lim_next, alpha, dirs, tol, dt, lo, hi, no_fly, min_clear,
                   zp, nx, ny, x0, y0, inv_res, escape, v_out, p_out, static_out, rec_out):
     """Rows ``r``: the command pipeline on ``acts[r]`` after ``prev[r]`` (limit ``lim[r]``), the next
-    position from ``p0[r]`` (eq. 2), test 1, and for rows that pass it test 2 (every ``escape``
-    action after the row's velocity, limit ``lim_next[r]``)."""
+    position from ``p0[r]`` (eq. 2), test 1, and for rows that pass it test 2 (limit ``lim_next[r]``)."""
     m = acts.shape[0]
     cmd = np.empty((m, 3))
     moved = np.empty(m, dtype=np.bool_)
@@ -133,35 +166,68 @@ def _judge_kernel(acts, prev, p0, v_min, v_max, lim, lim_next, alpha, dirs, tol,
         for a in range(3):
             p_out[r, a] = p0[r, a] + dt * v_out[r, a]
     _static_kernel(p_out, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, static_out)
-    e = escape.shape[0]
-    e_prev = np.empty((e, 3))
-    e_vmin = np.empty(e)
-    e_vmax = np.empty(e)
-    e_lim = np.empty(e)
-    e_cmd = np.empty((e, 3))
-    e_v = np.empty((e, 3))
-    e_moved = np.empty(e, dtype=np.bool_)
-    e_p = np.empty((e, 3))
-    e_ok = np.empty(e, dtype=np.bool_)
     for r in range(m):
-        rec_out[r] = False
-        if not static_out[r]:
+        rec_out[r] = static_out[r] and _recoverable_one(p_out[r], v_out[r], v_min[r], v_max[r], lim_next[r], alpha, dirs,
+                                                        tol, dt, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res,
+                                                        escape)
+
+
+@numba.njit(cache=True)
+def _select_kernel(acts, prev, p0, v_min, v_max, lim, lim_next, alpha, dirs, tol, dt, lo, hi, no_fly, min_clear,
+                   zp, nx, ny, x0, y0, inv_res, escape, decided, proposed, col, v_ref, chosen_p):
+    """One UAV's choice among candidate actions ``acts (M, 3)`` (row 0 the proposal) from ``p0 (3,)``
+    after ``prev (3,)``: the candidates are tried by distance of their applied velocity to ``v_ref
+    (3,)``, and the first that passes tests 1-3 (``decided``, ``proposed``: the other UAVs' next
+    positions) is taken; when none does, the lexicographic least unsafe of all. Writes its next
+    position into ``chosen_p (3,)``; returns (row, safe)."""
+    m = acts.shape[0]
+    prev_r = np.empty((m, 3))
+    p0_r = np.empty((m, 3))
+    for r in range(m):
+        for a in range(3):
+            prev_r[r, a] = prev[a]
+            p0_r[r, a] = p0[a]
+    cmd = np.empty((m, 3))
+    v = np.empty((m, 3))
+    moved = np.empty(m, dtype=np.bool_)
+    command_step(acts, prev_r, np.full(m, v_min), np.full(m, v_max), alpha, dirs, np.full(m, lim), tol, cmd, v, moved)
+    p = np.empty((m, 3))
+    dist = np.empty(m)
+    for r in range(m):
+        d2 = 0.0
+        for a in range(3):
+            p[r, a] = p0[a] + dt * v[r, a]
+            d2 += (v[r, a] - v_ref[a]) ** 2
+        dist[r] = np.sqrt(d2)
+    static = np.empty(m, dtype=np.bool_)
+    _static_kernel(p, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, static)
+    order = np.argsort(dist, kind="mergesort")  # stable: the proposal first among equals
+    for j in order:
+        if not static[j]:
             continue
-        for q in range(e):
+        if _conflicts_one(p[j], decided, col) or _conflicts_one(p[j], proposed, col):
+            continue
+        if _recoverable_one(p[j], v[j], v_min, v_max, lim_next, alpha, dirs, tol, dt, lo, hi, no_fly, min_clear,
+                            zp, nx, ny, x0, y0, inv_res, escape):
             for a in range(3):
-                e_prev[q, a] = v_out[r, a]
-            e_vmin[q] = v_min[r]
-            e_vmax[q] = v_max[r]
-            e_lim[q] = lim_next[r]
-        command_step(escape, e_prev, e_vmin, e_vmax, alpha, dirs, e_lim, tol, e_cmd, e_v, e_moved)
-        for q in range(e):
-            for a in range(3):
-                e_p[q, a] = p_out[r, a] + dt * e_v[q, a]
-        _static_kernel(e_p, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, e_ok)
-        for q in range(e):
-            if e_ok[q]:
-                rec_out[r] = True
-                break
+                chosen_p[a] = p[j, a]
+            return j, True
+    # No candidate is safe: the least unsafe, by (not static, not recoverable, conflicts with the
+    # decided UAVs, with the proposals, distance).
+    best = -1
+    bk0, bk1, bk2, bk3, bk4 = 2, 2, 1 << 30, 1 << 30, np.inf
+    for j in order:
+        k0 = 0 if static[j] else 1
+        k1 = 0 if (static[j] and _recoverable_one(p[j], v[j], v_min, v_max, lim_next, alpha, dirs, tol, dt, lo, hi,
+                                                  no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, escape)) else 1
+        k2 = _conflicts_one(p[j], decided, col)
+        k3 = _conflicts_one(p[j], proposed, col)
+        k4 = dist[j]
+        if (k0, k1, k2, k3, k4) < (bk0, bk1, bk2, bk3, bk4):
+            best, bk0, bk1, bk2, bk3, bk4 = j, k0, k1, k2, k3, k4
+    for a in range(3):
+        chosen_p[a] = p[best, a]
+    return best, False
 
 
 @dataclass(frozen=True)
@@ -216,6 +282,19 @@ class SafetyShield:
         self._escape = _heading_grid(s.escape_headings, (0.5,), (1.0, 0.0, -1.0))
         self._dirs = np.ascontiguousarray(w.vel_dirs, dtype=np.float64)
         self._grid_args = world.terrain.height_kernel_args()
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Run both compiled paths once on the starts, so that loading (or compiling) the numba
+        kernels is paid here, once per process, and not by the first timed decision."""
+        w = self._w
+        p = np.asarray(w.starts, dtype=np.float64)
+        k = np.zeros(1, dtype=np.int64)
+        self._judge(np.zeros((1, 3)), k, p[:1], np.zeros((1, 3)), True)
+        _select_kernel(self._grid[:2].copy(), np.zeros(3), p[0].copy(), float(w.v_min[0]), float(w.v_max[0]), -1.0,
+                       float(self._lim[0]), float(w.alpha_vel), self._dirs, self._tol, float(w.dt_s), self._lo, self._hi,
+                       self._no_fly, self._min_clear, *self._grid_args, self._escape, np.zeros((0, 3)), np.zeros((0, 3)),
+                       self._col, np.zeros(3), np.empty(3))
 
     @classmethod
     def for_env(cls, env: Any, settings: ShieldSettings | None = None) -> "SafetyShield":
@@ -286,23 +365,22 @@ class SafetyShield:
             return ShieldResult(out, changed, safe)
         # The slow path: UAVs in index order, each against the decided ones and the others' proposals.
         nxt = p1.copy()
+        lim = -1.0 if first_step else None
+        chosen = np.empty(3)
         for k in range(n):
-            if ok[k] and not (np.any(self._conflicts(nxt[k:k + 1], nxt[:k])) if k else False):
+            if ok[k] and not (k and self._conflicts(nxt[k:k + 1], nxt[:k]).any()):
                 continue
             cand = np.concatenate([a0[k:k + 1], self._grid])
-            mc = cand.shape[0]
-            vc, pc, static, rec = self._judge(cand, np.full(mc, k), np.repeat(p[k:k + 1], mc, axis=0),
-                                              np.repeat(vp[k:k + 1], mc, axis=0), first_step)
-            done = self._conflicts(pc, nxt[:k])
-            rest = self._conflicts(pc, nxt[k + 1:])
-            dist = np.linalg.norm(vc - v0[k], axis=1)
-            order = np.lexsort((dist, rest, done, ~rec, ~static))
-            j = int(order[0])
-            safe[k] = bool(static[j] and rec[j] and done[j] == 0 and rest[j] == 0)
+            j, is_safe = _select_kernel(
+                cand, vp[k], p[k], float(w.v_min[k]), float(w.v_max[k]), float(self._lim[k]) if lim is None else lim,
+                float(self._lim[k]), float(w.alpha_vel), self._dirs, self._tol, float(w.dt_s), self._lo, self._hi,
+                self._no_fly, self._min_clear, *self._grid_args, self._escape, np.ascontiguousarray(nxt[:k]),
+                np.ascontiguousarray(nxt[k + 1:]), self._col, np.ascontiguousarray(v0[k]), chosen)
+            safe[k] = bool(is_safe)
             if j != 0:
                 out[k] = cand[j]
                 changed[k] = True
-            nxt[k] = pc[j]
+            nxt[k] = chosen
         return ShieldResult(out, changed, safe)
 
 
