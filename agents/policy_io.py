@@ -173,6 +173,9 @@ class PolicyAgent:
         meta: its checkpoint metadata (optional; gives :attr:`env_kwargs` and checks the env's
             observation size at :meth:`reset`).
         deterministic: act with the Gaussian's mean (default) or sample.
+
+    Deterministic acting of a plain MLP actor runs in NumPy (:attr:`numpy_forward`), with the
+    weights as they are when the agent is built: build a new agent after the model trains.
     """
 
     def __init__(self, model: Any, meta: dict[str, Any] | None = None, *, deterministic: bool = True) -> None:
@@ -180,6 +183,13 @@ class PolicyAgent:
         self.meta = dict(meta) if meta is not None else None
         self.deterministic = bool(deterministic)
         self._agents: list[str] = []
+        self._layers = _numpy_actor(model) if self.deterministic else None
+
+    @property
+    def numpy_forward(self) -> bool:
+        """Whether :meth:`act_batch` runs the actor in NumPy (deterministic acting with a plain
+        MLP actor: :func:`_numpy_actor`) rather than through ``model.predict``."""
+        return self._layers is not None
 
     @classmethod
     def load(cls, directory: str | Path, *, deterministic: bool = True, device: str = "cpu") -> PolicyAgent:
@@ -213,6 +223,13 @@ class PolicyAgent:
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Actions ``(M, 3)`` float64 in [-1, 1] for observations ``(M, D)`` (one row per UAV)."""
         o = np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim)
+        if self._layers is not None:
+            x = o
+            for w, b, tanh in self._layers:
+                x = x @ w + b
+                if tanh:
+                    np.tanh(x, out=x)
+            return np.clip(x.astype(np.float64), -1.0, 1.0)
         a, _ = self.model.predict(o, deterministic=self.deterministic)
         return np.clip(np.asarray(a, dtype=np.float64).reshape(o.shape[0], -1), -1.0, 1.0)
 
@@ -221,3 +238,38 @@ class PolicyAgent:
         agents = [a for a in self._agents if a in observations] or list(observations)
         acts = self.act_batch(np.stack([observations[a] for a in agents]))
         return {a: acts[k] for k, a in enumerate(agents)}
+
+
+def _numpy_actor(model: Any) -> list[tuple[np.ndarray, np.ndarray, bool]] | None:
+    """The deterministic actor of an SB3 ``ActorCriticPolicy`` as float32 NumPy layers ``(W (in, out),
+    b (out,), tanh after)``: the flat observation through ``mlp_extractor.policy_net`` (Linear layers,
+    each followed by Tanh or not) and ``action_net``, i.e. the Gaussian's mean, which is what
+    ``model.predict(obs, deterministic=True)`` returns before its clip to the action box. The same
+    float32 arithmetic without torch's per-call overhead (a few hundred microseconds a call here);
+    tests/test_learning.py checks it against ``predict``. None for any other structure (an
+    observation that is not flat, a non-flatten or shared extractor, gSDE, squashed output, another
+    activation): such policies act through ``predict``."""
+    try:
+        import torch.nn as nn
+        from stable_baselines3.common.torch_layers import FlattenExtractor
+
+        pol = model.policy
+        plain = (type(pol).__name__ == "ActorCriticPolicy" and not pol.squash_output
+                 and not getattr(pol, "use_sde", False)
+                 and isinstance(getattr(pol, "pi_features_extractor", None), FlattenExtractor)
+                 and len(model.observation_space.shape) == 1
+                 and not list(getattr(pol.mlp_extractor, "shared_net", [])))
+        if not plain:
+            return None
+        layers: list[tuple[np.ndarray, np.ndarray, bool]] = []
+        for m in list(pol.mlp_extractor.policy_net) + [pol.action_net]:
+            if isinstance(m, nn.Linear):
+                layers.append((m.weight.detach().cpu().numpy().astype(np.float32).T.copy(),
+                               m.bias.detach().cpu().numpy().astype(np.float32).copy(), False))
+            elif isinstance(m, nn.Tanh) and layers and not layers[-1][2]:
+                layers[-1] = (layers[-1][0], layers[-1][1], True)
+            else:
+                return None
+        return layers
+    except Exception:  # noqa: BLE001 - any surprise: act through predict
+        return None

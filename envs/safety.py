@@ -288,8 +288,8 @@ class SafetyShield:
         """Run both compiled paths once on the starts, so that loading (or compiling) the numba
         kernels is paid here, once per process, and not by the first timed decision."""
         w = self._w
-        p = np.asarray(w.starts, dtype=np.float64)
-        k = np.zeros(1, dtype=np.int64)
+        p = np.array(w.starts, dtype=np.float64)  # a writable copy, as the positions of a real call (numba
+        k = np.zeros(1, dtype=np.int64)           # compiles read-only arrays apart)
         self._judge(np.zeros((1, 3)), k, p[:1], np.zeros((1, 3)), True)
         _select_kernel(self._grid[:2].copy(), np.zeros(3), p[0].copy(), float(w.v_min[0]), float(w.v_max[0]), -1.0,
                        float(self._lim[0]), float(w.alpha_vel), self._dirs, self._tol, float(w.dt_s), self._lo, self._hi,

@@ -220,8 +220,9 @@ def test_policy_checkpoint_round_trip_and_errors(tmp_path):
     batch = agent.act_batch(np.stack([obs[a] for a in env.possible_agents]))
     assert batch.shape == (2, 3) and np.all(np.abs(batch) <= 1)
     np.testing.assert_array_equal(np.stack([acts[a] for a in env.possible_agents]), batch)
-    np.testing.assert_array_equal(batch, model.predict(np.stack([obs[a] for a in env.possible_agents]),
-                                                       deterministic=True)[0].clip(-1, 1))
+    assert agent.numpy_forward  # the NumPy actor: predict's float32 arithmetic, summed in another order
+    np.testing.assert_allclose(batch, model.predict(np.stack([obs[a] for a in env.possible_agents]),
+                                                    deterministic=True)[0].clip(-1, 1), atol=1e-6, rtol=0)
     with pytest.raises(ValueError, match="observations have 26 values, the policy takes 51"):
         agent.reset(parallel_env(obs_version=1, **FAST))
     for bad, msg in (({**meta, "algo": "sac"}, "algo"), ({**meta, "obs_version": 3}, "obs_version"),

@@ -44,3 +44,16 @@ def test_heldout_config_names_the_shipped_checkpoints():
     for m in cfg["methods"]:
         for c in m.get("checkpoints", []):
             assert (ROOT / "configs" / c).resolve() == (CKPT / Path(c).name).resolve()
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_the_numpy_actor_is_the_policys_deterministic_action(name):
+    agent = PolicyAgent.load(CKPT / name)
+    assert agent.numpy_forward  # every shipped policy is a plain MLP actor
+    rng = np.random.default_rng(0)
+    lo, hi = agent.model.observation_space.low, agent.model.observation_space.high
+    obs = rng.uniform(lo, hi, size=(64, agent.obs_dim)).astype(np.float32)
+    want, _ = agent.model.predict(obs, deterministic=True)
+    np.testing.assert_allclose(agent.act_batch(obs), np.clip(want, -1.0, 1.0), atol=1e-6, rtol=0)
+    sampling = PolicyAgent.load(CKPT / name, deterministic=False)
+    assert not sampling.numpy_forward  # sampling acts through predict

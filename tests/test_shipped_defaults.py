@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 import baselines.planner as planner
+import baselines.planner_settings as planner_settings
 from baselines.planner import PlannerDefaultsError, PlannerSettings, load_planner_settings, shipped_defaults
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,7 +36,7 @@ def test_planner_settings_default_to_the_shipped_file():
 
 
 def test_missing_planner_defaults_fail_loudly(monkeypatch):
-    monkeypatch.setattr(planner, "DEFAULTS_FILE", "no_such_planner.yaml")
+    monkeypatch.setattr(planner_settings, "DEFAULTS_FILE", "no_such_planner.yaml")
     with pytest.raises(PlannerDefaultsError, match="no_such_planner.yaml.*missing"):
         PlannerSettings()
     with pytest.raises(PlannerDefaultsError, match="missing"):

@@ -1,0 +1,251 @@
+"""Settings of the iterative planner (:mod:`baselines.planner`): :class:`PlannerSettings`, validated
+from YAML, every field not given taken from the shipped defaults (``baselines/data/planner.yaml``,
+package data; ``configs/planner.yaml`` is a link to it), and the planner's error classes.
+
+``plan(scenario)`` from Python and ``skyrelay plan`` resolve the same settings through
+:func:`load_planner_settings` (tests/test_shipped_defaults.py).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from envs.core.fileio import read_package_yaml, read_yaml, validation_message, with_defaults
+
+from .anchors import AnchorSettings
+from .link_floors import LinkFloorSettings
+
+if TYPE_CHECKING:  # pragma: no cover
+    from envs.scenario.model import Scenario
+
+__all__ = [
+    "PlannerError",
+    "PlannerConfigError",
+    "PlannerDefaultsError",
+    "AdaptiveSettings",
+    "PlannerSettings",
+    "DEFAULTS_PACKAGE",
+    "DEFAULTS_FILE",
+    "load_planner_settings",
+    "shipped_defaults",
+    "settings_from_dict",
+]
+
+class PlannerError(RuntimeError):
+    """Base class of the planner's errors."""
+
+
+class PlannerConfigError(ValueError):
+    """Invalid planner settings; the message names the field and the reason."""
+
+
+class PlannerDefaultsError(PlannerError):
+    """The shipped default settings are missing or broken (an install problem, not a user's
+    settings: the settings' validation does not catch it)."""
+
+
+# --------------------------------------------------------------------------------------------
+# Settings
+# --------------------------------------------------------------------------------------------
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+DEFAULTS_PACKAGE = "baselines.data"
+DEFAULTS_FILE = "planner.yaml"
+"""The planner's default settings ship as package data: ``baselines/data/planner.yaml`` (also
+``configs/planner.yaml``, a link to it). Every field of :class:`PlannerSettings` not given takes its
+value from that file, so ``plan(scenario)`` behaves exactly as ``skyrelay plan``."""
+
+
+def shipped_defaults() -> dict[str, Any]:
+    """The shipped default settings, read from the package data (a fresh dict on each call).
+
+    Raises:
+        PlannerDefaultsError: the file is missing from the installed package, unreadable, or not a
+            mapping of settings.
+    """
+    data = read_package_yaml(DEFAULTS_PACKAGE, DEFAULTS_FILE, what="planner default settings", error=PlannerDefaultsError)
+    if not isinstance(data, dict):
+        raise PlannerDefaultsError(f"{DEFAULTS_PACKAGE}/{DEFAULTS_FILE}: expected a mapping of settings, got {type(data).__name__}")
+    return data
+
+
+class AdaptiveSettings(_Model):
+    """Parameters of the ``adaptive`` radius rule (see the module docstring); fields not given
+    take the shipped defaults (``adaptive:`` of :func:`shipped_defaults`).
+
+    Attributes:
+        margin_db: aim this far below the budget (dB) when converting the excess loss to a distance.
+        loss_slope_db_per_decade: how fast the loss is assumed to fall with distance: 20 is free
+            space (the largest shrink; diffraction over terrain falls faster, i.e. needs less).
+        max_shrink_fraction: never shrink below ``(1 - f) d`` in one update.
+        min_step_m: the fixed part of the cut (every failing radius drops at least this); None: ``r_con``.
+        neighbour_steps: known-good distances of this hop at steps ``i +- k`` count too.
+    """
+
+    margin_db: float = Field(ge=0.0, le=20.0)
+    loss_slope_db_per_decade: float = Field(ge=10.0, le=80.0)
+    max_shrink_fraction: float = Field(gt=0.0, lt=1.0)
+    min_step_m: float | None = Field(gt=0.0)
+    neighbour_steps: int = Field(ge=0, le=20)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _fill_defaults(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        base = shipped_defaults().get("adaptive")
+        return with_defaults(base, data) if isinstance(base, dict) else data
+
+
+class PlannerSettings(_Model):
+    """Settings of the iterative planner. Every field not given takes the shipped default
+    (:func:`shipped_defaults`, ``baselines/data/planner.yaml``), which says why each value is so.
+
+    Attributes:
+        solver: MILP solver (SCIP is far ahead at finding plans here, see the MILP notes).
+        formulation: ``compact`` (same optimum, fewer binaries) or ``paper``.
+        time_limit_s: wall-clock limit of each MILP solve.
+        rel_gap: relative gap at which a solve may stop (reported as optimal).
+        threads: solver threads (PuLP's SCIP interface is single-threaded).
+        seed: solver random seed.
+        msg: show the solver log.
+        max_iterations: cap on MILP solves.
+        total_time_limit_s: stop before starting a solve once this much wall time has passed
+            (None: no budget).
+        rule: radius update rule, ``fixed`` (paper IV-D) or ``adaptive``.
+        r_con_init_m: initial radius; None: the scenario's ``milp.r_con_init_m``.
+        free_space_radii: when :func:`plan` is given no radii, raise each directed hop's initial
+            radius to its link's free-space reach (:func:`free_space_reach_m` of the smaller budget
+            of its two directions) where that is longer: a radius below it would exclude
+            placements at which ITM may well close the link.
+        r_con_step_m: the fixed rule's ``r_con``; None: the scenario's ``milp.r_con_step_m``.
+        min_radius_m: stop ("radius exhausted") when an update takes some ``R_pqi`` to or below it.
+        radius_margin_m: the solver gets ``R - radius_margin_m`` (see the module docstring).
+        epsilon_chain: the bound (46) from the second iteration on: an integer, None (off), or
+            ``"scenario"`` (the scenario's ``milp.epsilon_chain``, itself None = off by default).
+        retry_without_chain_bound: on an infeasible / empty solve under (46), retry once without it.
+        preprocess_comm, preprocess_tin: Algorithms 1 and 2.
+        warm_start: start each solve from the previous plan (the first from the constructive plan).
+        fast_forward: apply the radius rule ``k`` times at once when the ``k - 1`` solves in between
+            could not change the plan (:func:`fast_forward_steps`); the record says ``k``.
+        no_chain_check: before the first solve of a whole mission, check whether a chain can close
+            at all (free-space bound, ITM at candidate placements, the straight-line heuristic);
+            where none does, plan without a chain in one solve (termination ``no_chain``).
+        carry_over_s: time limit (s) of the neighbourhood solve that carries the previous plan over
+            to the new radii (its motion binaries fixed, the chain re-decided; see the module
+            docstring); 0 turns it off. Counted in the iteration's build time.
+        reuse_model: build the MILP once per run and change only what Algorithm 3 changes between
+            solves (the radii ``R_pqi`` and bound (46): :meth:`~baselines.milp.model.MILPModel.set_radii`,
+            :meth:`~baselines.milp.model.MILPModel.set_chain_bound`); False builds it anew for every solve.
+        adaptive: parameters of the adaptive rule.
+        link_floors: the link-floor rule (:mod:`baselines.link_floors`): a claimed hop that ITM
+            refutes because the terrain blocks it raises its UAVs' altitude floors at that step
+            instead of shrinking its radius. ``compact`` only.
+        anchors: anchored claims (:mod:`baselines.anchors`): the MILP may also claim the chain with
+            every UAV in a box about the straight-line relay heuristic's ITM-verified relay
+            positions, and the first solve may start from the heuristic's flight. ``compact`` only.
+    """
+
+    solver: Literal["SCIP", "HIGHS", "CBC"]
+    formulation: Literal["compact", "paper"]
+    time_limit_s: float = Field(gt=0.0)
+    rel_gap: float = Field(ge=0.0, le=1.0)
+    threads: int = Field(ge=1, le=256)
+    seed: int | None
+    msg: bool
+    max_iterations: int = Field(ge=1, le=10000)
+    total_time_limit_s: float | None = Field(gt=0.0)
+    rule: Literal["fixed", "adaptive"]
+    r_con_init_m: float | None = Field(gt=0.0)
+    free_space_radii: bool
+    r_con_step_m: float | None = Field(gt=0.0)
+    min_radius_m: float = Field(ge=0.0)
+    radius_margin_m: float = Field(ge=0.0, le=10.0)
+    epsilon_chain: int | None | Literal["scenario"]
+    retry_without_chain_bound: bool
+    preprocess_comm: bool
+    preprocess_tin: bool
+    warm_start: bool
+    fast_forward: bool
+    no_chain_check: bool
+    carry_over_s: float = Field(ge=0.0)
+    reuse_model: bool
+    adaptive: AdaptiveSettings
+    link_floors: LinkFloorSettings
+    anchors: AnchorSettings
+
+    @model_validator(mode="before")
+    @classmethod
+    def _fill_defaults(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        return with_defaults(shipped_defaults(), data)
+
+    @model_validator(mode="after")
+    def _check(self) -> "PlannerSettings":
+        if isinstance(self.epsilon_chain, int) and not isinstance(self.epsilon_chain, bool) and self.epsilon_chain < 0:
+            raise ValueError(f"epsilon_chain must be a non-negative integer, None or 'scenario', got {self.epsilon_chain}")
+        if self.link_floors.enabled and self.formulation != "compact":
+            raise ValueError("link_floors.enabled needs formulation 'compact' (set link_floors: {enabled: false} for 'paper')")
+        if self.anchors.enabled and self.formulation != "compact":
+            raise ValueError("anchors.enabled needs formulation 'compact' (set anchors: {enabled: false} for 'paper')")
+        return self
+
+    def with_overrides(self, **changes: Any) -> "PlannerSettings":
+        """A validated copy with some fields changed (None values are ignored)."""
+        data = self.model_dump()
+        for k, v in changes.items():
+            if v is None:
+                continue
+            if k not in data:
+                raise PlannerConfigError(f"unknown planner setting {k!r}")
+            data[k] = v
+        return settings_from_dict(data)
+
+    def resolved(self, scenario: "Scenario") -> dict[str, Any]:
+        """The values in force for a scenario (scenario defaults filled in)."""
+        d = self.model_dump()
+        m = scenario.milp
+        d["r_con_init_m"] = float(self.r_con_init_m if self.r_con_init_m is not None else m.r_con_init_m)
+        d["r_con_step_m"] = float(self.r_con_step_m if self.r_con_step_m is not None else m.r_con_step_m)
+        d["epsilon_chain"] = m.epsilon_chain if self.epsilon_chain == "scenario" else self.epsilon_chain
+        return d
+
+
+def settings_from_dict(data: Any, *, source: str = "planner settings") -> PlannerSettings:
+    """Validate plain data into :class:`PlannerSettings` (fields not given: the shipped defaults;
+    errors name every bad field)."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise PlannerConfigError(f"{source}: expected a mapping, got {type(data).__name__}")
+    try:
+        return PlannerSettings.model_validate(data)
+    except ValidationError as exc:
+        raise PlannerConfigError(validation_message(exc, title=f"{source}: invalid planner settings", root="(settings)")) from None
+
+
+def load_planner_settings(path: str | Path | None = None) -> PlannerSettings:
+    """Load planner settings from YAML; None: the shipped defaults (what ``PlannerSettings()`` is).
+
+    The file holds the settings at top level or under a ``planner:`` key; settings it leaves out
+    take the shipped defaults.
+
+    Raises:
+        PlannerConfigError: unreadable or malformed YAML, unknown keys, values out of range.
+        PlannerDefaultsError: the shipped defaults are missing from the installed package.
+    """
+    if path is None:
+        return settings_from_dict({}, source=f"{DEFAULTS_PACKAGE}/{DEFAULTS_FILE}")
+    p = Path(path)
+    data = read_yaml(p, what="planner settings", error=PlannerConfigError)
+    if isinstance(data, dict) and set(data) == {"planner"}:
+        data = data["planner"]
+    return settings_from_dict(data, source=str(p))
