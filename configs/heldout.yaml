@@ -60,5 +60,5 @@ methods:
 env: {link_mode: itm}
 stats: {confidence: 0.95, n_boot: 2000, seed: 0}
 trajectory_plots: 4         # traj_<scenario>.png for the first four scenarios
-plot_methods: null          # beside the planner: the policies (none listed: straight_line)
+plot_methods: [bc, bc_shield, dagger_shield, straight_line_shield]   # drawn beside the planner (null: the policies)
 training_configs: null      # null: configs/demos*.yaml, *train*, bc*, dagger*, ppo*, planner_suite*

@@ -386,7 +386,9 @@ class SafetyShield:
 
 class ShieldedPolicy:
     """Any policy with the ``reset(env)`` / ``act(observations, infos)`` protocol, its actions
-    passed through a :class:`SafetyShield` built for the env at every ``reset``.
+    passed through a :class:`SafetyShield` built for the env at every ``reset``. It reads the
+    state from the ParallelEnv's infos (``positions_m``, ``velocities_mps``, ``step``), as
+    :func:`baselines.heuristics.run_episode` passes them.
 
     Attributes:
         inner: the wrapped policy. settings: the shield's settings.
