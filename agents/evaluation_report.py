@@ -16,7 +16,8 @@ Metrics per run (one row of ``per_scenario.csv``: scenario x method x seed; :fun
 - ``decision_p50_ms``, ``decision_p99_ms``: percentiles of the wall time per decision;
   ``episode_compute_s``: per episode; ``planner_wall_s``: the planner's wall time on the scenario
   (from its plan file), and ``compute_ratio = planner_wall_s / episode_compute_s``.
-- ``shield_changed``: UAV-steps whose action the safety shield replaced (methods with ``shield``).
+- ``shield_changed``: UAV-steps whose action the safety shield replaced (methods with ``shield``);
+  ``shield_unsafe``: UAV-steps at which no candidate was safe (the least unsafe was sent).
 
 Aggregates (``aggregate.csv``; :func:`aggregate_rows`): per method and metric, over its runs
 (scenarios x seeds), the mean, median and IQM with 95 % stratified bootstrap intervals
@@ -66,7 +67,7 @@ ROW_FIELDS: tuple[str, ...] = (
     "penalty_total", "pen_area", "pen_no_fly", "pen_collision", "pen_ground", "pen_early_end",
     *(f"viol_{k}" for k in VIOLATIONS), "terminated_at", "J_random", "J_planner", "norm_score", "norm_cost",
     "decisions", "decision_p50_ms", "decision_p99_ms", "episode_compute_s", "planner_wall_s", "compute_ratio",
-    "cache_hit", "termination", "replay_error_m", "checkpoint", "shield_changed",
+    "cache_hit", "termination", "replay_error_m", "checkpoint", "shield_changed", "shield_unsafe",
 )
 """Columns of ``per_scenario.csv``."""
 
@@ -98,7 +99,8 @@ def run_rows(key: str, world: World, runs: Sequence[Run]) -> list[dict[str, Any]
                    n_uavs=sc.n_uavs, terrain=terrain_name(world), n_steps=sc.n_steps,
                    cache_hit=r.meta.get("cache_hit", ""), termination=r.meta.get("termination", ""),
                    replay_error_m=r.meta.get("replay_error_m", _NAN), checkpoint=r.meta.get("checkpoint", ""),
-                   planner_wall_s=r.planner_wall_s, terminated_at="", shield_changed=r.meta.get("shield_changed", ""))
+                   planner_wall_s=r.planner_wall_s, terminated_at="", shield_changed=r.meta.get("shield_changed", ""),
+                   shield_unsafe=r.meta.get("shield_unsafe", ""))
         s = r.score
         if s is not None:
             c = s.costs_itm

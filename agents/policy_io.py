@@ -174,8 +174,8 @@ class PolicyAgent:
             observation size at :meth:`reset`).
         deterministic: act with the Gaussian's mean (default) or sample.
 
-    Deterministic acting of a plain MLP actor runs in NumPy (:attr:`numpy_forward`), with the
-    weights as they are when the agent is built: build a new agent after the model trains.
+    Deterministic acting of a plain MLP actor runs in NumPy (:attr:`numpy_forward`) on a copy of
+    the weights, taken again whenever a parameter changed in place since (torch's version counters).
     """
 
     def __init__(self, model: Any, meta: dict[str, Any] | None = None, *, deterministic: bool = True) -> None:
@@ -184,6 +184,7 @@ class PolicyAgent:
         self.deterministic = bool(deterministic)
         self._agents: list[str] = []
         self._layers = _numpy_actor(model) if self.deterministic else None
+        self._versions = _param_versions(model) if self._layers is not None else None
 
     @property
     def numpy_forward(self) -> bool:
@@ -223,6 +224,10 @@ class PolicyAgent:
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """Actions ``(M, 3)`` float64 in [-1, 1] for observations ``(M, D)`` (one row per UAV)."""
         o = np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim)
+        if self._layers is not None:
+            if _param_versions(self.model) != self._versions:  # trained since: take the new weights
+                self._layers = _numpy_actor(self.model)
+                self._versions = _param_versions(self.model) if self._layers is not None else None
         if self._layers is not None:
             x = o
             for w, b, tanh in self._layers:
@@ -273,3 +278,9 @@ def _numpy_actor(model: Any) -> list[tuple[np.ndarray, np.ndarray, bool]] | None
         return layers
     except Exception:  # noqa: BLE001 - any surprise: act through predict
         return None
+
+
+def _param_versions(model: Any) -> tuple[int, ...]:
+    """Torch's in-place version counter of every parameter of the policy (changes when it trains)."""
+    return tuple(int(t._version) for t in model.policy.parameters())
+

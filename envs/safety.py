@@ -18,21 +18,27 @@ by its next position ``p'``:
 1. *static*: inside the area shrunk by ``margin_m``, outside every no-fly box grown by ``margin_m``,
    and at least ``d_TIN + ground_margin_m`` above the real terrain (bilinear, as the environment);
 2. *recoverable*: some action of a small escape set (8 headings x climb / level / descent, plus a
-   vertical climb and descent) leads from ``p'`` to a statically safe position one step later, so the
-   filter does not fly into a corner that the minimum speed ``V_min`` cannot leave;
+   vertical climb and descent), held from ``p'`` until the acceleration limit no longer holds the
+   velocity back, keeps every position on test 1 (one step without a limit; the braking steps with
+   one), so the filter does not fly into a corner that the minimum speed ``V_min`` or the limit
+   cannot leave;
 3. *clear*: outside the collision box (31)-(34), grown by ``margin_m``, of every UAV already decided
    this step (lower index) and of the proposed next positions of the others.
 
 The proposed action passes all three: it is returned unchanged (bit for bit). Otherwise the UAV's
 candidates (the proposal and a grid of headings x horizontal fractions x climb fractions, in action
-units) are tried by the distance of their applied velocity to the proposal's (m/s), nearest first,
-and the first that passes all three is taken; when none does, the least unsafe one by (not static,
-not recoverable, conflicts with decided UAVs, conflicts with proposals, distance), and the result
-says so. Both paths are compiled (numba); loading them is paid when a shield is built.
+units, and the escape set) are tried by the distance of their applied velocity to the proposal's
+(m/s), nearest first, and the first that passes all three is taken; when none does, the least unsafe
+one by (how far its next position is from test 1, m: missing clearance, distance outside the area,
+depth inside a no-fly box; not recoverable; conflicts with decided UAVs, with proposals; distance),
+and the result says so. Both paths are compiled (numba); loading them is paid when a shield is built.
 
-What it does not guarantee: the look-ahead is two steps, so terrain that rises faster than the UAV
-can climb over more than two steps, or two UAVs boxed in by each other and a wall, can still end in
-a violation; the evaluator counts every one as usual (:func:`envs.mission.evaluate.score`).
+What it does not guarantee: the look-ahead ends once an escape is established, so terrain that
+rises faster than the UAV can climb for longer than that, or two UAVs boxed in by each other and a
+wall, can still end in a violation; the evaluator counts every one as usual
+(:func:`envs.mission.evaluate.score`). Its kernels are compiled with numba's cache, which does not
+see edits to the kernels they call in other files (``command_step``, the terrain's
+``height_kernel``): after changing those, clear the ``__pycache__`` folders.
 """
 
 from __future__ import annotations
@@ -101,46 +107,80 @@ def _heading_grid(n_headings: int, horizontal: tuple[float, ...], climb: tuple[f
 
 
 @numba.njit(cache=True)
-def _static_kernel(p, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, out):
-    """Test 1 for positions ``p (m, 3)``: inside ``lo..hi``, outside every (grown) no-fly box, at
-    least ``min_clear`` above the terrain; written into ``out (m,)``."""
+def _badness_kernel(p, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, out):
+    """How far positions ``p (m, 3)`` are from passing test 1, m, written into ``out (m,)``: the
+    clearance missing below ``min_clear``, plus the distance outside ``lo..hi``, plus the depth
+    inside each (grown) no-fly box (its distance to the nearest face). 0 exactly where test 1
+    passes (a box's boundary is outside it, the area's inside, as in the evaluator)."""
     m = p.shape[0]
     h = height_kernel(zp, nx, ny, x0, y0, inv_res, np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]))
     for r in range(m):
-        ok = p[r, 2] - h[r] >= min_clear
+        bad = max(min_clear - (p[r, 2] - h[r]), 0.0)
         for a in range(3):
-            if p[r, a] < lo[a] or p[r, a] > hi[a]:
-                ok = False
-        if ok:
-            for b in range(no_fly.shape[0]):
-                if (no_fly[b, 0] < p[r, 0] < no_fly[b, 1] and no_fly[b, 2] < p[r, 1] < no_fly[b, 3]
-                        and no_fly[b, 4] < p[r, 2] < no_fly[b, 5]):
-                    ok = False
-                    break
-        out[r] = ok
+            bad += max(lo[a] - p[r, a], 0.0) + max(p[r, a] - hi[a], 0.0)
+        for b in range(no_fly.shape[0]):
+            depth = min(p[r, 0] - no_fly[b, 0], no_fly[b, 1] - p[r, 0], p[r, 1] - no_fly[b, 2],
+                        no_fly[b, 3] - p[r, 1], p[r, 2] - no_fly[b, 4], no_fly[b, 5] - p[r, 2])
+            if depth > 0.0:
+                bad += depth
+        out[r] = bad
+
+
+@numba.njit(cache=True)
+def _static_kernel(p, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, out):
+    """Test 1 for positions ``p (m, 3)``: inside ``lo..hi``, outside every (grown) no-fly box, at
+    least ``min_clear`` above the terrain; written into ``out (m,)``."""
+    bad = np.empty(p.shape[0])
+    _badness_kernel(p, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, bad)
+    for r in range(p.shape[0]):
+        out[r] = bad[r] <= 0.0
 
 
 @numba.njit(cache=True)
 def _recoverable_one(p, v, v_min, v_max, lim_next, alpha, dirs, tol, dt, lo, hi, no_fly, min_clear,
                      zp, nx, ny, x0, y0, inv_res, escape):
-    """Test 2 for one UAV at ``p (3,)`` flown at ``v (3,)``: some ``escape`` action (limit
-    ``lim_next``) reaches a position that passes test 1."""
-    e = escape.shape[0]
-    prev = np.empty((e, 3))
-    for q in range(e):
-        prev[q, 0], prev[q, 1], prev[q, 2] = v[0], v[1], v[2]
-    cmd = np.empty((e, 3))
-    ve = np.empty((e, 3))
-    moved = np.empty(e, dtype=np.bool_)
-    command_step(escape, prev, np.full(e, v_min), np.full(e, v_max), alpha, dirs, np.full(e, lim_next), tol,
-                 cmd, ve, moved)
-    pe = np.empty((e, 3))
-    for q in range(e):
+    """Test 2 for one UAV at ``p (3,)`` flown at ``v (3,)``: some ``escape`` action, held until the
+    acceleration limit ``lim_next`` (m/s per step; negative: none) no longer holds the velocity
+    back, keeps every position it passes through on test 1. Without a limit that is one step; with
+    one, the braking steps too (at most ``2 V_max / lim + 1``, capped at 40)."""
+    n_max = 1
+    if lim_next > 0.0:
+        n_max = min(int(np.ceil(2.0 * v_max / lim_next)) + 1, 40)
+    one_a = np.empty((1, 3))
+    one_prev = np.empty((1, 3))
+    one_cmd = np.empty((1, 3))
+    one_v = np.empty((1, 3))
+    one_moved = np.empty(1, dtype=np.bool_)
+    one_p = np.empty((1, 3))
+    one_ok = np.empty(1, dtype=np.bool_)
+    vmin1 = np.full(1, v_min)
+    vmax1 = np.full(1, v_max)
+    lim1 = np.full(1, lim_next)
+    for q in range(escape.shape[0]):
         for a in range(3):
-            pe[q, a] = p[a] + dt * ve[q, a]
-    ok = np.empty(e, dtype=np.bool_)
-    _static_kernel(pe, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, ok)
-    return np.any(ok)
+            one_a[0, a] = escape[q, a]
+            one_prev[0, a] = v[a]
+            one_p[0, a] = p[a]
+        good = False
+        for _ in range(n_max):
+            held = False
+            if lim_next >= 0.0:
+                for a in range(3):
+                    if abs(min(max(escape[q, a], -1.0), 1.0) * v_max - one_prev[0, a]) > lim_next:
+                        held = True
+            command_step(one_a, one_prev, vmin1, vmax1, alpha, dirs, lim1, tol, one_cmd, one_v, one_moved)
+            for a in range(3):
+                one_p[0, a] += dt * one_v[0, a]
+                one_prev[0, a] = one_v[0, a]
+            _static_kernel(one_p, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, one_ok)
+            if not one_ok[0]:
+                break
+            if not held:
+                good = True
+                break
+        if good:
+            return True
+    return False
 
 
 @numba.njit(cache=True)
@@ -212,12 +252,14 @@ def _select_kernel(acts, prev, p0, v_min, v_max, lim, lim_next, alpha, dirs, tol
             for a in range(3):
                 chosen_p[a] = p[j, a]
             return j, True
-    # No candidate is safe: the least unsafe, by (not static, not recoverable, conflicts with the
-    # decided UAVs, with the proposals, distance).
+    # No candidate is safe: the least unsafe, by (how far from test 1, m; not recoverable; conflicts
+    # with the decided UAVs, with the proposals; distance).
+    bad = np.empty(m)
+    _badness_kernel(p, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, bad)
     best = -1
-    bk0, bk1, bk2, bk3, bk4 = 2, 2, 1 << 30, 1 << 30, np.inf
+    bk0, bk1, bk2, bk3, bk4 = np.inf, 2, 1 << 30, 1 << 30, np.inf
     for j in order:
-        k0 = 0 if static[j] else 1
+        k0 = bad[j]
         k1 = 0 if (static[j] and _recoverable_one(p[j], v[j], v_min, v_max, lim_next, alpha, dirs, tol, dt, lo, hi,
                                                   no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, escape)) else 1
         k2 = _conflicts_one(p[j], decided, col)
@@ -280,6 +322,7 @@ class SafetyShield:
         self._grid = _heading_grid(s.n_headings, s.horizontal_fractions, s.climb_fractions)
         self._uavs = np.arange(n)
         self._escape = _heading_grid(s.escape_headings, (0.5,), (1.0, 0.0, -1.0))
+        self._grid = np.concatenate([self._grid, self._escape])  # the escapes test 2 counts on are candidates too
         self._dirs = np.ascontiguousarray(w.vel_dirs, dtype=np.float64)
         self._grid_args = world.terrain.height_kernel_args()
         self._warm_up()

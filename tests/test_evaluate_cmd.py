@@ -305,7 +305,8 @@ def test_evaluate_end_to_end_with_cheap_methods_and_a_policy(tmp_path, tiny_worl
     assert len(rows) == 2 * (1 + 1 + 2 + 2 + 2)
     shielded = [r for r in rows if r["method"] == "bc_shield"]
     assert len(shielded) == 4 and all(r["shield_changed"].isdigit() for r in shielded)
-    assert all(r["shield_changed"] == "" for r in rows if r["method"] != "bc_shield")
+    assert all(r["shield_changed"] == r["shield_unsafe"] == "" for r in rows if r["method"] != "bc_shield")
+    assert all(r["shield_unsafe"].isdigit() for r in shielded)
     assert all(sum(int(r[f"viol_{k}"]) for k in ("area", "no_fly", "collision", "ground", "crash")) == 0 for r in shielded)
     assert {(r["method"], r["seed"]) for r in rows if r["method"] in ("bc", "random")} == {
         ("bc", "0"), ("bc", "1"), ("random", "0"), ("random", "1")}

@@ -129,3 +129,57 @@ def test_settings_are_checked():
         ShieldSettings(climb_fractions=(2.0,))
     with pytest.raises(RuntimeError, match="reset"):
         ShieldedPolicy(RandomPolicy(0)).act({}, {})
+
+
+class _Predicting:
+    """A shielded policy that records the shield's predicted next positions of the actions it sends."""
+
+    def __init__(self, inner):
+        self.inner, self.predicted = inner, []
+
+    def reset(self, env):
+        self.inner.reset(env)
+
+    def act(self, observations, infos):
+        a = self.inner.act(observations, infos)
+        info = infos["uav_0"]
+        acts = np.stack([a[f"uav_{k}"] for k in range(len(a))])
+        _, p1, _, _ = self.inner.shield._judge(acts, np.arange(len(a)), info["positions_m"], info["velocities_mps"],
+                                               int(info["step"]) == 0)
+        self.predicted.append(p1)
+        return a
+
+
+@pytest.mark.parametrize("n_uavs,seed,accel", [(4, 2, 1.0), (3, 5, 2.0), (2, 1, None)])
+def test_the_shield_flies_what_the_env_flies_with_and_without_an_acceleration_limit(n_uavs, seed, accel):
+    """Its model is the environment's (positions predicted exactly), and under an acceleration limit
+    its look-ahead covers the braking: on this case a 2-step look-ahead let random actions dive at
+    step 0 (no limit there) into 33 area and 11 ground violations and a crash."""
+    sc = ScenarioSampler(SamplerConfig(n_uavs=n_uavs)).sample(seed)
+    kw = {} if accel is None else {"max_accel_mps2": accel}
+    pol = ShieldedPolicy(RandomPolicy(0))
+    probe = _Predicting(pol)
+    res = run_episode(parallel_env(scenario=sc, link_mode="proxy", itm_diagnostics=False, **kw), probe, seed=0)
+    np.testing.assert_array_equal(np.stack(probe.predicted), res.trajectory.positions_m[1:])
+    assert res.score.n_steps == sc.n_steps and sum(res.score.violation_counts.values()) == 0
+    assert pol.n_unsafe == 0
+
+
+def test_with_no_safe_candidate_the_least_unsafe_is_sent(env):
+    """A UAV on the ground cannot climb to d_TIN + margin in one step: nothing is safe, and the
+    shield sends the candidate nearest to safety (a climb), not the proposal (a dive)."""
+    w = env.world.arrays
+    sh = SafetyShield.for_env(env)
+    p = _state(env, [[1500.0, 1500.0], [1500.0, 3000.0]], 250.0)
+    p[0, 2] = env.world.terrain.height(p[:1, 0], p[:1, 1])[0] + 1.0
+    a = np.array([[0.0, 0.0, -1.0], [0.3, 0.0, 0.0]])
+    res = sh.filter(p, np.zeros((2, 3)), a, first_step=True)
+    assert not res.safe[0] and res.changed[0] and res.safe[1]
+    v = _applied(env, res.actions, None)
+    p1 = p + w.dt_s * v
+    climb = p1[0, 2] - env.world.terrain.height(p1[:1, 0], p1[:1, 1])[0]
+    best = -np.inf  # the highest clearance any candidate reaches
+    for cand in np.concatenate([a[:1], sh._grid]):
+        q = p[0] + w.dt_s * _applied(env, np.stack([cand, a[1]]), None)[0]
+        best = max(best, q[2] - env.world.terrain.height(q[:1], q[1:2])[0])
+    assert climb == pytest.approx(best, abs=1e-6) and climb > 50.0

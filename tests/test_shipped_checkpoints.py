@@ -57,3 +57,17 @@ def test_the_numpy_actor_is_the_policys_deterministic_action(name):
     np.testing.assert_allclose(agent.act_batch(obs), np.clip(want, -1.0, 1.0), atol=1e-6, rtol=0)
     sampling = PolicyAgent.load(CKPT / name, deterministic=False)
     assert not sampling.numpy_forward  # sampling acts through predict
+
+
+def test_the_numpy_actor_follows_training_in_place():
+    import torch
+
+    agent = PolicyAgent.load(CKPT / "bc_s0")
+    obs = np.zeros((2, agent.obs_dim), dtype=np.float32)
+    before = agent.act_batch(obs)
+    with torch.no_grad():
+        agent.model.policy.action_net.bias.add_(0.05)  # as an optimiser step would
+    want, _ = agent.model.predict(obs, deterministic=True)
+    after = agent.act_batch(obs)
+    np.testing.assert_allclose(after, np.clip(want, -1.0, 1.0), atol=1e-6, rtol=0)
+    assert not np.allclose(after, before)
