@@ -525,6 +525,18 @@ def test_second_signal_stops_at_once_and_leaves_the_folder(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["planner.yaml", "run", "short.yaml"]
 
 
+@pytest.fixture
+def sigint_default():
+    """SIGINT as an interactive Python has it (KeyboardInterrupt): a test run started in the
+    background by a shell (``nohup``, ``cmd &``) inherits SIGINT ignored, which StopSignals rightly
+    leaves alone, so the in-process signal tests set it for their duration."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def _run_in_process(tmp_path: Path, one_plan: Plan, monkeypatch, *, patch_save: bool = False,
                     patch_draw: bool = False) -> int:
     """``skyrelay plan`` in this process with the planner replaced by ``one_plan``; SIGINT sent to
@@ -560,7 +572,7 @@ def _run_in_process(tmp_path: Path, one_plan: Plan, monkeypatch, *, patch_save: 
     return rc
 
 
-def test_signal_while_saving_finishes_the_unit(tmp_path, one_plan, monkeypatch, capsys):
+def test_signal_while_saving_finishes_the_unit(tmp_path, one_plan, monkeypatch, capsys, sigint_default):
     rc = _run_in_process(tmp_path, one_plan, monkeypatch, patch_save=True)
     assert rc == 130
     manifest = _assert_complete_run(tmp_path / "run", "interrupted")
@@ -568,7 +580,7 @@ def test_signal_while_saving_finishes_the_unit(tmp_path, one_plan, monkeypatch, 
     assert Plan.load(tmp_path / "run").n_steps == one_plan.n_steps
 
 
-def test_signal_while_drawing_keeps_the_plan(tmp_path, one_plan, monkeypatch, capsys):
+def test_signal_while_drawing_keeps_the_plan(tmp_path, one_plan, monkeypatch, capsys, sigint_default):
     rc = _run_in_process(tmp_path, one_plan, monkeypatch, patch_draw=True)
     assert rc == 130
     manifest = _assert_complete_run(tmp_path / "run", "interrupted")
@@ -576,7 +588,7 @@ def test_signal_while_drawing_keeps_the_plan(tmp_path, one_plan, monkeypatch, ca
     assert "interrupted" in capsys.readouterr().err
 
 
-def test_stop_signals_modes():
+def test_stop_signals_modes(sigint_default):
     from agents.plan_cmd import Interrupted, StopSignals
 
     before = (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM))
