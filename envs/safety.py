@@ -389,9 +389,13 @@ class SafetyShield:
         """
         w = self._w
         n = w.n_uavs
-        p = np.asarray(positions_m, dtype=np.float64).reshape(n, 3)
-        vp = np.asarray(v_prev_mps, dtype=np.float64).reshape(n, 3)
-        a0 = np.asarray(actions, dtype=np.float64).reshape(n, 3)
+        p = np.asarray(positions_m, dtype=np.float64)
+        vp = np.asarray(v_prev_mps, dtype=np.float64)
+        a0 = np.asarray(actions, dtype=np.float64)
+        for name, x in (("positions_m", p), ("v_prev_mps", vp), ("actions", a0)):
+            if x.shape != (n, 3):
+                raise ValueError(f"SafetyShield.filter: {name} must be ({n}, 3) for this scenario's {n} UAV(s), "
+                                 f"got shape {x.shape}")
         if not np.all(np.isfinite(a0)):
             return ShieldResult(a0.copy(), np.zeros(n, dtype=bool), np.zeros(n, dtype=bool))  # the env reports it
         # The fast path: every proposal at once.

@@ -131,6 +131,15 @@ def test_settings_are_checked():
         ShieldedPolicy(RandomPolicy(0)).act({}, {})
 
 
+def test_bad_shapes_are_named(env):
+    sh = SafetyShield.for_env(env)
+    p = np.asarray(env.world.scenario.starts_m, dtype=np.float64)
+    with pytest.raises(ValueError, match=r"actions must be \(2, 3\).*got shape \(3, 3\)"):
+        sh.filter(p, np.zeros((2, 3)), np.zeros((3, 3)), first_step=True)
+    with pytest.raises(ValueError, match="positions_m"):
+        sh.filter(p[:1], np.zeros((2, 3)), np.zeros((2, 3)), first_step=True)
+
+
 class _Predicting:
     """A shielded policy that records the shield's predicted next positions of the actions it sends."""
 
