@@ -1,10 +1,11 @@
 """Statistics of a demonstrations dataset (issue 12: the reference set ships with its expert's statistics).
 
-    python bench/demos_stats.py DATASET_DIR [--out DATASET_DIR/STATS.md]
+    python bench/demos_stats.py DATASET_DIR [--out DATASET_DIR/STATS.md] [--timings]
 
 Reads only the manifest (``manifest.jsonl``, :func:`agents.demos_format.read_manifest`) and the shard
 sizes: episodes by fleet size and terrain, the expert's status and termination, steps with the chain
-up under ITM, J under ITM, violations, and bytes per episode.
+up under ITM, J under ITM, violations, and bytes per episode. ``--timings`` also opens every shard for
+its recorded wall times (``meta.timings``: expert and replay seconds per episode).
 """
 
 from __future__ import annotations
@@ -59,12 +60,38 @@ def stats_markdown(root: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+def timings_markdown(root: Path) -> str:
+    """Wall seconds per episode from the shards' ``meta.timings`` (expert + replay), by fleet size,
+    and the demonstrations per hour and worker that their mean gives."""
+    import json
+
+    per_k: dict[int, list[float]] = {}
+    for e in read_manifest(root):
+        if e.get("status") != "ok" or not (root / e["shard"]).is_file():
+            continue
+        with np.load(root / e["shard"], allow_pickle=False) as z:
+            t = json.loads(str(z["meta"])).get("timings") or {}
+        if "total_s" in t:
+            per_k.setdefault(int(e["n_uavs"]), []).append(float(t["total_s"]))
+    every = np.array([x for v in per_k.values() for x in v])
+    if every.size == 0:
+        return "no timings recorded\n"
+    lines = [f"seconds per episode (expert + replay), {every.size} episodes: median {np.median(every):.1f}, "
+             f"mean {every.mean():.1f}, max {every.max():.1f}"]
+    lines += [f"- {k} UAVs: {len(v)} episodes, median {np.median(v):.1f} s" for k, v in sorted(per_k.items())]
+    lines.append(f"demonstrations per hour and worker (from the mean): {3600.0 / every.mean():.0f}")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("dataset")
     ap.add_argument("--out", default=None, help="write the markdown here too")
+    ap.add_argument("--timings", action="store_true", help="also the wall seconds per episode (opens every shard)")
     a = ap.parse_args(argv)
     text = stats_markdown(Path(a.dataset))
+    if a.timings:
+        text += "\n" + timings_markdown(Path(a.dataset))
     if a.out:
         Path(a.out).write_text(text, encoding="utf-8")
     print(text, end="")

@@ -3,9 +3,10 @@
 # seeds 0-299; the held-out suite (configs/heldout.yaml) uses seeds from 1000 on.
 #   skyrelay demos configs/demos_reference.yaml --out datasets/demos_reference --workers 2
 # Rerun the same command to resume; a scenario whose expert fails is recorded with its reason.
-# datasets/demos_reference ships the first 38 episodes (seeds 0-37; its STATS.md), generated before
-# the planner's anchored phase: the command refuses to extend it (the expert changed); generate the
-# whole set into a new --out (about 70 s an episode on one core, bench/results/demos_throughput.md).
+# datasets/demos_reference ships the paper episode and seeds 0-143 (145 episodes, 19.4 MB, under the
+# issue's 20 MB; its STATS.md), generated at commit 108fec1 (the planner with its anchored phase) as the
+# start of the whole set: the same command on that folder resumes it towards all 301 (about 63 s an
+# episode a worker, bench/results/demos_reference_full.md).
 # Budget per scenario: solves of at most 10 s, no new solve after 60 s (the shipped planner
 # settings otherwise): a demonstration is the plan the planner returns within that budget, and
 # its expert status (converged / no_chain / time_budget ...) is in the manifest to filter on.
