@@ -334,6 +334,7 @@ class SafetyShield:
         p = np.array(w.starts, dtype=np.float64)  # a writable copy, as the positions of a real call (numba
         k = np.zeros(1, dtype=np.int64)           # compiles read-only arrays apart)
         self._judge(np.zeros((1, 3)), k, p[:1], np.zeros((1, 3)), True)
+        _conflicts_one(p[0], p[:0], self._col)
         _select_kernel(self._grid[:2].copy(), np.zeros(3), p[0].copy(), float(w.v_min[0]), float(w.v_max[0]), -1.0,
                        float(self._lim[0]), float(w.alpha_vel), self._dirs, self._tol, float(w.dt_s), self._lo, self._hi,
                        self._no_fly, self._min_clear, *self._grid_args, self._escape, np.zeros((0, 3)), np.zeros((0, 3)),
@@ -365,13 +366,6 @@ class SafetyShield:
                       float(w.alpha_vel), self._dirs, self._tol, float(w.dt_s), self._lo, self._hi, self._no_fly,
                       self._min_clear, *self._grid_args, self._escape, v, p1, static, rec)
         return v, p1, static, rec
-
-    def _conflicts(self, p: np.ndarray, others: np.ndarray) -> np.ndarray:
-        """``(m,)`` int: how many of ``others (j, 3)`` lie inside the grown collision box of each of ``p (m, 3)``."""
-        if others.shape[0] == 0:
-            return np.zeros(p.shape[0], dtype=np.int64)
-        close = np.all(np.abs(p[:, None, :] - others[None, :, :]) < self._col, axis=2)
-        return np.count_nonzero(close, axis=1)
 
     # ---- the filter -------------------------------------------------------------------------
     def filter(self, positions_m: np.ndarray, v_prev_mps: np.ndarray, actions: np.ndarray, *,
@@ -412,14 +406,13 @@ class SafetyShield:
             return ShieldResult(out, changed, safe)
         # The slow path: UAVs in index order, each against the decided ones and the others' proposals.
         nxt = p1.copy()
-        lim = -1.0 if first_step else None
         chosen = np.empty(3)
         for k in range(n):
-            if ok[k] and not (k and self._conflicts(nxt[k:k + 1], nxt[:k]).any()):
+            if ok[k] and _conflicts_one(nxt[k], nxt[:k], self._col) == 0:
                 continue
             cand = np.concatenate([a0[k:k + 1], self._grid])
             j, is_safe = _select_kernel(
-                cand, vp[k], p[k], float(w.v_min[k]), float(w.v_max[k]), float(self._lim[k]) if lim is None else lim,
+                cand, vp[k], p[k], float(w.v_min[k]), float(w.v_max[k]), -1.0 if first_step else float(self._lim[k]),
                 float(self._lim[k]), float(w.alpha_vel), self._dirs, self._tol, float(w.dt_s), self._lo, self._hi,
                 self._no_fly, self._min_clear, *self._grid_args, self._escape, np.ascontiguousarray(nxt[:k]),
                 np.ascontiguousarray(nxt[k + 1:]), self._col, np.ascontiguousarray(v0[k]), chosen)
