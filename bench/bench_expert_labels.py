@@ -18,7 +18,9 @@ expert only (``--full`` adds the full-horizon expert at the same settings), with
 planner's row of the suite's last run (``--reference``, default ``bench/results/planner_suite.json``:
 the shipped planner settings, 30 s solves and a 300 s budget) beside it: how close the cheap labeller
 comes to the reference plan's J and ITM chain steps. Writes ``OUT.md``, ``OUT.json`` and, row by row,
-``OUT.partial.jsonl``.
+``OUT.partial.jsonl`` (each row with the commit and the load average when it finished). ``--resume``
+keeps the rows already in ``OUT.partial.jsonl`` for the selected cases and windows and runs only the
+others (a run stopped part-way, or a suite finished in pieces); without it the file starts empty.
 """
 
 from __future__ import annotations
@@ -95,23 +97,54 @@ def run_suite_case(case: dict, config: str, windows: list[tuple[int, int]], hori
     return rows
 
 
+def _resumable_rows(partial: Path, cases: set[str], experts: set[str]) -> dict[str, list[dict]]:
+    """The rows of ``partial`` (a ``.partial.jsonl`` of an earlier run) for the cases in ``cases`` that hold
+    a row for every expert in ``experts`` (and none other), by case; a line that is not JSON is an error
+    naming the file and line (nothing is overwritten)."""
+    if not partial.is_file():
+        return {}
+    by: dict[str, list[dict]] = {}
+    for i, line in enumerate(partial.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError as e:
+            raise SystemExit(f"{partial}:{i}: not a JSON row ({e}); fix or move the file, or run without --resume")
+        by.setdefault(r["scenario"], []).append(r)
+    return {c: rs for c, rs in by.items() if c in cases and {r["expert"] for r in rs} == experts
+            and len(rs) == len(experts)}
+
+
+def _git_commit() -> str:
+    """The short commit of the checkout this script runs from ('unknown' outside git)."""
+    import subprocess
+
+    try:
+        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
 def _suite_table(rows: list[dict], ref: dict[str, dict]) -> list[str]:
     out = ["| case | expert | N | labels | s/label median | max | episode [s] | status | J ITM | ITM chain steps "
-           "| reference: J ITM | reference: ITM chain steps | reference: wall [s] |",
-           "|---|---|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|"]
+           "| reference: J ITM | reference: ITM chain steps | reference: wall [s] | commit | load (1 min) |",
+           "|---|---|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---|---:|"]
     for r in rows:
         f = ref.get(r["scenario"], {})
         rj = f"{f['j_itm']:.2f}" if f.get("j_itm") is not None else "-"
         rc = str(f.get("chain_up_itm", "-"))
         rw = f"{f['wall_s']:.1f}" if f.get("wall_s") is not None else "-"
+        prov = f"{r.get('commit', '?')} | {r['load_now'].split()[0]}" if r.get("load_now") else f"{r.get('commit', '?')} | ?"
         if r["status"] == "failed":
             out.append(f"| {r['scenario']} | {r['expert']} | {r['n_steps']} | - | - | - | {r['episode_s']:.1f} "
-                       f"| failed: {r['reason'][:80]} | - | - | {rj} | {rc} | {rw} |")
+                       f"| failed: {r['reason'][:80]} | - | - | {rj} | {rc} | {rw} | {prov} |")
             continue
         flag = " (time limit hit)" if r["time_limit_hit"] else ""
         out.append(f"| {r['scenario']} | {r['expert']} | {r['n_steps']} | {r['labels']} | {r['s_per_label_median']:.2f} "
                    f"| {r['s_per_label_max']:.2f} | {r['episode_s']:.1f} | {r['status']}{flag} | {r['J_itm']:.2f} "
-                   f"| {r['chain_steps_itm']} | {rj} | {rc} | {rw} |")
+                   f"| {r['chain_steps_itm']} | {rj} | {rc} | {rw} | {prov} |")
     return out
 
 
@@ -167,18 +200,24 @@ def main_suite(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     partial = out.with_suffix(".partial.jsonl")
-    partial.write_text("")
+    want_experts = {f"receding H={h} k={k}" for h, k in windows} | ({"full horizon"} if args.full else set())
+    kept = _resumable_rows(partial, {c["name"] for c in cases}, want_experts) if args.resume else {}
+    if kept:
+        print(f"# --resume: {len(kept)} case(s) kept from {partial}: {', '.join(kept)}", file=sys.stderr, flush=True)
+    partial.write_text("".join(json.dumps(r) + "\n" for rs in kept.values() for r in rs))
+    commit = _git_commit()
     load_before, t0 = loadavg(), time.perf_counter()
-    by_case: dict[str, list[dict]] = {}
+    by_case: dict[str, list[dict]] = dict(kept)
     ctx = mp.get_context("spawn")
     with cf.ProcessPoolExecutor(max_workers=args.lanes, mp_context=ctx, max_tasks_per_child=1) as pool:
-        futs = {pool.submit(run_suite_case, c, args.config, windows, args.horizon_s, args.full): c["name"] for c in cases}
+        futs = {pool.submit(run_suite_case, c, args.config, windows, args.horizon_s, args.full): c["name"]
+                for c in cases if c["name"] not in kept}
         for fut in cf.as_completed(futs):
-            rows = fut.result()
+            rows = [{**r, "commit": commit, "load_now": loadavg()} for r in fut.result()]
             by_case[futs[fut]] = rows
             with partial.open("a") as fh:
                 for r in rows:
-                    fh.write(json.dumps({**r, "load_now": loadavg()}) + "\n")
+                    fh.write(json.dumps(r) + "\n")
             print(f"# {futs[fut]}: " + "; ".join(f"{r['expert']} {r['status']} {r['episode_s']:.0f} s" for r in rows),
                   file=sys.stderr, flush=True)
     rows = [r for c in cases for r in by_case[c["name"]]]
@@ -187,11 +226,13 @@ def main_suite(args: argparse.Namespace) -> int:
     cfg = load_demos_config(args.config)
     s = cfg.expert.planner_settings(cfg.source_dir)
     machine = {"nproc": os.cpu_count(), "cpu": cpu_model(), "load_before": load_before, "load_after": loadavg(),
-               "lanes": args.lanes, "wall_s": time.perf_counter() - t0,
+               "lanes": args.lanes, "wall_s": time.perf_counter() - t0, "resumed_cases": list(kept),
                "date_utc": time.strftime("%Y-%m-%dT%H:%MZ", time.gmtime())}
     md = [
         f"machine: {machine['nproc']} CPUs, {machine['cpu']}; load {load_before} before, {machine['load_after']} after; "
-        f"{args.lanes} lane(s); {machine['wall_s'] / 60:.0f} min; {machine['date_utc']}",
+        f"{args.lanes} lane(s); {machine['wall_s'] / 60:.0f} min; {machine['date_utc']}"
+        + (f"; {len(kept)} of {len(cases)} cases kept from an earlier run (--resume: each row's commit and load "
+           f"are its own)" if kept else ""),
         f"suite {Path(args.suite).name}, missions {'cut to %g s' % args.horizon_s if args.horizon_s else 'whole'}; "
         f"expert settings from {Path(args.config).name}: solver {s.solver}, {s.time_limit_s:g} s and gap {s.rel_gap:g} "
         f"per solve, no new solve after {s.total_time_limit_s:g} s, at most {s.max_iterations} solves",
@@ -225,6 +266,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reference", default=str(ROOT / "bench" / "results" / "planner_suite.json"),
                     help="--suite: the planner suite's JSON to compare with")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "expert_suite"), help="--suite: output stem")
+    ap.add_argument("--resume", action="store_true",
+                    help="--suite: keep the finished cases of OUT.partial.jsonl and run the others")
     args = ap.parse_args(argv)
     if args.suite:
         args.config = args.config or str(ROOT / "configs" / "demos_reference.yaml")
