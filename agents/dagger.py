@@ -25,6 +25,13 @@ even when the weights it started from scored better (``keep_initial=False``: wit
 weights competing, early stopping kept the pre-DAgger policy in every measured round, so DAgger
 changed nothing).
 
+With ``shield: true`` the rollouts are flown behind the safety shield (:class:`envs.safety.ShieldedPolicy`,
+its default settings): the episodes run to their end instead of stopping at the policy's first crash,
+and the states labelled are the ones the shielded policy visits, the distribution the ``*_shield``
+rows of ``skyrelay evaluate`` fly. The labels stay the expert's (never the shield's replacement),
+and the policy trained is the unshielded one. The round's record counts the UAV-steps the shield
+replaced (``shield_changed``).
+
 Budget: ``expert_budget`` expert calls over the whole run (failed calls count); the report
 (:class:`DAggerReport`) gives the calls made, the failed ones, the labelled rows and the wall
 seconds per label (mean, median, max), per round and in total.
@@ -58,6 +65,8 @@ class DAggerConfig(SpecModel):
     recovery_margin_m: float = Field(50.0, ge=0.0, allow_inf_nan=False)
     val_every_scenario: int = Field(5, ge=2, description="labels of every k-th training scenario (index 0, k, 2k, ...) "
                                     "validate the retraining, beside the demonstrations' validation rows")
+    shield: bool = Field(False, description="fly the rollouts behind the safety shield (envs.safety.ShieldedPolicy): "
+                         "the states labelled are those the shielded policy visits (see module docstring)")
 
 
 @dataclass
@@ -176,12 +185,18 @@ def dagger_round(
                    mininterval=0.5)
     calls0, failed0, rec0, rows0 = report.calls, report.failed, report.recovery, len(aggregate)
     returns, chain = [], []
+    pilot = agent
+    if cfg.shield:
+        from envs.safety import ShieldedPolicy
+
+        pilot = ShieldedPolicy(agent)
+    shield_changed = 0
     for j in range(first_rollout, first_rollout + cfg.rollouts_per_round):
         si = j % len(scenarios)
         env = parallel_env(scenario=scenarios[si], **env_kwargs)
         world = env.world
         obs, infos = env.reset(seed=seed + j)
-        agent.reset(env)
+        pilot.reset(env)
         agents = list(env.possible_agents)
         ret, up = 0.0, 0
         while env.agents:
@@ -206,12 +221,13 @@ def dagger_round(
                         aggregate.add(o, act, rnd, si)
                 if bar is not None:
                     bar.update(1)
-            actions = agent.act(obs, infos)
+            actions = pilot.act(obs, infos)
             obs, rew, _, _, infos = env.step(actions)
             ret += float(rew[agents[0]])
             up += int(bool(infos[agents[0]]["chain_up"]))
         returns.append(ret)
         chain.append(up)
+        shield_changed += int(getattr(pilot, "n_changed", 0))
         env.close()
     if bar is not None:
         bar.close()
@@ -224,6 +240,8 @@ def dagger_round(
         "episodes": cfg.rollouts_per_round,
         "mean_return": float(np.mean(returns)),
         "mean_chain_up_steps": float(np.mean(chain)),
+        "shielded": bool(cfg.shield),
+        "shield_changed": shield_changed,
     }
     report.rounds.append(rec)
     return rec

@@ -199,6 +199,40 @@ def test_dagger_stays_within_its_budget_and_aggregates():
     assert DAggerReport.from_dict(rep.as_dict()).summary() == rep.summary()
 
 
+class _DivingPilot:
+    """Every UAV dives at full speed: unshielded, it reaches the ground within the mission."""
+
+    def reset(self, env):
+        self.names = list(env.possible_agents)
+
+    def act(self, obs, infos):
+        return {a: np.array([0.0, 0.0, -1.0]) for a in self.names}
+
+
+class _ConstantExpert:
+    def label(self, world, state):
+        class L:
+            action = np.full((world.scenario.n_uavs, 3), 0.25)
+
+        return L()
+
+
+def test_dagger_behind_the_shield_labels_the_shielded_flight():
+    from envs.scenario.model import default_scenario
+
+    sc = default_scenario()
+    runs = {}
+    for shield in (False, True):
+        cfg = DAggerConfig(rounds=1, rollouts_per_round=1, label_every=5, expert_budget=1000, shield=shield)
+        agg, rep = Aggregate.empty(_spaces()[0].shape[0]), DAggerReport(budget=1000)
+        runs[shield] = (dagger_round(1, _DivingPilot(), [sc], _ConstantExpert(), cfg, agg, rep, env_kwargs=FAST), agg)
+    plain, shielded = runs[False][0], runs[True][0]
+    assert plain["calls"] < shielded["calls"] == -(-sc.n_steps // 5)  # unshielded, the dive ends the episode early
+    assert plain["shield_changed"] == 0 and not plain["shielded"]
+    assert shielded["shielded"] and shielded["shield_changed"] > 0  # the shield replaced the dives ...
+    assert np.all(runs[True][1].action == 0.25)                      # ... and the labels stay the expert's
+
+
 # ------------------------------------------------------------------------------ policy files
 
 
