@@ -14,9 +14,11 @@ real terrain (``recovery_labels``), the state is labelled with the recovery the 
 model implies: those UAVs climb at full vertical speed (action ``(0, 0, 1)``), the others hold the
 velocity they flew into the state. The planner cannot plan from such a state (its terrain rows
 (41) fail at the first step), and these are exactly the states where a cloned policy drifts into
-the ground; without them its crashes are never labelled (the shipped headline runs on the reference set,
-``configs/dagger_headline.yaml`` seeds 0-2: 17, 8 and 11 of their 60 calls found no plan, and
-every one was such a state, labelled with the climb; their ``report.json``, ``dagger.failed`` and
+the ground; without them its crashes are never labelled (the headline runs,
+``configs/dagger_headline.yaml`` seeds 0-2: on the 38-episode reference set shipped before session 7, 17, 8 and 11
+of their 60 calls found no plan, every one such a state; on the whole 301-episode set, whose BC
+policy crashes less, 10, 2 and 3 calls found no plan, and 3, 1 and 3 of those states were labelled
+with the climb; their ``report.json``, ``dagger.failed`` and
 ``dagger.recovery_labels``). Then the policy is trained again on
 the demonstrations plus every label so far (:func:`agents.bc.train_bc`, warm start from the
 current weights); the validation rows are the demonstrations' validation scenarios plus the labels

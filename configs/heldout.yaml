@@ -44,17 +44,20 @@ methods:
   - {name: random, kind: random, seeds: [0, 1, 2]}
   # learned policies, one checkpoint per training seed (policy.zip + policy.json, agents/policy_io.py); the
   # shipped ones (agents/data/checkpoints/) come from configs/bc_headline.yaml, dagger_headline.yaml and
-  # bc_ppo_headline.yaml on the reference training set (configs/demos_reference.yaml), and ppo_v2.yaml (PPO from
+  # bc_ppo_headline.yaml (dagger_sr: dagger_shield_headline.yaml) on the reference training set (configs/demos_reference.yaml), and ppo_v2.yaml (PPO from
   # scratch on the paper scenario, proxy links), each with --seed 0, 1, 2
   - {name: bc, kind: policy, checkpoints: [../agents/data/checkpoints/bc_s0, ../agents/data/checkpoints/bc_s1, ../agents/data/checkpoints/bc_s2]}
   - {name: dagger, kind: policy, checkpoints: [../agents/data/checkpoints/dagger_s0, ../agents/data/checkpoints/dagger_s1, ../agents/data/checkpoints/dagger_s2]}
   - {name: ppo, kind: policy, checkpoints: [../agents/data/checkpoints/ppo_s0, ../agents/data/checkpoints/ppo_s1, ../agents/data/checkpoints/ppo_s2]}
   - {name: bc_ppo, kind: policy, checkpoints: [../agents/data/checkpoints/bc_ppo_s0, ../agents/data/checkpoints/bc_ppo_s1, ../agents/data/checkpoints/bc_ppo_s2]}
+  # DAgger with its rollouts behind the shield (configs/dagger_shield_headline.yaml), flown without and with it
+  - {name: dagger_sr, kind: policy, checkpoints: [../agents/data/checkpoints/dagger_sr_s0, ../agents/data/checkpoints/dagger_sr_s1, ../agents/data/checkpoints/dagger_sr_s2]}
   # the same behind the safety shield (envs/safety.py: an unsafe action is replaced by the nearest safe one;
   # its cost is in the compute per decision)
   - {name: straight_line_shield, kind: straight_line, shield: true}
   - {name: bc_shield, kind: policy, shield: true, checkpoints: [../agents/data/checkpoints/bc_s0, ../agents/data/checkpoints/bc_s1, ../agents/data/checkpoints/bc_s2]}
   - {name: dagger_shield, kind: policy, shield: true, checkpoints: [../agents/data/checkpoints/dagger_s0, ../agents/data/checkpoints/dagger_s1, ../agents/data/checkpoints/dagger_s2]}
+  - {name: dagger_sr_shield, kind: policy, shield: true, checkpoints: [../agents/data/checkpoints/dagger_sr_s0, ../agents/data/checkpoints/dagger_sr_s1, ../agents/data/checkpoints/dagger_sr_s2]}
   - {name: ppo_shield, kind: policy, shield: true, checkpoints: [../agents/data/checkpoints/ppo_s0, ../agents/data/checkpoints/ppo_s1, ../agents/data/checkpoints/ppo_s2]}
   - {name: bc_ppo_shield, kind: policy, shield: true, checkpoints: [../agents/data/checkpoints/bc_ppo_s0, ../agents/data/checkpoints/bc_ppo_s1, ../agents/data/checkpoints/bc_ppo_s2]}
 env: {link_mode: itm}

@@ -16,16 +16,19 @@ from envs.relay_env import parallel_env
 ROOT = Path(__file__).resolve().parents[1]
 CKPT = Path(str(files("agents.data") / "checkpoints"))
 NAMES = sorted(p.name for p in CKPT.iterdir() if p.is_dir())
+ALGO = {"bc": "bc", "dagger": "dagger", "dagger_sr": "dagger", "bc_ppo": "bc_ppo", "ppo": "ppo"}  # name -> algo
 
 
 def test_the_headline_checkpoints_ship():
-    assert NAMES == sorted(f"{a}_s{s}" for a in ("bc", "dagger", "bc_ppo", "ppo") for s in range(3))
+    assert NAMES == sorted(f"{a}_s{s}" for a in ALGO for s in range(3))
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_a_shipped_checkpoint_flies_its_env(name):
     agent = PolicyAgent.load(CKPT / name)
-    assert agent.meta["obs_version"] == 2 and agent.meta["algo"] == name.rsplit("_s", 1)[0]
+    assert agent.meta["obs_version"] == 2 and agent.meta["algo"] == ALGO[name.rsplit("_s", 1)[0]]
+    if agent.meta["algo"] == "dagger":  # dagger_sr: its rollouts were shielded, dagger's were not
+        assert agent.meta["config"]["dagger"].get("shield", False) == name.startswith("dagger_sr")
     env = parallel_env(**{**agent.env_kwargs, "link_mode": "proxy", "itm_diagnostics": False})
     obs, infos = env.reset(seed=0)
     agent.reset(env)
