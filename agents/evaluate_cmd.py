@@ -129,6 +129,7 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
         ROW_FIELDS,
         aggregate_rows,
         bars_figure,
+        chain_by_scenario_markdown,
         normalise,
         run_rows,
         table_markdown,
@@ -201,6 +202,7 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
         header = [f"# skyrelay evaluate {Path(config).name}: {len(tasks)} scenario(s), {len(names)} method(s)", "",
                   *disjoint.lines()]
         table = table_markdown(rows, aggs, names, planner=planner, header_lines=header)
+        table += "\n" + chain_by_scenario_markdown(rows, names, max_methods=len(names))
         write_csv(staging / "per_scenario.csv", rows, ROW_FIELDS)
         write_csv(staging / "aggregate.csv", aggs, list(aggs[0]) if aggs else ["method", "metric"])
         write_atomic(staging / "table.md", lambda fh: fh.write(table.encode("utf-8")))

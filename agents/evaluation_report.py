@@ -25,7 +25,9 @@ Aggregates (``aggregate.csv``; :func:`aggregate_rows`): per method and metric, o
 method: its chain-up steps as a fraction of the planner's in aggregate (sums over the scenarios
 both have, the method's seeds averaged per scenario), the normalised score's IQM [CI], the
 chain-up fraction's IQM [CI], violations summed per kind, the median compute per episode and
-the aggregate compute ratio to the planner (summed planner wall time over summed compute).
+the aggregate compute ratio to the planner (summed planner wall time over summed compute); then
+(:func:`chain_by_scenario_markdown`) the chain-up steps of every method on each scenario where some
+method held the chain, and their totals: where the aggregate fraction comes from.
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ __all__ = [
     "ROW_FIELDS",
     "aggregate_rows",
     "bars_figure",
+    "chain_by_scenario_markdown",
     "method_summary",
     "normalise",
     "run_rows",
@@ -252,6 +255,27 @@ def table_markdown(rows: list[dict[str, Any]], aggs: list[dict[str, Any]], metho
         "scenarios. Decision: wall time of one act call (all UAVs of one step), median of the runs' p50 / largest",
         "p99 (receding: one planner call).",
     ]
+    return "\n".join(out) + "\n"
+
+
+def chain_by_scenario_markdown(rows: list[dict[str, Any]], methods: Sequence[str], *,
+                               max_methods: int = 8) -> str:
+    """Where the chain-up steps of ``table.md`` come from: one row per scenario on which some method
+    of ``methods[:max_methods]`` held the chain up under ITM (its steps, seeds averaged; ``-`` where
+    it did not fly), then the totals over every scenario. A method's total over the planner's is the
+    table's *chain-up steps, of the planner's* when both flew the same scenarios."""
+    ms = list(methods)[:max_methods]
+    steps: dict[str, dict[str, list[float]]] = {}
+    for r in rows:
+        if r["method"] in ms and r["status"] == "ok":
+            steps.setdefault(r["scenario"], {}).setdefault(r["method"], []).append(float(r["chain_up_steps"]))
+    mean = {k: {m: float(np.mean(v)) for m, v in d.items()} for k, d in steps.items()}
+    out = ["Chain-up steps under ITM by scenario (seeds averaged), where any of these methods held the chain:", "",
+           "| scenario | " + " | ".join(ms) + " |", "|---|" + "---:|" * len(ms)]
+    for k, d in mean.items():
+        if any(v > 0 for v in d.values()):
+            out.append(f"| {k} | " + " | ".join(f"{d[m]:.1f}" if m in d else "-" for m in ms) + " |")
+    out.append("| all scenarios | " + " | ".join(f"{sum(d.get(m, 0.0) for d in mean.values()):.1f}" for m in ms) + " |")
     return "\n".join(out) + "\n"
 
 

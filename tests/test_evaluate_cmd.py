@@ -23,7 +23,7 @@ from agents.evaluation import (
     training_config_paths,
     training_seeds,
 )
-from agents.evaluation_report import method_summary, normalise
+from agents.evaluation_report import chain_by_scenario_markdown, method_summary, normalise
 from baselines.heuristics import RandomPolicy
 from baselines.plan import Plan
 
@@ -169,6 +169,13 @@ def test_normalised_score_and_summary_hand_computed():
     assert s["runs"] == 3 and s["failed"] == 1 and s["scenarios"] == 2
     assert s["chain_vs_planner"] == pytest.approx((25 + 10) / (40 + 10))   # seeds averaged per scenario
     assert s["compute_ratio"] == pytest.approx((300 + 100) / (0.02 + 0.02))
+    md = chain_by_scenario_markdown(rows, ["planner", "random", "pol"]).splitlines()
+    assert md[2] == "| scenario | planner | random | pol |"
+    assert md[4] == "| a | 40.0 | 0.0 | 25.0 |" and md[5] == "| b | 10.0 | 0.0 | 10.0 |"   # failed runs left out
+    assert md[6] == "| all scenarios | 50.0 | 0.0 | 35.0 |"   # 35 / 50: chain_vs_planner above
+    quiet = [_row("c", "planner", 1.0, steps=0), _row("c", "pol", 2.0, steps=0)]
+    assert chain_by_scenario_markdown(quiet, ["planner", "pol", "gone"]).splitlines()[4:] == [
+        "| all scenarios | 0.0 | 0.0 | 0.0 |"]   # no scenario row where nobody chained
     # no random method: undefined, not invented
     rows2 = [_row("a", "planner", 1.0), _row("a", "pol", 2.0)]
     normalise(rows2, planner="planner", random=None)
