@@ -30,8 +30,13 @@ candidates (the proposal and a grid of headings x horizontal fractions x climb f
 units, and the escape set) are tried by the distance of their applied velocity to the proposal's
 (m/s), nearest first, and the first that passes all three is taken; when none does, the least unsafe
 one by (how far its next position is from test 1, m: missing clearance, distance outside the area,
-depth inside a no-fly box; not recoverable; conflicts with decided UAVs, with proposals; distance),
-and the result says so. Both paths are compiled (numba); loading them is paid when a shield is built.
+depth inside a no-fly box; not recoverable; depth inside the decided UAVs' collision boxes, m, then
+the proposals'; distance), and the result says so. Then a repair: a UAV decided against a later
+one's proposal may conflict with what that one was sent instead (the proposal replaced), so every
+UAV in a conflict, and once every unsafe one, chooses again against the others' final next
+positions, until no conflict is left (at most n_p rounds; without it, held-out k4_lothian-001017
+flew 39 steps with two UAVs inside each other's boxes, one pinned at the area's edge). Both paths
+are compiled (numba); loading them is paid when a shield is built.
 
 What it does not guarantee: the look-ahead ends once an escape is established, so terrain that
 rises faster than the UAV can climb for longer than that, or two UAVs boxed in by each other and a
@@ -194,6 +199,21 @@ def _conflicts_one(p, others, col):
 
 
 @numba.njit(cache=True)
+def _conflict_depth(p, others, col):
+    """How deep ``p (3,)`` lies inside the collision boxes ``col (3,)`` around the rows of ``others
+    (j, 3)``, m: summed over the boxes it is inside, each the distance to leave it along the nearest
+    axis (0 outside every box)."""
+    d = 0.0
+    for j in range(others.shape[0]):
+        depth = np.inf
+        for a in range(3):
+            depth = min(depth, col[a] - abs(p[a] - others[j, a]))
+        if depth > 0.0:
+            d += depth
+    return d
+
+
+@numba.njit(cache=True)
 def _judge_kernel(acts, prev, p0, v_min, v_max, lim, lim_next, alpha, dirs, tol, dt, lo, hi, no_fly, min_clear,
                   zp, nx, ny, x0, y0, inv_res, escape, v_out, p_out, static_out, rec_out):
     """Rows ``r``: the command pipeline on ``acts[r]`` after ``prev[r]`` (limit ``lim[r]``), the next
@@ -252,18 +272,19 @@ def _select_kernel(acts, prev, p0, v_min, v_max, lim, lim_next, alpha, dirs, tol
             for a in range(3):
                 chosen_p[a] = p[j, a]
             return j, True
-    # No candidate is safe: the least unsafe, by (how far from test 1, m; not recoverable; conflicts
-    # with the decided UAVs, with the proposals; distance).
+    # No candidate is safe: the least unsafe, by (how far from test 1, m; not recoverable; how deep
+    # inside the decided UAVs' collision boxes, m, then the proposals'; distance). The depths, not
+    # counts: two UAVs already inside each other's boxes move apart instead of flying on together.
     bad = np.empty(m)
     _badness_kernel(p, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, bad)
     best = -1
-    bk0, bk1, bk2, bk3, bk4 = np.inf, 2, 1 << 30, 1 << 30, np.inf
+    bk0, bk1, bk2, bk3, bk4 = np.inf, 2, np.inf, np.inf, np.inf
     for j in order:
         k0 = bad[j]
         k1 = 0 if (static[j] and _recoverable_one(p[j], v[j], v_min, v_max, lim_next, alpha, dirs, tol, dt, lo, hi,
                                                   no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, escape)) else 1
-        k2 = _conflicts_one(p[j], decided, col)
-        k3 = _conflicts_one(p[j], proposed, col)
+        k2 = _conflict_depth(p[j], decided, col)
+        k3 = _conflict_depth(p[j], proposed, col)
         k4 = dist[j]
         if (k0, k1, k2, k3, k4) < (bk0, bk1, bk2, bk3, bk4):
             best, bk0, bk1, bk2, bk3, bk4 = j, k0, k1, k2, k3, k4
@@ -406,22 +427,44 @@ class SafetyShield:
             return ShieldResult(out, changed, safe)
         # The slow path: UAVs in index order, each against the decided ones and the others' proposals.
         nxt = p1.copy()
-        chosen = np.empty(3)
         for k in range(n):
             if ok[k] and _conflicts_one(nxt[k], nxt[:k], self._col) == 0:
                 continue
-            cand = np.concatenate([a0[k:k + 1], self._grid])
-            j, is_safe = _select_kernel(
-                cand, vp[k], p[k], float(w.v_min[k]), float(w.v_max[k]), -1.0 if first_step else float(self._lim[k]),
-                float(self._lim[k]), float(w.alpha_vel), self._dirs, self._tol, float(w.dt_s), self._lo, self._hi,
-                self._no_fly, self._min_clear, *self._grid_args, self._escape, np.ascontiguousarray(nxt[:k]),
-                np.ascontiguousarray(nxt[k + 1:]), self._col, np.ascontiguousarray(v0[k]), chosen)
-            safe[k] = bool(is_safe)
-            if j != 0:
-                out[k] = cand[j]
-                changed[k] = True
-            nxt[k] = chosen
+            self._choose(k, a0, vp, p, v0, first_step, nxt[:k], nxt[k + 1:], nxt, out, changed, safe)
+        # The repair: a UAV decided against a later one's proposal may conflict with what that one
+        # was then sent (the proposal was replaced), or have found nothing safe against a proposal
+        # that was not flown. Every UAV in a conflict (and, the first time, every unsafe one) chooses
+        # again, in index order, against the others' final next positions, until no conflict is
+        # left (at most n rounds).
+        for rnd in range(n if n > 1 else 0):
+            close = np.all(np.abs(nxt[:, None, :] - nxt[None, :, :]) < self._col, axis=2)
+            np.fill_diagonal(close, False)
+            clash = np.flatnonzero(close.any(axis=1) | (~safe if rnd == 0 else False))
+            if clash.size == 0:
+                break
+            for k in clash:
+                self._choose(int(k), a0, vp, p, v0, first_step, np.delete(nxt, k, axis=0), np.empty((0, 3)), nxt,
+                             out, changed, safe)
         return ShieldResult(out, changed, safe)
+
+    def _choose(self, k: int, a0: np.ndarray, vp: np.ndarray, p: np.ndarray, v0: np.ndarray, first_step: bool,
+                decided: np.ndarray, proposed: np.ndarray, nxt: np.ndarray, out: np.ndarray, changed: np.ndarray,
+                safe: np.ndarray) -> None:
+        """UAV ``k``'s choice (:func:`_select_kernel`) against the next positions ``decided (j, 3)`` and
+        ``proposed (l, 3)``, m; writes its action, flags and next position into ``out``, ``changed``,
+        ``safe`` and ``nxt`` (row ``k``)."""
+        w = self._w
+        cand = np.concatenate([a0[k:k + 1], self._grid])
+        chosen = np.empty(3)
+        j, is_safe = _select_kernel(
+            cand, vp[k], p[k], float(w.v_min[k]), float(w.v_max[k]), -1.0 if first_step else float(self._lim[k]),
+            float(self._lim[k]), float(w.alpha_vel), self._dirs, self._tol, float(w.dt_s), self._lo, self._hi,
+            self._no_fly, self._min_clear, *self._grid_args, self._escape, np.ascontiguousarray(decided),
+            np.ascontiguousarray(proposed), self._col, np.ascontiguousarray(v0[k]), chosen)
+        safe[k] = bool(is_safe)
+        out[k] = cand[j]
+        changed[k] = j != 0
+        nxt[k] = chosen
 
 
 class ShieldedPolicy:

@@ -93,6 +93,46 @@ def test_two_uavs_on_a_collision_course_stay_apart(env):
     assert not np.all(np.abs(p1[0] - p1[1]) < w.collision_box + sh.settings.margin_m)
 
 
+def test_a_uav_decided_against_a_replaced_proposal_chooses_again(env):
+    """UAV 0 is decided first, against UAV 1's proposal; that proposal leaves the area and is
+    replaced by one that stays put in x, inside UAV 0's box. The repair has UAV 0 choose again
+    against what UAV 1 is sent (held-out k4_lothian-001017: 39 steps in collision without it)."""
+    w = env.world.arrays
+    sh = SafetyShield.for_env(env)
+    col = w.collision_box + sh.settings.margin_m
+    a = np.array([[-0.8, 0.0, 0.0], [-1.0, 0.0, 0.0]])  # both west; UAV 1 is at the area's west edge
+    step = w.dt_s * _applied(env, a, None)
+    xb = w.area_lo[0] + sh.settings.margin_m + 1.0
+    p = np.array([[xb + col[0] - step[0, 0] - 5.0, 2000.0, 450.0], [xb, 2000.0, 450.0]])
+    assert np.all(p[:, 2] - env.world.terrain.height(p[:, 0], p[:, 1]) > w.d_tin + 100.0)  # clear of the ground
+    p_raw = p + step
+    assert p_raw[1, 0] < w.area_lo[0] and abs(p_raw[0, 0] - p_raw[1, 0]) >= col[0]  # apart from the proposal
+    assert abs(p_raw[0, 0] - p[1, 0]) < col[0]  # but inside the box of UAV 1 where it stands
+    res = sh.filter(p, np.zeros((2, 3)), a, first_step=True)
+    assert res.safe.all() and res.changed.all()
+    p1 = p + w.dt_s * _applied(env, res.actions, None)
+    assert not np.all(np.abs(p1[0] - p1[1]) < col)
+    assert p1[1, 0] >= w.area_lo[0] + sh.settings.margin_m
+
+
+def test_uavs_inside_each_others_box_with_nothing_safe_move_apart():
+    """Already inside each other's boxes, with an acceleration limit too tight to leave them in one
+    step: nothing is safe, and the least unsafe candidate is the one that gets furthest out of the
+    box (depth, m), not the proposal (closing in further)."""
+    e = parallel_env(link_mode="proxy", itm_diagnostics=False, max_accel_mps2=2.0)  # 6 m/s a step
+    e.reset(seed=0)
+    w = e.world.arrays
+    sh = SafetyShield.for_env(e)
+    p = np.array([[2000.0, 2000.0, 400.0], [2020.0, 2000.0, 400.0]])
+    a = np.array([[0.3, 0.0, 0.0], [-0.4, 0.0, 0.0]])  # closing in
+    res = sh.filter(p, np.zeros((2, 3)), a, first_step=False)
+    assert not res.safe.any() and res.changed.all()
+    v = velocities_from_actions(res.actions[None], w.v_min, w.v_max, w.alpha_vel, w.vel_dirs,
+                                v_prev_mps=np.zeros((2, 3)), accel_lim_mps=e.speed_change_limit_mps)[0][0]
+    p1 = p + w.dt_s * v
+    assert np.max(np.abs(p1[1] - p1[0])) > 20.0 + w.dt_s * 6.0  # apart, along some axis
+
+
 def test_the_acceleration_limit_is_the_envs():
     e = parallel_env(link_mode="proxy", itm_diagnostics=False, max_accel_mps2=2.0)
     e.reset(seed=0)
