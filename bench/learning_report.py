@@ -9,8 +9,9 @@ on 2 cores), the demonstrations (episodes, training / validation split by scenar
 and validation MSE, DAgger's expert calls (failed, recovery labels, seconds per label), PPO's
 timesteps, its MSE to the expert's actions before and after and its last returns, and the run's
 final evaluation (J under ITM and steps with the chain up under ITM, mean over the evaluated
-scenarios, beside a random policy's). Writes ``OUT/learning.md`` and ``OUT/<run>_<curve>.png`` for
-the first run of each algorithm; nothing is written when a folder lacks its report (the error names
+scenarios, beside a random policy's). Writes ``OUT/learning.md`` and ``OUT/<run>_<curve>.png``: the
+learning curve of the first run of each config (run folders named ``<config>_s<seed>``) and BC's
+loss curves of the first run; nothing is written when a folder lacks its report (the error names
 it).
 """
 
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -86,11 +88,12 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     seen: set[str] = set()
-    for p, r in zip(runs, reports):
-        if r.get("algo") in seen:
+    for i, p in enumerate(runs):
+        group = re.sub(r"_s\d+$", "", p.name)  # one run per config: runs/bc_headline_s0 .. s2 -> bc_headline
+        if group in seen:
             continue
-        seen.add(r.get("algo"))
-        for c in CURVES:
+        seen.add(group)
+        for c in CURVES[:1] if i else CURVES:  # BC's curves once: every algorithm starts with the same BC
             if (p / c).is_file():
                 shutil.copyfile(p / c, out / f"{p.name}_{c}")
                 lines.append(f"![{p.name} {c}]({p.name}_{c})")

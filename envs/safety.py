@@ -33,8 +33,8 @@ one by (how far its next position is from test 1, m: missing clearance, distance
 depth inside a no-fly box; not recoverable; depth inside the decided UAVs' collision boxes, m, then
 the proposals'; distance), and the result says so. Then a repair: a UAV decided against a later
 one's proposal may conflict with what that one was sent instead (the proposal replaced), so every
-UAV in a conflict, and once every unsafe one, chooses again against the others' final next
-positions, until no conflict is left (at most n_p rounds; without it, held-out k4_lothian-001017
+UAV in a conflict, and once every one that found nothing safe only because of the others, chooses
+again against the others' final next positions, until no conflict is left (at most n_p rounds; without it, held-out k4_lothian-001017
 flew 39 steps with two UAVs inside each other's boxes, one pinned at the area's edge). Both paths
 are compiled (numba); loading them is paid when a shield is built.
 
@@ -239,7 +239,8 @@ def _select_kernel(acts, prev, p0, v_min, v_max, lim, lim_next, alpha, dirs, tol
     after ``prev (3,)``: the candidates are tried by distance of their applied velocity to ``v_ref
     (3,)``, and the first that passes tests 1-3 (``decided``, ``proposed``: the other UAVs' next
     positions) is taken; when none does, the lexicographic least unsafe of all. Writes its next
-    position into ``chosen_p (3,)``; returns (row, safe)."""
+    position into ``chosen_p (3,)``; returns (row, safe, blocked): ``blocked`` when nothing is safe
+    but some candidate passes tests 1 and 2 (only the other UAVs stand in the way)."""
     m = acts.shape[0]
     prev_r = np.empty((m, 3))
     p0_r = np.empty((m, 3))
@@ -271,7 +272,7 @@ def _select_kernel(acts, prev, p0, v_min, v_max, lim, lim_next, alpha, dirs, tol
                             zp, nx, ny, x0, y0, inv_res, escape):
             for a in range(3):
                 chosen_p[a] = p[j, a]
-            return j, True
+            return j, True, False
     # No candidate is safe: the least unsafe, by (how far from test 1, m; not recoverable; how deep
     # inside the decided UAVs' collision boxes, m, then the proposals'; distance). The depths, not
     # counts: two UAVs already inside each other's boxes move apart instead of flying on together.
@@ -290,7 +291,7 @@ def _select_kernel(acts, prev, p0, v_min, v_max, lim, lim_next, alpha, dirs, tol
             best, bk0, bk1, bk2, bk3, bk4 = j, k0, k1, k2, k3, k4
     for a in range(3):
         chosen_p[a] = p[best, a]
-    return best, False
+    return best, False, bk0 <= 0.0 and bk1 == 0
 
 
 @dataclass(frozen=True)
@@ -427,36 +428,37 @@ class SafetyShield:
             return ShieldResult(out, changed, safe)
         # The slow path: UAVs in index order, each against the decided ones and the others' proposals.
         nxt = p1.copy()
+        blocked = np.zeros(n, dtype=bool)
         for k in range(n):
             if ok[k] and _conflicts_one(nxt[k], nxt[:k], self._col) == 0:
                 continue
-            self._choose(k, a0, vp, p, v0, first_step, nxt[:k], nxt[k + 1:], nxt, out, changed, safe)
+            blocked[k] = self._choose(k, a0, vp, p, v0, first_step, nxt[:k], nxt[k + 1:], nxt, out, changed, safe)
         # The repair: a UAV decided against a later one's proposal may conflict with what that one
-        # was then sent (the proposal was replaced), or have found nothing safe against a proposal
-        # that was not flown. Every UAV in a conflict (and, the first time, every unsafe one) chooses
-        # again, in index order, against the others' final next positions, until no conflict is
+        # was then sent (the proposal was replaced), or have found nothing safe only because of the
+        # others' proposals. Every UAV in a conflict (and, the first time, every such blocked one)
+        # chooses again, in index order, against the others' final next positions, until no conflict is
         # left (at most n rounds).
         for rnd in range(n if n > 1 else 0):
             close = np.all(np.abs(nxt[:, None, :] - nxt[None, :, :]) < self._col, axis=2)
             np.fill_diagonal(close, False)
-            clash = np.flatnonzero(close.any(axis=1) | (~safe if rnd == 0 else False))
+            clash = np.flatnonzero(close.any(axis=1) | (blocked if rnd == 0 else False))
             if clash.size == 0:
                 break
             for k in clash:
-                self._choose(int(k), a0, vp, p, v0, first_step, np.delete(nxt, k, axis=0), np.empty((0, 3)), nxt,
-                             out, changed, safe)
+                blocked[k] = self._choose(int(k), a0, vp, p, v0, first_step, np.delete(nxt, k, axis=0),
+                                          np.empty((0, 3)), nxt, out, changed, safe)
         return ShieldResult(out, changed, safe)
 
     def _choose(self, k: int, a0: np.ndarray, vp: np.ndarray, p: np.ndarray, v0: np.ndarray, first_step: bool,
                 decided: np.ndarray, proposed: np.ndarray, nxt: np.ndarray, out: np.ndarray, changed: np.ndarray,
-                safe: np.ndarray) -> None:
+                safe: np.ndarray) -> bool:
         """UAV ``k``'s choice (:func:`_select_kernel`) against the next positions ``decided (j, 3)`` and
         ``proposed (l, 3)``, m; writes its action, flags and next position into ``out``, ``changed``,
-        ``safe`` and ``nxt`` (row ``k``)."""
+        ``safe`` and ``nxt`` (row ``k``); returns whether only the other UAVs made it unsafe."""
         w = self._w
         cand = np.concatenate([a0[k:k + 1], self._grid])
         chosen = np.empty(3)
-        j, is_safe = _select_kernel(
+        j, is_safe, is_blocked = _select_kernel(
             cand, vp[k], p[k], float(w.v_min[k]), float(w.v_max[k]), -1.0 if first_step else float(self._lim[k]),
             float(self._lim[k]), float(w.alpha_vel), self._dirs, self._tol, float(w.dt_s), self._lo, self._hi,
             self._no_fly, self._min_clear, *self._grid_args, self._escape, np.ascontiguousarray(decided),
@@ -465,6 +467,7 @@ class SafetyShield:
         out[k] = cand[j]
         changed[k] = j != 0
         nxt[k] = chosen
+        return bool(is_blocked)
 
 
 class ShieldedPolicy:

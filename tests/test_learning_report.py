@@ -41,6 +41,11 @@ def test_table_rows_and_curves(tmp_path):
     assert "| bc_s1 | bc | 1 | 12 | 10 (8 / 2) | 4 | 0.0033 | - | - | -5.0 | 7.5 | 90.0 | 0.2 |" in md
     assert "6 (2 failed, 1 recovery), 2.0 s a label, shielded (7 UAV-steps replaced)" in md
     assert sorted(p.name for p in out.glob("*.png")) == ["bc_s1_learning_curve.png", "dagger_s1_learning_curve.png"]
+    (a / "bc_curves.png").write_bytes(b"png")
+    (b / "bc_curves.png").write_bytes(b"png")
+    assert main([str(a), str(b), str(c), "--out", str(tmp_path / "o2")]) == 0   # BC's curves once, from the first run
+    assert sorted(p.name for p in (tmp_path / "o2").glob("*.png")) == [
+        "bc_s1_bc_curves.png", "bc_s1_learning_curve.png", "dagger_s1_learning_curve.png"]
 
 
 def test_a_folder_without_report_is_named_and_nothing_written(tmp_path):
