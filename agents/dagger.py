@@ -16,8 +16,8 @@ velocity they flew into the state. The planner cannot plan from such a state (it
 (41) fail at the first step), and these are exactly the states where a cloned policy drifts into
 the ground; without them its crashes are never labelled (the headline runs,
 ``configs/dagger_headline.yaml`` seeds 0-2: on the 38-episode reference set shipped before session 7, 17, 8 and 11
-of their 60 calls found no plan, every one such a state; on the whole 301-episode set, whose BC
-policy crashes less, 10, 2 and 3 calls found no plan, and 3, 1 and 3 of those states were labelled
+of their 60 calls found no plan, every one such a state; on the whole 301-episode set,
+10, 2 and 3 calls found no plan, and 3, 1 and 3 of those states were labelled
 with the climb; their ``report.json``, ``dagger.failed`` and
 ``dagger.recovery_labels``). Then the policy is trained again on
 the demonstrations plus every label so far (:func:`agents.bc.train_bc`, warm start from the

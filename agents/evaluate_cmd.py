@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -117,6 +118,7 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
         agents.evaluation.EvaluationError: bad config, method names or checkpoints.
         envs.core.fileio.OutputError: ``out`` cannot be used.
     """
+    started = _provenance_now()
     from agents.demos_config import build_scenario
     from agents.evaluation import EvaluationError, check_disjoint, load_heldout_config
     from agents.evaluation_methods import (
@@ -199,10 +201,13 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
         normalise(rows, planner=planner, random=random)
         st = cfg.stats
         aggs = aggregate_rows(rows, names, confidence=st.confidence, n_boot=st.n_boot, seed=st.seed)
+        run_rec = _run_record(started)
         header = [f"# skyrelay evaluate {Path(config).name}: {len(tasks)} scenario(s), {len(names)} method(s)", "",
-                  *disjoint.lines()]
+                  f"run: {run_rec['started_utc']}, code {run_rec['code']}, {run_rec['wall_s']:.0f} s, load "
+                  f"{run_rec['load_before']} before and {run_rec['load_after']} after (plans from the cache keep "
+                  f"their own timings)", "", *disjoint.lines()]
         table = table_markdown(rows, aggs, names, planner=planner, header_lines=header)
-        table += "\n" + chain_by_scenario_markdown(rows, names, max_methods=len(names))
+        table += "\n" + chain_by_scenario_markdown(rows, names)
         write_csv(staging / "per_scenario.csv", rows, ROW_FIELDS)
         write_csv(staging / "aggregate.csv", aggs, list(aggs[0]) if aggs else ["method", "metric"])
         write_atomic(staging / "table.md", lambda fh: fh.write(table.encode("utf-8")))
@@ -214,6 +219,7 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
             "scenarios": [t.key for t in tasks],
             "cache": str(cache.resolve()),
             "disjoint": {"ok": disjoint.ok, "lines": disjoint.lines()},
+            "run": run_rec,
         }
         text = json.dumps(meta, indent=1, default=str).encode("utf-8")
         write_atomic(staging / "evaluation.json", lambda fh: fh.write(text))
@@ -223,6 +229,40 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
     print(table, file=stream)
     return EvaluationSummary(out=out, rows=rows, aggregates=aggs, table=table, disjoint=disjoint.lines(), n_ok=n_ok,
                              n_failed=len(rows) - n_ok, files=files)
+
+
+def _provenance_now() -> dict[str, Any]:
+    """Start time (UTC), monotonic clock and 1/5/15-minute load averages, for :func:`_run_record`."""
+    import time
+
+    try:
+        load = " ".join(f"{v:.2f}" for v in os.getloadavg())
+    except OSError:
+        load = "n/a"
+    return {"utc": time.strftime("%Y-%m-%dT%H:%MZ", time.gmtime()), "t0": time.perf_counter(), "load": load}
+
+
+def _run_record(started: dict[str, Any]) -> dict[str, Any]:
+    """What a reader needs to trust the timings: when the run started, the code it ran (``git describe
+    --dirty`` of the checkout the package is imported from, or the installed version), its wall time
+    so far (s) and the load averages before and now."""
+    import subprocess
+    import time
+
+    now = _provenance_now()
+    root = Path(__file__).resolve().parents[1]
+    try:
+        code = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=7"],
+                              capture_output=True, text=True, check=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            code = f"skyrelay {version('skyrelay')}"
+        except PackageNotFoundError:
+            code = "unknown"
+    return {"started_utc": started["utc"], "code": code, "wall_s": time.perf_counter() - started["t0"],
+            "load_before": started["load"], "load_after": now["load"]}
 
 
 def run(args: argparse.Namespace) -> int:

@@ -259,9 +259,9 @@ def table_markdown(rows: list[dict[str, Any]], aggs: list[dict[str, Any]], metho
 
 
 def chain_by_scenario_markdown(rows: list[dict[str, Any]], methods: Sequence[str], *,
-                               max_methods: int = 8) -> str:
+                               max_methods: int | None = None) -> str:
     """Where the chain-up steps of ``table.md`` come from: one row per scenario on which some method
-    of ``methods[:max_methods]`` held the chain up under ITM (its steps, seeds averaged; ``-`` where
+    of ``methods[:max_methods]`` (all of them for None) held the chain up under ITM (its steps, seeds averaged; ``-`` where
     it did not fly), then the totals over every scenario. A method's total over the planner's is the
     table's *chain-up steps, of the planner's* when both flew the same scenarios."""
     ms = list(methods)[:max_methods]

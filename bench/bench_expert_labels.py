@@ -18,9 +18,11 @@ expert only (``--full`` adds the full-horizon expert at the same settings), with
 planner's row of the suite's last run (``--reference``, default ``bench/results/planner_suite.json``:
 the shipped planner settings, 30 s solves and a 300 s budget) beside it: how close the cheap labeller
 comes to the reference plan's J and ITM chain steps. Writes ``OUT.md``, ``OUT.json`` and, row by row,
-``OUT.partial.jsonl`` (each row with the commit and the load average when it finished). ``--resume``
-keeps the rows already in ``OUT.partial.jsonl`` for the selected cases and windows and runs only the
-others (a run stopped part-way, or a suite finished in pieces); without it the file starts empty.
+``OUT.partial.jsonl`` (each row with its setting, the commit and the load average when it finished).
+``--resume`` keeps the rows already in ``OUT.partial.jsonl``: a selected case whose rows cover the
+selected windows with the same suite, config and mission length is not run again, and the rows of
+other cases and settings stay in the file (a run stopped part-way, or a suite finished in pieces);
+without it the file starts empty.
 """
 
 from __future__ import annotations
@@ -97,32 +99,48 @@ def run_suite_case(case: dict, config: str, windows: list[tuple[int, int]], hori
     return rows
 
 
-def _resumable_rows(partial: Path, cases: set[str], experts: set[str]) -> dict[str, list[dict]]:
-    """The rows of ``partial`` (a ``.partial.jsonl`` of an earlier run) for the cases in ``cases`` that hold
-    a row for every expert in ``experts`` (and none other), by case; a line that is not JSON is an error
-    naming the file and line (nothing is overwritten)."""
+def read_rows(partial: Path) -> list[dict]:
+    """The rows of ``partial`` (a ``.partial.jsonl`` of an earlier run), in order; [] when it does not
+    exist. A line that is not JSON is an error naming the file and line (nothing is overwritten)."""
     if not partial.is_file():
-        return {}
-    by: dict[str, list[dict]] = {}
+        return []
+    rows = []
     for i, line in enumerate(partial.read_text().splitlines(), 1):
         if not line.strip():
             continue
         try:
-            r = json.loads(line)
+            rows.append(json.loads(line))
         except json.JSONDecodeError as e:
             raise SystemExit(f"{partial}:{i}: not a JSON row ({e}); fix or move the file, or run without --resume")
+    return rows
+
+
+def resumable(rows: list[dict], cases: set[str], experts: set[str], setting: dict) -> dict[str, list[dict]]:
+    """The finished cases among ``rows``, by case: those in ``cases`` holding a row for every expert in
+    ``experts`` (and none other), each row run with ``setting`` (suite, config, mission length)."""
+    by: dict[str, list[dict]] = {}
+    for r in rows:
         by.setdefault(r["scenario"], []).append(r)
     return {c: rs for c, rs in by.items() if c in cases and {r["expert"] for r in rs} == experts
-            and len(rs) == len(experts)}
+            and len(rs) == len(experts) and all(r.get("setting") == setting for r in rs)}
+
+
+def _rel(p: Path) -> str:
+    """``p`` relative to the repository when inside it."""
+    try:
+        return str(Path(p).resolve().relative_to(ROOT))
+    except ValueError:
+        return str(p)
 
 
 def _git_commit() -> str:
-    """The short commit of the checkout this script runs from ('unknown' outside git)."""
+    """The short commit of the checkout this script runs from, ``-dirty`` with uncommitted changes
+    ('unknown' outside git)."""
     import subprocess
 
     try:
-        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, check=True).stdout.strip()
+        return subprocess.run(["git", "-C", str(ROOT), "describe", "--always", "--dirty", "--abbrev=7"],
+                              capture_output=True, text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
@@ -201,19 +219,24 @@ def main_suite(args: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     partial = out.with_suffix(".partial.jsonl")
     want_experts = {f"receding H={h} k={k}" for h, k in windows} | ({"full horizon"} if args.full else set())
-    kept = _resumable_rows(partial, {c["name"] for c in cases}, want_experts) if args.resume else {}
+    setting = {"suite": Path(args.suite).name, "config": Path(args.config).name, "horizon_s": args.horizon_s}
+    old_rows = read_rows(partial) if args.resume else []
+    kept = resumable(old_rows, {c["name"] for c in cases}, want_experts, setting)
     if kept:
         print(f"# --resume: {len(kept)} case(s) kept from {partial}: {', '.join(kept)}", file=sys.stderr, flush=True)
-    partial.write_text("".join(json.dumps(r) + "\n" for rs in kept.values() for r in rs))
+    to_run = {c["name"] for c in cases} - set(kept)
+    # with --resume every earlier row stays but those of the cases run now (other cases, windows or
+    # settings are left as they were); without it the file starts empty
+    partial.write_text("".join(json.dumps(r) + "\n" for r in old_rows if r["scenario"] not in to_run))
     commit = _git_commit()
     load_before, t0 = loadavg(), time.perf_counter()
     by_case: dict[str, list[dict]] = dict(kept)
     ctx = mp.get_context("spawn")
     with cf.ProcessPoolExecutor(max_workers=args.lanes, mp_context=ctx, max_tasks_per_child=1) as pool:
         futs = {pool.submit(run_suite_case, c, args.config, windows, args.horizon_s, args.full): c["name"]
-                for c in cases if c["name"] not in kept}
+                for c in cases if c["name"] in to_run}
         for fut in cf.as_completed(futs):
-            rows = [{**r, "commit": commit, "load_now": loadavg()} for r in fut.result()]
+            rows = [{**r, "setting": setting, "commit": commit, "load_now": loadavg()} for r in fut.result()]
             by_case[futs[fut]] = rows
             with partial.open("a") as fh:
                 for r in rows:
@@ -236,7 +259,7 @@ def main_suite(args: argparse.Namespace) -> int:
         f"suite {Path(args.suite).name}, missions {'cut to %g s' % args.horizon_s if args.horizon_s else 'whole'}; "
         f"expert settings from {Path(args.config).name}: solver {s.solver}, {s.time_limit_s:g} s and gap {s.rel_gap:g} "
         f"per solve, no new solve after {s.total_time_limit_s:g} s, at most {s.max_iterations} solves",
-        f"reference: {ref_path} (the planner suite's run of {ref_head.get('date_utc', '?')}, its own settings)",
+        f"reference: {_rel(ref_path)} (the planner suite's run of {ref_head.get('date_utc', '?')}, its own settings)",
         "",
         *_suite_table(rows, ref),
         "",

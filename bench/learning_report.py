@@ -51,8 +51,10 @@ def row(run: Path, r: dict) -> str:
     demos, bc, dg, ppo = r.get("demos", {}), r.get("bc", {}), r.get("dagger"), r.get("ppo")
     ev = r.get("evaluation", {}).get("mean", {})
     pol, rnd = ev.get("policy", {}), ev.get("random", {})
+    spl = (dg or {}).get("seconds_per_label") or {}
     dagger = (f"{dg['calls']} ({dg['failed']} failed, {dg['recovery_labels']} recovery), "
-              f"{dg['seconds_per_label']['median']:.1f} s a label" if dg else "-")
+              f"{_f(spl.get('median'), '.1f')} / {_f(spl.get('mean'), '.1f')} / {_f(spl.get('max'), '.1f')} s a label "
+              "(median / mean / max)" if dg else "-")
     if dg and any(rd.get("shielded") for rd in dg.get("rounds", [])):
         dagger += f", shielded ({sum(rd.get('shield_changed', 0) for rd in dg['rounds'])} UAV-steps replaced)"
     ppo_s = (f"{ppo['sb3_timesteps']:,}; MSE {ppo['demo_mse_before']:.4f} -> {ppo['demo_mse_after']:.4f}; "
@@ -88,15 +90,18 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     seen: set[str] = set()
-    for i, p in enumerate(runs):
+    bc_done = False
+    for p in runs:
         group = re.sub(r"_s\d+$", "", p.name)  # one run per config: runs/bc_headline_s0 .. s2 -> bc_headline
-        if group in seen:
-            continue
+        first = group not in seen
         seen.add(group)
-        for c in CURVES[:1] if i else CURVES:  # BC's curves once: every algorithm starts with the same BC
-            if (p / c).is_file():
+        # the learning curve of each config's first run; BC's curves once (every algorithm but PPO from
+        # scratch starts with the same BC), from the first run that has them
+        for c, want in ((CURVES[0], first), (CURVES[1], not bc_done)):
+            if want and (p / c).is_file():
                 shutil.copyfile(p / c, out / f"{p.name}_{c}")
                 lines.append(f"![{p.name} {c}]({p.name}_{c})")
+                bc_done = bc_done or c == CURVES[1]
     (out / "learning.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0

@@ -34,7 +34,8 @@ depth inside a no-fly box; not recoverable; depth inside the decided UAVs' colli
 the proposals'; distance), and the result says so. Then a repair: a UAV decided against a later
 one's proposal may conflict with what that one was sent instead (the proposal replaced), so every
 UAV in a conflict, and once every one that found nothing safe only because of the others, chooses
-again against the others' final next positions, until no conflict is left (at most n_p rounds; without it, held-out k4_lothian-001017
+again against the others' final next positions, until no conflict is left (at most n_p rounds; a UAV
+still in a conflict after them is reported unsafe; without it, held-out k4_lothian-001017
 flew 39 steps with two UAVs inside each other's boxes, one pinned at the area's edge). Both paths
 are compiled (numba); loading them is paid when a shield is built.
 
@@ -447,6 +448,10 @@ class SafetyShield:
             for k in clash:
                 blocked[k] = self._choose(int(k), a0, vp, p, v0, first_step, np.delete(nxt, k, axis=0),
                                           np.empty((0, 3)), nxt, out, changed, safe)
+        if n > 1:  # what the rounds left: a UAV still in a conflict is not safe, whatever its choice said
+            close = np.all(np.abs(nxt[:, None, :] - nxt[None, :, :]) < self._col, axis=2)
+            np.fill_diagonal(close, False)
+            safe &= ~close.any(axis=1)
         return ShieldResult(out, changed, safe)
 
     def _choose(self, k: int, a0: np.ndarray, vp: np.ndarray, p: np.ndarray, v0: np.ndarray, first_step: bool,

@@ -333,6 +333,13 @@ def test_evaluate_end_to_end_with_cheap_methods_and_a_policy(tmp_path, tiny_worl
     table = (out / "table.md").read_text()
     for m in ("straight_line", "hover", "random", "bc", "bc_shield"):
         assert f"| {m} |" in table
+    by_scen = table[table.index("Chain-up steps under ITM by scenario"):].splitlines()
+    assert by_scen[2] == "| scenario | straight_line | hover | random | bc | bc_shield |"
+    total = {m: sum(int(r["chain_up_steps"]) for r in rows if r["method"] == m) / len({r["seed"] for r in rows if r["method"] == m})
+             for m in ("straight_line", "hover", "random", "bc", "bc_shield")}
+    assert by_scen[-1] == "| all scenarios | " + " | ".join(f"{v:.1f}" for v in total.values()) + " |"
+    run = json.loads((out / "evaluation.json").read_text())["run"]
+    assert run["wall_s"] > 0 and run["code"] and run["load_before"] and run["started_utc"] in table
     # a rerun replaces the run as a whole
     rc = cli.main(["evaluate", str(cfg), "--out", str(out), "--methods", "hover", "--max-scenarios", "1",
                    "--no-progress"])

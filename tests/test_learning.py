@@ -209,10 +209,12 @@ class _DivingPilot:
         return {a: np.array([0.0, 0.0, -1.0]) for a in self.names}
 
 
-class _ConstantExpert:
+class _DivingExpert:
+    """Labels every state with a full-speed dive: an action the shield would replace."""
+
     def label(self, world, state):
         class L:
-            action = np.full((world.scenario.n_uavs, 3), 0.25)
+            action = np.tile([0.0, 0.0, -1.0], (world.scenario.n_uavs, 1))
 
         return L()
 
@@ -225,12 +227,12 @@ def test_dagger_behind_the_shield_labels_the_shielded_flight():
     for shield in (False, True):
         cfg = DAggerConfig(rounds=1, rollouts_per_round=1, label_every=5, expert_budget=1000, shield=shield)
         agg, rep = Aggregate.empty(_spaces()[0].shape[0]), DAggerReport(budget=1000)
-        runs[shield] = (dagger_round(1, _DivingPilot(), [sc], _ConstantExpert(), cfg, agg, rep, env_kwargs=FAST), agg)
+        runs[shield] = (dagger_round(1, _DivingPilot(), [sc], _DivingExpert(), cfg, agg, rep, env_kwargs=FAST), agg)
     plain, shielded = runs[False][0], runs[True][0]
     assert plain["calls"] < shielded["calls"] == -(-sc.n_steps // 5)  # unshielded, the dive ends the episode early
     assert plain["shield_changed"] == 0 and not plain["shielded"]
     assert shielded["shielded"] and shielded["shield_changed"] > 0  # the shield replaced the dives ...
-    assert np.all(runs[True][1].action == 0.25)                      # ... and the labels stay the expert's
+    assert np.all(runs[True][1].action == [0.0, 0.0, -1.0])          # ... and the labels stay the expert's
 
 
 # ------------------------------------------------------------------------------ policy files

@@ -32,20 +32,20 @@ def _run(tmp_path: Path, name: str, **extra) -> Path:
 def test_table_rows_and_curves(tmp_path):
     a = _run(tmp_path, "bc_s1")
     b = _run(tmp_path, "dagger_s1", algo="dagger", dagger={
-        "calls": 6, "failed": 2, "recovery_labels": 1, "seconds_per_label": {"median": 2.04},
+        "calls": 6, "failed": 2, "recovery_labels": 1, "seconds_per_label": {"median": 2.04, "mean": 2.5, "max": None},
         "rounds": [{"shielded": True, "shield_changed": 3}, {"shielded": True, "shield_changed": 4}]})
     c = _run(tmp_path, "bc_s2")
     out = tmp_path / "out"
     assert main([str(a), str(b), str(c), "--out", str(out)]) == 0
     md = (out / "learning.md").read_text()
     assert "| bc_s1 | bc | 1 | 12 | 10 (8 / 2) | 4 | 0.0033 | - | - | -5.0 | 7.5 | 90.0 | 0.2 |" in md
-    assert "6 (2 failed, 1 recovery), 2.0 s a label, shielded (7 UAV-steps replaced)" in md
+    assert "6 (2 failed, 1 recovery), 2.0 / 2.5 / - s a label (median / mean / max), shielded (7 UAV-steps replaced)" in md
     assert sorted(p.name for p in out.glob("*.png")) == ["bc_s1_learning_curve.png", "dagger_s1_learning_curve.png"]
-    (a / "bc_curves.png").write_bytes(b"png")
     (b / "bc_curves.png").write_bytes(b"png")
-    assert main([str(a), str(b), str(c), "--out", str(tmp_path / "o2")]) == 0   # BC's curves once, from the first run
+    (c / "bc_curves.png").write_bytes(b"png")
+    assert main([str(a), str(b), str(c), "--out", str(tmp_path / "o2")]) == 0   # BC's curves once: the first run with them
     assert sorted(p.name for p in (tmp_path / "o2").glob("*.png")) == [
-        "bc_s1_bc_curves.png", "bc_s1_learning_curve.png", "dagger_s1_learning_curve.png"]
+        "bc_s1_learning_curve.png", "dagger_s1_bc_curves.png", "dagger_s1_learning_curve.png"]
 
 
 def test_a_folder_without_report_is_named_and_nothing_written(tmp_path):

@@ -115,6 +115,20 @@ def test_a_uav_decided_against_a_replaced_proposal_chooses_again(env):
     assert p1[1, 0] >= w.area_lo[0] + sh.settings.margin_m
 
 
+def test_a_uav_blocked_only_by_a_replaced_proposal_is_safe_after_all(env):
+    """UAV 0 finds nothing clear of UAV 1's proposal (10 m away, closing in) and flies away east at
+    full speed; UAV 1 is then sent west. Against where UAV 1 goes, UAV 0's flight is safe: the repair
+    lets it choose again, so it is not reported unsafe."""
+    w = env.world.arrays
+    sh = SafetyShield.for_env(env)
+    p = np.array([[2000.0, 2000.0, 400.0], [2010.0, 2000.0, 400.0]])
+    a = np.array([[0.1, 0.0, 0.0], [-0.1, 0.0, 0.0]])
+    res = sh.filter(p, np.zeros((2, 3)), a, first_step=True)
+    assert res.changed.all() and res.safe.all()
+    p1 = p + w.dt_s * _applied(env, res.actions, None)
+    assert not np.all(np.abs(p1[0] - p1[1]) < w.collision_box + sh.settings.margin_m)
+
+
 def test_uavs_inside_each_others_box_with_nothing_safe_move_apart():
     """Already inside each other's boxes, with an acceleration limit too tight to leave them in one
     step: nothing is safe, and the least unsafe candidate is the one that gets furthest out of the

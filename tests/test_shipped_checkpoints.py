@@ -29,6 +29,8 @@ def test_a_shipped_checkpoint_flies_its_env(name):
     assert agent.meta["obs_version"] == 2 and agent.meta["algo"] == ALGO[name.rsplit("_s", 1)[0]]
     if agent.meta["algo"] == "dagger":  # dagger_sr: its rollouts were shielded, dagger's were not
         assert agent.meta["config"]["dagger"].get("shield", False) == name.startswith("dagger_sr")
+    if not name.startswith("ppo_"):  # trained on the whole reference set: 241 of its 301 scenarios (60 validate)
+        assert len(agent.meta["train_scenarios"]) == 241
     env = parallel_env(**{**agent.env_kwargs, "link_mode": "proxy", "itm_diagnostics": False})
     obs, infos = env.reset(seed=0)
     agent.reset(env)
