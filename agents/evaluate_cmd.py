@@ -132,6 +132,7 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
         aggregate_rows,
         bars_figure,
         chain_by_scenario_markdown,
+        method_summary,
         normalise,
         run_rows,
         table_markdown,
@@ -206,12 +207,18 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
                   f"run: {run_rec['started_utc']}, code {run_rec['code']}, {run_rec['wall_s']:.0f} s, load "
                   f"{run_rec['load_before']} before and {run_rec['load_after']} after (plans from the cache keep "
                   f"their own timings)", "", *disjoint.lines()]
-        table = table_markdown(rows, aggs, names, planner=planner, header_lines=header)
+        table = table_markdown(rows, aggs, names, planner=planner, header_lines=header, confidence=st.confidence,
+                               n_boot=st.n_boot, seed=st.seed)
         table += "\n" + chain_by_scenario_markdown(rows, names)
         write_csv(staging / "per_scenario.csv", rows, ROW_FIELDS)
         write_csv(staging / "aggregate.csv", aggs, list(aggs[0]) if aggs else ["method", "metric"])
         write_atomic(staging / "table.md", lambda fh: fh.write(table.encode("utf-8")))
-        write_png(bars_figure(aggs, names), staging / "bars.png")
+        ratios = {}
+        if planner is not None:
+            for m in names:
+                ms = method_summary(rows, m, planner, confidence=st.confidence, n_boot=st.n_boot, seed=st.seed)
+                ratios[m] = (ms["chain_vs_planner"], *ms["chain_vs_planner_ci"])
+        write_png(bars_figure(aggs, names, chain_vs_planner=ratios or None), staging / "bars.png")
         meta = {
             "config": str(Path(config).resolve()),
             "validated_config": cfg.model_dump(mode="json"),

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from agents.evaluation_methods import Run
-from agents.stats import aggregate
+from agents.stats import aggregate, ratio_of_sums_interval
 from envs.core.fileio import write_atomic
 from envs.mission.rules import VIOLATIONS
 from envs.mission.world import World
@@ -169,8 +169,11 @@ def aggregate_rows(rows: list[dict[str, Any]], methods: Sequence[str], *, confid
     return out
 
 
-def method_summary(rows: list[dict[str, Any]], method: str, planner: str | None) -> dict[str, Any]:
-    """The aggregate facts of ``table.md`` for one method (see the module docstring)."""
+def method_summary(rows: list[dict[str, Any]], method: str, planner: str | None, *, confidence: float = 0.95,
+                   n_boot: int = 2000, seed: int = 0) -> dict[str, Any]:
+    """The aggregate facts of ``table.md`` for one method (see the module docstring);
+    ``chain_vs_planner_ci`` is its interval when whole scenarios are resampled
+    (:func:`agents.stats.ratio_of_sums_interval`)."""
     mine = [r for r in rows if r["method"] == method and r["status"] == "ok"]
     failed = sum(1 for r in rows if r["method"] == method and r["status"] != "ok")
     plan = {r["scenario"]: r for r in rows if planner is not None and r["method"] == planner and r["status"] == "ok"}
@@ -178,8 +181,10 @@ def method_summary(rows: list[dict[str, Any]], method: str, planner: str | None)
     for r in mine:
         per_scen.setdefault(r["scenario"], []).append(float(r["chain_up_steps"]))
     common = [k for k in per_scen if k in plan]
-    p_steps = sum(float(plan[k]["chain_up_steps"]) for k in common)
-    m_steps = sum(float(np.mean(per_scen[k])) for k in common)
+    p_per = [float(plan[k]["chain_up_steps"]) for k in common]
+    m_per = [float(np.mean(per_scen[k])) for k in common]
+    p_steps, m_steps = sum(p_per), sum(m_per)
+    ratio_ci = ratio_of_sums_interval(m_per, p_per, confidence=confidence, n_boot=n_boot, seed=seed)
     comp = [float(r["episode_compute_s"]) for r in mine if math.isfinite(float(r["episode_compute_s"]))]
     wall = sum(float(plan[k]["planner_wall_s"]) for k in common)
     m_comp = sum(float(np.mean([r["episode_compute_s"] for r in mine if r["scenario"] == k])) for k in common)
@@ -188,6 +193,7 @@ def method_summary(rows: list[dict[str, Any]], method: str, planner: str | None)
         "failed": failed,
         "scenarios": len(per_scen),
         "chain_vs_planner": m_steps / p_steps if p_steps > 0 else _NAN,
+        "chain_vs_planner_ci": ratio_ci,
         "chain_steps": m_steps,
         "planner_chain_steps": p_steps,
         "violations": {k: int(sum(int(r[f"viol_{k}"]) for r in mine)) for k in VIOLATIONS},
@@ -222,20 +228,24 @@ def _time(s: float) -> str:
 
 
 def table_markdown(rows: list[dict[str, Any]], aggs: list[dict[str, Any]], methods: Sequence[str], *,
-                   planner: str | None, header_lines: Sequence[str] = ()) -> str:
+                   planner: str | None, header_lines: Sequence[str] = (), confidence: float = 0.95,
+                   n_boot: int = 2000, seed: int = 0) -> str:
     """``table.md``: the header lines, then one row per method (see the module docstring)."""
     idx = {(a["method"], a["metric"]): a for a in aggs}
     out = [*header_lines, ""] if header_lines else []
     out += [
-        ("| method | runs (failed) | chain-up steps, of the planner's | chain-up fraction IQM [95 % CI] (over scenarios) | "
+        ("| method | runs (failed) | chain-up steps, of the planner's (95 % CI over scenarios) | chain-up fraction IQM [95 % CI] (over scenarios) | "
          "normalised score IQM [95 % CI] (over scenarios) | violations (area / no-fly / collision / ground / crash) | "
          "compute per episode (median) | planner / compute | decision p50 / p99 |"),
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for m in methods:
-        s = method_summary(rows, m, planner)
+        s = method_summary(rows, m, planner, confidence=confidence, n_boot=n_boot, seed=seed)
         v = s["violations"]
-        frac = f"{100 * s['chain_vs_planner']:.1f} %" if math.isfinite(s["chain_vs_planner"]) else "–"
+        lo, hi = s["chain_vs_planner_ci"]
+        frac = (f"{100 * s['chain_vs_planner']:.1f} % ({100 * lo:.0f}-{100 * hi:.0f})"
+                if math.isfinite(s["chain_vs_planner"]) and math.isfinite(lo) else
+                f"{100 * s['chain_vs_planner']:.1f} %" if math.isfinite(s["chain_vs_planner"]) else "–")
         ratio = _ratio(s["compute_ratio"])
         dec = (f"{_fmt(s['decision_p50_ms'], 3)} / {_fmt(s['decision_p99_ms'], 3)} ms"
                if math.isfinite(s["decision_p50_ms"]) else "–")
@@ -247,7 +257,8 @@ def table_markdown(rows: list[dict[str, Any]], aggs: list[dict[str, Any]], metho
     out += [
         "",
         "Chain-up steps under ITM, summed over the scenarios both flew (seeds averaged per scenario), as a fraction",
-        "of the planner's. Normalised score (J_random - J) / (J_random - J_planner) per run: 1 = the planner,",
+        "of the planner's; in parentheses its 95 % interval, in per cent, when whole scenarios are resampled (draws",
+        "in which the planner holds no chain step are left out). Normalised score (J_random - J) / (J_random - J_planner) per run: 1 = the planner,",
         "0 = random. IQM = interquartile mean over runs (scenarios x seeds); [95 % CI] from a stratified bootstrap",
         "(runs resampled within each scenario: the spread over training seeds, zero for a method with one run per",
         "scenario); (over scenarios): 95 % interval when whole scenarios are resampled. Violations: UAV-steps summed",
@@ -309,14 +320,19 @@ def write_png(fig: Any, path: Path, dpi: int = 110) -> Path:
     return write_atomic(path, lambda fh: fig.savefig(fh, dpi=dpi, format="png"))
 
 
-def bars_figure(aggs: list[dict[str, Any]], methods: Sequence[str]) -> Any:
-    """Per-method bars (IQM) with their intervals: normalised score and chain-up fraction."""
-    fig = _figure(max(6.0, 1.2 * len(methods) + 3.0), 4.0)
+def bars_figure(aggs: list[dict[str, Any]], methods: Sequence[str], *,
+                chain_vs_planner: dict[str, tuple[float, float, float]] | None = None,
+                target: float = 0.9) -> Any:
+    """Per-method bars (IQM) with their intervals: normalised score and chain-up fraction, and with
+    ``chain_vs_planner`` (method -> (ratio, lo, hi)) a third panel: the chain-up steps as a fraction of
+    the planner's, the interval over scenarios, and the issue's ``target`` as a dashed line."""
+    panels = 3 if chain_vs_planner else 2
+    fig = _figure(max(6.0, (0.6 * panels) * len(methods) + 3.0), 4.0)
     idx = {(a["method"], a["metric"]): a for a in aggs}
     x = np.arange(len(methods))
     for j, (metric, label) in enumerate((("norm_score", "normalised score (1 = planner, 0 = random)"),
                                          ("chain_up_frac", "fraction of steps with the chain up (ITM)"))):
-        ax = fig.add_subplot(1, 2, j + 1)
+        ax = fig.add_subplot(1, panels, j + 1)
         vals = np.array([idx[(m, metric)]["iqm"] if (m, metric) in idx else np.nan for m in methods], dtype=float)
         lo = np.array([idx[(m, metric)]["iqm_lo"] if (m, metric) in idx else np.nan for m in methods], dtype=float)
         hi = np.array([idx[(m, metric)]["iqm_hi"] if (m, metric) in idx else np.nan for m in methods], dtype=float)
@@ -332,6 +348,18 @@ def bars_figure(aggs: list[dict[str, Any]], methods: Sequence[str]) -> Any:
             ax.axhline(1.0, color="tab:red", lw=0.8, ls="--")
         ax.set_xticks(x, list(methods), rotation=30, ha="right", fontsize=8)
         ax.set_title(f"{label}: IQM, 95 % CI", fontsize=9)
+    if chain_vs_planner:
+        ax = fig.add_subplot(1, panels, panels)
+        r = np.array([chain_vs_planner.get(m, (np.nan,) * 3) for m in methods], dtype=float)
+        shown = np.nan_to_num(r[:, 0])
+        err = np.vstack([np.nan_to_num(shown - r[:, 1]), np.nan_to_num(r[:, 2] - shown)])
+        ax.bar(x, shown, color="tab:green", alpha=0.75)
+        ax.errorbar(x, shown, yerr=np.clip(err, 0.0, None), fmt="none", ecolor="k", capsize=4, lw=1)
+        ax.axhline(1.0, color="k", lw=0.6)
+        ax.axhline(target, color="tab:red", lw=0.8, ls="--", label=f"target {target:g}")
+        ax.legend(fontsize=7, loc="upper left")
+        ax.set_xticks(x, list(methods), rotation=30, ha="right", fontsize=8)
+        ax.set_title("chain-up steps (ITM), of the planner's: 95 % CI over scenarios", fontsize=9)
     return fig
 
 

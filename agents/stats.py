@@ -41,6 +41,7 @@ __all__ = [
     "cluster_bootstrap",
     "confidence_interval",
     "iqm",
+    "ratio_of_sums_interval",
     "statistic",
     "stratified_bootstrap",
     "trimmed_mean",
@@ -180,6 +181,33 @@ def confidence_interval(values: Sequence[float] | np.ndarray, strata: Sequence[o
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must lie in (0, 1), got {confidence}")
     return _percentile_interval(stratified_bootstrap(values, strata, stat, n_boot=n_boot, seed=seed), confidence)
+
+
+def ratio_of_sums_interval(num: Sequence[float] | np.ndarray, den: Sequence[float] | np.ndarray, *,
+                           confidence: float = 0.95, n_boot: int = 2000, seed: int = 0) -> tuple[float, float]:
+    """Percentile interval of ``sum(num) / sum(den)`` when whole strata are resampled with
+    replacement: ``num``, ``den`` ``(k,)`` hold one value per stratum (for example a method's and
+    the planner's chain-up steps per scenario). Replicates whose ``sum(den)`` is 0 have no ratio and
+    are left out (the interval is conditional on the denominator being positive); ``(nan, nan)``
+    when none is left.
+
+    Raises:
+        ValueError: shapes differ, or ``confidence`` is outside (0, 1).
+    """
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must lie in (0, 1), got {confidence}")
+    a = np.asarray(num, dtype=np.float64).reshape(-1)
+    b = np.asarray(den, dtype=np.float64).reshape(-1)
+    if a.shape != b.shape:
+        raise ValueError(f"num and den must have one value per stratum each, got {a.shape} and {b.shape}")
+    if a.size == 0:
+        return (float("nan"), float("nan"))
+    picks = np.random.default_rng(seed).integers(0, a.size, size=(n_boot, a.size))
+    top, bottom = a[picks].sum(axis=1), b[picks].sum(axis=1)
+    ok = bottom > 0
+    if not ok.any():
+        return (float("nan"), float("nan"))
+    return _percentile_interval(top[ok] / bottom[ok], confidence)
 
 
 @dataclass(frozen=True)

@@ -168,6 +168,8 @@ def test_normalised_score_and_summary_hand_computed():
     s = method_summary(rows, "pol", "planner")
     assert s["runs"] == 3 and s["failed"] == 1 and s["scenarios"] == 2
     assert s["chain_vs_planner"] == pytest.approx((25 + 10) / (40 + 10))   # seeds averaged per scenario
+    lo, hi = s["chain_vs_planner_ci"]   # scenarios resampled: {a, a} 25/40, {b, b} 10/10, mixed 35/50
+    assert lo == pytest.approx(25 / 40) and hi == pytest.approx(1.0)
     assert s["compute_ratio"] == pytest.approx((300 + 100) / (0.02 + 0.02))
     md = chain_by_scenario_markdown(rows, ["planner", "random", "pol"]).splitlines()
     assert md[2] == "| scenario | planner | random | pol |"

@@ -13,6 +13,7 @@ from agents.stats import (
     cluster_bootstrap,
     confidence_interval,
     iqm,
+    ratio_of_sums_interval,
     statistic,
     stratified_bootstrap,
     trimmed_mean,
@@ -128,3 +129,23 @@ def test_cluster_bootstrap_resamples_whole_strata():
     assert set(np.unique(reps)) == {0.0, 5.0, 10.0}
     np.testing.assert_array_equal(reps, cluster_bootstrap([0.0, 0.0, 10.0, 10.0], ["a", "a", "b", "b"], "mean",
                                                           n_boot=400, seed=1))
+
+
+def test_ratio_of_sums_interval_resamples_whole_strata():
+    # the same steps as the reference on every stratum: every replicate's ratio is 1
+    assert ratio_of_sums_interval([5, 0, 7], [5, 0, 7]) == (1.0, 1.0)
+    # two strata, (num, den) = (1, 2) and (3, 2): replicates {a, a} 0.5, {a, b} or {b, a} 1.0, {b, b} 1.5
+    assert ratio_of_sums_interval([1, 3], [2, 2], confidence=0.4, n_boot=4000, seed=0) == (1.0, 1.0)  # the middle half
+    reps = []
+    for seed in range(3):
+        reps.append(ratio_of_sums_interval([1, 3], [2, 2], confidence=0.9, n_boot=4000, seed=seed))
+    assert all(r == (0.5, 1.5) for r in reps)   # a quarter of the draws at each end
+    # replicates without any reference step have no ratio: left out; none left: nan
+    lo, hi = ratio_of_sums_interval([4, 1], [0, 2], confidence=0.9, n_boot=4000, seed=0)
+    assert lo == 0.5 and hi == 2.5                # {b, b}: 2/4; {a, b}: 5/2; {a, a} left out
+    assert all(np.isnan(ratio_of_sums_interval([1, 2], [0, 0])))
+    assert all(np.isnan(ratio_of_sums_interval([], [])))
+    with pytest.raises(ValueError, match="one value per stratum"):
+        ratio_of_sums_interval([1, 2], [1])
+    with pytest.raises(ValueError, match="confidence"):
+        ratio_of_sums_interval([1], [1], confidence=1.0)
