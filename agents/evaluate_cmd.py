@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -207,18 +206,16 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
                   f"run: {run_rec['started_utc']}, code {run_rec['code']}, {run_rec['wall_s']:.0f} s, load "
                   f"{run_rec['load_before']} before and {run_rec['load_after']} after (plans from the cache keep "
                   f"their own timings)", "", *disjoint.lines()]
-        table = table_markdown(rows, aggs, names, planner=planner, header_lines=header, confidence=st.confidence,
-                               n_boot=st.n_boot, seed=st.seed)
+        summaries = {m: method_summary(rows, m, planner, confidence=st.confidence, n_boot=st.n_boot, seed=st.seed)
+                     for m in names}
+        table = table_markdown(rows, aggs, names, planner=planner, header_lines=header, summaries=summaries)
         table += "\n" + chain_by_scenario_markdown(rows, names)
         write_csv(staging / "per_scenario.csv", rows, ROW_FIELDS)
         write_csv(staging / "aggregate.csv", aggs, list(aggs[0]) if aggs else ["method", "metric"])
         write_atomic(staging / "table.md", lambda fh: fh.write(table.encode("utf-8")))
-        ratios = {}
-        if planner is not None:
-            for m in names:
-                ms = method_summary(rows, m, planner, confidence=st.confidence, n_boot=st.n_boot, seed=st.seed)
-                ratios[m] = (ms["chain_vs_planner"], *ms["chain_vs_planner_ci"])
-        write_png(bars_figure(aggs, names, chain_vs_planner=ratios or None), staging / "bars.png")
+        ratios = {m: (sm["chain_vs_planner"], *sm["chain_vs_planner_ci"]) for m, sm in summaries.items()}
+        write_png(bars_figure(aggs, names, chain_vs_planner=ratios if planner is not None else None),
+                  staging / "bars.png")
         meta = {
             "config": str(Path(config).resolve()),
             "validated_config": cfg.model_dump(mode="json"),
@@ -239,36 +236,24 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
 
 
 def _provenance_now() -> dict[str, Any]:
-    """Start time (UTC), monotonic clock and 1/5/15-minute load averages, for :func:`_run_record`."""
+    """Start time (UTC), monotonic clock and load averages, for :func:`_run_record`."""
     import time
 
-    try:
-        load = " ".join(f"{v:.2f}" for v in os.getloadavg())
-    except OSError:
-        load = "n/a"
-    return {"utc": time.strftime("%Y-%m-%dT%H:%MZ", time.gmtime()), "t0": time.perf_counter(), "load": load}
+    from envs.core.provenance import load_average
+
+    return {"utc": time.strftime("%Y-%m-%dT%H:%MZ", time.gmtime()), "t0": time.perf_counter(), "load": load_average()}
 
 
 def _run_record(started: dict[str, Any]) -> dict[str, Any]:
-    """What a reader needs to trust the timings: when the run started, the code it ran (``git describe
-    --dirty`` of the checkout the package is imported from, or the installed version), its wall time
-    so far (s) and the load averages before and now."""
-    import subprocess
+    """What a reader needs to trust the timings: when the run started, the code it ran
+    (:func:`envs.core.provenance.code_version`), its wall time so far (s) and the load averages
+    before and now."""
     import time
 
-    now = _provenance_now()
-    root = Path(__file__).resolve().parents[1]
-    try:
-        code = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=7"],
-                              capture_output=True, text=True, check=True, timeout=10).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        from importlib.metadata import PackageNotFoundError, version
+    from envs.core.provenance import code_version
 
-        try:
-            code = f"skyrelay {version('skyrelay')}"
-        except PackageNotFoundError:
-            code = "unknown"
-    return {"started_utc": started["utc"], "code": code, "wall_s": time.perf_counter() - started["t0"],
+    now = _provenance_now()
+    return {"started_utc": started["utc"], "code": code_version(), "wall_s": time.perf_counter() - started["t0"],
             "load_before": started["load"], "load_after": now["load"]}
 
 

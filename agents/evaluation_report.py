@@ -229,8 +229,9 @@ def _time(s: float) -> str:
 
 def table_markdown(rows: list[dict[str, Any]], aggs: list[dict[str, Any]], methods: Sequence[str], *,
                    planner: str | None, header_lines: Sequence[str] = (), confidence: float = 0.95,
-                   n_boot: int = 2000, seed: int = 0) -> str:
-    """``table.md``: the header lines, then one row per method (see the module docstring)."""
+                   n_boot: int = 2000, seed: int = 0, summaries: dict[str, dict[str, Any]] | None = None) -> str:
+    """``table.md``: the header lines, then one row per method (see the module docstring);
+    ``summaries``: the methods' :func:`method_summary` when the caller has them already."""
     idx = {(a["method"], a["metric"]): a for a in aggs}
     out = [*header_lines, ""] if header_lines else []
     out += [
@@ -240,7 +241,8 @@ def table_markdown(rows: list[dict[str, Any]], aggs: list[dict[str, Any]], metho
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for m in methods:
-        s = method_summary(rows, m, planner, confidence=confidence, n_boot=n_boot, seed=seed)
+        s = (summaries or {}).get(m) or method_summary(rows, m, planner, confidence=confidence, n_boot=n_boot,
+                                                       seed=seed)
         v = s["violations"]
         lo, hi = s["chain_vs_planner_ci"]
         frac = (f"{100 * s['chain_vs_planner']:.1f} % ({100 * lo:.0f}-{100 * hi:.0f})"

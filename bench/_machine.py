@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import platform
 from pathlib import Path
 
@@ -21,8 +20,7 @@ def cpu_model() -> str:
 
 
 def loadavg() -> str:
-    """The 1/5/15-minute load averages, e.g. ``"0.52 1.06 1.63"``."""
-    try:
-        return " ".join(f"{v:.2f}" for v in os.getloadavg())
-    except OSError:
-        return "n/a"
+    """The 1/5/15-minute load averages, e.g. ``"0.52 1.06 1.63"`` (:func:`envs.core.provenance.load_average`)."""
+    from envs.core.provenance import load_average
+
+    return load_average()

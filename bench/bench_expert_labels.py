@@ -134,15 +134,10 @@ def _rel(p: Path) -> str:
 
 
 def _git_commit() -> str:
-    """The short commit of the checkout this script runs from, ``-dirty`` with uncommitted changes
-    ('unknown' outside git)."""
-    import subprocess
+    """The short commit of the checkout this script runs from, ``-dirty`` with uncommitted changes."""
+    from envs.core.provenance import code_version
 
-    try:
-        return subprocess.run(["git", "-C", str(ROOT), "describe", "--always", "--dirty", "--abbrev=7"],
-                              capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+    return code_version(ROOT)
 
 
 def _suite_table(rows: list[dict], ref: dict[str, dict]) -> list[str]:

@@ -7,8 +7,8 @@
 # tests/test_evaluate_cmd.py). The paper scenario is also one of the demonstrations (configs/demos.yaml):
 # its row is reported, and it is flagged as shared in table.md. Change the list only with a note: results
 # of different lists do not compare.
-# Cost: the reference planner (the budget below) about 35 s a scenario, the receding-horizon expert about 110 s
-# (45 min for the 25 scenarios at load about 2, session 8);
+# Cost: the reference planner (the budget below) about 43 s a scenario, the receding-horizon expert about 103 s
+# (the means of planner_wall_s and of the receding episode_compute_s in bench/results/heldout/per_scenario.csv, load about 2);
 # both are cached in --cache and reused.
 scenarios:
   sampled:                  # missions of 150 s (N = 50 steps of 3 s), the paper scenario's template otherwise

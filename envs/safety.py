@@ -58,6 +58,7 @@ import numba
 import numpy as np
 
 from envs.core.command import command_step
+from envs.mission.rules import collision_violation
 from envs.mission.world import World
 from envs.terrain.grid import height_kernel
 
@@ -418,10 +419,7 @@ class SafetyShield:
         # The fast path: every proposal at once.
         v0, p1, static0, rec0 = self._judge(a0, self._uavs, p, vp, first_step)
         ok = static0 & rec0
-        if n > 1:
-            close = np.all(np.abs(p1[:, None, :] - p1[None, :, :]) < self._col, axis=2)
-            np.fill_diagonal(close, False)
-            ok &= ~np.any(close, axis=1)
+        ok &= ~collision_violation(p1, self._col)
         out = a0.copy()
         changed = np.zeros(n, dtype=bool)
         safe = ok.copy()
@@ -440,18 +438,13 @@ class SafetyShield:
         # chooses again, in index order, against the others' final next positions, until no conflict is
         # left (at most n rounds).
         for rnd in range(n if n > 1 else 0):
-            close = np.all(np.abs(nxt[:, None, :] - nxt[None, :, :]) < self._col, axis=2)
-            np.fill_diagonal(close, False)
-            clash = np.flatnonzero(close.any(axis=1) | (blocked if rnd == 0 else False))
+            clash = np.flatnonzero(collision_violation(nxt, self._col) | (blocked if rnd == 0 else False))
             if clash.size == 0:
                 break
             for k in clash:
                 blocked[k] = self._choose(int(k), a0, vp, p, v0, first_step, np.delete(nxt, k, axis=0),
                                           np.empty((0, 3)), nxt, out, changed, safe)
-        if n > 1:  # what the rounds left: a UAV still in a conflict is not safe, whatever its choice said
-            close = np.all(np.abs(nxt[:, None, :] - nxt[None, :, :]) < self._col, axis=2)
-            np.fill_diagonal(close, False)
-            safe &= ~close.any(axis=1)
+        safe &= ~collision_violation(nxt, self._col)  # a UAV the rounds left in a conflict is not safe
         return ShieldResult(out, changed, safe)
 
     def _choose(self, k: int, a0: np.ndarray, vp: np.ndarray, p: np.ndarray, v0: np.ndarray, first_step: bool,

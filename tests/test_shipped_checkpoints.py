@@ -76,3 +76,23 @@ def test_the_numpy_actor_follows_training_in_place():
     after = agent.act_batch(obs)
     np.testing.assert_allclose(after, np.clip(want, -1.0, 1.0), atol=1e-6, rtol=0)
     assert not np.allclose(after, before)
+
+
+def test_the_shield_keeps_a_shipped_policy_clear_on_a_sampled_four_uav_scenario():
+    """The held-out case that found the shield's repair gap (BC+PPO seed 0 on k4_lothian-001017: two
+    UAVs 39 steps inside each other's boxes, one pinned at the area's edge): behind the shield now
+    no violation of any kind, and no step at which nothing was safe."""
+    from agents.demos_config import build_scenario
+    from agents.evaluation import load_heldout_config
+    from baselines.heuristics import run_episode
+    from envs.safety import ShieldedPolicy
+
+    cfg = load_heldout_config(ROOT / "configs" / "heldout.yaml")
+    task = next(t for t in cfg.tasks() if t.key == "k4_lothian-001017")
+    agent = PolicyAgent.load(CKPT / "bc_ppo_s0")
+    env = parallel_env(scenario=build_scenario(task), **agent.env_kwargs)
+    pilot = ShieldedPolicy(agent)
+    res = run_episode(env, pilot, seed=task.seed)
+    assert env.world.scenario.n_uavs == 4 and res.score.n_steps == 50
+    assert sum(res.score.violation_counts.values()) == 0 and pilot.n_unsafe == 0
+    assert pilot.n_changed > 0  # the shield did act
