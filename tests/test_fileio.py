@@ -6,6 +6,7 @@ import pytest
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from envs.core.fileio import read_json, read_yaml, validation_message, write_atomic
+from envs.core.spec import SpecModel
 
 
 class _Err(ValueError):
@@ -101,3 +102,35 @@ def test_with_defaults_completes_nested_mappings():
     assert out == {"a": 1, "b": {"x": 1, "y": 5}, "c": [3], "d": None}
     assert defaults == {"a": 1, "b": {"x": 1, "y": 2}, "c": [1, 2]} and data == {"b": {"y": 5}, "c": [3], "d": None}
     assert with_defaults(defaults, {"b": 7})["b"] == 7  # a value replaces a mapping
+
+
+class _Spec(SpecModel):
+    gain_db: float = 1.0
+    name: str = "a"
+
+
+def test_validate_spec_names_every_field_and_the_title():
+    from envs.core.fileio import validate_spec
+
+    assert validate_spec(_Spec, {"gain_db": 2.5}, title="t").gain_db == 2.5
+    with pytest.raises(KeyError, match="my config: expected a mapping, got list"):
+        validate_spec(_Spec, [1], title="my config", error=KeyError)
+    with pytest.raises(ValueError, match=r"my config: \(top level\): gain_db: expected a number, got the boolean True"):
+        validate_spec(_Spec, {"gain_db": True}, title="my config", one_line=True)
+    with pytest.raises(ValueError, match=r"(?s)my config:\n  bogus: Extra inputs are not permitted"):
+        validate_spec(_Spec, {"bogus": 1}, title="my config")
+
+
+def test_load_spec_names_the_file_and_refuses_location_keys(tmp_path):
+    from envs.core.fileio import load_spec
+
+    p = tmp_path / "c.yaml"
+    p.write_text("gain_db: 3.0\n")
+    assert load_spec(p, _Spec, what="test config").gain_db == 3.0
+    p.write_text("gain_db: '3'\n")
+    with pytest.raises(ValueError, match=rf"{p}: invalid test config.*gain_db: expected a number, got the string '3'"):
+        load_spec(p, _Spec, what="test config", one_line=True)
+    p.write_text("name: x\n")
+    with pytest.raises(ValueError, match="name is set from the file's location"):
+        load_spec(p, _Spec, what="test config", extra={"name": "y"})
+    assert load_spec(p, _Spec, what="test config", extra={"gain_db": 4.0}).gain_db == 4.0

@@ -5,6 +5,9 @@
   ``YAMLError`` traceback.
 - :func:`validation_message`: a pydantic ``ValidationError`` as one message listing every field
   that failed (dotted path) and why.
+- :func:`validate_spec` / :func:`load_spec`: plain data (or a YAML file) validated into a model,
+  every failure raised as the caller's error class with that message: the one way every
+  YAML-backed config of the project is loaded.
 - :func:`read_package_yaml`: a YAML file shipped as package data (read with ``importlib.resources``,
   so an installed wheel behaves like a checkout); a missing file is an error, never a silent fallback.
 - :func:`with_defaults`: a mapping of settings completed, key by key and nested mapping by nested
@@ -28,10 +31,10 @@ import shutil
 import tempfile
 import uuid
 from pathlib import Path
-from typing import Any, BinaryIO, Callable
+from typing import Any, BinaryIO, Callable, TypeVar
 
 import yaml
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 __all__ = [
     "OutputError",
@@ -40,6 +43,8 @@ __all__ = [
     "read_json",
     "with_defaults",
     "validation_message",
+    "validate_spec",
+    "load_spec",
     "current_umask",
     "new_file_mode",
     "write_temp",
@@ -151,6 +156,42 @@ def validation_message(exc: ValidationError, *, title: str, root: str = "(top le
         loc = ".".join(str(p) for p in err["loc"]) or root
         lines.append(f"  {loc}: {err['msg'].removeprefix('Value error, ')}")
     return title + ":\n" + "\n".join(lines)
+
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def validate_spec(model: type[M], data: Any, *, title: str, error: type[Exception] = ValueError,
+                  root: str = "(top level)", one_line: bool = False) -> M:
+    """``data`` validated into ``model``; a non-mapping or a failed validation raises ``error`` whose
+    message starts with ``title`` and names every failed field (:func:`validation_message`;
+    ``one_line``: the fields joined by ``; `` on one line)."""
+    if not isinstance(data, dict):
+        raise error(f"{title}: expected a mapping, got {type(data).__name__}")
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        msg = validation_message(exc, title=title, root=root)
+        if one_line:
+            msg = msg.replace(":\n  ", ": ", 1).replace("\n  ", "; ")
+        raise error(msg) from None
+
+
+def load_spec(path: str | Path, model: type[M], *, what: str, error: type[Exception] = ValueError,
+              root: str = "(top level)", one_line: bool = False, extra: dict[str, Any] | None = None) -> M:
+    """A YAML file validated into ``model``: :func:`read_yaml` then :func:`validate_spec`, every
+    error naming the file (``what``: the kind of file, for the message). ``extra``: keys added to the
+    file's mapping before validation (for example its folder); the file may not set them itself."""
+    p = Path(path)
+    data = read_yaml(p, what=what, error=error)
+    if extra:
+        if not isinstance(data, dict):
+            raise error(f"{p}: a {what} holds a mapping, got {type(data).__name__}")
+        given = sorted(set(extra) & set(data))
+        if given:
+            raise error(f"{p}: {', '.join(given)} is set from the file's location, not in the file")
+        data = {**data, **extra}
+    return validate_spec(model, data, title=f"{p}: invalid {what}", error=error, root=root, one_line=one_line)
 
 
 def current_umask() -> int:
