@@ -63,7 +63,7 @@ from __future__ import annotations
 import heapq
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping, Protocol
+from typing import TYPE_CHECKING, Any, Mapping, Protocol
 
 import numpy as np
 
@@ -73,10 +73,14 @@ from envs.mission.evaluate import Score, score
 from envs.mission.rules import ScenarioArrays
 from envs.mission.trajectory import Trajectory
 
+if TYPE_CHECKING:  # pragma: no cover
+    from envs.mission.placement import PlacementSettings
+
 __all__ = [
     "Policy",
     "HoverPolicy",
     "StraightLineRelayPolicy",
+    "PlacementFlightPolicy",
     "RandomPolicy",
     "run_episode",
     "EpisodeResult",
@@ -407,6 +411,18 @@ class StraightLineRelayPolicy(_Base):
 
     def reset(self, env: Any) -> None:
         p0 = self._bind(env)
+        pts, z_relay, z_low = self._relay_targets(env, p0)
+        self._build_legs(p0, pts, z_relay, z_low)
+
+    def _walls_below(self, z_low: float) -> np.ndarray:
+        """No-fly boxes that are walls for a flight whose lowest altitude is ``z_low``."""
+        boxes = self._w.no_fly
+        return boxes[boxes[:, 5] + self.no_fly_margin_m > z_low] if boxes.size else np.zeros((0, 6))
+
+    def _relay_targets(self, env: Any, p0: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(n_p, 2)`` relay points, ``(n_p,)`` their altitudes (evenly on the stations' line,
+        pushed out of the no-fly boxes, at one altitude: class docstring) and the lowest altitude
+        flown, metres (no-fly boxes below it are no walls)."""
         w = self._w
         n = w.n_uavs
         base, target = w.stations[0, :2], w.stations[1, :2]
@@ -416,10 +432,8 @@ class StraightLineRelayPolicy(_Base):
 
         # Altitude over the line (and a loiter-radius band), before any push.
         want = _max_terrain_along(w, [base, target], band_m=r_max) + w.d_tin + self.clearance_margin_m
-        # Which boxes are walls: all, except those whose top is below everything we fly.
         z_low = min(float(np.min(p0[:, 2])), want)
-        boxes = w.no_fly
-        walls_full = boxes[boxes[:, 5] + self.no_fly_margin_m > z_low] if boxes.size else np.zeros((0, 6))
+        walls_full = self._walls_below(z_low)
         # Push relay points out of boxes grown by margin + loiter radius (nearest face), inside the area.
         push = _grown(walls_full, self.no_fly_margin_m + r_max + 1.0) if len(walls_full) else np.zeros((0, 4))
         lo = w.area_lo[:2] + r_max + 1.0
@@ -441,6 +455,15 @@ class StraightLineRelayPolicy(_Base):
             want = max(want, _max_terrain_disc(w, pts[k], r_max + 20.0) + w.d_tin + self.clearance_margin_m)
         z_relay = min(want, self._z_ceiling)
         self.altitude_capped = want > self._z_ceiling
+        return pts, np.full(n, z_relay), z_low
+
+    def _build_legs(self, p0: np.ndarray, pts: np.ndarray, z_relay: np.ndarray, z_low: float) -> None:
+        """Routes, transit layers and loiter circles to the relay points ``pts`` ``(n_p, 2)`` at
+        altitudes ``z_relay`` ``(n_p,)``; no-fly boxes whose top is below ``z_low`` are no walls
+        (class docstring)."""
+        w = self._w
+        n = w.n_uavs
+        walls_full = self._walls_below(z_low)
         walls = _grown(walls_full, self.no_fly_margin_m) if len(walls_full) else np.zeros((0, 4))
         self._walls = _grown(walls_full, 1.0) if len(walls_full) else np.zeros((0, 4))  # for yields
         self._route_walls = walls
@@ -455,10 +478,10 @@ class StraightLineRelayPolicy(_Base):
             nd = float(np.linalg.norm(d))
             u = d / nd if nd > 1e-9 else np.array([1.0, 0.0])
             theta0 = math.atan2(u[1], u[0])  # enter the circle on the side we come from
-            circle = _Circle(pts[k].copy(), r, theta0, 2.0 * math.pi / self.steps_per_lap, z_relay)
+            circle = _Circle(pts[k].copy(), r, theta0, 2.0 * math.pi / self.steps_per_lap, float(z_relay[k]))
             route = _route(p0[k, :2], circle.vertex(0), walls)
             h = _max_terrain_along(w, [p0[k, :2], *route], band_m=30.0)
-            z_tr[k] = max(z_relay, h + w.d_tin + self.clearance_margin_m)
+            z_tr[k] = max(float(z_relay[k]), h + w.d_tin + self.clearance_margin_m)
             routes.append((route, circle))
         # Deconfliction by altitude layers: UAV k transits d_z + 10 m above UAV k-1 (if that fits
         # under the ceiling; else everybody at the highest single transit altitude).
@@ -476,8 +499,8 @@ class StraightLineRelayPolicy(_Base):
         eta = np.array([sum(float(np.linalg.norm(b - a)) for a, b in zip(r[:-1], r[1:])) for r in self.routes]) / w.v_max
         self.priority = np.array(sorted(range(n), key=lambda k: (-round(float(eta[k]), 6), k)), dtype=np.int64)
         self.eta_s = eta
-        self.relay_points_m = np.c_[pts, np.full(n, z_relay)]
-        self.z_relay_m = float(z_relay)
+        self.relay_points_m = np.c_[pts, z_relay]
+        self.z_relay_m = float(np.max(z_relay))
         self.z_transit_m = z_tr
 
     @property
@@ -580,6 +603,61 @@ class StraightLineRelayPolicy(_Base):
         nrm = polyhedral_norm(c, w.vel_dirs)
         keep = (nrm <= w.v_max[k] * (1 - 1e-9)) & (w.alpha_vel * nrm >= w.v_min[k] * (1 + 1e-6))
         return c[keep]
+
+
+# --------------------------------------------------------------------------------------------
+# Placement flight
+# --------------------------------------------------------------------------------------------
+
+
+class PlacementFlightPolicy(StraightLineRelayPolicy):
+    """Fly to the relay placement that closes the chain under ITM and hold it
+    (:func:`envs.mission.placement.relay_placement`), loitering at minimum speed on circles about
+    the placement's points, each at its own altitude; routes, transit layers and yields as
+    :class:`StraightLineRelayPolicy`. Where the search finds no placement, the straight-line relay
+    points are flown instead (``used_placement`` tells).
+
+    Args:
+        placement_settings: settings of the search (its ``steps_per_lap`` is the loiter polygon's,
+            so the circles flown are the ones the search checked).
+        others: as :class:`StraightLineRelayPolicy`.
+
+    After :meth:`reset`: ``placement`` (the search's result), ``used_placement``, and the
+    attributes of :class:`StraightLineRelayPolicy`.
+    """
+
+    def __init__(self, placement_settings: "PlacementSettings | None" = None, **kwargs: Any) -> None:
+        from envs.mission.placement import PlacementSettings
+
+        st = placement_settings or PlacementSettings()
+        kwargs.setdefault("steps_per_lap", st.steps_per_lap)
+        if kwargs["steps_per_lap"] != st.steps_per_lap:
+            raise ValueError(f"steps_per_lap ({kwargs['steps_per_lap']}) must equal the placement search's "
+                             f"({st.steps_per_lap}): the search checks the circles this policy flies")
+        super().__init__(**kwargs)
+        self.placement_settings = st
+        self._cache: dict[int, Any] = {}
+
+    def reset(self, env: Any) -> None:
+        from envs.mission.placement import relay_placement
+
+        world = env.unwrapped.world
+        key = id(world)
+        if key not in self._cache:
+            self._cache = {key: (world, relay_placement(world, self.placement_settings))}
+        self.placement = self._cache[key][1]
+        super().reset(env)
+
+    def _relay_targets(self, env: Any, p0: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        pl = self.placement
+        self.used_placement = bool(pl.found)
+        if not pl.found:
+            return super()._relay_targets(env, p0)
+        self.pushed = np.zeros(self._w.n_uavs, dtype=bool)
+        self.altitude_capped = False
+        pos = np.array(pl.positions_m, dtype=np.float64)
+        z = np.minimum(pos[:, 2], self._z_ceiling)
+        return pos[:, :2].copy(), z, min(float(np.min(p0[:, 2])), float(np.min(z)))
 
 
 # --------------------------------------------------------------------------------------------
