@@ -115,3 +115,31 @@ def test_the_template_tin_can_be_kept() -> None:
     assert sc.milp.tin == s.template.milp.tin and tin.n_vertices == 16
     over, room = _admissibility(sc, tin)
     assert np.all(over >= 0.0) and room > 0.0
+
+
+def _fingerprint(sc) -> str:
+    """The first 16 hex digits of the SHA-256 of the scenario's data as sorted-key JSON (floats
+    written with their exact repr, so any change of any draw changes it)."""
+    import hashlib
+    import json
+
+    return hashlib.sha256(json.dumps(sc.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+@pytest.mark.parametrize(
+    ("config", "seed", "expected"),
+    [
+        ({}, 0, "c5be161ae0581050"),
+        ({}, 3, "c20f88634f4ce34d"),
+        ({}, 11, "fa0a6f7e0d3ebe94"),
+        ({}, 2024, "9c9e76a56d119fe7"),
+        ({"n_uavs": 4}, 1, "f43fe8a11c978f9a"),
+        ({"n_uavs": 4}, 5, "5c24b7f84082c49d"),
+        ({"n_uavs": 6, "n_no_fly": (3, 3)}, 2, "187132e4a37e8310"),
+        ({"n_uavs": 6, "n_no_fly": (3, 3)}, 9, "6274571c733ee5d4"),
+    ],
+)
+def test_sampled_scenarios_are_fixed_by_their_seed(config, seed, expected) -> None:
+    # every draw of the sampler (terrain, window, stations, boxes, starts, speeds, radio) is pinned:
+    # the same config and seed give the same scenario, bit for bit
+    assert _fingerprint(ScenarioSampler(SamplerConfig(**config)).sample(seed)) == expected
