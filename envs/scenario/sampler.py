@@ -153,14 +153,52 @@ class ScenarioSampler:
 
     # ------------------------------------------------------------------ the draw
     def _draw(self, rng: np.random.Generator, seed: int, attempt: int) -> tuple[dict[str, Any], Terrain, "TIN"]:
+        """One attempt: the scenario's data (for :func:`~envs.scenario.model.scenario_from_dict`),
+        its terrain and the MILP's TIN. The draws are taken from ``rng`` in a fixed order (terrain
+        window, stations, no-fly boxes, starts, ceiling and start altitudes, UAVs, stations' radios,
+        ITM settings), so a seed fixes the scenario.
+
+        Raises:
+            _Reject: the attempt gave no valid scenario (the caller draws again).
+        """
         cfg = self.config
+        tpl = self._template()
+        name, side, origin, terrain = self._draw_window(rng)
+        b, t = self._draw_stations(rng, terrain, side)
+        boxes = self._draw_no_fly(rng, side, (b, t))
+        n_lo, n_hi = (cfg.n_uavs, cfg.n_uavs) if isinstance(cfg.n_uavs, int) else cfg.n_uavs
+        starts_xy = self._start_positions(rng, int(rng.integers(n_lo, n_hi + 1)), b, side, boxes)
+        tin_spec = cfg.tin if cfg.tin is not None else tpl.milp.tin
+        tin = tin_spec.build(terrain, starts_xy_m=starts_xy, stations_xy_m=np.array([b, t]))
+        z_max, starts = self._draw_altitudes(rng, terrain, tin, starts_xy, boxes)
+        data = tpl.to_dict()
+        data["name"] = f"sampled-{seed}"
+        data["description"] = f"ScenarioSampler seed {seed} (attempt {attempt}) on {name}"
+        data["uavs"] = self._draw_uavs(rng, starts)
+        data["terrain"] = {"dem": f"embedded:{name}", "origin": {"lat_deg": origin.lat_deg, "lon_deg": origin.lon_deg,
+                                                                  "h_m": 0.0},
+                           "resolution_m": tpl.terrain.resolution_m, "margin_m": tpl.terrain.margin_m}
+        data["area"] = {"x_min": 0.0, "x_max": side, "y_min": 0.0, "y_max": side, "z_min": 0.0,
+                        "z_max": float(z_max)}
+        for key, xy in (("base", b), ("target", t)):
+            data[key] = self._draw_station_radio(rng, data[key], xy)
+        data["no_fly"] = boxes
+        data["milp"] = {**data["milp"], "tin": tin_spec.model_dump(mode="json")}
+        data["radio"] = {**data["radio"], "itm": self._draw_itm(rng, data["radio"]["itm"])}
+        return data, terrain, tin
+
+    def _draw_window(self, rng: np.random.Generator) -> tuple[str, float, Origin, Terrain]:
+        """The crop's name, the area's side (m), the origin and the terrain of a square area whose
+        margin fits inside the crop (0.01 deg inset on every side).
+
+        Raises:
+            _Reject: the crop is too small for the drawn side.
+        """
         tpl = self._template()
         name = self._names[int(rng.integers(len(self._names)))]
         info = embedded_crop_info(name)
-        side = float(rng.uniform(*cfg.area_size_m))
+        side = float(rng.uniform(*self.config.area_size_m))
         margin = tpl.terrain.margin_m
-        res = tpl.terrain.resolution_m
-        # Origin so that the area and its margin fit inside the crop (0.01 deg safety inset).
         lat_span = (side + 2 * margin) / 111_000.0
         lat_lo = info["lat_min_deg"] + margin / 111_000.0 + 0.01
         lat_hi = info["lat_max_deg"] - lat_span - 0.01
@@ -176,24 +214,33 @@ class ScenarioSampler:
         lon0 = float(rng.uniform(lon_lo, lon_hi))
         origin = Origin(lat0, lon0, 0.0)
         terrain = Terrain.from_dem(self._dem(name), origin, x_range_m=(0.0, side), y_range_m=(0.0, side),
-                                   resolution_m=res, margin_m=margin)
-        d_tin = tpl.safety.d_tin_m
+                                   resolution_m=tpl.terrain.resolution_m, margin_m=margin)
+        return name, side, origin, terrain
+
+    def _draw_stations(self, rng: np.random.Generator, terrain: Terrain, side: float) -> tuple[np.ndarray, np.ndarray]:
+        """Base and target ``(2,)`` xy, m: on land (ground above 0.5 m), inside the middle 90 % of
+        the area, at least ``min_station_separation_fraction x side`` apart (200 tries).
+
+        Raises:
+            _Reject: no such pair was found.
+        """
 
         def ground(x: float, y: float) -> float:
             return float(terrain.height(np.array(x), np.array(y)))
 
-        # Stations on land, far enough apart.
-        sep = cfg.min_station_separation_fraction * side
+        sep = self.config.min_station_separation_fraction * side
         for _ in range(200):
             b = rng.uniform(0.05 * side, 0.95 * side, size=2)
             t = rng.uniform(0.05 * side, 0.95 * side, size=2)
             if np.linalg.norm(b - t) >= sep and ground(*b) > 0.5 and ground(*t) > 0.5:
-                break
-        else:
-            raise _Reject("no land for the stations at the required separation")
+                return b, t
+        raise _Reject("no land for the stations at the required separation")
 
-        # No-fly boxes that leave both stations and the straight line's ends free (their top is
-        # the ceiling, set below).
+    def _draw_no_fly(self, rng: np.random.Generator, side: float,
+                     stations_xy: tuple[np.ndarray, np.ndarray]) -> list[dict[str, float]]:
+        """No-fly boxes (model fields, m; ``z_max`` is set with the ceiling) that keep 200 m clear
+        of both stations; a box that finds no such place in 100 tries is left out."""
+        cfg = self.config
         n_o = int(rng.integers(cfg.n_no_fly[0], cfg.n_no_fly[1] + 1))
         boxes: list[dict[str, float]] = []
         for _ in range(n_o):
@@ -202,26 +249,35 @@ class ScenarioSampler:
                 x0, y0 = rng.uniform(0.0, side - w), rng.uniform(0.0, side - h)
                 box = {"x_min": float(x0), "x_max": float(x0 + w), "y_min": float(y0), "y_max": float(y0 + h),
                        "z_min": 0.0}
-                if not any(_near_box(p, box, 200.0) for p in (b, t)):
+                if not any(_near_box(p, box, 200.0) for p in stations_xy):
                     boxes.append(box)
                     break
+        return boxes
 
-        n_lo, n_hi = (cfg.n_uavs, cfg.n_uavs) if isinstance(cfg.n_uavs, int) else cfg.n_uavs
-        starts_xy = self._start_positions(rng, int(rng.integers(n_lo, n_hi + 1)), b, side, boxes)
-        # The MILP's terrain model at these starts, and the altitudes above it.
-        tin_spec = cfg.tin if cfg.tin is not None else tpl.milp.tin
-        tin = tin_spec.build(terrain, starts_xy_m=starts_xy, stations_xy_m=np.array([b, t]))
-        z_max = math.ceil(float(tin.vertices_m[:, 2].max()) + d_tin + rng.uniform(*cfg.ceiling_headroom_m))
+    def _draw_altitudes(self, rng: np.random.Generator, terrain: Terrain, tin: "TIN", starts_xy: np.ndarray,
+                        boxes: list[dict[str, float]]) -> tuple[float, list[np.ndarray]]:
+        """The ceiling ``z_max`` (m, an integer: ``ceiling_headroom_m`` above the TIN's highest
+        vertex + ``d_TIN``, also every box's top, written into ``boxes``) and the ``(3,)`` starts,
+        each ``start_clearance_m`` above ``max(TIN, ground) + d_TIN`` and at most ``z_max - 1``.
+
+        Raises:
+            _Reject: a start has no room between ``max(TIN, ground) + d_TIN`` and the ceiling.
+        """
+        d_tin = self._template().safety.d_tin_m
+        z_max = math.ceil(float(tin.vertices_m[:, 2].max()) + d_tin + rng.uniform(*self.config.ceiling_headroom_m))
         for box in boxes:
             box["z_max"] = float(z_max)
         floor = np.maximum(tin.height(starts_xy[:, 0], starts_xy[:, 1]), terrain.height(starts_xy[:, 0], starts_xy[:, 1]))
-        z = np.minimum(floor + d_tin + rng.uniform(*cfg.start_clearance_m, size=len(starts_xy)), z_max - 1.0)
+        z = np.minimum(floor + d_tin + rng.uniform(*self.config.start_clearance_m, size=len(starts_xy)), z_max - 1.0)
         if np.any(z < floor + d_tin):
             raise _Reject("a start has no room between TIN + d_TIN and the ceiling")
-        starts = [np.array([x, y, zz]) for (x, y), zz in zip(starts_xy, z)]
+        return z_max, [np.array([x, y, zz]) for (x, y), zz in zip(starts_xy, z)]
 
-        # Speeds and radio within ranges; cost weights from the template.
-        tpl_uav = tpl.uavs[0].model_dump(mode="json")
+    def _draw_uavs(self, rng: np.random.Generator, starts: list[np.ndarray]) -> list[dict[str, Any]]:
+        """One UAV's model fields per start: the template's, with ``V_max`` in 20..35 m/s,
+        ``V_min`` in 4..8 m/s, the cruise speed in ``max(V_min, 0.6 V_max)..0.9 V_max`` and the
+        transmit power in ``uav_tx_power_dbm``."""
+        tpl_uav = self._template().uavs[0].model_dump(mode="json")
         uavs = []
         for k, p in enumerate(starts):
             v_max = float(rng.uniform(20.0, 35.0))
@@ -234,31 +290,28 @@ class ScenarioSampler:
                 v_min_mps=v_min,
                 v_max_mps=v_max,
                 v_cruise_mps=v_cruise,
-                radio={**tpl_uav["radio"], "tx_power_dbm": float(rng.uniform(*cfg.uav_tx_power_dbm))},
+                radio={**tpl_uav["radio"], "tx_power_dbm": float(rng.uniform(*self.config.uav_tx_power_dbm))},
             )
             uavs.append(u)
-        data = tpl.to_dict()
-        data["name"] = f"sampled-{seed}"
-        data["description"] = f"ScenarioSampler seed {seed} (attempt {attempt}) on {name}"
-        data["terrain"] = {"dem": f"embedded:{name}", "origin": {"lat_deg": lat0, "lon_deg": lon0, "h_m": 0.0},
-                           "resolution_m": res, "margin_m": margin}
-        data["area"] = {"x_min": 0.0, "x_max": side, "y_min": 0.0, "y_max": side, "z_min": 0.0,
-                        "z_max": float(z_max)}
-        for key, xy in (("base", b), ("target", t)):
-            st = dict(data[key])
-            st["position_m"] = [float(xy[0]), float(xy[1])]
-            st["antenna_height_m"] = float(rng.uniform(*cfg.mast_height_m))
-            st["radio"] = {**st["radio"], "tx_power_dbm": float(rng.uniform(*cfg.station_tx_power_dbm))}
-            data[key] = st
-        data["uavs"] = uavs
-        data["no_fly"] = boxes
-        data["milp"] = {**data["milp"], "tin": tin_spec.model_dump(mode="json")}
-        itm = dict(data["radio"]["itm"])
-        itm["f_mhz"] = float(cfg.f_mhz_choices[int(rng.integers(len(cfg.f_mhz_choices)))])
-        itm["climate"] = int(rng.integers(1, 8))
-        itm["n_0"] = float(rng.uniform(280.0, 360.0))
-        data["radio"] = {**data["radio"], "itm": itm}
-        return data, terrain, tin
+        return uavs
+
+    def _draw_station_radio(self, rng: np.random.Generator, station: dict[str, Any], xy: np.ndarray) -> dict[str, Any]:
+        """A station's model fields: the template's, at ``xy`` (m) with a mast height in
+        ``mast_height_m`` and a transmit power in ``station_tx_power_dbm``."""
+        st = dict(station)
+        st["position_m"] = [float(xy[0]), float(xy[1])]
+        st["antenna_height_m"] = float(rng.uniform(*self.config.mast_height_m))
+        st["radio"] = {**st["radio"], "tx_power_dbm": float(rng.uniform(*self.config.station_tx_power_dbm))}
+        return st
+
+    def _draw_itm(self, rng: np.random.Generator, itm: dict[str, Any]) -> dict[str, Any]:
+        """The template's ITM settings with a carrier from ``f_mhz_choices`` (MHz), a climate code
+        1..7 and a surface refractivity ``N_0`` in 280..360 N-units."""
+        out = dict(itm)
+        out["f_mhz"] = float(self.config.f_mhz_choices[int(rng.integers(len(self.config.f_mhz_choices)))])
+        out["climate"] = int(rng.integers(1, 8))
+        out["n_0"] = float(rng.uniform(280.0, 360.0))
+        return out
 
     def _start_positions(
         self, rng: np.random.Generator, n_p: int, base_xy: np.ndarray, side: float, boxes: list[dict[str, float]]
