@@ -16,6 +16,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("envs.radio",),
     ("envs.scenario",),
     ("envs.mission",),
+    ("envs.scenario.sampler",),
     ("envs.safety",),
     ("envs.rendering",),
     ("envs.relay_env",),

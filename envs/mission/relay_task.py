@@ -62,13 +62,21 @@ class RelayTaskVerdict:
 
     ok: bool
     reason: str
-    placement: RelayPlacement
+    placement: RelayPlacement | None
+    """None when a cheap test (chain up at the starts, direct link up) decided without a search."""
 
 
 def relay_task_verdict(world: "World", settings: PlacementSettings | None = None,
                        placement: RelayPlacement | None = None) -> RelayTaskVerdict:
     """The relay-task test of the module docstring on ``world`` (``placement``: one already
     computed for it, else searched with ``settings``)."""
+    if placement is None:
+        w = world.arrays
+        lm = world.link_model
+        if bool(lm.evaluate(np.vstack([w.stations[0], w.starts, w.stations[1]])).chain_up[0]):
+            return RelayTaskVerdict(False, "chain_up_at_start", None)
+        if bool(np.all(lm.station_link().up)):
+            return RelayTaskVerdict(False, "direct_link_up", None)
     pl = placement if placement is not None else relay_placement(world, settings)
     half = world.scenario.n_steps // 2
     if pl.chain_up_at_start:

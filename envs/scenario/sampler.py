@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -37,6 +37,7 @@ from envs.terrain.grid import Terrain
 from envs.terrain.dem import DEM, embedded_crop_info, embedded_terrain_names, load_embedded_dem
 
 if TYPE_CHECKING:  # pragma: no cover
+    from envs.mission.placement import PlacementSettings
     from envs.terrain.tin import TIN
 
 __all__ = ["SamplerConfig", "ScenarioSampler"]
@@ -60,6 +61,12 @@ class SamplerConfig:
         f_mhz_choices: carrier frequencies, MHz.
         uav_tx_power_dbm, station_tx_power_dbm: transmit powers, dBm.
         max_tries: attempts per seed before giving up (each attempt is seeded from the seed).
+        task: ``"any"``: every valid draw; ``"relay"``: only draws that pose the relay task
+            (:func:`envs.mission.relay_task.relay_task_verdict`: chain down at the starts, direct
+            link down, a placement held by step ``N / 2``), with the relay task's chain weight
+            (:func:`envs.mission.relay_task.relay_chain_weight`). ``"any"`` is the default so that
+            every stored config keeps its draws; relay suites say ``task: relay``.
+        placement: settings of the placement search of the relay task (None: the defaults).
     """
 
     terrains: tuple[str, ...] | None = None
@@ -76,8 +83,14 @@ class SamplerConfig:
     uav_tx_power_dbm: tuple[float, float] = (20.0, 30.0)
     station_tx_power_dbm: tuple[float, float] = (30.0, 40.0)
     max_tries: int = 50
+    task: Literal["any", "relay"] = "any"
+    placement: "PlacementSettings | None" = None
 
     def __post_init__(self) -> None:
+        if self.task not in ("any", "relay"):
+            raise ValueError(f"SamplerConfig.task must be 'any' or 'relay', got {self.task!r}")
+        if not isinstance(self.max_tries, int) or isinstance(self.max_tries, bool) or self.max_tries < 1:
+            raise ValueError(f"SamplerConfig.max_tries must be a positive integer, got {self.max_tries!r}")
         for name in ("area_size_m", "n_no_fly", "no_fly_size_m", "mast_height_m", "start_clearance_m",
                      "ceiling_headroom_m", "uav_tx_power_dbm", "station_tx_power_dbm"):
             lo, hi = getattr(self, name)
@@ -102,6 +115,9 @@ class ScenarioSampler:
     config: SamplerConfig = field(default_factory=SamplerConfig)
     template: Scenario | None = None
     _dems: dict[str, DEM] = field(default_factory=dict, repr=False)
+    attempts: list[dict[str, Any]] = field(default_factory=list, repr=False)
+    """Every attempt of this sampler: seed, attempt, terrain, f_mhz and outcome (``"accepted"``, a
+    relay-task reason of :class:`~envs.mission.relay_task.RelayTaskVerdict`, or ``"invalid"``)."""
 
     def __post_init__(self) -> None:
         names = embedded_terrain_names()
@@ -138,18 +154,61 @@ class ScenarioSampler:
             ScenarioError: as :meth:`sample`.
         """
         root = np.random.SeedSequence(int(seed))
-        last: Exception | None = None
+        last: Exception | str | None = None
         for attempt, child in enumerate(root.spawn(self.config.max_tries)):
             rng = np.random.default_rng(child)
+            row: dict[str, Any] = {"seed": int(seed), "attempt": attempt, "terrain": None, "f_mhz": None}
             try:
                 data, terrain, tin = self._draw(rng, seed, attempt)
+                row.update(terrain=data["terrain"]["dem"].removeprefix("embedded:"),
+                           f_mhz=float(data["radio"]["itm"]["f_mhz"]))
                 sc = scenario_from_dict(data)
                 check_against_terrain(sc, terrain)
-                return sc, tin
             except (ScenarioError, _Reject) as exc:
                 last = exc
+                self.attempts.append({**row, "outcome": "invalid"})
+                continue
+            if self.config.task == "relay":
+                sc, reason = self._relay_task(sc, data)
+                if sc is None:
+                    last = f"attempt {attempt} does not pose the relay task ({reason})"
+                    self.attempts.append({**row, "outcome": reason})
+                    continue
+            self.attempts.append({**row, "outcome": "accepted"})
+            return sc, tin
         raise ScenarioError(f"ScenarioSampler: no valid scenario for seed {seed} in "
                             f"{self.config.max_tries} attempts (last problem: {last})")
+
+    def _relay_task(self, sc: Scenario, data: dict[str, Any]) -> tuple[Scenario | None, str]:
+        """``sc`` with the relay task's chain weight when it poses the relay task, else None; and
+        the verdict's reason."""
+        from envs.mission.relay_task import relay_chain_weight, relay_task_verdict
+        from envs.mission.world import World
+
+        world = World(sc)
+        verdict = relay_task_verdict(world, self.config.placement)
+        if not verdict.ok:
+            return None, verdict.reason
+        gamma = relay_chain_weight(world.arrays, sc.milp.gamma_chain)
+        data = {**data, "milp": {**data["milp"], "gamma_chain": gamma},
+                "description": data["description"] + f", relay task (gamma_chain {gamma:g})"}
+        return scenario_from_dict(data), verdict.reason
+
+    def rejection_rates(self) -> list[dict[str, Any]]:
+        """Per terrain and carrier: attempts, accepted, and the share of each outcome among the
+        attempts (from :attr:`attempts`), sorted by terrain and carrier."""
+        groups: dict[tuple[str, float], list[str]] = {}
+        for row in self.attempts:
+            if row["terrain"] is None:
+                continue
+            groups.setdefault((row["terrain"], row["f_mhz"]), []).append(row["outcome"])
+        out = []
+        for (terrain, f), outcomes in sorted(groups.items()):
+            n = len(outcomes)
+            kinds = sorted(set(outcomes))
+            out.append({"terrain": terrain, "f_mhz": f, "attempts": n, "accepted": outcomes.count("accepted"),
+                        **{f"share_{k}": outcomes.count(k) / n for k in kinds}})
+        return out
 
     # ------------------------------------------------------------------ the draw
     def _draw(self, rng: np.random.Generator, seed: int, attempt: int) -> tuple[dict[str, Any], Terrain, "TIN"]:
