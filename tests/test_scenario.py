@@ -6,6 +6,7 @@ import copy
 from pathlib import Path
 
 import numpy as np
+import pydantic
 import pytest
 import yaml
 
@@ -207,7 +208,7 @@ def test_area_outside_dem(tmp_path: Path, paper_dict: dict) -> None:
 
 def test_scenario_is_immutable(paper_dict: dict) -> None:
     sc = scenario_from_dict(paper_dict)
-    with pytest.raises(Exception):
+    with pytest.raises(pydantic.ValidationError, match="Instance is frozen"):
         sc.name = "other"  # type: ignore[misc]
     assert isinstance(sc, Scenario)
 
