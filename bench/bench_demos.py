@@ -1,4 +1,4 @@
-"""Demonstration throughput (issue 12): demonstrations per hour with 1 and 2 workers, for the
+"""Demonstration throughput: demonstrations per hour with 1 and 2 workers, for the
 full-horizon and the receding-horizon expert, and the dataset size per episode.
 
     python bench/bench_demos.py [--config configs/demos_reference.yaml] [--seeds 300:304]

@@ -10,7 +10,7 @@ For every scenario of the config (its mission cut to ``--horizon-s``): the full-
 then the receding-horizon expert for each ``--windows`` entry ``H:k`` (plan H steps, take k), each
 with the config's planner settings. Prints a Markdown table: labels, seconds per label (median,
 mean, max), MILP solves, the expert's status, J under ITM and ITM chain steps of the flown episode,
-and the machine. A quick measurement, not the issue's throughput benchmark.
+and the machine. A quick measurement, not the throughput benchmark (``bench/bench_demos.py``).
 
 With ``--suite``, the cases of a planner suite (``bench/bench_planner_suite.py``) instead, their whole
 missions (unless ``--horizon-s``), each case in a fresh process (``--lanes`` at a time), the receding

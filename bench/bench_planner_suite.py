@@ -1,4 +1,4 @@
-"""The planner benchmark suite (issue 10): the iterative planner and the straight-line relay
+"""The planner benchmark suite: the iterative planner and the straight-line relay
 heuristic on a fixed list of scenarios (``configs/planner_suite.yaml``).
 
     python bench/bench_planner_suite.py                              # every case, one lane
@@ -15,7 +15,7 @@ start, solve and ITM check, solves, J under ITM, steps with the chain up under I
 the evaluator's violations, peak resident memory (``ru_maxrss`` after planning), and the straight-line
 relay heuristic's J under ITM, chain steps and violations on the same scenario. Writes
 ``OUT.json`` (every number, the machine from :mod:`bench._machine` and the load average before and
-after) and ``OUT.md`` (the table and a summary against the issue's targets); ``--out`` defaults to
+after) and ``OUT.md`` (the table and a summary against the suite's targets); ``--out`` defaults to
 ``bench/results/planner_suite``.
 """
 
@@ -190,7 +190,7 @@ def table(rows: list[dict[str, Any]]) -> list[str]:
 
 
 def summary(rows: list[dict[str, Any]]) -> list[str]:
-    """The suite against the issue's targets (plans 100 %, converged >= 90 %, median wall <= 60 s,
+    """The suite against its targets (plans 100 %, converged >= 90 %, median wall <= 60 s,
     paper <= 60 s, no violation, the planner's ITM chain steps >= the heuristic's)."""
     n = len(rows)
     found = [r for r in rows if r.get("plan_found")]

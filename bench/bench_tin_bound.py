@@ -1,4 +1,4 @@
-"""Does the planner's upper TIN stay above the real terrain between grid points? (issue 10)
+"""Does the planner's upper TIN stay above the real terrain between grid points?
 
     python bench/bench_tin_bound.py [--lattice 500] [--out bench/results/tin_bound.md]
 

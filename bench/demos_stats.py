@@ -1,4 +1,4 @@
-"""Statistics of a demonstrations dataset (issue 12: the reference set ships with its expert's statistics).
+"""Statistics of a demonstrations dataset (the reference set ships with its expert's statistics).
 
     python bench/demos_stats.py DATASET_DIR [--out DATASET_DIR/STATS.md] [--timings]
 

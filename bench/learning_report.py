@@ -4,7 +4,7 @@ says, as one Markdown table, and its curves copied beside it.
     python bench/learning_report.py runs/bc_headline_s0 runs/bc_headline_s1 ... --out bench/results/learning
 
 For every run folder (``report.json``, ``learning_curve.png``, ``bc_curves.png`` as `skyrelay train`
-writes them): the algorithm and seed, the wall time of the whole run (s; the issue's budget is 30 min
+writes them): the algorithm and seed, the wall time of the whole run (s; the budget is 30 min
 on 2 cores), the demonstrations (episodes, training / validation split by scenario), BC's best epoch
 and validation MSE, DAgger's expert calls (failed, recovery labels, seconds per label), PPO's
 timesteps, its MSE to the expert's actions before and after and its last returns, and the run's
