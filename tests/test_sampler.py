@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from envs.scenario.sampler import SamplerConfig, ScenarioSampler
-from envs.scenario.model import ScenarioError, scenario_from_dict
+from envs.scenario.model import ScenarioError, scenario_fingerprint, scenario_from_dict
 from envs.terrain.dem import embedded_terrain_names
 from envs.mission.world import World
 
@@ -143,3 +143,57 @@ def test_sampled_scenarios_are_fixed_by_their_seed(config, seed, expected) -> No
     # every draw of the sampler (terrain, window, stations, boxes, starts, speeds, radio) is pinned:
     # the same config and seed give the same scenario, bit for bit
     assert _fingerprint(ScenarioSampler(SamplerConfig(**config)).sample(seed)) == expected
+
+
+# ---------------------------------------------------------------------------------------- relay task
+
+
+def _relay_checks(sampler, seeds, verify):
+    from envs.mission.relay_task import relay_chain_weight, relay_task_verdict
+    from envs.mission.world import World
+
+    for seed in seeds:
+        sc = sampler.sample(seed)
+        assert sc.description.endswith(f"relay task (gamma_chain {sc.milp.gamma_chain:g})")
+        if seed in verify:
+            world = World(sc)
+            v = relay_task_verdict(world)
+            assert v.ok, (seed, v.reason)
+            assert not v.placement.chain_up_at_start and not v.placement.direct_link_up
+            assert v.placement.hold_step <= sc.n_steps // 2
+            assert sc.milp.gamma_chain == relay_chain_weight(world.arrays, 60.0) > 60.0
+
+
+def test_relay_task_draws_pose_the_relay_task():
+    s = ScenarioSampler(SamplerConfig(n_uavs=(2, 4), task="relay"))
+    _relay_checks(s, seeds=range(4), verify={0, 3})
+    accepted = [r for r in s.attempts if r["outcome"] == "accepted"]
+    assert [r["seed"] for r in accepted] == list(range(4))
+    rates = s.rejection_rates()
+    assert sum(r["attempts"] for r in rates) == sum(1 for r in s.attempts if r["terrain"] is not None)
+    assert all(abs(sum(v for k, v in r.items() if k.startswith("share_")) - 1.0) < 1e-9 for r in rates)
+    rejected = {r["outcome"] for r in s.attempts} - {"accepted"}
+    assert rejected <= {"invalid", "chain_up_at_start", "direct_link_up", "no_placement", "placement_late"}
+    assert rejected  # four seeds over every terrain and carrier meet some rejection
+
+
+def test_relay_task_is_deterministic_and_differs_from_any():
+    a = ScenarioSampler(SamplerConfig(n_uavs=2, task="relay")).sample(3)
+    b = ScenarioSampler(SamplerConfig(n_uavs=2, task="relay")).sample(3)
+    assert scenario_fingerprint(a) == scenario_fingerprint(b)
+    c = ScenarioSampler(SamplerConfig(n_uavs=2, task="any")).sample(3)
+    assert c.milp.gamma_chain == 60.0 and a.milp.gamma_chain > 60.0
+
+
+def test_sampler_task_is_checked():
+    with pytest.raises(ValueError, match="task must be 'any' or 'relay', got 'relays'"):
+        SamplerConfig(task="relays")
+    with pytest.raises(ValueError, match="max_tries must be a positive integer"):
+        SamplerConfig(max_tries=0)
+
+
+@pytest.mark.slow
+def test_relay_task_over_many_seeds():
+    for n in (2, 3, 4):
+        s = ScenarioSampler(SamplerConfig(n_uavs=n, task="relay"))
+        _relay_checks(s, seeds=range(100, 120), verify=set(range(100, 120)))
