@@ -87,7 +87,12 @@ def case_scenario(case: dict[str, Any], horizon_s: float | None = None, raise_st
         path = Path(case["scenario"])
         sc = load_scenario(path if path.is_absolute() else ROOT / path)
     else:
-        sc = ScenarioSampler(SamplerConfig(n_uavs=int(case["n_uavs"]))).sample(int(case["seed"]))
+        extra: dict[str, Any] = {}
+        if case.get("terrains"):
+            extra["terrains"] = tuple(case["terrains"])
+        if case.get("task"):
+            extra["task"] = str(case["task"])
+        sc = ScenarioSampler(SamplerConfig(n_uavs=int(case["n_uavs"]), **extra)).sample(int(case["seed"]))
     if horizon_s is None and not raise_starts and gamma_chain is None:
         return sc
     d = sc.to_dict()
@@ -116,7 +121,7 @@ def run_case(case: dict[str, Any], planner: str | None, horizon_s: float | None,
     """One case: the planner, then the straight-line heuristic (the row of the table)."""
     import numpy as np
 
-    from baselines.heuristics import StraightLineRelayPolicy, run_episode
+    from baselines.heuristics import PlacementFlightPolicy, StraightLineRelayPolicy, run_episode
     from baselines.planner import NoPlanError, load_planner_settings, plan
     from envs.mission.evaluate import score
     from envs.mission.world import World
@@ -158,6 +163,16 @@ def run_case(case: dict[str, Any], planner: str | None, horizon_s: float | None,
         row["line"] = {"j_itm": line.score.J_itm, "chain_up_itm": line.score.steps_chain_up_itm,
                        "violations": _violations(line.score), "n_steps": line.score.n_steps,
                        "wall_s": time.perf_counter() - t1}
+        t1 = time.perf_counter()
+        policy = PlacementFlightPolicy()
+        flight = run_episode(RelayEnv(scenario=world), policy, seed=0)
+        pl = policy.placement
+        row["placement"] = {"class": pl.scenario_class, "found": pl.found, "hold_step": pl.hold_step,
+                            "bound": pl.chain_bound_steps, "bound_proved": pl.bound_proved,
+                            "links": pl.links_evaluated, "search_s": pl.seconds,
+                            "worst_margin_db": pl.worst_margin_db}
+        row["flight"] = {"j_itm": flight.score.J_itm, "chain_up_itm": flight.score.steps_chain_up_itm,
+                         "violations": _violations(flight.score), "wall_s": time.perf_counter() - t1}
     except Exception as exc:  # noqa: BLE001 - reported in the table
         row.update(plan_found=False, termination="error", message=" ".join(f"{type(exc).__name__}: {exc}".split()))
         row.setdefault("peak_rss_mb", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
@@ -172,11 +187,14 @@ def table(rows: list[dict[str, Any]]) -> list[str]:
     """The Markdown table of the rows."""
     out = [
         "| case | k | terrain | MHz | N | start - TIN [m] | termination | solves | wall [s] | check / build / start / solve / ITM [s] "
-        "| J ITM | chain up ITM (verified) | violations | peak RSS [MB] | line: J ITM | line: chain up | line: violations |",
-        "|---|---:|---|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| J ITM | chain up ITM (verified) | violations | peak RSS [MB] | line: J ITM | line: chain up | line: violations "
+        "| placement: hold step | flight: J ITM | flight: chain up | flight: violations | bound |",
+        "|---|---:|---|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         ln = r.get("line") or {}
+        fl = r.get("flight") or {}
+        pl = r.get("placement") or {}
         split = " / ".join(_f(r.get(k)) for k in ("check_s", "build_s", "start_s", "solve_s", "itm_s"))
         chain = f"{r['chain_up_itm']} ({r['verified_chain_steps']})" if "chain_up_itm" in r else "-"
         out.append(
@@ -184,9 +202,45 @@ def table(rows: list[dict[str, Any]]) -> list[str]:
             f"| {r.get('n_steps', '-')} | {_f(r.get('start_margin_m'))} | {r['termination']} | {r.get('solves', '-')} "
             f"| {_f(r.get('wall_s'))} | {split} | {_f(r.get('j_itm'), '.2f')} | {chain} | {r.get('violations', '-')} "
             f"| {_f(r.get('peak_rss_mb'), '.0f')} | {_f(ln.get('j_itm'), '.2f')} | {ln.get('chain_up_itm', '-')} "
-            f"| {ln.get('violations', '-')} |"
+            f"| {ln.get('violations', '-')} | {pl.get('hold_step') or '-'} | {_f(fl.get('j_itm'), '.2f')} "
+            f"| {fl.get('chain_up_itm', '-')} | {fl.get('violations', '-')} | {pl.get('bound', '-')} |"
         )
     return out
+
+
+def relay_summary(rows: list[dict[str, Any]], wall_target_s: float = 120.0) -> list[str]:
+    """The relay suite's targets: a plan everywhere with 0 violations; on every case at least the
+    chain-up steps of the placement flight and of the straight-line heuristic and a J under ITM no
+    higher than theirs; converged on >= 90 %; median wall <= ``wall_target_s``; chain-up steps
+    against the bound, per case (the table) and summed."""
+    found = [r for r in rows if r.get("plan_found")]
+    n = len(rows)
+    conv = [r for r in rows if r.get("termination") == "converged"]
+    walls = [r["wall_s"] for r in rows if r.get("wall_s") is not None]
+    fewer, dearer = [], []
+    for r in found:
+        for key in ("flight", "line"):
+            other = r.get(key)
+            if not other:
+                continue
+            if r["chain_up_itm"] < other["chain_up_itm"]:
+                fewer.append(f"{r['name']} ({key} {other['chain_up_itm']} > {r['chain_up_itm']})")
+            if r["j_itm"] > other["j_itm"] + 1e-6:
+                dearer.append(f"{r['name']} ({key} {other['j_itm']:.1f} < {r['j_itm']:.1f})")
+    chain = sum(r.get("chain_up_itm", 0) for r in found)
+    bound = sum((r.get("placement") or {}).get("bound", 0) for r in found)
+    flight = sum((r.get("flight") or {}).get("chain_up_itm", 0) for r in found)
+    line = sum((r.get("line") or {}).get("chain_up_itm", 0) for r in found)
+    return [
+        f"- plan found: {len(found)} of {n} (target: all); violations in returned plans: "
+        f"{sum(r.get('violations', 0) for r in found)} (target 0)",
+        f"- fewer ITM chain-up steps than the placement flight or the straight line (target: none): {', '.join(fewer) or 'none'}",
+        f"- higher J under ITM than the placement flight or the straight line (target: none): {', '.join(dearer) or 'none'}",
+        f"- converged: {len(conv)} of {n} ({100 * len(conv) / max(n, 1):.0f} %, target >= 90 %)",
+        f"- wall time: median {_f(statistics.median(walls) if walls else None)} s (target <= {wall_target_s:g} s)",
+        f"- ITM chain-up steps summed: planner {chain}, placement flight {flight}, straight line {line}, "
+        f"upper bound {bound} (planner {100 * chain / max(bound, 1):.1f} % of the bound)",
+    ]
 
 
 def summary(rows: list[dict[str, Any]]) -> list[str]:
@@ -297,7 +351,7 @@ def main(argv: list[str] | None = None) -> int:
         "",
         *table(ordered),
         "",
-        *summary(ordered),
+        *(relay_summary(ordered) if suite.get("relay") else summary(ordered)),
         "",
     ]
     out.with_suffix(".md").write_text("\n".join(md))
@@ -321,7 +375,7 @@ def _report_partial(partial: Path, cases: list[dict[str, Any]], out: Path) -> in
             f"{', '.join(str(x) for x in loads if x)}"]
     out.with_suffix(".json").write_text(json.dumps({"partial": True, "rows": done, "missing": missing}, indent=1,
                                                     default=str))
-    md = [*head, "", *table(done), "", *summary(done), ""]
+    md = [*head, "", *table(done), "", *summary(done), "", *relay_summary(done), ""]
     out.with_suffix(".md").write_text("\n".join(md))
     print("\n".join(md))
     return 0

@@ -79,3 +79,43 @@ def test_table_and_summary_report_against_the_targets():
     assert "no chain step either in 0" in s
     assert "median 50.0 s" in s and "paper 50.0 s" in s and "violations in returned plans: 1" in s
     assert "heuristic's: k2_s0" in s and "k3_s1 (infeasible)" in s
+
+
+RELAY_SUITE = ROOT / "configs" / "planner_suite_relay.yaml"
+
+
+def test_relay_suite_has_thirty_relay_cases_on_every_terrain_and_the_paper():
+    suite = load_suite(RELAY_SUITE)
+    assert suite["relay"] is True
+    sampled = [c for c in suite["cases"] if "seed" in c]
+    assert len(sampled) >= 30 and any(c.get("scenario") == "configs/paper.yaml" for c in suite["cases"])
+    for k in (2, 3, 4):
+        mine = [c for c in sampled if c["n_uavs"] == k]
+        assert {t for c in mine for t in c["terrains"]} == {"N55W003_lothian", "N42E001_pyrenees",
+                                                              "N44W072_white_mountains", "N43E007_riviera"}
+    assert all(c["task"] == "relay" for c in sampled)
+
+
+def test_relay_case_scenario_poses_the_relay_task():
+    case = next(c for c in load_suite(RELAY_SUITE)["cases"] if c["name"] == "r2_lothian_s0")
+    sc = case_scenario(case)
+    assert sc.terrain.dem == "embedded:N55W003_lothian" and sc.n_uavs == 2
+    assert "relay task" in sc.description and sc.milp.gamma_chain > 60.0
+
+
+def test_relay_summary_names_every_missed_target():
+    from bench.bench_planner_suite import relay_summary
+
+    rows = [
+        {"name": "a", "plan_found": True, "termination": "converged", "wall_s": 50.0, "j_itm": 10.0, "chain_up_itm": 30,
+         "violations": 0, "line": {"j_itm": 20.0, "chain_up_itm": 10}, "flight": {"j_itm": 15.0, "chain_up_itm": 31},
+         "placement": {"bound": 40}},
+        {"name": "b", "plan_found": True, "termination": "time_budget", "wall_s": 200.0, "j_itm": 30.0,
+         "chain_up_itm": 20, "violations": 0, "line": {"j_itm": 20.0, "chain_up_itm": 10},
+         "flight": {"j_itm": 25.0, "chain_up_itm": 20}, "placement": {"bound": 30}},
+    ]
+    text = "\n".join(relay_summary(rows))
+    assert "a (flight 31 > 30)" in text
+    assert "b (flight 25.0 < 30.0)" in text and "b (line 20.0 < 30.0)" in text
+    assert "converged: 1 of 2 (50 %" in text and "median 125.0 s" in text
+    assert "planner 50, placement flight 51, straight line 20, upper bound 70 (planner 71.4 % of the bound)" in text
