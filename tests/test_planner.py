@@ -5,8 +5,8 @@ Everything runs on a SHORT version of the paper scenario: horizon 24 s (N = 8), 
 at 450 m (where the ITM margins of the paper's start area are near 0 dB) and R_init = 4100 m. At
 R_init the MILP claims a chain at every step, but the UAV-target hop misses its budget by a few
 hundredths of a dB and uav_0's base hop drifts into radio shadow at the last steps, so R must shrink
-before a chain that ITM confirms appears (measured: the paper's loop 8 solves; with the planner's
-fast-forward the fixed rule 5 solves to the same plan; each solve a few seconds on 2 cores).
+before a chain that ITM confirms appears: the paper's loop takes several solves, the fixed rule with
+the planner's fast-forward fewer to the same plan.
 """
 
 from __future__ import annotations
@@ -188,7 +188,7 @@ def test_fast_forward_and_carry_over_are_not_worse_than_the_papers_loop(radius_o
 def test_link_floors_rise_where_terrain_blocks_and_bind_the_claims(fixed_plan, radius_only_plan, paper_loop_plan):
     """The defaults (link floors on): on this case the first plan's refuted hops are obstructed, the
     floors rise, the loop converges in fewer solves than without them and than the paper's loop;
-    the trade measured here: J under ITM within 0.5 % of the paper loop's. Every claim made under
+    the price of the fewer solves: J under ITM within 0.5 % of the paper loop's. Every claim made under
     floors has its UAVs at or above them."""
     assert fixed_plan.converged
     assert any(r.n_floors_raised > 0 for r in fixed_plan.history)
@@ -452,7 +452,7 @@ def test_cli_user_errors_and_no_plan(tmp_path, scenario, monkeypatch, capsys):
     assert not out.exists() or not any(out.iterdir())
 
 
-# ------------------------------------------------------------------------------ issue 10
+# ------------------------------------------------------------------------------ the returned plan
 
 
 def test_returned_plan_passes_the_evaluator(scenario, fixed_plan):
@@ -469,9 +469,11 @@ def test_evaluator_violations_are_flagged_and_avoided(scenario, monkeypatch):
     import dataclasses
     from types import SimpleNamespace
 
-    import baselines.planner as planner_mod
+    import baselines.planner.verdict as verdict_mod
+    from baselines.planner.result import select
+    from baselines.planner.state import Run
 
-    real = planner_mod.score
+    real = verdict_mod.score
 
     def with_area_violation(*args, **kwargs):
         sc = real(*args, **kwargs)
@@ -480,16 +482,16 @@ def test_evaluator_violations_are_flagged_and_avoided(scenario, monkeypatch):
         counts = {**sc.violation_counts, "area": int(area.sum())}
         return dataclasses.replace(sc, violations={**sc.violations, "area": area}, violation_counts=counts)
 
-    monkeypatch.setattr(planner_mod, "score", with_area_violation)
+    monkeypatch.setattr(verdict_mod, "score", with_area_violation)
     p = plan(scenario, PlannerSettings(rule="fixed", **{**FAST, "max_iterations": 1}))
     assert any("evaluator finds violations" in f and "area 1" in f for f in p.flags)
     # when the loop does not converge, a plan the evaluator rejects is returned only if no other exists
     rec = [SimpleNamespace(j_itm=j) for j in (-10.0, -5.0, -1.0)]
-    run = planner_mod._Run(radii=np.zeros((6, 2)), known_good=np.zeros((6, 2)), floors=np.zeros((2, 2)), history=rec,
+    run = Run(radii=np.zeros((6, 2)), known_good=np.zeros((6, 2)), floors=np.zeros((2, 2)), history=rec,
                            verdicts=[SimpleNamespace(n_violations=n) for n in (3, 0, 0)], termination="time_budget")
-    assert planner_mod._select(run) == 1
+    assert select(run) == 1
     run.verdicts = [SimpleNamespace(n_violations=1) for _ in rec]
-    assert planner_mod._select(run) == 0
+    assert select(run) == 0
 
 
 def test_window_gravity_agrees_between_milp_and_evaluator():
@@ -551,16 +553,16 @@ def test_free_space_reach_and_initial_radii(scenario, fixed_plan):
 def test_one_model_per_run_when_reused(scenario, monkeypatch):
     # reuse_model: the MILP is built once and only its radii and bound (46) change between solves;
     # without it every solve builds its own. Both runs converge with every claimed step ITM-verified.
-    import baselines.planner as planner_mod
+    import baselines.planner.iteration as iteration_mod
 
     built = []
-    real = planner_mod.build_model
+    real = iteration_mod.build_model
 
     def counting(*args, **kwargs):
         built.append(1)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(planner_mod, "build_model", counting)
+    monkeypatch.setattr(iteration_mod, "build_model", counting)
     for reuse in (True, False):
         built.clear()
         p = plan(scenario, PlannerSettings(rule="fixed", reuse_model=reuse, **FAST))

@@ -1,4 +1,4 @@
-"""One source of defaults (issue 10): the planner's and the PPO trainer's defaults ship as package
+"""One source of defaults: the planner's and the PPO trainer's defaults ship as package
 data; ``PlannerSettings()``, ``plan(scenario)`` and ``skyrelay plan`` resolve the same settings, and a
 missing data file is an error, never a silent fallback."""
 
@@ -11,7 +11,8 @@ import pytest
 import yaml
 
 import baselines.planner as planner
-import baselines.planner_settings as planner_settings
+import baselines.planner.loop as planner_loop
+import baselines.planner.settings as planner_settings
 from baselines.planner import PlannerDefaultsError, PlannerSettings, load_planner_settings, shipped_defaults
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,14 +53,14 @@ def test_plan_and_the_command_resolve_the_same_settings(tmp_path, monkeypatch):
     from envs.scenario.model import default_scenario
 
     seen: dict[str, PlannerSettings] = {}
-    real_setup = planner._setup
+    real_setup = planner_loop.setup
 
     def setup(scenario, settings, *args):
         problem, _ = real_setup(scenario, settings, *args)
         seen["plan"] = problem.settings
         raise _Captured
 
-    monkeypatch.setattr(planner, "_setup", setup)
+    monkeypatch.setattr(planner_loop, "setup", setup)
     with pytest.raises(_Captured):
         planner.plan(default_scenario())
 

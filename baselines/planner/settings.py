@@ -15,8 +15,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from envs.core.fileio import read_package_yaml, read_yaml, validation_message, with_defaults
 
-from .anchors import AnchorSettings
-from .link_floors import LinkFloorSettings
+from baselines.anchors import AnchorSettings
+from baselines.link_floors import LinkFloorSettings
 
 if TYPE_CHECKING:  # pragma: no cover
     from envs.scenario.model import Scenario

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .planner_settings import AdaptiveSettings
+from .settings import AdaptiveSettings
 
 __all__ = ["fixed_rule", "fast_forward_steps", "adaptive_rule"]
 
