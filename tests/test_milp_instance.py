@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -70,10 +72,10 @@ def test_scalars_broadcast_and_arrays_frozen():
     assert inst.t_p.shape == (2,) and inst.g_p.shape == (2,)
     assert inst.r_acc.shape == (2, 3)
     assert inst.r_con_m.shape == (6, 6)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="read-only"):
         inst.p0_m[0, 0] = 1.0
-    with pytest.raises(Exception):
-        inst.dt_s = 1.0  # frozen
+    with pytest.raises(dataclasses.FrozenInstanceError, match="dt_s"):
+        inst.dt_s = 1.0
 
 
 def test_with_radius_shapes():

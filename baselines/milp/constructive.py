@@ -249,34 +249,25 @@ def _p0_side(p0: np.ndarray, box: np.ndarray) -> int:
     return int(np.argmax(sep))
 
 
-def _lp_relays(
+def _lp_size(n_p: int) -> tuple[int, int, int]:
+    """The relay LP's variable count and the index of its first ``d_k`` and of ``t``: the relay
+    points ``r`` (``3 n_p``), the distances ``d`` (``n_p``), the arrival time ``t``."""
+    return 3 * n_p + n_p + 1, 3 * n_p, 4 * n_p
+
+
+def _lp_relay_rows(
     inst: MILPInstance,
-    z_lo: np.ndarray,
-    z_hi: np.ndarray,
     hop_margin: float,
-    xy_margin: float,
     box_margin: float,
-    sides: np.ndarray | None = None,
-    pair_sep: dict[int, tuple[int, float]] | None = None,
-) -> tuple[np.ndarray, float] | None:
-    """Relay points that trade drag against chain time, by a small LP; ``(r, objective)`` or None.
-
-    Minimise ``sum_k w_k d_k + (gamma / dt) t`` over relay points ``r_k``, where ``d_k >= N_vel(r_k -
-    p0_k)`` (the distance in the speed norm, which is what (3) charges: ``w_k = 2 t_k Vc_k / dt`` per
-    metre flown fast) and ``t >= d_k / V_max_k`` (arrival time, charged at gamma per step), subject
-    to every undirected hop ``xi . (pos_a - pos_b) <= R - hop_margin`` (the polyhedral ball is
-    linear; R = smallest radius of the hop over both directions and all steps), ``z_lo_k <= r_kz <=
-    z_hi_k``, ``r_k`` beyond face ``sides[k, o]`` of no-fly box o (default: the face p0_k is beyond)
-    and, for ``pair_sep[k] = (axis, sign)``, UAVs k and k+1 separated along that axis by the collision
-    box plus margin.
-    """
-    from scipy.optimize import linprog
-
+    sides: np.ndarray | None,
+    pair_sep: dict[int, tuple[int, float]] | None,
+) -> tuple[list[np.ndarray], list[float]]:
+    """The rows ``A x <= b`` of the relay LP of :func:`_lp_relays`: per UAV the distance in the speed
+    norm, the arrival time and the no-fly faces; the pair separations; the undirected hops."""
     n_p = inst.n_uav
     xi_c = direction_set(inst.d_con)
     xi_v = direction_set(inst.d_vel)
-    nv = 3 * n_p + n_p + 1  # r, d, t
-    iD, iT = 3 * n_p, 4 * n_p
+    nv, iD, iT = _lp_size(n_p)
     A, b = [], []
     for k in range(n_p):
         for x in xi_v:  # x . (r_k - p0_k) <= d_k
@@ -317,6 +308,35 @@ def _lp_relays(
                     row[3 * (node - 1) : 3 * node] += sg * x
             A.append(row)
             b.append(R - const)
+    return A, b
+
+
+def _lp_relays(
+    inst: MILPInstance,
+    z_lo: np.ndarray,
+    z_hi: np.ndarray,
+    hop_margin: float,
+    xy_margin: float,
+    box_margin: float,
+    sides: np.ndarray | None = None,
+    pair_sep: dict[int, tuple[int, float]] | None = None,
+) -> tuple[np.ndarray, float] | None:
+    """Relay points that trade drag against chain time, by a small LP; ``(r, objective)`` or None.
+
+    Minimise ``sum_k w_k d_k + (gamma / dt) t`` over relay points ``r_k``, where ``d_k >= N_vel(r_k -
+    p0_k)`` (the distance in the speed norm, which is what (3) charges: ``w_k = 2 t_k Vc_k / dt`` per
+    metre flown fast) and ``t >= d_k / V_max_k`` (arrival time, charged at gamma per step), subject
+    to every undirected hop ``xi . (pos_a - pos_b) <= R - hop_margin`` (the polyhedral ball is
+    linear; R = smallest radius of the hop over both directions and all steps), ``z_lo_k <= r_kz <=
+    z_hi_k``, ``r_k`` beyond face ``sides[k, o]`` of no-fly box o (default: the face p0_k is beyond)
+    and, for ``pair_sep[k] = (axis, sign)``, UAVs k and k+1 separated along that axis by the collision
+    box plus margin.
+    """
+    from scipy.optimize import linprog
+
+    n_p = inst.n_uav
+    nv, iD, iT = _lp_size(n_p)
+    A, b = _lp_relay_rows(inst, hop_margin, box_margin, sides, pair_sep)
     bounds = []
     for k in range(n_p):
         for j in range(2):

@@ -119,6 +119,129 @@ def _arr(name: str, value: Any, shape: tuple[int, ...] | None, *, finite: bool =
     return a
 
 
+def _real(name: str, value: Any, low: float | None = None, *, strict: bool = False, note: str = "") -> float:
+    """``value`` as a finite float, ``>= low`` (``> low`` if ``strict``); ``note`` says why."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise InstanceError(f"{name}: not a number ({value!r})") from None
+    if not np.isfinite(x):
+        raise InstanceError(f"{name}: must be finite, got {value!r}")
+    if low is not None and (x <= low if strict else x < low):
+        raise InstanceError(f"{name}: must be {'>' if strict else '>='} {low:g}{note}, got {value!r}")
+    return x
+
+
+def _integer(name: str, value: Any, low: int, *, even: bool = False) -> int:
+    """``value`` as an int ``>= low`` (and even if ``even``); bools are not integers here."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low or (even and value % 2):
+        raise InstanceError(f"{name}: must be an {'even ' if even else ''}integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def _at_least(name: str, a: np.ndarray, low: float, *, strict: bool = False, note: str = "") -> np.ndarray:
+    """``a`` unchanged when every entry is ``>= low`` (``> low`` if ``strict``)."""
+    if np.any(a <= low if strict else a < low):
+        raise InstanceError(f"{name}: every value must be {'>' if strict else '>='} {low:g}{note}")
+    return a
+
+
+_SCALARS: tuple[tuple[str, float | None, bool, str], ...] = (
+    ("dt_s", 0.0, True, ""),
+    ("d_tin_m", 0.0, False, ""),
+    ("gamma_chain", 0.0, False, ""),
+    ("alpha_vel", 1.0, False, " (eq. (5))"),
+    ("eps_con", 0.0, True, " (eq. (23))"),
+)
+"""The real-valued scalar fields: (name, lower bound, bound strict, why)."""
+
+_INTEGERS: tuple[tuple[str, int, bool], ...] = (("n_steps", 1, False), ("d_vel", 4, True), ("d_con", 4, True),
+                                                ("step_offset", 0, False))
+"""The integer fields: (name, lower bound, must be even)."""
+
+_PER_UAV: tuple[tuple[str, bool, str], ...] = (
+    ("v_min_mps", False, ""),
+    ("v_max_mps", True, ""),
+    ("v_cruise_mps", False, ""),
+    ("t_p", False, " (the drag term (3) assumes it)"),
+    ("g_p", False, ""),
+)
+"""The ``(n_p,)`` fields, a scalar applying to every UAV, each ``>= 0``: (name, ``> 0`` instead, why)."""
+
+
+def _checked_scalars(inst: "MILPInstance") -> dict[str, Any]:
+    """The scalar fields of ``inst`` (:data:`_SCALARS`, :data:`_INTEGERS`, ``gravity_sign``,
+    ``j_chain_max``), checked."""
+    out: dict[str, Any] = {}
+    for name, low, strict, note in _SCALARS:
+        out[name] = _real(name, getattr(inst, name), low, strict=strict, note=note)
+    for name, low_int, even in _INTEGERS:
+        out[name] = _integer(name, getattr(inst, name), low_int, even=even)
+    if inst.gravity_sign not in _GRAVITY_SIGNS:
+        raise InstanceError(f"gravity_sign: must be one of {_GRAVITY_SIGNS}, got {inst.gravity_sign!r}")
+    if inst.j_chain_max is not None:
+        out["j_chain_max"] = _real("j_chain_max", inst.j_chain_max, 0.0)
+    return out
+
+
+def _checked_uav_arrays(inst: "MILPInstance", n_p: int) -> dict[str, np.ndarray]:
+    """The per-UAV fields of ``inst`` (:data:`_PER_UAV` and ``r_acc`` ``(n_p, 3)``, a ``(3,)``
+    applying to every UAV), checked; ``v_min <= v_max``."""
+    out: dict[str, np.ndarray] = {}
+    for name, strict, note in _PER_UAV:
+        value = getattr(inst, name)
+        a = _arr(name, [value] * n_p if np.ndim(value) == 0 else value, (n_p,))
+        out[name] = _at_least(name, a, 0.0, strict=strict, note=note)
+    if np.any(out["v_min_mps"] > out["v_max_mps"]):
+        raise InstanceError("v_min_mps: must not exceed v_max_mps")
+    r_acc = inst.r_acc
+    if np.shape(r_acc) == (3,):
+        r_acc = np.broadcast_to(np.asarray(r_acc, dtype=float), (n_p, 3))
+    out["r_acc"] = _at_least("r_acc", _arr("r_acc", r_acc, (n_p, 3)), 0.0, note=" (eqs. (10)-(11) model |dv|)")
+    return out
+
+
+def _checked_geometry(inst: "MILPInstance") -> dict[str, np.ndarray]:
+    """The ``(3,)`` vectors (area box, collision half-sizes, antennas) and the no-fly boxes
+    ``(n_o, 6)`` of ``inst``, checked: a non-empty area, half-sizes ``>= 0``, ordered box sides."""
+    out = {name: _arr(name, getattr(inst, name), (3,)) for name in ("area_min_m", "area_max_m", "d_col_m", "base_m", "target_m")}
+    if np.any(out["area_min_m"] >= out["area_max_m"]):
+        raise InstanceError(
+            f"area_min_m: must be below area_max_m in every axis, got {out['area_min_m']} / {out['area_max_m']}"
+        )
+    _at_least("d_col_m", out["d_col_m"], 0.0)
+    nf = np.asarray(inst.no_fly_m, dtype=float)
+    nf = _arr("no_fly_m", np.zeros((0, 6)) if nf.size == 0 else nf, None)
+    if nf.ndim != 2 or nf.shape[1] != 6:
+        raise InstanceError(f"no_fly_m: expected shape (n_o, 6), got {nf.shape}")
+    if np.any(nf[:, 0::2] > nf[:, 1::2]):
+        raise InstanceError("no_fly_m: each box needs x_min <= x_max, y_min <= y_max, z_min <= z_max")
+    out["no_fly_m"] = nf
+    return out
+
+
+def _checked_options(inst: "MILPInstance", n_p: int, n: int) -> dict[str, Any]:
+    """The optional arrays of ``inst`` that are set (link floors, anchor boxes and steps, the
+    previous velocity), checked; link floors that are all 0 become None (no floors)."""
+    out: dict[str, Any] = {}
+    if inst.link_floor_m is not None:
+        fl = _arr("link_floor_m", inst.link_floor_m, (n_p, n))
+        out["link_floor_m"] = fl if np.any(fl > 0) else None
+    if inst.anchor_box_m is not None:
+        box = _arr("anchor_box_m", inst.anchor_box_m, (n_p, 2, 3))
+        if np.any(box[:, 0] > box[:, 1]):
+            raise InstanceError("anchor_box_m: a box's low corner lies above its high corner")
+        out["anchor_box_m"] = box
+    if inst.anchor_steps is not None:
+        steps = np.asarray(inst.anchor_steps)
+        if steps.shape != (n,) or steps.dtype != bool:
+            raise InstanceError(f"anchor_steps: expected a bool array of shape {(n,)}, got {steps.dtype} {steps.shape}")
+        out["anchor_steps"] = steps.copy()
+    if inst.v_prev_mps is not None:
+        out["v_prev_mps"] = _arr("v_prev_mps", inst.v_prev_mps, (n_p, 3))
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class MILPInstance:
     """One MILP (eqs. 2-46) as plain data.
@@ -197,126 +320,24 @@ class MILPInstance:
 
     # ------------------------------------------------------------------ validation
     def __post_init__(self) -> None:
-        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
-        try:
-            dt = float(self.dt_s)
-        except (TypeError, ValueError):
-            raise InstanceError(f"dt_s: not a number ({self.dt_s!r})") from None
-        if not np.isfinite(dt) or dt <= 0:
-            raise InstanceError(f"dt_s: must be > 0, got {self.dt_s!r}")
-        set_("dt_s", dt)
-        if isinstance(self.n_steps, bool) or not isinstance(self.n_steps, (int, np.integer)) or self.n_steps < 1:
-            raise InstanceError(f"n_steps: must be an integer >= 1, got {self.n_steps!r}")
-        set_("n_steps", int(self.n_steps))
-        n = int(self.n_steps)
-
+        """Check every field and store it in its canonical form (floats, ints, read-only float
+        arrays of the documented shapes); the first bad field raises :class:`InstanceError`."""
+        checked = _checked_scalars(self)
+        n = checked["n_steps"]
         p0 = _arr("p0_m", self.p0_m, None)
         if p0.ndim != 2 or p0.shape[1] != 3 or p0.shape[0] < 1:
             raise InstanceError(f"p0_m: expected shape (n_p >= 1, 3), got {p0.shape}")
-        set_("p0_m", p0)
         n_p = p0.shape[0]
-        for name in ("v_min_mps", "v_max_mps", "v_cruise_mps", "t_p", "g_p"):
-            value = getattr(self, name)
-            if np.ndim(value) == 0:  # a scalar applies to every UAV
-                value = [value] * n_p
-            set_(name, _arr(name, value, (n_p,)))
-        if np.any(self.v_min_mps < 0):
-            raise InstanceError("v_min_mps: must be >= 0")
-        if np.any(self.v_max_mps <= 0):
-            raise InstanceError("v_max_mps: must be > 0")
-        if np.any(self.v_min_mps > self.v_max_mps):
-            raise InstanceError("v_min_mps: must not exceed v_max_mps")
-        if np.any(self.v_cruise_mps < 0):
-            raise InstanceError("v_cruise_mps: must be >= 0")
-        if np.any(self.t_p < 0):
-            raise InstanceError("t_p: weights must be >= 0 (the drag term (3) assumes it)")
-        if np.any(self.g_p < 0):
-            raise InstanceError("g_p: weights must be >= 0")
-        r_acc = self.r_acc
-        if np.ndim(r_acc) == 1 and np.shape(r_acc) == (3,):
-            r_acc = np.broadcast_to(np.asarray(r_acc, dtype=float), (n_p, 3))
-        set_("r_acc", _arr("r_acc", r_acc, (n_p, 3)))
-        if np.any(self.r_acc < 0):
-            raise InstanceError("r_acc: weights must be >= 0 (eqs. (10)-(11) model |dv|)")
-
-        for name in ("area_min_m", "area_max_m", "d_col_m", "base_m", "target_m"):
-            set_(name, _arr(name, getattr(self, name), (3,)))
-        if np.any(self.area_min_m >= self.area_max_m):
-            raise InstanceError(
-                f"area_min_m: must be below area_max_m in every axis, got {self.area_min_m} / {self.area_max_m}"
-            )
-        if np.any(self.d_col_m < 0):
-            raise InstanceError("d_col_m: must be >= 0")
-        nf = np.asarray(self.no_fly_m, dtype=float)
-        if nf.size == 0:
-            nf = np.zeros((0, 6))
-        nf = _arr("no_fly_m", nf, None)
-        if nf.ndim != 2 or nf.shape[1] != 6:
-            raise InstanceError(f"no_fly_m: expected shape (n_o, 6), got {nf.shape}")
-        if np.any(nf[:, 0::2] > nf[:, 1::2]):
-            raise InstanceError("no_fly_m: each box needs x_min <= x_max, y_min <= y_max, z_min <= z_max")
-        set_("no_fly_m", nf)
-        try:
-            d_tin = float(self.d_tin_m)
-        except (TypeError, ValueError):
-            raise InstanceError(f"d_tin_m: not a number ({self.d_tin_m!r})") from None
-        if not np.isfinite(d_tin) or d_tin < 0:
-            raise InstanceError(f"d_tin_m: must be finite and >= 0, got {self.d_tin_m!r}")
-        set_("d_tin_m", d_tin)
-        set_("_tin_arrays", tin_arrays(self.tin))
-
-        n_h = n_directed_hops(n_p)
+        checked["p0_m"] = p0
+        checked.update(_checked_uav_arrays(self, n_p))
+        checked.update(_checked_geometry(self))
+        checked["_tin_arrays"] = tin_arrays(self.tin)
         r = np.asarray(self.r_con_m, dtype=float)
-        if r.ndim == 0:
-            r = np.full((n_h, n), float(r))
-        set_("r_con_m", _arr("r_con_m", r, (n_h, n)))
-        if np.any(self.r_con_m < 0):
-            raise InstanceError("r_con_m: radii must be >= 0")
-
-        for name in ("gamma_chain", "alpha_vel", "eps_con"):
-            try:
-                val = float(getattr(self, name))
-            except (TypeError, ValueError):
-                raise InstanceError(f"{name}: not a number ({getattr(self, name)!r})") from None
-            if not np.isfinite(val):
-                raise InstanceError(f"{name}: must be finite")
-            set_(name, val)
-        if self.gamma_chain < 0:
-            raise InstanceError("gamma_chain: must be >= 0")
-        if self.alpha_vel < 1.0:
-            raise InstanceError(f"alpha_vel: must be >= 1 (eq. (5)), got {self.alpha_vel}")
-        if self.eps_con <= 0:
-            raise InstanceError(f"eps_con: must be > 0 (eq. (23)), got {self.eps_con}")
-        for name in ("d_vel", "d_con"):
-            d = getattr(self, name)
-            if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 4 or d % 2:
-                raise InstanceError(f"{name}: must be an even integer >= 4, got {d!r}")
-            set_(name, int(d))
-        if self.gravity_sign not in _GRAVITY_SIGNS:
-            raise InstanceError(f"gravity_sign: must be one of {_GRAVITY_SIGNS}, got {self.gravity_sign!r}")
-        if self.j_chain_max is not None:
-            jm = float(self.j_chain_max)
-            if not np.isfinite(jm) or jm < 0:
-                raise InstanceError(f"j_chain_max: must be finite and >= 0, got {self.j_chain_max!r}")
-            set_("j_chain_max", jm)
-        if self.link_floor_m is not None:
-            fl = _arr("link_floor_m", self.link_floor_m, (n_p, n))
-            set_("link_floor_m", fl if np.any(fl > 0) else None)
-        if self.anchor_box_m is not None:
-            box = _arr("anchor_box_m", self.anchor_box_m, (n_p, 2, 3))
-            if np.any(box[:, 0] > box[:, 1]):
-                raise InstanceError("anchor_box_m: a box's low corner lies above its high corner")
-            set_("anchor_box_m", box)
-        if self.anchor_steps is not None:
-            steps = np.asarray(self.anchor_steps)
-            if steps.shape != (n,) or steps.dtype != bool:
-                raise InstanceError(f"anchor_steps: expected a bool array of shape {(n,)}, got {steps.dtype} {steps.shape}")
-            set_("anchor_steps", steps.copy())
-        if self.v_prev_mps is not None:
-            set_("v_prev_mps", _arr("v_prev_mps", self.v_prev_mps, (n_p, 3)))
-        if isinstance(self.step_offset, bool) or not isinstance(self.step_offset, (int, np.integer)) or self.step_offset < 0:
-            raise InstanceError(f"step_offset: must be an integer >= 0, got {self.step_offset!r}")
-        set_("step_offset", int(self.step_offset))
+        r = np.full((n_directed_hops(n_p), n), float(r)) if r.ndim == 0 else r
+        checked["r_con_m"] = _at_least("r_con_m", _arr("r_con_m", r, (n_directed_hops(n_p), n)), 0.0)
+        checked.update(_checked_options(self, n_p, n))
+        for name, value in checked.items():
+            object.__setattr__(self, name, value)  # frozen dataclass
 
     # ------------------------------------------------------------------ derived sizes
     @property

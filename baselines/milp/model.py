@@ -324,6 +324,18 @@ class MILPModel:
                 f"got {P.shape} and {Vv.shape}"
             )
         val: dict[pulp.LpVariable, float] = {self.objective_one: 1.0}
+        self._start_motion(val, P, Vv)
+        self._start_disjunctions(val, P)
+        self._start_terrain(val, P)
+        self._start_connectivity(val, P)
+        return val
+
+    def _start_motion(self, val: dict[pulp.LpVariable, float], P: np.ndarray, Vv: np.ndarray) -> None:
+        """Into ``val``: positions ``P (N+1, n_p, 3)`` m, velocities ``Vv (N, n_p, 3)`` m/s, the speed
+        (4), (5), (7), (20) and acceleration (10)-(11) auxiliaries of :meth:`start_values`."""
+        inst = self.solver_instance
+        assert inst is not None
+        n, n_p = inst.n_steps, inst.n_uav
         for i in range(1, n + 1):
             for q in range(n_p):
                 for j in range(3):
@@ -351,7 +363,9 @@ class MILPModel:
                 for j in range(3):
                     if self.w_acc_prev[q, j] is not None:
                         val[self.w_acc_prev[q, j]] = abs(Vv[0, q, j] - inst.v_prev_mps[q, j])
-        # disjunctions (16)-(19), (31)-(34)
+
+    def _start_disjunctions(self, val: dict[pulp.LpVariable, float], P: np.ndarray) -> None:
+        """Into ``val``: each disjunct's binary of (16)-(19), (31)-(34), 0 where its side holds."""
         for g in self.groups:
             if g.kind == "obs":
                 x = P[g.step, g.uavs[0]]
@@ -362,7 +376,12 @@ class MILPModel:
                     continue
                 holds = (x[d.axis] >= d.bound - 1e-9) if d.sign > 0 else (x[d.axis] <= d.bound + 1e-9)
                 val[d.binary] = 0.0 if holds else 1.0
-        # terrain (35)-(41)
+
+    def _start_terrain(self, val: dict[pulp.LpVariable, float], P: np.ndarray) -> None:
+        """Into ``val``: ``b_tin``, ``lam_tin`` and ``h_tin`` (35)-(41) from the triangle under each UAV."""
+        inst = self.solver_instance
+        assert inst is not None
+        n, n_p = inst.n_steps, inst.n_uav
         tin = inst.tin_data
         for i in range(1, n + 1):
             for q in range(n_p):
@@ -378,7 +397,13 @@ class MILPModel:
                 for tt in range(tin.triangles.shape[0]):
                     val[self.b_tin[i - 1, q, tt]] = 1.0 if tt == t else 0.0
                 val[self.h_tin[i - 1, q]] = float(lam @ tin.vertices_m[:, 2])
-        # connectivity (21)-(29)
+
+    def _start_connectivity(self, val: dict[pulp.LpVariable, float], P: np.ndarray) -> None:
+        """Into ``val``: ``b~`` (and ``b_pqikl``) from the geometry, ``b_anchor`` and ``b_chain``
+        (21)-(29) of :meth:`start_values`."""
+        inst = self.solver_instance
+        assert inst is not None
+        n, n_p = inst.n_steps, inst.n_uav
         hops = directed_hops(n_p)
         for i in range(1, n + 1):
             r = i - 1
@@ -412,7 +437,6 @@ class MILPModel:
                 all_up = all_up and bool(np.all(P[i, :, 2] >= self.link_floor_m[:, r] - 1e-9))
             bc = self.b_chain[r]
             val[bc] = 0.0 if bc.upBound == 0 else (1.0 if all_up else 0.0)
-        return val
 
     def set_start(self, values: dict[pulp.LpVariable, float]) -> None:
         """``setInitialValue`` on every variable, integers rounded and all values clipped to bounds."""
@@ -549,23 +573,9 @@ def build_model(
     lam, btin, h = build_terrain(b, p, tin_fix)
     # (21)-(29), and anchored claims (ours) if the instance has anchor boxes
     con = build_connectivity(b, p, comm_fix, chain_reverse)
-    # valid cuts (not in the paper): chain at step i => the drag of the flight to the chain
-    use_travel = (formulation == "compact") if travel_cuts is None else bool(travel_cuts)
-    travel = chain_travel_bounds(inst) if use_travel else None
-    travel_rows = build_travel_cuts(b, V, con.b_chain, travel) if travel is not None else []
-    # (45) objective: J = J_drag + J_acc + J_gravity + J_chain
-    obj = _objective(inst, p, V, w, w_prev, con.b_chain)
-    # The constant goes on a variable fixed at 1 so that every solver sees the true J (PuLP's
-    # interfaces drop an objective constant): reported objectives, bounds and relative gaps are J's.
-    one = b.problem.add_variable("objective_constant_one", 1, 1)
-    b.problem.setObjective(affine(obj.terms + [(obj.constant, one)]))
-    # (46) J_chain <= J_chain_prev + gamma eps_chain (given as j_chain_max)
-    _add_chain_bound(b, con.b_chain, inst.j_chain_max)
-    # link floors (not in the paper): a claimed chain needs every UAV at or above its floor
-    floor_rows = (
-        [add_link_floor_step(b, p, con.b_chain, inst.link_floor_m, i, con.b_anchor) for i in range(1, inst.n_steps + 1)]
-        if inst.link_floor_m is not None else [[] for _ in range(inst.n_steps)]
-    )
+    travel, travel_rows = _travel_cuts(b, inst, formulation, travel_cuts, V, con.b_chain)
+    obj, one = _set_objective(b, inst, p, V, w, w_prev, con.b_chain)
+    floor_rows = _link_floor_rows(b, inst, p, con)
 
     return MILPModel(
         instance=instance,
@@ -610,6 +620,37 @@ def build_model(
         b_anchor=con.b_anchor,
         anchor_reachable=con.anchor_reachable,
     )
+
+
+def _travel_cuts(b: Builder, inst: MILPInstance, formulation: Formulation, travel_cuts: bool | None,
+                 V: np.ndarray, b_chain: np.ndarray) -> tuple[TravelBounds | None, list]:
+    """The valid travel cuts (not in the paper: chain at step i => the drag of the flight to the
+    chain), when on (None: on for ``compact``); returns the bounds and the rows (empty when off)."""
+    use_travel = (formulation == "compact") if travel_cuts is None else bool(travel_cuts)
+    travel = chain_travel_bounds(inst) if use_travel else None
+    return travel, build_travel_cuts(b, V, b_chain, travel) if travel is not None else []
+
+
+def _set_objective(b: Builder, inst: MILPInstance, p: np.ndarray, V: np.ndarray, w: np.ndarray,
+                   w_prev: np.ndarray | None, b_chain: np.ndarray) -> tuple[_Objective, pulp.LpVariable]:
+    """Set the objective (45), J = J_drag + J_acc + J_gravity + J_chain, and add the bound (46)
+    J_chain <= J_chain_prev + gamma eps_chain (given as ``j_chain_max``). Returns the objective and
+    the variable fixed at 1 that carries its constant: PuLP's solver interfaces drop an objective
+    constant, and on the variable every solver sees the true J (reported objectives, bounds and
+    relative gaps are J's)."""
+    obj = _objective(inst, p, V, w, w_prev, b_chain)
+    one = b.problem.add_variable("objective_constant_one", 1, 1)
+    b.problem.setObjective(affine(obj.terms + [(obj.constant, one)]))
+    _add_chain_bound(b, b_chain, inst.j_chain_max)
+    return obj, one
+
+
+def _link_floor_rows(b: Builder, inst: MILPInstance, p: np.ndarray, con: Any) -> list[list]:
+    """The link-floor rows per step (not in the paper: a claimed chain needs every UAV at or above
+    its floor); empty lists when the instance has no floors."""
+    if inst.link_floor_m is None:
+        return [[] for _ in range(inst.n_steps)]
+    return [add_link_floor_step(b, p, con.b_chain, inst.link_floor_m, i, con.b_anchor) for i in range(1, inst.n_steps + 1)]
 
 
 def _builder(inst: MILPInstance, formulation: Formulation, name: str) -> Builder:
