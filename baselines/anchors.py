@@ -3,15 +3,12 @@ not in the paper).
 
 Why. The paper's MILP judges a hop by its length alone (``N_con(chi) <= R_pqi``), and Algorithm 3
 answers a claim that ITM refutes by shrinking radii (and, ours, by link floors:
-:mod:`baselines.link_floors`). On sampled mountain scenarios that loop found no ITM-verified chain
-on 12 of the 34 planner-suite cases where the straight-line relay heuristic
-(:class:`baselines.heuristics.StraightLineRelayPolicy`: relays evenly on the stations' line, high,
-loitering) holds one under ITM on 1-49 steps. It was not the objective: on suite case ``k3_s1``
-(3 UAVs, Pyrenees, 433 MHz) the radius-only planner returned a chainless plan with J = -719 under
-ITM, while the planner given the heuristic's relay positions (below) converged with the chain up
-under ITM on 49 of 50 steps and J = -1413 (the heuristic's own flight: J = 3311, it transits at
-full speed). The distance model cannot see *where* over the terrain a chain closes; the heuristic's
-flight shows one place where it does, measured by ITM.
+:mod:`baselines.link_floors`). Over mountains that loop can end without any ITM-verified chain
+while the straight-line relay heuristic (:class:`baselines.heuristics.StraightLineRelayPolicy`:
+relays evenly on the stations' line, high, loitering) holds one under ITM: the distance model
+cannot see *where* over the terrain a chain closes. The heuristic's flight shows one place where
+it does, verified by ITM, and the MILP given those relay positions can keep the chain there at a
+lower J than the heuristic's (which transits at full speed).
 
 What. The heuristic flies the mission once in the environment with ITM links
 (:func:`fly_straight_line`). The *anchor boxes* (:func:`anchor_boxes`) are, per UAV, the bounding
@@ -29,9 +26,9 @@ solver then improves (slower transit, lower drag).
 When. Not in every run: in an *anchored phase* after the paper's loop (with the planner's
 additions), only when that loop's plan holds no ITM-verified claim while the heuristic's flight
 has the chain up under ITM, within the remaining iteration cap and time budget; the better plan of
-the two phases under ITM is returned (:func:`baselines.planner.plan`). In every run, the
-heuristic-first start made the paper scenario's converged plan far worse (J = -186.5 with 40
-chain steps against -1790.9 with 46; ``bench/results/planner_suite_dev_runs.md``).
+the two phases under ITM is returned (:func:`baselines.planner.plan`). Only then, because
+a first solve started from the heuristic's flight can lock the plan onto the heuristic's relay
+points where the radius loop alone finds a better chain.
 
 ITM still decides. Every claimed step is checked as before; an anchored claim that ITM refutes at
 step ``i`` (a box corner the heuristic never flew, a different approach) forbids anchored claims
@@ -47,7 +44,9 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
+
+from envs.core.spec import SpecModel
 
 if TYPE_CHECKING:  # pragma: no cover
     from envs.mission.world import World
@@ -55,12 +54,10 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["AnchorSettings", "HeuristicFlight", "anchor_boxes", "fly_straight_line", "refuted_anchor_steps"]
 
 
-class AnchorSettings(BaseModel):
+class AnchorSettings(SpecModel):
     """Settings of anchored claims (module docstring); ``enabled: false`` gives the planner without
     them. No field has a default here: :class:`baselines.planner.PlannerSettings` fills them from the
     shipped ``anchors:`` block (``baselines/data/planner.yaml``)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     enabled: bool
     pad_m: float = Field(ge=0.0, le=1000.0, allow_inf_nan=False)

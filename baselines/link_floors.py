@@ -5,9 +5,7 @@ Algorithm 3 answers every hop that ITM refutes by shrinking its radius. That is 
 for a hop that is simply too long, but not for one that the terrain blocks: over mountains the
 MILP's optimum loiters low (the drag and gravity terms of (45) reward it), ITM finds the hops in
 diffraction, and shrinking the radius 100 m a solve does not lift the UAVs out of the terrain's
-shadow; a shorter hop behind the same ridge fails as well. On the planner suite
-(``bench/bench_planner_suite.py``) 20 of 34 runs ended with the MILP claiming chains that ITM
-refuted, 17 of them with not one claimed step verified.
+shadow; a shorter hop behind the same ridge fails as well.
 
 The rule tells the two causes apart by ITM's own verdict: a failing hop whose loss exceeds the
 free-space loss over its 3-D length by more than ``excess_db`` is *obstructed*; otherwise it is
@@ -20,31 +18,27 @@ from the planned altitude ``z`` towards the ceiling cap ``z_cap``, by a fraction
 same altitude). Like the radii, floors only ever tighten, and only where ITM refuted a claim. An
 obstructed hop that fails again although its UAV endpoints had floors already (or whose floors are
 at the cap) gets the radius rule as well: height alone did not clear it, so the hop may be too long
-for the terrain in between (the iteration records of suite case ``k2_s1``, Pyrenees, with floors
-alone: the claims moved up and failed again for 6 solves while the radii stayed at 4500 m).
+for the terrain in between (with floors alone, the claims can move up and fail again solve after
+solve while the radii stay where they are).
 
-Why altitude: line of sight over terrain is bought with height. On the planner suite case ``k2_s3``
-(2 UAVs over the White Mountains, 433 MHz; ``bench/bench_planner_suite.py``, ``bench/results/planner_suite.md``)
-the radius-only loop ended after 12 solves with the chain verified at no step; with link floors it
-converged in 2 solves with the chain up under ITM at 47 of 50 steps.
+Why altitude: line of sight over terrain is bought with height.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from envs.core.chain import directed_hops
+from envs.core.spec import SpecModel
 
 __all__ = ["LinkFloorSettings", "free_space_loss_db", "obstructed", "raise_floors"]
 
 
-class LinkFloorSettings(BaseModel):
+class LinkFloorSettings(SpecModel):
     """Settings of the link-floor rule (module docstring); ``enabled: false`` restores the paper's
     radius-only loop. No field has a default here: :class:`baselines.planner.PlannerSettings` fills
     them from the shipped ``link_floors:`` block (``baselines/data/planner.yaml``)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     enabled: bool
     excess_db: float = Field(ge=0.0, allow_inf_nan=False)

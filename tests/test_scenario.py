@@ -6,6 +6,7 @@ import copy
 from pathlib import Path
 
 import numpy as np
+import pydantic
 import pytest
 import yaml
 
@@ -168,7 +169,7 @@ def test_malformed_yaml_names_the_file(tmp_path: Path) -> None:
 def test_non_mapping_yaml(tmp_path: Path) -> None:
     p = tmp_path / "list.yaml"
     p.write_text("- 1\n- 2\n")
-    with pytest.raises(ScenarioError, match="must be a mapping"):
+    with pytest.raises(ScenarioError, match="invalid scenario: expected a mapping, got list"):
         load_scenario(p)
 
 
@@ -207,9 +208,11 @@ def test_area_outside_dem(tmp_path: Path, paper_dict: dict) -> None:
 
 def test_scenario_is_immutable(paper_dict: dict) -> None:
     sc = scenario_from_dict(paper_dict)
-    with pytest.raises(Exception):
+    with pytest.raises(pydantic.ValidationError, match="frozen"):
         sc.name = "other"  # type: ignore[misc]
-    assert isinstance(sc, Scenario)
+    with pytest.raises(pydantic.ValidationError, match="frozen"):
+        sc.time.dt_s = 1.0  # type: ignore[misc]
+    assert sc.name == paper_dict["name"] and sc.time.dt_s == paper_dict["time"]["dt_s"]
 
 
 def test_scenario_is_plain_data_and_the_world_holds_what_is_derived():

@@ -11,9 +11,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, model_validator
 
-from envs.core.fileio import read_package_yaml, read_yaml, validation_message, with_defaults
+from envs.core.fileio import read_package_yaml, read_yaml, validate_spec, with_defaults
+from envs.core.spec import SpecModel
 
 from baselines.anchors import AnchorSettings
 from baselines.link_floors import LinkFloorSettings
@@ -52,10 +53,6 @@ class PlannerDefaultsError(PlannerError):
 # --------------------------------------------------------------------------------------------
 
 
-class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
-
-
 DEFAULTS_PACKAGE = "baselines.data"
 DEFAULTS_FILE = "planner.yaml"
 """The planner's default settings ship as package data: ``baselines/data/planner.yaml`` (also
@@ -76,7 +73,7 @@ def shipped_defaults() -> dict[str, Any]:
     return data
 
 
-class AdaptiveSettings(_Model):
+class AdaptiveSettings(SpecModel):
     """Parameters of the ``adaptive`` radius rule (see the module docstring); fields not given
     take the shipped defaults (``adaptive:`` of :func:`shipped_defaults`).
 
@@ -104,7 +101,7 @@ class AdaptiveSettings(_Model):
         return with_defaults(base, data) if isinstance(base, dict) else data
 
 
-class PlannerSettings(_Model):
+class PlannerSettings(SpecModel):
     """Settings of the iterative planner. Every field not given takes the shipped default
     (:func:`shipped_defaults`, ``baselines/data/planner.yaml``), which says why each value is so.
 
@@ -188,6 +185,17 @@ class PlannerSettings(_Model):
             return data
         return with_defaults(shipped_defaults(), data)
 
+    @model_validator(mode="before")
+    @classmethod
+    def _strict_types(cls, data: Any) -> Any:
+        """:class:`~envs.core.spec.SpecModel`'s strict check, except for ``epsilon_chain: scenario``:
+        the one string a number field takes (any other string or a boolean there is an error)."""
+        strict = SpecModel._strict_types.__func__  # type: ignore[attr-defined]
+        if isinstance(data, dict) and data.get("epsilon_chain") == "scenario":
+            strict(cls, {k: v for k, v in data.items() if k != "epsilon_chain"})
+            return data
+        return strict(cls, data)
+
     @model_validator(mode="after")
     def _check(self) -> "PlannerSettings":
         if isinstance(self.epsilon_chain, int) and not isinstance(self.epsilon_chain, bool) and self.epsilon_chain < 0:
@@ -222,14 +230,8 @@ class PlannerSettings(_Model):
 def settings_from_dict(data: Any, *, source: str = "planner settings") -> PlannerSettings:
     """Validate plain data into :class:`PlannerSettings` (fields not given: the shipped defaults;
     errors name every bad field)."""
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise PlannerConfigError(f"{source}: expected a mapping, got {type(data).__name__}")
-    try:
-        return PlannerSettings.model_validate(data)
-    except ValidationError as exc:
-        raise PlannerConfigError(validation_message(exc, title=f"{source}: invalid planner settings", root="(settings)")) from None
+    return validate_spec(PlannerSettings, {} if data is None else data, title=f"{source}: invalid planner settings",
+                         error=PlannerConfigError, root="(settings)")
 
 
 def load_planner_settings(path: str | Path | None = None) -> PlannerSettings:

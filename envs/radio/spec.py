@@ -9,13 +9,13 @@ from typing import Literal
 
 from pydantic import Field, model_validator
 
-from envs.core.spec import SpecModel as _Model
+from envs.core.spec import SpecModel
 from envs.radio import itm
 
 __all__ = ["NodeRadio", "ITMSettings", "RadioSpec"]
 
 
-class NodeRadio(_Model):
+class NodeRadio(SpecModel):
     """One node's radio (Table V): transmit power T (dBm), gains G^T, G^R (dBi), noise figure N^F (dB)."""
 
     tx_power_dbm: float = Field(ge=-30.0, le=60.0)
@@ -24,7 +24,7 @@ class NodeRadio(_Model):
     noise_figure_db: float = Field(ge=0.0, le=30.0)
 
 
-class ITMSettings(_Model):
+class ITMSettings(SpecModel):
     """Longley-Rice ITM settings (point-to-point mode), in ITM's own units and ranges."""
 
     f_mhz: float
@@ -61,7 +61,7 @@ class ITMSettings(_Model):
         return self
 
 
-class RadioSpec(_Model):
+class RadioSpec(SpecModel):
     """Link budget of eq. (47) and the propagation model.
 
     ``snr_model``: ``table`` takes ``snr_db`` as given (the paper's 25 dB for 8 Mbit/s in 20 MHz);

@@ -21,9 +21,9 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 import yaml
-from pydantic import Field, ValidationError, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
-from envs.core.fileio import read_yaml, validation_message
+from envs.core.fileio import read_yaml, validate_spec
 from envs.core.spec import SpecModel
 from envs.radio.spec import NodeRadio, RadioSpec
 
@@ -504,16 +504,10 @@ def _warn_low_ceiling(sc: Scenario, terrain: "Terrain") -> None:
 
 def scenario_from_dict(data: dict[str, Any], *, source_dir: str | Path | None = None) -> Scenario:
     """Validate plain data into a :class:`Scenario`; errors become :class:`ScenarioError`
-    listing every field that failed and why."""
-    if not isinstance(data, dict):
-        raise ScenarioError(f"a scenario must be a mapping, got {type(data).__name__}")
-    payload = dict(data)
-    if source_dir is not None:
-        payload["source_dir"] = str(source_dir)
-    try:
-        return Scenario.model_validate(payload)
-    except ValidationError as exc:
-        raise ScenarioError(validation_message(exc, title="invalid scenario", root="(scenario)")) from None
+    listing every field that failed and why. ``source_dir``: the folder relative DEM paths are
+    resolved against (it overrides a ``source_dir`` in ``data``)."""
+    payload = {**data, "source_dir": str(source_dir)} if isinstance(data, dict) and source_dir is not None else data
+    return validate_spec(Scenario, payload, title="invalid scenario", error=ScenarioError, root="(scenario)")
 
 
 def load_scenario(path: str | Path, *, check_terrain: bool = True) -> Scenario:
