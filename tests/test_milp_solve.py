@@ -226,7 +226,8 @@ def _start_highs_with_two_threads(inst) -> None:
 @pytest.mark.parametrize("solver", ["SCIP", "HIGHS", "CBC"])
 def test_each_solver_runs_with_the_default_settings(inst, start, solver):
     # HiGHS has already run in this process with its default thread count (the constructive start's
-    # LP polish); a HiGHS solve with threads = 1 used to fail on that ("scheduler already initialized")
+    # LP polish); a HiGHS solve with threads = 1 must still run after it (HiGHS's global scheduler
+    # refuses a second initialisation: "scheduler already initialized")
     _start_highs_with_two_threads(inst)
     sol = solve(build_model(inst), _default_options(solver), warm_start=start)
     assert sol.status in ("optimal", "feasible"), (sol.status, sol.message)

@@ -1,4 +1,4 @@
-"""The planner on sampled scenarios (issue 10): short horizons plan to convergence with the shipped
+"""The planner on sampled scenarios: short horizons plan to convergence with the shipped
 defaults, every claimed chain step ITM-verified, no violation, and the chain up under ITM on at least
 as many steps as the straight-line relay heuristic reaches.
 
@@ -6,8 +6,8 @@ Every sampled start is admissible under the planner's TIN (the sampler guarantee
 ``raise_starts`` is a no-op here. At a 30 s horizon (N = 10) most sampled scenarios cannot form a
 chain at all (the relays cannot reach their positions in 10 steps: the straight-line heuristic
 reaches none either); the planner must then say ``no_chain`` quickly, not spend its budget. The
-cases were picked from a scan of seeds 0-5 (``bench/bench_planner_suite.py --sample ... --horizon 30``);
-each plans in seconds on 2 cores.
+cases are sampler seeds of both kinds (a chain that the planner must find, and none at all), each
+planned in seconds.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The planner benchmark suite (configs/planner_suite.yaml, bench/bench_planner_suite.py): the fixed
-list meets issue 10's requirements, and the report's table and summary say what the rows hold
+list covers 2 to 4 UAVs over at least 30 sampled cases and the paper scenario, and the report's table and summary say what the rows hold
 (no planner run here: the suite is a benchmark, not a test)."""
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ def test_suite_draws_every_terrain_for_every_uav_count():
     assert all(len(t) == 4 for t in terrains.values()), terrains
 
 
-def test_suite_lists_the_issues_cases():
+def test_suite_lists_the_required_cases():
     suite = load_suite(DEFAULT_SUITE)
     sampled = [c for c in suite["cases"] if "seed" in c]
     assert len(sampled) >= 30 and {c["n_uavs"] for c in sampled} == {2, 3, 4}

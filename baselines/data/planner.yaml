@@ -1,7 +1,7 @@
 # Default settings of the iterative MILP + ITM planner (Algorithm 3), `skyrelay plan`.
 #
 # Chosen so that `skyrelay plan configs/paper.yaml --out runs/paper` finishes in a few minutes on
-# 2 cores (measured, see README / bench/bench_planner.py): each MILP solve stops at a time limit
+# 2 cores (see README / bench/bench_planner.py): each MILP solve stops at a time limit
 # or a relative gap, whichever comes first, and the output states both and the gap reached.
 # For benchmark-grade (near-exact) settings use configs/planner_exact.yaml.
 solver: SCIP            # far ahead of CBC and HiGHS at finding plans for this MILP
@@ -13,8 +13,8 @@ seed: 0
 msg: false
 max_iterations: 12
 total_time_limit_s: 300.0   # no new solve starts after 5 minutes
-rule: fixed             # the paper's IV-D rule (with fast_forward below); "adaptive" (see baselines/planner.py)
-                        # gave worse plans on the paper scenario in every measured run (bench/results/planner.md,
+rule: fixed             # the paper's IV-D rule (with fast_forward below); "adaptive" (see baselines/planner/radius_rules.py)
+                        # gave worse plans on the paper scenario in the benchmark runs (bench/results/planner.md,
                         # README); solves that stop at their time limit make results vary from run to run
 r_con_init_m: null      # null: the scenario's milp.r_con_init_m (4500 m for the paper)
 free_space_radii: true  # raise a hop's initial radius to its link's free-space reach where that is longer (not for
@@ -24,7 +24,7 @@ min_radius_m: 0.0       # the paper stops when some R_pqi reaches 0
 radius_margin_m: 0.01   # the solver gets R - 1 cm: its feasibility tolerance is relative (1e-6 x R)
 epsilon_chain: scenario # bound (46): the scenario's milp.epsilon_chain (null = off for the paper)
 retry_without_chain_bound: true
-preprocess_comm: false  # Algorithm 1: no gain measured by the paper (Table II)
+preprocess_comm: false  # Algorithm 1: no gain in the paper (Table II)
 preprocess_tin: true    # Algorithm 2: the paper's Table III gain
 warm_start: true        # each solve starts from the previous plan, the first from the constructive plan
 carry_over_s: 10.0       # carry the previous plan over to the new radii (small MILP, motion binaries fixed); 0 = off
@@ -48,6 +48,6 @@ anchors:                  # (ours) the chain may also be claimed with every UAV 
 adaptive:
   margin_db: 0.1
   loss_slope_db_per_decade: 20.0
-  max_shrink_fraction: 0.1     # at most 10 % below the planned hop length per update (measured: 0.3 overshoots)
+  max_shrink_fraction: 0.1     # at most 10 % below the planned hop length per update (0.3 overshoots)
   min_step_m: null      # null: r_con
   neighbour_steps: 3
