@@ -41,7 +41,7 @@ holds the chain near its relay points has no anchors, and the planner is the one
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import Field
@@ -51,7 +51,8 @@ from envs.core.spec import SpecModel
 if TYPE_CHECKING:  # pragma: no cover
     from envs.mission.world import World
 
-__all__ = ["AnchorSettings", "HeuristicFlight", "anchor_boxes", "fly_straight_line", "refuted_anchor_steps"]
+__all__ = ["AnchorSettings", "HeuristicFlight", "anchor_boxes", "fly_straight_line", "fly_placement",
+           "fly_relay_heuristics", "refuted_anchor_steps"]
 
 
 class AnchorSettings(SpecModel):
@@ -72,12 +73,13 @@ class AnchorSettings(SpecModel):
 
 @dataclass(frozen=True)
 class HeuristicFlight:
-    """The straight-line relay heuristic's mission, flown in the environment with ITM links.
+    """A relay heuristic's mission, flown in the environment with ITM links.
 
     Attributes:
         positions_m: ``(N+1, n_p, 3)`` metres; velocities_mps: ``(N, n_p, 3)`` m/s as flown.
         chain_up_itm: ``(N,)`` bool, the whole chain up under ITM at step i (row ``i - 1``).
         j_itm: J (45) of the flight under ITM; violations: UAV-steps breaking a rule of the evaluator.
+        label: which heuristic flew it (``"straight-line heuristic"``, ``"placement flight"``).
     """
 
     positions_m: np.ndarray
@@ -85,19 +87,21 @@ class HeuristicFlight:
     chain_up_itm: np.ndarray
     j_itm: float
     violations: int
+    label: str = "straight-line heuristic"
 
     @property
     def steps_chain_up_itm(self) -> int:
         return int(np.count_nonzero(self.chain_up_itm))
 
+    def rank(self) -> tuple[bool, float, int]:
+        """Sort key, smaller is better: a rule broken, then J under ITM, then fewer chain-up steps."""
+        return (self.violations > 0, self.j_itm, -self.steps_chain_up_itm)
 
-def fly_straight_line(world: "World") -> HeuristicFlight:
-    """Fly :class:`~baselines.heuristics.StraightLineRelayPolicy` over the whole mission of
-    ``world`` (ITM links, seed 0) and keep what the planner uses of it."""
-    from baselines.heuristics import StraightLineRelayPolicy, run_episode
+
+def _fly(world: "World", policy: Any, label: str) -> HeuristicFlight:
+    from baselines.heuristics import run_episode
     from envs.relay_env import RelayEnv
 
-    policy = StraightLineRelayPolicy()
     res = run_episode(RelayEnv(scenario=world, link_mode="itm"), policy, seed=0)
     sc = res.score
     return HeuristicFlight(
@@ -106,7 +110,31 @@ def fly_straight_line(world: "World") -> HeuristicFlight:
         chain_up_itm=np.asarray(sc.chain_up_itm, dtype=bool).copy(),
         j_itm=float(sc.J_itm),
         violations=int(sum(sc.violation_counts.values())),
+        label=label,
     )
+
+
+def fly_straight_line(world: "World") -> HeuristicFlight:
+    """Fly :class:`~baselines.heuristics.StraightLineRelayPolicy` over the whole mission of
+    ``world`` (ITM links, seed 0) and keep what the planner uses of it."""
+    from baselines.heuristics import StraightLineRelayPolicy
+
+    return _fly(world, StraightLineRelayPolicy(), "straight-line heuristic")
+
+
+def fly_placement(world: "World") -> HeuristicFlight:
+    """Fly :class:`~baselines.heuristics.PlacementFlightPolicy` (to the relay placement of
+    :func:`envs.mission.placement.relay_placement`, then loiter) over the whole mission of
+    ``world`` (ITM links, seed 0)."""
+    from baselines.heuristics import PlacementFlightPolicy
+
+    return _fly(world, PlacementFlightPolicy(), "placement flight")
+
+
+def fly_relay_heuristics(world: "World") -> HeuristicFlight:
+    """The better flight under ITM (:meth:`HeuristicFlight.rank`) of the placement flight and the
+    straight-line heuristic: the anchors and the first warm start of the anchored phase."""
+    return min((fly_placement(world), fly_straight_line(world)), key=HeuristicFlight.rank)
 
 
 def anchor_boxes(flight: HeuristicFlight, settings: AnchorSettings) -> np.ndarray | None:

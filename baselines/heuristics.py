@@ -639,12 +639,13 @@ class PlacementFlightPolicy(StraightLineRelayPolicy):
         self._cache: dict[int, Any] = {}
 
     def reset(self, env: Any) -> None:
-        from envs.mission.placement import relay_placement
+        from envs.mission.placement import PlacementSettings, relay_placement
 
         world = env.unwrapped.world
         key = id(world)
         if key not in self._cache:
-            self._cache = {key: (world, relay_placement(world, self.placement_settings))}
+            default = self.placement_settings == PlacementSettings()
+            self._cache = {key: (world, world.placement if default else relay_placement(world, self.placement_settings))}
         self.placement = self._cache[key][1]
         super().reset(env)
 

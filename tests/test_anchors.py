@@ -170,7 +170,7 @@ def _short_paper(horizon_s: float = 24.0, gamma_chain: float = 600.0):
 
 
 def test_the_anchored_phase_finds_the_chain_the_radius_loop_cannot():
-    """Radii of 100 m: no hop fits, the paper's loop claims nothing (no chain); the anchored phase
+    """Radii of 100 m: no hop fits, the paper's loop claims nothing (chainless); the anchored phase
     flies to the heuristic's verified configuration and holds the chain there, ITM-verified."""
     from envs.mission.evaluate import score
     from envs.mission.world import World
@@ -181,7 +181,9 @@ def test_the_anchored_phase_finds_the_chain_the_radius_loop_cannot():
     tight = dict(r_con_init_m=100.0, free_space_radii=False, time_limit_s=20.0, max_iterations=8)
     no_anchors = {**load_planner_settings().anchors.model_dump(), "enabled": False}
     off = plan(world, load_planner_settings().with_overrides(anchors=no_anchors, **tight))
-    assert off.termination == "no_chain" and off.verified_chain_steps == 0
+    # a chain can be held (the placement search finds one), so a plan without one is "chainless"
+    assert off.termination == "chainless" and off.verified_chain_steps == 0 and not off.converged
+    assert "although the placement search found one held from step" in off.message
     p = plan(world, load_planner_settings().with_overrides(**tight))
     first = [r for r in p.history if r.anchor_steps_allowed == 0]
     second = [r for r in p.history if r.anchor_steps_allowed > 0]

@@ -525,7 +525,7 @@ def test_a_scenario_without_any_chain_is_said_so_in_one_solve():
     p = plan(sc, PlannerSettings(rule="fixed", **FAST))
     assert p.termination == "no_chain" and "no_chain" in TERMINATIONS and not p.converged
     assert p.n_iterations == 1 and p.claimed_chain_steps == 0 and np.all(p.r_con_m == 0)
-    assert "no chain can close" in p.message and "straight-line relay heuristic" in p.message
+    assert "no chain can close" in p.message and "relay heuristic" in p.message
     assert any(f.startswith("no chain") for f in p.flags)
 
 

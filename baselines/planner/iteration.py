@@ -163,8 +163,11 @@ def refute_anchors(run: Run, rec: IterationRecord, sol: milp_solve.MILPSolution)
 
 
 def convergence(problem: Problem, rec: IterationRecord, no_chain_reason: str) -> tuple[str, str]:
-    """Termination and message of a loop in which no claimed hop fails: ``converged``, or
-    ``no_chain`` when the plan claims no chain step at all (nothing claimed, nothing failed)."""
+    """Termination and message of a loop in which no claimed hop fails: ``converged``; or, when the
+    plan claims no chain step at all (nothing claimed, nothing failed), ``no_chain`` when no chain
+    can be had (the no-chain check, or a whole mission on which the placement search
+    (:func:`envs.mission.placement.relay_placement`) finds none) and ``chainless`` when the placement
+    search finds one."""
     k = rec.index
     if rec.claimed_chain_steps > 0:
         return "converged", (
@@ -173,10 +176,16 @@ def convergence(problem: Problem, rec: IterationRecord, no_chain_reason: str) ->
         )
     line = straight_line_chain_steps(problem)
     why = no_chain_reason or "the MILP claims a chain at no step at these radii"
-    return "no_chain", (
-        f"no chain after {k + 1} iteration(s): {why}; the plan's chain is up under ITM at "
-        f"{rec.itm_chain_steps} of {problem.n_steps} steps, the straight-line relay heuristic's at {line}"
-    )
+    tail = (f"the plan's chain is up under ITM at {rec.itm_chain_steps} of {problem.n_steps} steps, the relay "
+            f"heuristic's at {line}")
+    if problem.i0 == 0 and not no_chain_reason:
+        pl = problem.world.placement
+        if pl.found:
+            # a chain can be held: a plan without one is not the answer "no chain"
+            return "chainless", (f"no chain claimed after {k + 1} iteration(s) although the placement search "
+                                 f"found one held from step {pl.hold_step}: {why}; {tail}")
+        why += f"; the placement search found no placement ({pl.links_evaluated} ITM links)"
+    return "no_chain", f"no chain after {k + 1} iteration(s): {why}; {tail}"
 
 
 def update_floors(problem: Problem, floors: np.ndarray, rec: IterationRecord, v: Verdict) -> tuple[np.ndarray, np.ndarray]:

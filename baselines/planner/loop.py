@@ -26,6 +26,7 @@ from .iteration import (
     update_radii,
     verify,
 )
+from .fallback import flight_fallback
 from .reach import link_reach_m, no_chain_reason
 from .result import assemble, no_plan, select
 from .settings import PlannerSettings
@@ -86,6 +87,7 @@ def plan(
     sel = select(run)
     if not reason:
         run, sel = _anchored_phase(problem, run, sel, radii, t_start, calls)
+        run, sel = flight_fallback(problem, run, sel, radii)
     return assemble(problem, run, sel, time.perf_counter() - t_start)
 
 
@@ -144,20 +146,27 @@ def _loop(problem: Problem, run: Run, reason: str, t_start: float, k0: int, call
 
 def _anchored_phase(problem: Problem, run: Run, sel: int, radii: np.ndarray, t_start: float,
                     calls: Callbacks) -> tuple[Run, int]:
-    """The anchored phase (:mod:`baselines.anchors`; whole missions only): when the loop's plan holds
-    no ITM-verified claim while the straight-line heuristic's flight has the chain up under ITM, run the loop again
-    with anchor boxes, within what is left of the iteration cap and the time budget, and return the
-    better plan under ITM (no violation first, then the lower J under ITM; ties: the first phase's).
-    Returns the run to assemble (both phases' records, numbered on) and its selected iteration."""
+    """The anchored phase (:mod:`baselines.anchors`; whole missions only): when the loop did not
+    converge, the relay heuristic's flight (the better of the placement flight and the straight
+    line) has the chain up under ITM, and the loop's plan holds no ITM-verified claim or has the chain
+    up on fewer steps or a higher J under ITM than that flight, run the loop again with anchor
+    boxes from that flight, within what is left of the iteration cap and the time budget, and return
+    the better plan under ITM (no violation first, then the lower J under ITM; ties: the first
+    phase's). Returns the run to assemble (both phases' records, numbered on) and its selected
+    iteration."""
     s = problem.settings
     rec = run.history[sel]
     k0 = len(run.history)
     # the heuristic flies the whole mission: its boxes and flight mean nothing to a window
     whole_mission = problem.i0 == 0 and problem.n_steps == problem.world.scenario.n_steps
-    if (not s.anchors.enabled or not whole_mission or run.termination == "interrupted" or rec.verified_chain_steps > 0
+    if (not s.anchors.enabled or not whole_mission or run.termination == "interrupted"
             or k0 >= s.max_iterations or out_of_time(s, k0, time.perf_counter() - t_start)):
         return run, sel
-    if problem.flight.steps_chain_up_itm == 0:
+    f = problem.flight
+    if f.steps_chain_up_itm == 0 or f.violations > 0:
+        return run, sel
+    if run.termination == "converged" or (rec.verified_chain_steps > 0 and rec.itm_chain_steps >= f.steps_chain_up_itm
+                                          and rec.j_itm is not None and rec.j_itm <= f.j_itm):
         return run, sel
     boxes = anchor_boxes(problem.flight, s.anchors)
     if boxes is None:
@@ -184,7 +193,8 @@ def _anchored_phase(problem: Problem, run: Run, sel: int, radii: np.ndarray, t_s
         merged.radii, merged.known_good, merged.floors = run2.radii, run2.known_good, run2.floors
         merged.termination = run2.termination
         merged.message = (f"{run2.message} (anchored phase, iterations {k0}..{k0 + len(run2.history) - 1}; the "
-                          f"radius-only loop before it: {run.termination}, J under ITM {rec.j_itm:.1f}, no verified claim)")
+                          f"radius-only loop before it: {run.termination}, J under ITM {rec.j_itm:.1f}, "
+                          f"{rec.verified_chain_steps} verified claim(s))")
         return merged, k0 + sel2
     merged.message = (f"{run.message}; an anchored phase (iterations {k0}..{k0 + len(run2.history) - 1}, "
                       f"{run2.termination}) found no better plan under ITM (J {r2.j_itm:.1f}, "

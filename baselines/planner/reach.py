@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from envs.core.chain import directed_hops
+from envs.mission.placement import free_space_reach_m
 
 from .state import Problem
 
@@ -41,21 +42,18 @@ def no_chain_reason(problem: Problem) -> str:
     line = straight_line_chain_steps(problem)
     if not line.startswith("0 "):
         return ""
+    pl = problem.world.placement
+    if pl.found:
+        return ""
     return (
         f"no chain found under ITM: none of {cands.shape[0]} relay placements (about the stations' line and "
-        f"at random over the area) closes it, and the straight-line relay heuristic has it up at {line}"
+        f"at random over the area) closes it, the relay heuristic has it up at {line}, and the placement "
+        f"search found no placement ({pl.links_evaluated} ITM links over {pl.lattice_points} lattice points)"
     )
 
 
 FREE_SPACE_ALLOWANCE_DB = 10.0
 """How far below free space (dB) :func:`_free_space_reach_km` lets ITM's loss fall on any link."""
-
-
-def free_space_reach_m(l_max_db: np.ndarray, f_mhz: float, allowance_db: float = 0.0) -> np.ndarray:
-    """The distance (m) at which the free-space loss ``32.45 + 20 log10 f_MHz + 20 log10 d_km``
-    less ``allowance_db`` reaches each budget ``l_max_db`` (dB, any shape; result of the same shape)."""
-    l_max = np.asarray(l_max_db, dtype=np.float64)
-    return 1000.0 * 10.0 ** ((l_max + allowance_db - 32.45 - 20.0 * np.log10(f_mhz)) / 20.0)
 
 
 def link_reach_m(l_max_db: np.ndarray, f_mhz: float, n_p: int, allowance_db: float = 0.0) -> np.ndarray:
@@ -124,8 +122,9 @@ def _any_chain_closes(problem: Problem, nodes_m: np.ndarray, batch: int = 1000) 
 
 
 def straight_line_chain_steps(problem: Problem) -> str:
-    """Steps with the chain up under ITM when the straight-line relay heuristic flies the mission
-    (``"k of N"``; not run for a receding-horizon window)."""
+    """Steps with the chain up under ITM when the relay heuristic (the better of the placement
+    flight and the straight line) flies the mission (``"k of N"``; not run for a receding-horizon
+    window)."""
     if problem.i0 != 0:
         return "(not run for a window)"
     f = problem.flight

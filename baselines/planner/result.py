@@ -51,6 +51,8 @@ def _flags(run: Run, sel: int, v: Verdict) -> list[str]:
         flags.append(f"no chain: {run.message}")
     if run.termination == "solver_failure":
         flags.append(f"solver failure: {run.message}")
+    if run.history[sel].status == "heuristic":
+        flags.append(f"the relay heuristic's flight is returned: {run.history[sel].note}")
     hit = [r.index for r in run.history if r.status == "feasible"]
     if hit:
         flags.append(f"time limit hit (status feasible, gap not closed) at iteration(s) {hit}")

@@ -1,5 +1,5 @@
 """The warm starts of a solve: the previous plan repaired or carried over to the new radii, the
-constructive plan, and (with anchors) the straight-line heuristic's flight; ranked by J under the
+constructive plan, and (with anchors) the relay heuristic's flight (placement or straight line); ranked by J under the
 MILP or, with anchors, under ITM."""
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ def best_start(
       binaries free), so a chain that a short move restores under the new R is kept;
     - the constructive plan (aimed at the current R);
     - ``extra`` trajectories ``(label, positions (N+1, n_p, 3), velocities (N, n_p, 3), preferred)``:
-      the straight-line heuristic's flight with anchors (:func:`heuristic_starts`). A preferred
+      the relay heuristic's flight with anchors (:func:`heuristic_starts`). A preferred
       candidate that violates no row is taken before any other (the lowest J among them).
 
     ``judge`` (with anchors, :func:`itm_judge`) ranks the candidates by J under ITM instead of the
@@ -89,7 +89,7 @@ def best_start(
 
 
 def heuristic_starts(problem: Problem, model: MILPModel, first: bool) -> list[tuple[str, np.ndarray, np.ndarray, bool]]:
-    """Warm-start candidates from the straight-line heuristic's flight (:mod:`baselines.anchors`):
+    """Warm-start candidates from the relay heuristic's flight (:mod:`baselines.anchors`):
     the flight itself, and the flight *polished* once per run (every binary fixed at the flight's
     pattern, its anchored claims included, and the LP over positions and velocities solved: it
     keeps the claims and sheds part of the full-speed transit's drag; :func:`baselines.milp.solve.polish_start`).
@@ -101,7 +101,7 @@ def heuristic_starts(problem: Problem, model: MILPModel, first: bool) -> list[tu
     sends the next solve, started from that plan carried over, to a plan without a chain.
     """
     f = problem.flight
-    out = [("straight-line heuristic's flight", f.positions_m, f.velocities_mps, first)]
+    out = [(f"{f.label}'s flight", f.positions_m, f.velocities_mps, first)]
     if problem.polished_flight is None:
         try:
             res = milp_solve.polish_start(model, model.start_values(f.positions_m, f.velocities_mps),
@@ -113,7 +113,7 @@ def heuristic_starts(problem: Problem, model: MILPModel, first: bool) -> list[tu
         object.__setattr__(problem, "polished_flight", trajectory_of(model, res[0]))
     assert problem.polished_flight is not None
     pos, vel = problem.polished_flight
-    return out + [("straight-line heuristic's flight, polished", pos, vel, first)]
+    return out + [(f"{f.label}'s flight, polished", pos, vel, first)]
 
 
 def itm_judge(problem: Problem, model: MILPModel, radii: np.ndarray) -> Callable[[dict[Any, float]], float]:

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any, Callable
 import numpy as np
 
 import baselines.milp.solve as milp_solve
-from baselines.anchors import HeuristicFlight, fly_straight_line
+from baselines.anchors import HeuristicFlight, fly_relay_heuristics
 from baselines.milp.instance import MILPInstance
 from baselines.milp.model import MILPModel
 from baselines.plan import IterationRecord
@@ -27,7 +27,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["TERMINATIONS", "NoPlanError", "Problem", "Solved", "Verdict", "Run", "Callbacks"]
 
 
-TERMINATIONS = ("converged", "no_chain", "radius_exhausted", "iteration_cap", "time_budget", "solver_failure", "interrupted")
+TERMINATIONS = ("converged", "no_chain", "chainless", "radius_exhausted", "iteration_cap", "time_budget", "solver_failure", "interrupted")
 """Reason codes of :attr:`Plan.termination` (``no_chain``: no claimed hop fails because the plan claims
 no chain step at all; ``interrupted``: stopped on request, see ``should_stop``)."""
 
@@ -65,9 +65,10 @@ class Problem:
 
     @property
     def flight(self) -> HeuristicFlight:
-        """The straight-line relay heuristic's whole mission under ITM (flown once per run)."""
+        """The better relay heuristic's whole mission under ITM, of the placement flight and the
+        straight-line heuristic (:func:`baselines.anchors.fly_relay_heuristics`; flown once per run)."""
         if self._flight is None:
-            object.__setattr__(self, "_flight", fly_straight_line(self.world))  # a cache on a frozen record
+            object.__setattr__(self, "_flight", fly_relay_heuristics(self.world))  # a cache on a frozen record
         assert self._flight is not None
         return self._flight
 

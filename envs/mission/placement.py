@@ -237,7 +237,7 @@ def itm_allowance_db(world: "World") -> tuple[float, bool]:
     return float(-(a * (29.0 - a) / (29.0 - 10.0 * a))), True
 
 
-def free_space_reach_m(l_max_db: np.ndarray, f_mhz: float, allowance_db: float) -> np.ndarray:
+def free_space_reach_m(l_max_db: np.ndarray, f_mhz: float, allowance_db: float = 0.0) -> np.ndarray:
     """Longest ground distance at which a hop of budget ``l_max_db`` can be up: the ``D`` with
     ``A_fs(D) - allowance = L_max``, metres (same shape as ``l_max_db``)."""
     return 1000.0 * 10.0 ** ((np.asarray(l_max_db, dtype=np.float64) + allowance_db - 32.45

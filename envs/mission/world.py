@@ -22,6 +22,7 @@ from envs.radio.link import LinkModel
 from envs.scenario.model import Scenario, build_terrain, check_against_terrain, station_antennas_m
 
 if TYPE_CHECKING:  # pragma: no cover
+    from envs.mission.placement import RelayPlacement
     from envs.terrain.grid import Terrain
     from envs.terrain.tin import TIN
 
@@ -64,6 +65,14 @@ class World:
     def arrays(self) -> ScenarioArrays:
         """The scenario's numbers as read-only NumPy arrays (what the per-step rules read)."""
         return ScenarioArrays.build(self.scenario, self.terrain, self.stations_m)
+
+    @cached_property
+    def placement(self) -> "RelayPlacement":
+        """The relay placement search of this scenario with the default settings
+        (:func:`envs.mission.placement.relay_placement`), run on first use."""
+        from envs.mission.placement import relay_placement
+
+        return relay_placement(self)
 
     @cached_property
     def link_model(self) -> LinkModel:
