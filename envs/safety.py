@@ -58,7 +58,7 @@ import numba
 import numpy as np
 
 from envs.core.command import command_step
-from envs.mission.rules import collision_violation
+from envs.mission.rules import collision_depth_xyz, collision_violation, static_depth_xyz
 from envs.mission.world import World
 from envs.terrain.grid import height_kernel
 
@@ -114,37 +114,27 @@ def _heading_grid(n_headings: int, horizontal: tuple[float, ...], climb: tuple[f
 
 
 @numba.njit(cache=True)
-def _badness_kernel(p, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, out):
-    """How far positions ``p (m, 3)`` are from passing test 1, m, written into ``out (m,)``: the
-    clearance missing below ``min_clear``, plus the distance outside ``lo..hi``, plus the depth
-    inside each (grown) no-fly box (its distance to the nearest face). 0 exactly where test 1
-    passes (a box's boundary is outside it, the area's inside, as in the evaluator)."""
-    m = p.shape[0]
+def _badness_kernel(p, lo, hi, no_fly, d_tin, margin, ground_margin, zp, nx, ny, x0, y0, inv_res, out):
+    """How far positions ``p (m, 3)`` are from passing test 1, m, written into ``out (m,)``:
+    :func:`envs.mission.rules.static_depth_xyz` over the real terrain (bilinear heights from the
+    grid arguments ``zp .. inv_res``), with the area and no-fly margin ``margin`` and the ground
+    margin ``ground_margin``, m. 0 exactly where test 1 passes."""
     h = height_kernel(zp, nx, ny, x0, y0, inv_res, np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]))
-    for r in range(m):
-        bad = max(min_clear - (p[r, 2] - h[r]), 0.0)
-        for a in range(3):
-            bad += max(lo[a] - p[r, a], 0.0) + max(p[r, a] - hi[a], 0.0)
-        for b in range(no_fly.shape[0]):
-            depth = min(p[r, 0] - no_fly[b, 0], no_fly[b, 1] - p[r, 0], p[r, 1] - no_fly[b, 2],
-                        no_fly[b, 3] - p[r, 1], p[r, 2] - no_fly[b, 4], no_fly[b, 5] - p[r, 2])
-            if depth > 0.0:
-                bad += depth
-        out[r] = bad
+    for r in range(p.shape[0]):
+        out[r] = static_depth_xyz(p[r, 0], p[r, 1], p[r, 2], h[r], lo, hi, no_fly, d_tin, margin, ground_margin)
 
 
 @numba.njit(cache=True)
-def _static_kernel(p, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, out):
-    """Test 1 for positions ``p (m, 3)``: inside ``lo..hi``, outside every (grown) no-fly box, at
-    least ``min_clear`` above the terrain; written into ``out (m,)``."""
+def _static_kernel(p, lo, hi, no_fly, d_tin, margin, ground_margin, zp, nx, ny, x0, y0, inv_res, out):
+    """Test 1 for positions ``p (m, 3)`` (depth 0 in :func:`_badness_kernel`), written into ``out (m,)``."""
     bad = np.empty(p.shape[0])
-    _badness_kernel(p, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, bad)
+    _badness_kernel(p, lo, hi, no_fly, d_tin, margin, ground_margin, zp, nx, ny, x0, y0, inv_res, bad)
     for r in range(p.shape[0]):
         out[r] = bad[r] <= 0.0
 
 
 @numba.njit(cache=True)
-def _recoverable_one(p, v, v_min, v_max, lim_next, alpha, dirs, tol, dt, lo, hi, no_fly, min_clear,
+def _recoverable_one(p, v, v_min, v_max, lim_next, alpha, dirs, tol, dt, lo, hi, no_fly, d_tin, margin, ground_margin,
                      zp, nx, ny, x0, y0, inv_res, escape):
     """Test 2 for one UAV at ``p (3,)`` flown at ``v (3,)``: some ``escape`` action, held until the
     acceleration limit ``lim_next`` (m/s per step; negative: none) no longer holds the velocity
@@ -179,7 +169,7 @@ def _recoverable_one(p, v, v_min, v_max, lim_next, alpha, dirs, tol, dt, lo, hi,
             for a in range(3):
                 one_p[0, a] += dt * one_v[0, a]
                 one_prev[0, a] = one_v[0, a]
-            _static_kernel(one_p, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, one_ok)
+            _static_kernel(one_p, lo, hi, no_fly, d_tin, margin, ground_margin, zp, nx, ny, x0, y0, inv_res, one_ok)
             if not one_ok[0]:
                 break
             if not held:
@@ -191,32 +181,14 @@ def _recoverable_one(p, v, v_min, v_max, lim_next, alpha, dirs, tol, dt, lo, hi,
 
 
 @numba.njit(cache=True)
-def _conflicts_one(p, others, col):
-    """How many rows of ``others (j, 3)`` lie inside the collision box ``col (3,)`` around ``p (3,)``."""
-    c = 0
-    for j in range(others.shape[0]):
-        if abs(p[0] - others[j, 0]) < col[0] and abs(p[1] - others[j, 1]) < col[1] and abs(p[2] - others[j, 2]) < col[2]:
-            c += 1
-    return c
+def _conflict_depth(p, others, col, margin):
+    """:func:`envs.mission.rules.collision_depth_xyz` of ``p (3,)`` among the rows of ``others
+    (j, 3)``, collision box ``col (3,)`` grown by ``margin``, m (0: clear of every one)."""
+    return collision_depth_xyz(p[0], p[1], p[2], others, col, margin)
 
 
 @numba.njit(cache=True)
-def _conflict_depth(p, others, col):
-    """How deep ``p (3,)`` lies inside the collision boxes ``col (3,)`` around the rows of ``others
-    (j, 3)``, m: summed over the boxes it is inside, each the distance to leave it along the nearest
-    axis (0 outside every box)."""
-    d = 0.0
-    for j in range(others.shape[0]):
-        depth = np.inf
-        for a in range(3):
-            depth = min(depth, col[a] - abs(p[a] - others[j, a]))
-        if depth > 0.0:
-            d += depth
-    return d
-
-
-@numba.njit(cache=True)
-def _judge_kernel(acts, prev, p0, v_min, v_max, lim, lim_next, alpha, dirs, tol, dt, lo, hi, no_fly, min_clear,
+def _judge_kernel(acts, prev, p0, v_min, v_max, lim, lim_next, alpha, dirs, tol, dt, lo, hi, no_fly, d_tin, margin, ground_margin,
                   zp, nx, ny, x0, y0, inv_res, escape, v_out, p_out, static_out, rec_out):
     """Rows ``r``: the command pipeline on ``acts[r]`` after ``prev[r]`` (limit ``lim[r]``), the next
     position from ``p0[r]`` (eq. 2), test 1, and for rows that pass it test 2 (limit ``lim_next[r]``)."""
@@ -227,15 +199,15 @@ def _judge_kernel(acts, prev, p0, v_min, v_max, lim, lim_next, alpha, dirs, tol,
     for r in range(m):
         for a in range(3):
             p_out[r, a] = p0[r, a] + dt * v_out[r, a]
-    _static_kernel(p_out, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, static_out)
+    _static_kernel(p_out, lo, hi, no_fly, d_tin, margin, ground_margin, zp, nx, ny, x0, y0, inv_res, static_out)
     for r in range(m):
         rec_out[r] = static_out[r] and _recoverable_one(p_out[r], v_out[r], v_min[r], v_max[r], lim_next[r], alpha, dirs,
-                                                        tol, dt, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res,
+                                                        tol, dt, lo, hi, no_fly, d_tin, margin, ground_margin, zp, nx, ny, x0, y0, inv_res,
                                                         escape)
 
 
 @numba.njit(cache=True)
-def _select_kernel(acts, prev, p0, v_min, v_max, lim, lim_next, alpha, dirs, tol, dt, lo, hi, no_fly, min_clear,
+def _select_kernel(acts, prev, p0, v_min, v_max, lim, lim_next, alpha, dirs, tol, dt, lo, hi, no_fly, d_tin, margin, ground_margin,
                    zp, nx, ny, x0, y0, inv_res, escape, decided, proposed, col, v_ref, chosen_p):
     """One UAV's choice among candidate actions ``acts (M, 3)`` (row 0 the proposal) from ``p0 (3,)``
     after ``prev (3,)``: the candidates are tried by distance of their applied velocity to ``v_ref
@@ -263,14 +235,14 @@ def _select_kernel(acts, prev, p0, v_min, v_max, lim, lim_next, alpha, dirs, tol
             d2 += (v[r, a] - v_ref[a]) ** 2
         dist[r] = np.sqrt(d2)
     static = np.empty(m, dtype=np.bool_)
-    _static_kernel(p, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, static)
+    _static_kernel(p, lo, hi, no_fly, d_tin, margin, ground_margin, zp, nx, ny, x0, y0, inv_res, static)
     order = np.argsort(dist, kind="mergesort")  # stable: the proposal first among equals
     for j in order:
         if not static[j]:
             continue
-        if _conflicts_one(p[j], decided, col) or _conflicts_one(p[j], proposed, col):
+        if _conflict_depth(p[j], decided, col, margin) > 0.0 or _conflict_depth(p[j], proposed, col, margin) > 0.0:
             continue
-        if _recoverable_one(p[j], v[j], v_min, v_max, lim_next, alpha, dirs, tol, dt, lo, hi, no_fly, min_clear,
+        if _recoverable_one(p[j], v[j], v_min, v_max, lim_next, alpha, dirs, tol, dt, lo, hi, no_fly, d_tin, margin, ground_margin,
                             zp, nx, ny, x0, y0, inv_res, escape):
             for a in range(3):
                 chosen_p[a] = p[j, a]
@@ -279,15 +251,15 @@ def _select_kernel(acts, prev, p0, v_min, v_max, lim, lim_next, alpha, dirs, tol
     # inside the decided UAVs' collision boxes, m, then the proposals'; distance). The depths, not
     # counts: two UAVs already inside each other's boxes move apart instead of flying on together.
     bad = np.empty(m)
-    _badness_kernel(p, lo, hi, no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, bad)
+    _badness_kernel(p, lo, hi, no_fly, d_tin, margin, ground_margin, zp, nx, ny, x0, y0, inv_res, bad)
     best = -1
     bk0, bk1, bk2, bk3, bk4 = np.inf, 2, np.inf, np.inf, np.inf
     for j in order:
         k0 = bad[j]
         k1 = 0 if (static[j] and _recoverable_one(p[j], v[j], v_min, v_max, lim_next, alpha, dirs, tol, dt, lo, hi,
-                                                  no_fly, min_clear, zp, nx, ny, x0, y0, inv_res, escape)) else 1
-        k2 = _conflict_depth(p[j], decided, col)
-        k3 = _conflict_depth(p[j], proposed, col)
+                                                  no_fly, d_tin, margin, ground_margin, zp, nx, ny, x0, y0, inv_res, escape)) else 1
+        k2 = _conflict_depth(p[j], decided, col, margin)
+        k3 = _conflict_depth(p[j], proposed, col, margin)
         k4 = dist[j]
         if (k0, k1, k2, k3, k4) < (bk0, bk1, bk2, bk3, bk4):
             best, bk0, bk1, bk2, bk3, bk4 = j, k0, k1, k2, k3, k4
@@ -334,15 +306,14 @@ class SafetyShield:
         lim = np.full(n, -1.0) if accel_limit_mps is None else np.asarray(accel_limit_mps, dtype=np.float64).reshape(n)
         self._lim = lim
         self._tol = float(speed_tolerance)
-        m = float(s.margin_m)
-        self._lo = w.area_lo + m
-        self._hi = w.area_hi - m
-        nf = np.asarray(w.no_fly, dtype=np.float64).reshape(-1, 6).copy()
-        nf[:, 0::2] -= m
-        nf[:, 1::2] += m
-        self._no_fly = nf
-        self._col = np.asarray(w.collision_box, dtype=np.float64) + m
-        self._min_clear = float(w.d_tin) + float(s.ground_margin_m)
+        # The rules' own arrays (writable copies: numba compiles read-only arrays apart) and margins.
+        self._lo = np.array(w.area_lo, dtype=np.float64)
+        self._hi = np.array(w.area_hi, dtype=np.float64)
+        self._no_fly = np.array(w.no_fly, dtype=np.float64).reshape(-1, 6)
+        self._col = np.array(w.collision_box, dtype=np.float64)
+        self._d_tin = float(w.d_tin)
+        self._margin = float(s.margin_m)
+        self._ground_margin = float(s.ground_margin_m)
         self._grid = _heading_grid(s.n_headings, s.horizontal_fractions, s.climb_fractions)
         self._uavs = np.arange(n)
         self._escape = _heading_grid(s.escape_headings, (0.5,), (1.0, 0.0, -1.0))
@@ -358,10 +329,10 @@ class SafetyShield:
         p = np.array(w.starts, dtype=np.float64)  # a writable copy, as the positions of a real call (numba
         k = np.zeros(1, dtype=np.int64)           # compiles read-only arrays apart)
         self._judge(np.zeros((1, 3)), k, p[:1], np.zeros((1, 3)), True)
-        _conflicts_one(p[0], p[:0], self._col)
+        _conflict_depth(p[0], p[:0], self._col, self._margin)
         _select_kernel(self._grid[:2].copy(), np.zeros(3), p[0].copy(), float(w.v_min[0]), float(w.v_max[0]), -1.0,
                        float(self._lim[0]), float(w.alpha_vel), self._dirs, self._tol, float(w.dt_s), self._lo, self._hi,
-                       self._no_fly, self._min_clear, *self._grid_args, self._escape, np.zeros((0, 3)), np.zeros((0, 3)),
+                       self._no_fly, self._d_tin, self._margin, self._ground_margin, *self._grid_args, self._escape, np.zeros((0, 3)), np.zeros((0, 3)),
                        self._col, np.zeros(3), np.empty(3))
 
     @classmethod
@@ -388,7 +359,7 @@ class SafetyShield:
         _judge_kernel(np.ascontiguousarray(actions, dtype=np.float64), np.ascontiguousarray(v_prev, dtype=np.float64),
                       np.ascontiguousarray(positions, dtype=np.float64), w.v_min[uav], w.v_max[uav], lim, lim_next,
                       float(w.alpha_vel), self._dirs, self._tol, float(w.dt_s), self._lo, self._hi, self._no_fly,
-                      self._min_clear, *self._grid_args, self._escape, v, p1, static, rec)
+                      self._d_tin, self._margin, self._ground_margin, *self._grid_args, self._escape, v, p1, static, rec)
         return v, p1, static, rec
 
     # ---- the filter -------------------------------------------------------------------------
@@ -419,7 +390,7 @@ class SafetyShield:
         # The fast path: every proposal at once.
         v0, p1, static0, rec0 = self._judge(a0, self._uavs, p, vp, first_step)
         ok = static0 & rec0
-        ok &= ~collision_violation(p1, self._col)
+        ok &= ~collision_violation(p1, self._col, self._margin)
         out = a0.copy()
         changed = np.zeros(n, dtype=bool)
         safe = ok.copy()
@@ -429,7 +400,7 @@ class SafetyShield:
         nxt = p1.copy()
         blocked = np.zeros(n, dtype=bool)
         for k in range(n):
-            if ok[k] and _conflicts_one(nxt[k], nxt[:k], self._col) == 0:
+            if ok[k] and _conflict_depth(nxt[k], nxt[:k], self._col, self._margin) <= 0.0:
                 continue
             blocked[k] = self._choose(k, a0, vp, p, v0, first_step, nxt[:k], nxt[k + 1:], nxt, out, changed, safe)
         # The repair: a UAV decided against a later one's proposal may conflict with what that one
@@ -438,13 +409,13 @@ class SafetyShield:
         # chooses again, in index order, against the others' final next positions, until no conflict is
         # left (at most n rounds).
         for rnd in range(n if n > 1 else 0):
-            clash = np.flatnonzero(collision_violation(nxt, self._col) | (blocked if rnd == 0 else False))
+            clash = np.flatnonzero(collision_violation(nxt, self._col, self._margin) | (blocked if rnd == 0 else False))
             if clash.size == 0:
                 break
             for k in clash:
                 blocked[k] = self._choose(int(k), a0, vp, p, v0, first_step, np.delete(nxt, k, axis=0),
                                           np.empty((0, 3)), nxt, out, changed, safe)
-        safe &= ~collision_violation(nxt, self._col)  # a UAV the rounds left in a conflict is not safe
+        safe &= ~collision_violation(nxt, self._col, self._margin)  # a UAV the rounds left in a conflict is not safe
         return ShieldResult(out, changed, safe)
 
     def _choose(self, k: int, a0: np.ndarray, vp: np.ndarray, p: np.ndarray, v0: np.ndarray, first_step: bool,
@@ -459,7 +430,7 @@ class SafetyShield:
         j, is_safe, is_blocked = _select_kernel(
             cand, vp[k], p[k], float(w.v_min[k]), float(w.v_max[k]), -1.0 if first_step else float(self._lim[k]),
             float(self._lim[k]), float(w.alpha_vel), self._dirs, self._tol, float(w.dt_s), self._lo, self._hi,
-            self._no_fly, self._min_clear, *self._grid_args, self._escape, np.ascontiguousarray(decided),
+            self._no_fly, self._d_tin, self._margin, self._ground_margin, *self._grid_args, self._escape, np.ascontiguousarray(decided),
             np.ascontiguousarray(proposed), self._col, np.ascontiguousarray(v0[k]), chosen)
         safe[k] = bool(is_safe)
         out[k] = cand[j]

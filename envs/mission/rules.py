@@ -18,17 +18,33 @@ position, the evaluator at ``p_1..p_T``, as the MILP constrains ``i = 1..N``):
 * **No-fly** (16)-(19): strictly inside a box (a point on a face is outside, as in the MILP).
 * **Collision** (31)-(34): ``|dx| < d_x and |dy| < d_y and |dz| < d_z`` with any other UAV; counted
   per UAV (a colliding pair is two UAV violations).
-* **Ground** (41): ``z < h(x, y) + d_TIN`` over the *real* terrain (:meth:`envs.terrain.grid.Terrain.height`,
+* **Ground** (41): ``z - h(x, y) < d_TIN`` over the *real* terrain (:meth:`envs.terrain.grid.Terrain.height`,
   bilinear on the DEM grid, not the MILP's TIN). ``clearance_m = z - h(x, y)`` is reported.
 * **Crash**: ``z < h(x, y)``, below the terrain itself (a crash is also a ground violation).
 * **Speed set** (4)-(7), (20): :func:`speed_feasible` (reported by the evaluator, not penalised:
   the environment projects every command into the set).
 
+Each safety rule (area, no-fly, ground, collision) is written once, as a *depth* in metres: how
+far a point is on the wrong side of the rule, 0 where it holds, with a ``margin_m`` that moves the
+boundary towards the safe side (area shrunk, boxes grown, clearance raised). The benchmark's rule
+is margin 0 and ``depth > 0``; the safety shield (:mod:`envs.safety`) and the heuristics
+(:mod:`baselines.heuristics`) keep their distances with positive margins. Two forms, the same
+arithmetic:
+
+* compiled, one point at a time, for numba callers: :func:`area_depth_xyz`,
+  :func:`no_fly_depth_xyz`, :func:`ground_depth_m`, :func:`pair_collision_depth_xyz`,
+  :func:`collision_depth_xyz`, and :func:`static_depth_xyz` (ground + area + no-fly);
+* NumPy over any leading shape (time steps, candidates, look-ahead): :func:`area_depth`,
+  :func:`no_fly_depth`, :func:`ground_depth`, :func:`pair_collision_depth`,
+  :func:`collision_depth`, :func:`rule_depths`, and the ``depth > 0`` forms
+  :func:`area_violation`, :func:`no_fly_violation`, :func:`ground_violation`,
+  :func:`collision_violation`, :func:`violation_flags`.
+
 The scenario's numbers are extracted once per :class:`envs.mission.world.World` into a
-:class:`ScenarioArrays`, so that no hot loop touches the pydantic model. :func:`chain_rules` is the compiled form used by both callers;
-:func:`area_violation`, :func:`no_fly_violation`, :func:`collision_violation`,
-:func:`violation_flags`, :func:`proxy_hop_norms` and :func:`proxy_margin_db` are NumPy reference
-forms that the tests hold it to.
+:class:`ScenarioArrays`, so that no hot loop touches the pydantic model. :func:`chain_rules` (all
+rules and the proxy chain for ``T`` steps, compiled on the depth kernels) is what the environment
+and the evaluator call; :func:`proxy_hop_norms` and :func:`proxy_margin_db` are NumPy reference
+forms of its link part.
 """
 
 from __future__ import annotations
@@ -56,9 +72,22 @@ __all__ = [
     "resolve_r_con",
     "proxy_hop_norms",
     "proxy_margin_db",
+    "area_depth_xyz",
+    "no_fly_depth_xyz",
+    "ground_depth_m",
+    "pair_collision_depth_xyz",
+    "collision_depth_xyz",
+    "static_depth_xyz",
+    "area_depth",
+    "no_fly_depth",
+    "ground_depth",
+    "pair_collision_depth",
+    "collision_depth",
     "area_violation",
     "no_fly_violation",
+    "ground_violation",
     "collision_violation",
+    "rule_depths",
     "chain_rules",
     "violation_flags",
     "speed_feasible",
@@ -191,6 +220,169 @@ class ScenarioArrays:
 
 
 # --------------------------------------------------------------------------------------------
+# The safety rules as depths (compiled, one point at a time)
+# --------------------------------------------------------------------------------------------
+# Every rule is written once, here, as a *depth*: how far a point is on the wrong side of the rule,
+# in metres, 0 where it holds. A ``margin_m`` moves the rule's boundary by that distance towards
+# the safe side (the area shrunk, the no-fly and collision boxes grown, the ground clearance raised),
+# so ``margin_m = 0`` is the benchmark's rule and ``depth > 0`` its violation. The boundaries are
+# those of the MILP: a point on the area's boundary is inside it, a point on a box's face outside it.
+
+
+@numba.njit(cache=True)
+def _area_axis_depth(v: float, lo: float, hi: float, margin_m: float) -> float:
+    """Distance of the coordinate ``v`` outside ``[lo + margin_m, hi - margin_m]``, m."""
+    return max((lo + margin_m) - v, 0.0) + max(v - (hi - margin_m), 0.0)
+
+
+@numba.njit(cache=True)
+def area_depth_xyz(x: float, y: float, z: float, lo: np.ndarray, hi: np.ndarray, margin_m: float) -> float:
+    """Area (13)-(15): the distance of ``(x, y, z)`` outside the box ``[lo, hi]`` (``(3,)`` each)
+    shrunk by ``margin_m`` on every side, summed over the three axes, m (0 inside)."""
+    d = _area_axis_depth(x, lo[0], hi[0], margin_m)
+    d += _area_axis_depth(y, lo[1], hi[1], margin_m)
+    d += _area_axis_depth(z, lo[2], hi[2], margin_m)
+    return d
+
+
+@numba.njit(cache=True)
+def _box_depth(x: float, y: float, z: float, boxes: np.ndarray, b: int, margin_m: float) -> float:
+    """Signed depth of ``(x, y, z)`` inside row ``b`` of ``boxes`` grown by ``margin_m``: the
+    distance to its nearest face, m (positive strictly inside)."""
+    return min(x - (boxes[b, 0] - margin_m), (boxes[b, 1] + margin_m) - x,
+               y - (boxes[b, 2] - margin_m), (boxes[b, 3] + margin_m) - y,
+               z - (boxes[b, 4] - margin_m), (boxes[b, 5] + margin_m) - z)
+
+
+@numba.njit(cache=True)
+def no_fly_depth_xyz(x: float, y: float, z: float, boxes: np.ndarray, margin_m: float) -> float:
+    """No-fly (16)-(19): the depth of ``(x, y, z)`` inside the boxes ``boxes`` ``(n_o, 6)``
+    (x_min, x_max, y_min, y_max, z_min, z_max), each grown by ``margin_m`` on every side, m: per box
+    the distance to its nearest face, summed over the boxes the point is strictly inside (0 outside
+    every box)."""
+    d = 0.0
+    for b in range(boxes.shape[0]):
+        depth = _box_depth(x, y, z, boxes, b, margin_m)
+        if depth > 0.0:
+            d += depth
+    return d
+
+
+@numba.njit(cache=True)
+def ground_depth_m(clearance_m: float, d_tin_m: float, margin_m: float) -> float:
+    """Ground (41): how far the clearance ``z - h(x, y)`` (m) falls short of ``d_TIN + margin_m``,
+    m (0 when it does not)."""
+    return max((d_tin_m + margin_m) - clearance_m, 0.0)
+
+
+@numba.njit(cache=True)
+def pair_collision_depth_xyz(x: float, y: float, z: float, ox: float, oy: float, oz: float, box: np.ndarray,
+                             margin_m: float) -> float:
+    """Collision (31)-(34) of one pair: the depth of ``(x, y, z)`` inside the collision box
+    ``box + margin_m`` (``(3,)`` half-widths ``(d_x, d_y, d_z)``) centred on ``(ox, oy, oz)``, m:
+    the distance to leave it along the nearest axis (0 outside; ``|d| = box`` is outside)."""
+    return max(min((box[0] + margin_m) - abs(x - ox), (box[1] + margin_m) - abs(y - oy),
+                   (box[2] + margin_m) - abs(z - oz)), 0.0)
+
+
+@numba.njit(cache=True)
+def collision_depth_xyz(x: float, y: float, z: float, others: np.ndarray, box: np.ndarray, margin_m: float) -> float:
+    """Collision (31)-(34) against many: :func:`pair_collision_depth_xyz` summed over the rows of
+    ``others`` ``(j, 3)``, m (0 clear of every one)."""
+    d = 0.0
+    for j in range(others.shape[0]):
+        d += pair_collision_depth_xyz(x, y, z, others[j, 0], others[j, 1], others[j, 2], box, margin_m)
+    return d
+
+
+@numba.njit(cache=True)
+def static_depth_xyz(x: float, y: float, z: float, ground_m: float, lo: np.ndarray, hi: np.ndarray,
+                     boxes: np.ndarray, d_tin_m: float, margin_m: float, ground_margin_m: float) -> float:
+    """Every rule of one UAV alone, m: ground (terrain height ``ground_m`` under the point, margin
+    ``ground_margin_m``) + area + no-fly (margin ``margin_m`` both), summed in that order. 0
+    exactly where all three hold."""
+    d = ground_depth_m(z - ground_m, d_tin_m, ground_margin_m)
+    d += _area_axis_depth(x, lo[0], hi[0], margin_m)
+    d += _area_axis_depth(y, lo[1], hi[1], margin_m)
+    d += _area_axis_depth(z, lo[2], hi[2], margin_m)
+    for b in range(boxes.shape[0]):
+        depth = _box_depth(x, y, z, boxes, b, margin_m)
+        if depth > 0.0:
+            d += depth
+    return d
+
+
+# --------------------------------------------------------------------------------------------
+# The same rules over arrays (NumPy; positions (..., n_p, 3), any leading shape)
+# --------------------------------------------------------------------------------------------
+
+
+def area_depth(p: np.ndarray, lo: np.ndarray, hi: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
+    """:func:`area_depth_xyz` of positions ``(..., 3) -> (...)``, m."""
+    p = np.asarray(p, dtype=np.float64)
+    lo_m = np.asarray(lo, dtype=np.float64) + margin_m
+    hi_m = np.asarray(hi, dtype=np.float64) - margin_m
+    per_axis = np.maximum(lo_m - p, 0.0) + np.maximum(p - hi_m, 0.0)
+    return per_axis[..., 0] + per_axis[..., 1] + per_axis[..., 2]
+
+
+def no_fly_depth(p: np.ndarray, boxes: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
+    """:func:`no_fly_depth_xyz` of positions ``(..., 3) -> (...)``, m; ``boxes`` ``(n_o, 6)``."""
+    p = np.asarray(p, dtype=np.float64)
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 6)
+    out = np.zeros(p.shape[:-1])
+    for b in boxes:
+        depth = np.minimum.reduce([p[..., 0] - (b[0] - margin_m), (b[1] + margin_m) - p[..., 0],
+                                   p[..., 1] - (b[2] - margin_m), (b[3] + margin_m) - p[..., 1],
+                                   p[..., 2] - (b[4] - margin_m), (b[5] + margin_m) - p[..., 2]])
+        out += np.where(depth > 0.0, depth, 0.0)
+    return out
+
+
+def ground_depth(clearance_m: np.ndarray, d_tin_m: float, margin_m: float = 0.0) -> np.ndarray:
+    """:func:`ground_depth_m` of clearances ``z - h(x, y)`` of any shape, m."""
+    return np.maximum((d_tin_m + margin_m) - np.asarray(clearance_m, dtype=np.float64), 0.0)
+
+
+def pair_collision_depth(p: np.ndarray, q: np.ndarray, box: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
+    """:func:`pair_collision_depth_xyz` of positions ``p`` inside the collision boxes around ``q``
+    (both ``(..., 3)``, broadcast against each other) ``-> (...)``, m."""
+    gap = (np.asarray(box, dtype=np.float64) + margin_m) - np.abs(np.asarray(p, dtype=np.float64) - q)
+    return np.maximum(np.minimum(np.minimum(gap[..., 0], gap[..., 1]), gap[..., 2]), 0.0)
+
+
+def collision_depth(p: np.ndarray, box: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
+    """Per UAV, :func:`pair_collision_depth` inside every other UAV's box, summed:
+    ``(..., n_p, 3) -> (..., n_p)``, m (a colliding pair counts for both UAVs)."""
+    p = np.asarray(p, dtype=np.float64)
+    d = pair_collision_depth(p[..., :, None, :], p[..., None, :, :], box, margin_m)
+    n = p.shape[-2]
+    d = np.where(np.eye(n, dtype=bool), 0.0, d)
+    return np.sum(d, axis=-1)
+
+
+def area_violation(p: np.ndarray, lo: np.ndarray, hi: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
+    """(13)-(15) broken (outside the area shrunk by ``margin_m``): ``(..., n_p, 3) -> (..., n_p)`` bool."""
+    return area_depth(p, lo, hi, margin_m) > 0.0
+
+
+def no_fly_violation(p: np.ndarray, boxes: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
+    """(16)-(19) broken (strictly inside a box grown by ``margin_m``): ``(..., n_p, 3) -> (..., n_p)`` bool."""
+    return no_fly_depth(p, boxes, margin_m) > 0.0
+
+
+def ground_violation(clearance_m: np.ndarray, d_tin_m: float, margin_m: float = 0.0) -> np.ndarray:
+    """(41) broken (clearance below ``d_TIN + margin_m``), any shape, bool."""
+    return ground_depth(clearance_m, d_tin_m, margin_m) > 0.0
+
+
+def collision_violation(p: np.ndarray, box: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
+    """(31)-(34) broken per UAV (another UAV inside its box grown by ``margin_m``):
+    ``(..., n_p, 3) -> (..., n_p)`` bool."""
+    return collision_depth(p, box, margin_m) > 0.0
+
+
+# --------------------------------------------------------------------------------------------
 # Rules
 # --------------------------------------------------------------------------------------------
 
@@ -281,37 +473,6 @@ def proxy_margin_db(norms_m: np.ndarray, r_con_m: np.ndarray) -> np.ndarray:
     return np.where(np.asarray(norms_m) <= 0, np.inf, out)
 
 
-def area_violation(p: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """(13)-(15) broken: ``(..., n_p, 3) -> (..., n_p)`` bool (the boundary is inside). Reference form."""
-    return ~np.all((p >= lo) & (p <= hi), axis=-1)
-
-
-def no_fly_violation(p: np.ndarray, boxes: np.ndarray) -> np.ndarray:
-    """Strictly inside any no-fly box (16)-(19): ``(..., n_p, 3) -> (..., n_p)`` bool. Reference form.
-
-    ``boxes``: ``(n_o, 6)`` as (x_min, x_max, y_min, y_max, z_min, z_max).
-    """
-    if boxes.shape[0] == 0:
-        return np.zeros(p.shape[:-1], dtype=bool)
-    q = p[..., None, :]
-    inside = (
-        (q[..., 0] > boxes[:, 0]) & (q[..., 0] < boxes[:, 1])
-        & (q[..., 1] > boxes[:, 2]) & (q[..., 1] < boxes[:, 3])
-        & (q[..., 2] > boxes[:, 4]) & (q[..., 2] < boxes[:, 5])
-    )
-    return np.any(inside, axis=-1)
-
-
-def collision_violation(p: np.ndarray, box: np.ndarray) -> np.ndarray:
-    """Per UAV: another UAV inside its collision box (31)-(34), ``(..., n_p, 3) -> (..., n_p)`` bool. Reference form."""
-    n = p.shape[-2]
-    if n < 2:
-        return np.zeros(p.shape[:-1], dtype=bool)
-    close = np.all(np.abs(p[..., :, None, :] - p[..., None, :, :]) < box, axis=-1)
-    close &= ~np.eye(n, dtype=bool)
-    return np.any(close, axis=-1)
-
-
 @numba.njit(cache=True)
 def _db_ratio(r: float, d: float) -> float:
     """``20 log10(r / d)`` with the limits: +inf for d = 0, -inf for r = 0 < d."""
@@ -336,7 +497,6 @@ def _rules_kernel(p, ground, stations, lo, hi, boxes, colbox, d_tin, con_dirs, r
     The environment calls it with ``T = 1`` for its step; :func:`chain_rules` wraps it.
     """
     n_t, n = p.shape[0], p.shape[1]
-    n_o = boxes.shape[0]
     for t in range(n_t):
         for k in range(n):
             x = p[t, k, 0]
@@ -344,23 +504,16 @@ def _rules_kernel(p, ground, stations, lo, hi, boxes, colbox, d_tin, con_dirs, r
             z = p[t, k, 2]
             c = z - ground[t, k]
             clearance[t, k] = c
-            flags[0, t, k] = not (lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2])
-            inside = False
-            for o in range(n_o):
-                if (boxes[o, 0] < x < boxes[o, 1] and boxes[o, 2] < y < boxes[o, 3]
-                        and boxes[o, 4] < z < boxes[o, 5]):
-                    inside = True
-                    break
-            flags[1, t, k] = inside
+            flags[0, t, k] = area_depth_xyz(x, y, z, lo, hi, 0.0) > 0.0
+            flags[1, t, k] = no_fly_depth_xyz(x, y, z, boxes, 0.0) > 0.0
             hit = False
             for j in range(n):
-                if (j != k and abs(x - p[t, j, 0]) < colbox[0] and abs(y - p[t, j, 1]) < colbox[1]
-                        and abs(z - p[t, j, 2]) < colbox[2]):
+                if j != k and pair_collision_depth_xyz(x, y, z, p[t, j, 0], p[t, j, 1], p[t, j, 2], colbox, 0.0) > 0.0:
                     hit = True
                     break
             flags[2, t, k] = hit
-            flags[3, t, k] = c < d_tin
-            flags[4, t, k] = c < 0.0
+            flags[3, t, k] = ground_depth_m(c, d_tin, 0.0) > 0.0
+            flags[4, t, k] = c < 0.0  # crash: below the terrain itself
         all_up = True
         for h in range(n + 1):
             if h == 0:
@@ -420,15 +573,28 @@ def chain_rules(p: np.ndarray, ground_m: np.ndarray, arr: "ScenarioArrays", r_co
     }
 
 
-def violation_flags(p: np.ndarray, clearance_m: np.ndarray, arr: ScenarioArrays) -> dict[str, np.ndarray]:
-    """Every violation kind for UAV positions ``(..., n_p, 3)`` with ground clearances ``(..., n_p)`` (reference form)."""
+def rule_depths(p: np.ndarray, clearance_m: np.ndarray, arr: ScenarioArrays, *, margin_m: float = 0.0,
+                ground_margin_m: float = 0.0) -> dict[str, np.ndarray]:
+    """Every rule's depth for UAV positions ``(..., n_p, 3)`` with ground clearances ``z - h(x, y)``
+    ``(..., n_p)``: kind of :data:`VIOLATIONS` -> ``(..., n_p)`` m, 0 where the rule holds.
+
+    ``margin_m`` shrinks the area and grows the no-fly and collision boxes, ``ground_margin_m``
+    raises the ground clearance ``d_TIN``; the crash depth (below the terrain itself) takes no
+    margin. With both margins 0, ``depth > 0`` is exactly :func:`chain_rules`' violation.
+    """
     return {
-        "area": area_violation(p, arr.area_lo, arr.area_hi),
-        "no_fly": no_fly_violation(p, arr.no_fly),
-        "collision": collision_violation(p, arr.collision_box),
-        "ground": clearance_m < arr.d_tin,
-        "crash": clearance_m < 0.0,
+        "area": area_depth(p, arr.area_lo, arr.area_hi, margin_m),
+        "no_fly": no_fly_depth(p, arr.no_fly, margin_m),
+        "collision": collision_depth(p, arr.collision_box, margin_m),
+        "ground": ground_depth(clearance_m, arr.d_tin, ground_margin_m),
+        "crash": ground_depth(clearance_m, 0.0, 0.0),
     }
+
+
+def violation_flags(p: np.ndarray, clearance_m: np.ndarray, arr: ScenarioArrays) -> dict[str, np.ndarray]:
+    """Every violation kind for UAV positions ``(..., n_p, 3)`` with ground clearances ``(..., n_p)``:
+    kind -> ``(..., n_p)`` bool, ``depth > 0`` of :func:`rule_depths` without margins."""
+    return {k: d > 0.0 for k, d in rule_depths(p, clearance_m, arr).items()}
 
 
 def speed_feasible(
