@@ -25,9 +25,8 @@ Policies
     lap, one vertex a step, chord ``s dt``) at the slowest speed ``s`` the speed set allows in
     every horizontal direction (1 % above). The start is a vertex and the centre lies ``r`` towards
     the middle of the area (or the nearest of 16 directions whose circle keeps out of the no-fly
-    boxes and inside the area), so the UAV stays within ``2 r`` of its start (about 145 m on the
-    paper scenario). A zero command would not do: the env turns it into minimum speed along the previous
-    velocity, a straight drift. Closed loop: each step aims at the next vertex from the actual
+    boxes and inside the area), so the UAV stays within ``2 r`` of its start. A zero command would
+    not do: the env turns it into minimum speed along the previous velocity, a straight drift. Closed loop: each step aims at the next vertex from the actual
     position. Altitude: the start's, raised if needed to clear the real terrain under the circle
     by ``d_TIN + clearance_margin_m`` (capped below ``z_max``).
 
@@ -70,7 +69,7 @@ import numpy as np
 from envs.core.command import actions_from_velocities
 from envs.core.polyhedral import polyhedral_norm
 from envs.mission.evaluate import Score, score
-from envs.mission.rules import ScenarioArrays
+from envs.mission.rules import ScenarioArrays, area_violation, ground_violation, pair_collision_depth
 from envs.mission.trajectory import Trajectory
 
 __all__ = [
@@ -138,13 +137,14 @@ def _segment_hits_box(a: np.ndarray, c: np.ndarray, b: np.ndarray) -> bool:
     return t1 - t0 > 1e-9
 
 
-def _route(start: np.ndarray, goal: np.ndarray, walls: np.ndarray) -> list[np.ndarray]:
+def _route(start: np.ndarray, goal: np.ndarray, walls: np.ndarray, corner_offset_m: float = 1.0) -> list[np.ndarray]:
     """Shortest xy path ``start -> goal`` around the open boxes ``walls`` (visibility graph over
-    their corners, pushed out 1 m). Returns the waypoints after ``start`` (``goal`` last); the
-    straight segment if no path exists."""
+    their corners, pushed out ``corner_offset_m``). Returns the waypoints after ``start`` (``goal``
+    last); the straight segment if no path exists."""
     if not any(_segment_hits_box(start, goal, b) for b in walls):
         return [goal]
-    corners = [np.array([x, y]) for b in _grown(np.c_[walls, np.zeros((len(walls), 2))], 1.0) for x in b[:2] for y in b[2:]]
+    corners = [np.array([x, y]) for b in _grown(np.c_[walls, np.zeros((len(walls), 2))], corner_offset_m)
+               for x in b[:2] for y in b[2:]]
     corners = [c for c in corners if not any(_inside_xy(c, b) for b in walls)]
     nodes = [start, goal, *corners]
 
@@ -247,12 +247,18 @@ class _Base:
     clearance_margin_m: float
     ceiling_margin_m: float
 
-    def __init__(self, steps_per_lap: int = 24, clearance_margin_m: float = 50.0, ceiling_margin_m: float = 5.0) -> None:
+    def __init__(self, steps_per_lap: int = 24, clearance_margin_m: float = 50.0, ceiling_margin_m: float = 5.0,
+                 edge_margin_m: float = 1.0) -> None:
         if steps_per_lap < 3:
             raise ValueError(f"steps_per_lap must be >= 3, got {steps_per_lap}")
+        for name, x in (("clearance_margin_m", clearance_margin_m), ("ceiling_margin_m", ceiling_margin_m),
+                        ("edge_margin_m", edge_margin_m)):
+            if not (math.isfinite(x) and x >= 0):
+                raise ValueError(f"{name} must be a finite distance >= 0 in metres, got {x!r}")
         self.steps_per_lap = int(steps_per_lap)
         self.clearance_margin_m = float(clearance_margin_m)
         self.ceiling_margin_m = float(ceiling_margin_m)
+        self.edge_margin_m = float(edge_margin_m)
         self._w: ScenarioArrays | None = None
         self._agents: list[str] = []
 
@@ -314,7 +320,9 @@ class HoverPolicy(_Base):
         steps_per_lap: polygon vertices per lap (radius ``s dt / (2 sin(pi / M))``; 24 -> 72 m on
             the paper scenario).
         clearance_margin_m: extra clearance above ``d_TIN`` if the start altitude is too low.
-        ceiling_margin_m: stay this far below ``z_max``.
+        ceiling_margin_m: stay this far below ``z_max``, m.
+        edge_margin_m: distance a loiter circle keeps from the no-fly boxes (a box counts when its
+            vertical extent comes within this distance of the altitude), m.
     """
 
     def reset(self, env: Any) -> None:
@@ -329,8 +337,9 @@ class HoverPolicy(_Base):
             a0 = math.atan2(d[1], d[0]) if nd > 1e-9 else 0.0
             # The first of 16 directions (towards the area's middle first) whose circle stays in
             # the area and out of the no-fly boxes at this altitude.
-            boxes = w.no_fly[(w.no_fly[:, 4] < p0[k, 2] + 1.0) & (w.no_fly[:, 5] > p0[k, 2] - 1.0)] if w.no_fly.size else w.no_fly
-            grown = _grown(boxes, r + 1.0) if len(boxes) else np.zeros((0, 4))
+            e = self.edge_margin_m
+            boxes = w.no_fly[(w.no_fly[:, 4] < p0[k, 2] + e) & (w.no_fly[:, 5] > p0[k, 2] - e)] if w.no_fly.size else w.no_fly
+            grown = _grown(boxes, r + e) if len(boxes) else np.zeros((0, 4))
             u = np.array([math.cos(a0), math.sin(a0)])
             for j in range(16):
                 a = a0 + (1 - 2 * (j % 2)) * ((j + 1) // 2) * (math.pi / 8)
@@ -379,6 +388,10 @@ class StraightLineRelayPolicy(_Base):
         deconflict: per-step yields, the UAV with the longest trip first (see :meth:`_deconflict`).
         separation_margin_m: added to the collision box in the yield test.
         lookahead_steps: steps of constant-velocity look-ahead in the yield test.
+        edge_margin_m: distance kept from the area's edge and the no-fly boxes by the relay points'
+            loiter circles, the route's corners and a yield's velocity (whose step may not cross a
+            box grown by it), m.
+        yield_ground_margin_m: clearance above ``d_TIN`` a yield's next position keeps, m.
         steps_per_lap, ceiling_margin_m: as :class:`HoverPolicy`.
 
     After :meth:`reset`: ``relay_points_m`` ``(n_p, 3)``, ``routes`` (xy waypoints per UAV),
@@ -397,8 +410,15 @@ class StraightLineRelayPolicy(_Base):
         deconflict: bool = True,
         separation_margin_m: float = 15.0,
         lookahead_steps: int = 4,
+        edge_margin_m: float = 1.0,
+        yield_ground_margin_m: float = 5.0,
     ) -> None:
-        super().__init__(steps_per_lap, clearance_margin_m, ceiling_margin_m)
+        super().__init__(steps_per_lap, clearance_margin_m, ceiling_margin_m, edge_margin_m)
+        for name, x in (("no_fly_margin_m", no_fly_margin_m), ("separation_margin_m", separation_margin_m),
+                        ("yield_ground_margin_m", yield_ground_margin_m)):
+            if not (math.isfinite(x) and x >= 0):
+                raise ValueError(f"{name} must be a finite distance >= 0 in metres, got {x!r}")
+        self.yield_ground_margin_m = float(yield_ground_margin_m)
         self.no_fly_margin_m = float(no_fly_margin_m)
         self.layered_transit = bool(layered_transit)
         self.deconflict = bool(deconflict)
@@ -421,9 +441,10 @@ class StraightLineRelayPolicy(_Base):
         boxes = w.no_fly
         walls_full = boxes[boxes[:, 5] + self.no_fly_margin_m > z_low] if boxes.size else np.zeros((0, 6))
         # Push relay points out of boxes grown by margin + loiter radius (nearest face), inside the area.
-        push = _grown(walls_full, self.no_fly_margin_m + r_max + 1.0) if len(walls_full) else np.zeros((0, 4))
-        lo = w.area_lo[:2] + r_max + 1.0
-        hi = w.area_hi[:2] - r_max - 1.0
+        e = self.edge_margin_m
+        push = _grown(walls_full, self.no_fly_margin_m + r_max + e) if len(walls_full) else np.zeros((0, 4))
+        lo = w.area_lo[:2] + r_max + e
+        hi = w.area_hi[:2] - r_max - e
         self.pushed = np.zeros(n, dtype=bool)
         for k in range(n):
             for _ in range(4 * max(1, len(push))):
@@ -442,7 +463,7 @@ class StraightLineRelayPolicy(_Base):
         z_relay = min(want, self._z_ceiling)
         self.altitude_capped = want > self._z_ceiling
         walls = _grown(walls_full, self.no_fly_margin_m) if len(walls_full) else np.zeros((0, 4))
-        self._walls = _grown(walls_full, 1.0) if len(walls_full) else np.zeros((0, 4))  # for yields
+        self._walls = _grown(walls_full, self.edge_margin_m) if len(walls_full) else np.zeros((0, 4))  # for yields
         self._route_walls = walls
 
         self.legs: list[_Leg] = []
@@ -456,7 +477,7 @@ class StraightLineRelayPolicy(_Base):
             u = d / nd if nd > 1e-9 else np.array([1.0, 0.0])
             theta0 = math.atan2(u[1], u[0])  # enter the circle on the side we come from
             circle = _Circle(pts[k].copy(), r, theta0, 2.0 * math.pi / self.steps_per_lap, z_relay)
-            route = _route(p0[k, :2], circle.vertex(0), walls)
+            route = _route(p0[k, :2], circle.vertex(0), walls, self.edge_margin_m)
             h = _max_terrain_along(w, [p0[k, :2], *route], band_m=30.0)
             z_tr[k] = max(z_relay, h + w.d_tin + self.clearance_margin_m)
             routes.append((route, circle))
@@ -508,7 +529,7 @@ class StraightLineRelayPolicy(_Base):
             walls = self._route_walls
             if any(_inside_xy(p[:2], b) for b in walls):
                 walls = self._walls
-            leg.waypoints = _route(p[:2].copy(), leg.waypoints[-1], walls)
+            leg.waypoints = _route(p[:2].copy(), leg.waypoints[-1], walls, self.edge_margin_m)
             leg.wp = 0
         vmax = float(self._v_fast[k])
         vz = float(np.clip((leg.z_transit - p[2]) / dt, -vmax, vmax))  # climbing has priority
@@ -527,10 +548,11 @@ class StraightLineRelayPolicy(_Base):
         ``separation_margin_m``) of a UAV before it in that order in the next ``lookahead_steps``; then it takes the candidate velocity
         nearest its own (its speed x 1, 0.6, 0.3 or 1, 0.6 x V_max, heading turned by up to 180
         deg, climbing or descending) that is clear of them over that look-ahead (else over the next step only),
-        inside the speed set and the area, out of the no-fly boxes, ``d_TIN`` above the terrain."""
+        inside the speed set, ``edge_margin_m`` inside the area, its step crossing no no-fly box
+        grown by ``edge_margin_m``, ``d_TIN + yield_ground_margin_m`` above the terrain (the rules of
+        :mod:`envs.mission.rules` with those margins)."""
         w = self._w
         dt = w.dt_s
-        box = w.collision_box + self.separation_margin_m
         out = v.copy()
         t = dt * np.arange(1, self.lookahead_steps + 1)  # (H,)
         order = self.priority
@@ -540,15 +562,16 @@ class StraightLineRelayPolicy(_Base):
 
             def clear(vel: np.ndarray, horizon: int) -> np.ndarray:  # (m, 3) -> (m,)
                 q = p[k][None, None, :] + t[None, :horizon, None] * vel[:, None, :]  # (m, H, 3)
-                dq = np.abs(q[:, :, None, :] - others[None, :horizon])  # (m, H, k, 3)
-                return ~np.any(np.all(dq < box, axis=-1), axis=(1, 2))
+                depth = pair_collision_depth(q[:, :, None, :], others[None, :horizon], w.collision_box,
+                                             self.separation_margin_m)  # (m, H, k), m
+                return ~np.any(depth > 0.0, axis=(1, 2))
 
             if clear(out[k : k + 1], self.lookahead_steps)[0]:
                 continue
             cand = self._candidates(k, out[k])
             q = p[k] + dt * cand
-            ok = np.all(q >= w.area_lo + 1.0, axis=1) & np.all(q <= w.area_hi - 1.0, axis=1)
-            ok &= q[:, 2] >= w.terrain.height(q[:, 0], q[:, 1]) + w.d_tin + 5.0
+            ok = ~area_violation(q, w.area_lo, w.area_hi, self.edge_margin_m)
+            ok &= ~ground_violation(q[:, 2] - w.terrain.height(q[:, 0], q[:, 1]), w.d_tin, self.yield_ground_margin_m)
             if len(self._walls):
                 ok &= ~np.array([any(_segment_hits_box(p[k, :2], qq[:2], b) for b in self._walls) for qq in q])
             cost = np.sum((cand - out[k]) ** 2, axis=1)
