@@ -165,3 +165,15 @@ def test_safe_on_sampled_scenarios():
             _, _, score = run_episode(env, pol, seed=0)
             for k in ("no_fly", "ground", "crash", "area", "collision"):
                 assert score.violation_counts[k] == 0, (seed, type(pol).__name__, k, score.violation_counts)
+
+
+def test_heuristic_margins_are_named_and_checked():
+    from baselines.heuristics import HoverPolicy, StraightLineRelayPolicy
+
+    p = StraightLineRelayPolicy()
+    assert (p.edge_margin_m, p.yield_ground_margin_m, p.separation_margin_m) == (1.0, 5.0, 15.0)
+    assert HoverPolicy(edge_margin_m=3.0).edge_margin_m == 3.0
+    with pytest.raises(ValueError, match="yield_ground_margin_m"):
+        StraightLineRelayPolicy(yield_ground_margin_m=-1.0)
+    with pytest.raises(ValueError, match="edge_margin_m"):
+        HoverPolicy(edge_margin_m=float("nan"))
