@@ -18,6 +18,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("envs.mission",),
     ("envs.safety",),
     ("envs.rendering",),
+    ("envs.observation",),
     ("envs.relay_env",),
     ("envs.wrappers",),
     ("baselines.milp",),

@@ -1,5 +1,5 @@
-"""Observation version 2 (issue 13): one fixed size for every fleet, fields that decode to what the
-module docstring of envs/relay_env.py says, version 1 kept; the single-agent wrapper and the SB3
+"""Observation version 2: one fixed size for every fleet, fields that decode to what
+docs/environment.md and envs.observation say, version 1 kept; the single-agent wrapper and the SB3
 vec env take both."""
 
 from __future__ import annotations
@@ -159,3 +159,18 @@ def test_wrapper_and_vec_env_take_both_versions(version):
         obs, *_ = vec.step(np.zeros((4, 3), dtype=np.float32))
         assert all(vec.observation_space.contains(row) for row in obs)
         vec.close()
+
+
+def test_every_layout_field_is_documented():
+    from pathlib import Path
+
+    from envs.observation import ObservationLayout
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "environment.md").read_text(encoding="utf-8")
+    for version in (1, 2):
+        layout = ObservationLayout.build(version, 3, 3)
+        assert layout.size == observation_size(3, 3, version)
+        for name in layout.slices:
+            assert f"| `{name}` |" in doc, (version, name)
+    with pytest.raises(ValueError, match="obs_version must be 1 or 2"):
+        ObservationLayout.build(3, 2, 3)
