@@ -35,7 +35,15 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from envs.core.command import actions_from_velocities, command_step
 from envs.mission.actions import validate_actions
 from envs.mission.charges import step_charges
-from envs.mission.rules import MARGIN_CLIP_DB, PENALISED_VIOLATIONS, VIOLATIONS, ScenarioArrays, chain_rules, resolve_r_con
+from envs.mission.rules import (
+    MARGIN_CLIP_DB,
+    PENALISED_VIOLATIONS,
+    VIOLATIONS,
+    ScenarioArrays,
+    chain_rules,
+    pair_collision_depth,
+    resolve_r_con,
+)
 from envs.mission.trajectory import Trajectory
 from envs.mission.world import World, as_world
 from envs.observation import (
@@ -559,7 +567,7 @@ class RelayEnv(ParallelEnv):
                 trial[k] = c
                 ground = w.terrain.height(trial[:, 0], trial[:, 1])
                 f = chain_rules(trial[None], ground[None], w, r)["violations"]
-                clash = bool(np.any(np.all(np.abs(out[:k] - c) < w.collision_box, axis=-1)))  # UAVs placed so far
+                clash = bool(np.any(pair_collision_depth(out[:k], c, w.collision_box) > 0.0))  # UAVs placed so far
                 if not (f["area"][0, k] or f["no_fly"][0, k] or f["ground"][0, k] or clash):
                     out[k] = c
                     break
@@ -588,7 +596,7 @@ def parallel_env_v2(**kwargs: Any) -> RelayEnv:
 
 
 def parallel_env_v1(**kwargs: Any) -> RelayEnv:
-    """The ParallelEnv with the version-1 observation (its size depends on ``n_p``; for old models)."""
+    """The ParallelEnv with the version-1 observation (its size depends on ``n_p``; for models trained on it)."""
     return RelayEnv(**_versioned(kwargs, 1))
 
 

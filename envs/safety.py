@@ -3,8 +3,8 @@ clear of the rules the evaluator scores (area (13)-(15), no-fly boxes (16)-(19),
 (31)-(34), ground clearance (41) and crashes), and changes nothing when the action is already safe.
 
 Why a filter and not a better policy: a learned policy (BC, DAgger, PPO) imitates an expert that flies
-at its minimum clearance, so its small errors become ground, area and no-fly violations and crashes
-(README, held-out benchmark). The filter is the standard remedy of safe reinforcement learning (a
+at its minimum clearance, so its small errors become ground, area and no-fly violations and crashes.
+The filter is the standard remedy of safe reinforcement learning (a
 *shield*): it sees the same state as the environment and overrides only what would break a rule.
 It is ours, not the paper's; :class:`ShieldedPolicy` puts it in front of any policy with the
 ``reset(env)`` / ``act(observations, infos)`` protocol of :func:`baselines.heuristics.run_episode`.
@@ -16,35 +16,37 @@ rules are scored at step positions only. For each UAV, in index order, a candida
 by its next position ``p'``:
 
 1. *static*: inside the area shrunk by ``margin_m``, outside every no-fly box grown by ``margin_m``,
-   and at least ``d_TIN + ground_margin_m`` above the real terrain (bilinear, as the environment);
+   and at least ``d_TIN + ground_margin_m`` above the real terrain (bilinear, as the environment):
+   depth 0 in :func:`envs.mission.rules.static_depth_xyz`;
 2. *recoverable*: some action of a small escape set (8 headings x climb / level / descent, plus a
    vertical climb and descent), held from ``p'`` until the acceleration limit no longer holds the
    velocity back, keeps every position on test 1 (one step without a limit; the braking steps with
    one), so the filter does not fly into a corner that the minimum speed ``V_min`` or the limit
    cannot leave;
 3. *clear*: outside the collision box (31)-(34), grown by ``margin_m``, of every UAV already decided
-   this step (lower index) and of the proposed next positions of the others.
+   this step (lower index) and of the proposed next positions of the others
+   (:func:`envs.mission.rules.collision_depth_xyz`).
 
 The proposed action passes all three: it is returned unchanged (bit for bit). Otherwise the UAV's
 candidates (the proposal and a grid of headings x horizontal fractions x climb fractions, in action
 units, and the escape set) are tried by the distance of their applied velocity to the proposal's
 (m/s), nearest first, and the first that passes all three is taken; when none does, the least unsafe
-one by (how far its next position is from test 1, m: missing clearance, distance outside the area,
-depth inside a no-fly box; not recoverable; depth inside the decided UAVs' collision boxes, m, then
+one by (how far its next position is from test 1, m: the static depth; not recoverable; depth inside the decided UAVs' collision boxes, m, then
 the proposals'; distance), and the result says so. Then a repair: a UAV decided against a later
 one's proposal may conflict with what that one was sent instead (the proposal replaced), so every
 UAV in a conflict, and once every one that found nothing safe only because of the others, chooses
 again against the others' final next positions, until no conflict is left (at most n_p rounds; a UAV
-still in a conflict after them is reported unsafe; without it, held-out k4_lothian-001017
-flew 39 steps with two UAVs inside each other's boxes, one pinned at the area's edge). Both paths
-are compiled (numba); loading them is paid when a shield is built.
+still in a conflict after them is reported unsafe). Without the repair, two UAVs can stay inside
+each other's boxes for many steps when one of them is pinned at the area's edge. Both paths are
+compiled (numba); loading them is paid when a shield is built.
 
 What it does not guarantee: the look-ahead ends once an escape is established, so terrain that
 rises faster than the UAV can climb for longer than that, or two UAVs boxed in by each other and a
 wall, can still end in a violation; the evaluator counts every one as usual
 (:func:`envs.mission.evaluate.score`). Its kernels are compiled with numba's cache, which does not
 see edits to the kernels they call in other files (``command_step``, the terrain's
-``height_kernel``): after changing those, clear the ``__pycache__`` folders.
+``height_kernel``, the rule kernels of :mod:`envs.mission.rules`): after changing those, clear the
+``__pycache__`` folders.
 """
 
 from __future__ import annotations

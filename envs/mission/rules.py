@@ -550,8 +550,8 @@ def chain_rules(p: np.ndarray, ground_m: np.ndarray, arr: "ScenarioArrays", r_co
         (the same as one ``(len(VIOLATIONS), T, n_p)`` array, in :data:`VIOLATIONS` order), ``clearance_m``
         ``(T, n_p)``, ``proxy_norm_m``, ``hop_up_proxy`` and ``proxy_margin_db`` ``(T, n_hops)``,
         ``chain_up_proxy`` ``(T,)``.
-        The same numbers as :func:`area_violation`, :func:`no_fly_violation`,
-        :func:`collision_violation` and :func:`proxy_hop_norms` (the reference forms).
+        The violations are ``depth > 0`` of the rule kernels without margins (the same as
+        :func:`violation_flags`); the norms those of :func:`proxy_hop_norms`.
     """
     n_t, n = p.shape[0], p.shape[1]
     flags = np.empty((5, n_t, n), dtype=np.bool_)
