@@ -19,6 +19,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("envs.scenario.sampler",),
     ("envs.safety",),
     ("envs.rendering",),
+    ("envs.observation",),
     ("envs.relay_env",),
     ("envs.wrappers",),
     ("baselines.milp",),
