@@ -28,9 +28,9 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from agents.demos import generate  # noqa: E402
-from agents.demos_config import load_demos_config  # noqa: E402
-from agents.demos_format import read_manifest  # noqa: E402
+from agents.demos.generate import generate  # noqa: E402
+from agents.demos.config import load_demos_config  # noqa: E402
+from agents.demos.format import read_manifest  # noqa: E402
 from bench._machine import cpu_model, loadavg  # noqa: E402
 
 DEFAULT_CONFIG = ROOT / "configs" / "demos_reference.yaml"

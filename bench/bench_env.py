@@ -6,7 +6,7 @@ Measures
   2. The same with ``render_mode="rgb_array"`` and ``render()`` after every step (fewer steps).
   3. Proxy mode, with and without ITM diagnostics (``itm_diagnostics=True`` is the default and
      still runs ITM every step for the infos).
-  4. Agent-steps/s (SB3 timesteps) through the SB3 vec-env path, ``agents.vec_env.sb3_vec_env``
+  4. Agent-steps/s (SB3 timesteps) through the SB3 vec-env path, ``agents.learn.vec_env.sb3_vec_env``
      with both back ends (native ``RelayVecEnv`` and SuperSuit), 4 env copies, random actions.
   5. Resident memory of one environment (VmRSS of a fresh process after importing the modules,
      then after constructing the env + ``reset`` + one step, terrain and link model included),
@@ -101,7 +101,7 @@ def bench_env(kwargs: dict, n_steps: int, repeats: int, render: bool = False) ->
 
 def bench_vec(backend: str, kwargs: dict, n_envs: int, n_steps: int, repeats: int) -> tuple[float, float, int]:
     """SB3 timesteps (agent-steps) per second through ``sb3_vec_env``."""
-    from agents.vec_env import sb3_vec_env
+    from agents.learn.vec_env import sb3_vec_env
 
     vec = sb3_vec_env(n_envs=n_envs, seed=0, backend=backend, **kwargs)
     rng = np.random.default_rng(0)
@@ -130,7 +130,7 @@ def _memory_child(what: str) -> dict:
     from envs.relay_env import parallel_env
 
     if what != "env":
-        import agents.vec_env  # noqa: F401
+        import agents.learn.vec_env  # noqa: F401
         import stable_baselines3  # noqa: F401
         import supersuit  # noqa: F401
     before = vm_rss_mb()
@@ -152,7 +152,7 @@ def _memory_child(what: str) -> dict:
         after = one
         return {"before_mb": before, "after_mb": after, "delta_mb": after - before, **stages}
     else:
-        from agents.vec_env import sb3_vec_env
+        from agents.learn.vec_env import sb3_vec_env
 
         vec = sb3_vec_env(n_envs=8, seed=0, backend=what)
         vec.reset()

@@ -76,8 +76,8 @@ def run_suite_case(case: dict, config: str, windows: list[tuple[int, int]], hori
     import torch
 
     torch.set_num_threads(1)
-    from agents.demos_config import load_demos_config
-    from agents.experts import ExpertError, FullHorizonExpert, RecedingHorizonExpert, rollout
+    from agents.demos.config import load_demos_config
+    from baselines.experts import ExpertError, FullHorizonExpert, RecedingHorizonExpert, rollout
     from bench.bench_planner_suite import case_scenario
     from envs.mission.world import World
 
@@ -239,7 +239,7 @@ def main_suite(args: argparse.Namespace) -> int:
             print(f"# {futs[fut]}: " + "; ".join(f"{r['expert']} {r['status']} {r['episode_s']:.0f} s" for r in rows),
                   file=sys.stderr, flush=True)
     rows = [r for c in cases for r in by_case[c["name"]]]
-    from agents.demos_config import load_demos_config
+    from agents.demos.config import load_demos_config
 
     cfg = load_demos_config(args.config)
     s = cfg.expert.planner_settings(cfg.source_dir)
@@ -297,8 +297,9 @@ def main(argv: list[str] | None = None) -> int:
     args.horizon_s = 24.0 if args.horizon_s is None else args.horizon_s
     args.windows = args.windows or "2:1,4:1,4:2"
 
-    from agents.demos_config import build_scenario, deep_merge, load_demos_config
-    from agents.experts import FullHorizonExpert, RecedingHorizonExpert, rollout
+    from agents.demos.config import load_demos_config
+    from agents.suites import build_scenario, deep_merge
+    from baselines.experts import FullHorizonExpert, RecedingHorizonExpert, rollout
     from envs.mission.world import World
 
     cfg = load_demos_config(args.config)

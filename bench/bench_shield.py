@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from agents.policy_io import PolicyAgent
+    from agents.learn.policy_io import PolicyAgent
     from envs.relay_env import parallel_env
     from envs.safety import SafetyShield
     from envs.scenario.sampler import SamplerConfig, ScenarioSampler

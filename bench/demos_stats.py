@@ -2,7 +2,7 @@
 
     python bench/demos_stats.py DATASET_DIR [--out DATASET_DIR/STATS.md] [--timings]
 
-Reads only the manifest (``manifest.jsonl``, :func:`agents.demos_format.read_manifest`) and the shard
+Reads only the manifest (``manifest.jsonl``, :func:`agents.demos.format.read_manifest`) and the shard
 sizes: episodes by fleet size and terrain, the expert's status and termination, steps with the chain
 up under ITM, J under ITM, violations, and bytes per episode. ``--timings`` also opens every shard for
 its recorded wall times (``meta.timings``: expert and replay seconds per episode).
@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from agents.demos_format import read_manifest  # noqa: E402
+from agents.demos.format import read_manifest  # noqa: E402
 
 
 def stats_markdown(root: Path) -> str:

@@ -1,7 +1,7 @@
 # Behaviour cloning of the receding-horizon expert (agents/train.py, agents/bc.py):
 #   skyrelay demos configs/demos.yaml --out runs/demos     # the demonstrations first (resumable)
 #   skyrelay train configs/bc.yaml                         # then this; rerun the same line to resume
-# Every key is a field of agents.train.LearnConfig (unknown keys are rejected); paths are relative
+# Every key is a field of agents.learn.runner.LearnConfig (unknown keys are rejected); paths are relative
 # to this file's folder.
 algo: bc
 seed: 0

@@ -1,6 +1,6 @@
 # PPO from scratch through skyrelay train CONFIG (observation version 2, checkpoints, the same
-# evaluation as bc / dagger / bc_ppo). configs/ppo.yaml is the original script's config
-# (skyrelay train --config configs/ppo.yaml, agents/train_ppo.py).
+# evaluation as bc / dagger / bc_ppo), on the scenario file paper.yaml. configs/ppo.yaml is the
+# shipped default (every PPO setting spelled out, the paper scenario built in).
 algo: ppo
 seed: 0
 output_dir: runs/ppo_v2

@@ -28,7 +28,7 @@
     there is no display (tests/test_wrappers.py; without the registered spec the checker also
     warns that it cannot try the other render modes).
 
-The shared-parameter Stable-Baselines3 vec envs used for training live in :mod:`agents.vec_env`
+The shared-parameter Stable-Baselines3 vec envs used for training live in :mod:`agents.learn.vec_env`
 (the environment package does not import Stable-Baselines3, torch or SuperSuit).
 """
 

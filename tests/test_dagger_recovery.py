@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.dagger import DAggerReport, recovery_label
+from agents.learn.dagger import DAggerReport, recovery_label
 from envs.mission.world import World
 from envs.scenario.model import default_scenario
 

@@ -21,11 +21,12 @@ import numpy as np
 import pytest
 import yaml
 
-from agents.demos import GenerationSpec, generate, record_episode, run_task
-from agents.demos_config import DemosConfigError, ScenarioTask, build_scenario, load_demos_config
-from agents.demos_data import DemoDataset, episode_transitions
-from agents.demos_format import MANIFEST, DatasetError, read_shard, write_shard
-from agents.experts import (
+from agents.demos.generate import GenerationSpec, generate, record_episode, run_task
+from agents.demos.config import DemosConfigError, load_demos_config
+from agents.suites import ScenarioTask, build_scenario
+from agents.demos.data import DemoDataset, episode_transitions
+from agents.demos.format import DATASET_MANIFEST, DatasetError, read_shard, write_shard
+from baselines.experts import (
     Expert,
     ExpertConfig,
     ExpertError,
@@ -231,7 +232,7 @@ def test_sigkill_after_the_first_shard_resumes_to_the_same_manifest(tiny_run, tm
     cmd = [sys.executable, "-m", "agents.cli", "demos", str(TINY), "--out", str(out), "--no-progress"]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    manifest = out / MANIFEST
+    manifest = out / DATASET_MANIFEST
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline and proc.poll() is None:
         if manifest.exists() and manifest.read_bytes().count(b"\n") >= 1:
@@ -247,7 +248,7 @@ def test_sigkill_after_the_first_shard_resumes_to_the_same_manifest(tiny_run, tm
     done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert "1 ok, 0 failed, 1 already done of 2" in done.stdout
-    assert manifest.read_bytes() == (tiny_run[0] / MANIFEST).read_bytes()
+    assert manifest.read_bytes() == (tiny_run[0] / DATASET_MANIFEST).read_bytes()
     assert not list((out / "episodes").glob(".*.tmp"))
     # a third run has nothing left to do
     again = generate(load_demos_config(TINY), out, progress=False)
@@ -262,18 +263,18 @@ def test_extending_a_dataset_whose_scenarios_this_code_would_not_draw_is_refused
 
     root = tmp_path / "copy"
     shutil.copytree(tiny_run[0], root)
-    lines = [json.loads(x) for x in (root / MANIFEST).read_text().splitlines()]
+    lines = [json.loads(x) for x in (root / DATASET_MANIFEST).read_text().splitlines()]
     sampled = next(e for e in lines if e["source"] == "sampled")
     paper = next(e for e in lines if e["source"] == "file")
     (root / paper["shard"]).unlink()  # so that there is something left to do
     # the intact dataset resumes (the check passes on the stored scenario) ...
     assert generate(tiny_cfg, root, progress=False, limit=0).skipped == 1
     sampled["scenario_sha256"] = "0" * 64
-    (root / MANIFEST).write_text("".join(json.dumps(e) + "\n" for e in lines))
-    before = (root / MANIFEST).read_bytes()
+    (root / DATASET_MANIFEST).write_text("".join(json.dumps(e) + "\n" for e in lines))
+    before = (root / DATASET_MANIFEST).read_bytes()
     with pytest.raises(DatasetError, match=f"episode '{sampled['key']}' was generated from another scenario"):
         generate(tiny_cfg, root, progress=False)
-    assert (root / MANIFEST).read_bytes() == before and not (root / paper["shard"]).exists()
+    assert (root / DATASET_MANIFEST).read_bytes() == before and not (root / paper["shard"]).exists()
 
 
 # ------------------------------------------------------------------------------ failures
@@ -292,7 +293,7 @@ def _failing_config(tmp_path: Path) -> Path:
 
 
 def test_a_failing_scenario_is_recorded_not_fatal(tmp_path, monkeypatch, capsys):
-    import agents.experts as experts
+    import baselines.experts as experts
     from agents.cli import main
     from baselines.planner import NoPlanError
 
@@ -319,7 +320,7 @@ def test_a_failing_scenario_is_recorded_not_fatal(tmp_path, monkeypatch, capsys)
     assert rc == 1 and calls == ["paper", "paper"]
     err = capsys.readouterr()
     assert "failed: file-broken: " in err.err and "0 ok, 2 failed, 0 already done of 2" in err.out
-    assert len((out / MANIFEST).read_text().splitlines()) == 4  # the latest line per key wins
+    assert len((out / DATASET_MANIFEST).read_text().splitlines()) == 4  # the latest line per key wins
     assert len(DemoDataset.open(out).failed) == 2
     part = generate(cfg, tmp_path / "limited", progress=False, limit=1)
     assert (part.ok + part.failed, part.n_tasks) == (1, 2)
@@ -338,7 +339,7 @@ def test_process_pool_records_failures_of_its_workers(tmp_path):
 
 def test_cli_user_errors(tmp_path, tiny_run, capsys):
     from agents.cli import build_parser, main
-    from agents.demos_cmd import run
+    from agents.cli.demos import run
 
     args = build_parser().parse_args(["demos", str(TINY), "--out", "x", "--workers", "2", "--backend", "ray"])
     assert args.func is run and args.workers == 2 and args.backend == "ray" and not args.retry_failed
@@ -364,7 +365,7 @@ def test_minari_export_loads(tiny_run, tmp_path, monkeypatch):
     pytest.importorskip("h5py", reason="Minari's storage needs h5py (the demos extra)")
     import minari
 
-    from agents.demos_minari import export_minari
+    from agents.demos.minari_export import export_minari
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
     ds = DemoDataset.open(tiny_run[0])

@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.demos_config import DemosConfig
-from agents.demos_data import DemoDataset
-from agents.demos_format import (
+from agents.demos.config import DemosConfig
+from agents.demos.data import DemoDataset
+from agents.demos.format import (
     FORMAT,
     FORMAT_VERSION,
     DatasetError,

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 import yaml
 
-import agents.evaluation_methods as em
+import agents.evaluate.methods as em
 from agents import cli
-from agents.evaluate_cmd import evaluate, is_run_file
-from agents.evaluation import (
+from agents.evaluate.run import evaluate, is_run_file
+from agents.evaluate.config import (
     EvaluationError,
     MethodSpec,
     check_disjoint,
@@ -23,7 +23,7 @@ from agents.evaluation import (
     training_config_paths,
     training_seeds,
 )
-from agents.evaluation_report import chain_by_scenario_markdown, method_summary, normalise
+from agents.evaluate.report import chain_by_scenario_markdown, method_summary, normalise
 from baselines.heuristics import RandomPolicy
 from baselines.plan import Plan
 
@@ -225,7 +225,7 @@ def _make_checkpoint(directory: Path, world, seed: int, obs_version: int = 1, ob
 
 @pytest.fixture(scope="module")
 def tiny_world():
-    from agents.demos_config import build_scenario
+    from agents.suites import build_scenario
     from envs.mission.world import World
 
     return World(build_scenario(load_heldout_config(TINY).tasks()[1]))  # paper_short, 2 UAVs

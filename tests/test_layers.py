@@ -22,12 +22,19 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("envs.wrappers",),
     ("baselines.milp",),
     ("baselines",),
-    ("agents",),
+    ("agents.suites", "agents.resumable", "agents.data"),
+    ("agents.demos",),
+    ("agents.learn",),
+    ("agents.evaluate",),
+    ("agents.cli",),
 )
-"""Bottom to top; a module may import its own layer and those below it."""
+"""Bottom to top; a module may import its own layer and those below it. ``baselines.experts`` (the
+planner-backed experts) is in the ``baselines`` layer. Within ``agents``: the scenario suite and the
+resumable run folder, then demonstrations, then training (it generates demonstrations), then the
+held-out evaluation (it flies saved policies), then the command line."""
 
 
-TOP_PACKAGES = {"envs": 0, "baselines": LAYERS.index(("baselines",)), "agents": len(LAYERS) - 1}
+TOP_PACKAGES = {"envs": 0, "baselines": LAYERS.index(("baselines",)), "agents": LAYERS.index(("agents.suites", "agents.resumable", "agents.data"))}
 """The top-level packages' own ``__init__`` (docstrings only) sit at the bottom of their tree."""
 
 
@@ -101,6 +108,19 @@ def test_the_check_catches_an_upward_import(tmp_path):
     mods = [m for _, m in imported_modules(fake, "envs.terrain.probe")]
     assert max(layer_of(m) for m in mods if layer_of(m) is not None) > layer_of("envs.terrain.probe")
     assert "baselines.milp.model" in [m for _, m in imported_modules(fake, "baselines.milp.probe")]
+
+
+def test_the_agents_sub_layers_are_ordered(tmp_path):
+    # demonstrations may not import training, training not the evaluation, nothing below the
+    # command line imports it; the experts sit in baselines, below every agents layer
+    order = ["agents.suites", "agents.demos.config", "agents.learn.policy_io", "agents.evaluate.methods",
+             "agents.cli.train"]
+    assert [layer_of(m) for m in order] == sorted({layer_of(m) for m in order})
+    assert layer_of("baselines.experts") == layer_of("baselines.planner") < layer_of("agents.suites")
+    fake = tmp_path / "probe.py"
+    fake.write_text("from agents.learn.policy_io import PolicyAgent\nfrom agents.cli import main\n")
+    mods = [layer_of(m) for _, m in imported_modules(fake, "agents.demos.probe")]
+    assert max(m for m in mods if m is not None) > layer_of("agents.demos.probe")
 
 
 TRAINING_ONLY = ("stable_baselines3", "torch", "supersuit")

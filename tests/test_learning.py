@@ -18,7 +18,7 @@ import yaml
 torch = pytest.importorskip("torch")
 torch.set_num_threads(1)
 
-from agents.bc import (
+from agents.learn.bc import (
     BCConfig,
     bc_loss,
     make_ppo_model,
@@ -26,21 +26,20 @@ from agents.bc import (
     ppo_from_bc,
     train_bc,
 )
-from agents.dagger import Aggregate, DAggerConfig, DAggerReport, dagger_round
-from agents.policy_io import (
+from agents.learn.dagger import Aggregate, DAggerConfig, DAggerReport, dagger_round
+from agents.learn.policy_io import (
     PolicyAgent,
     PolicyFormatError,
     load_policy,
     read_policy_meta,
     save_policy,
 )
-from agents.train_config import (
+from agents.learn.config import (
     LearnConfig,
     LearnConfigError,
-    is_learn_config,
     load_learn_config,
 )
-from agents.train_ppo import PPOHyperparameters
+from agents.learn.ppo import PPOHyperparameters
 from baselines.heuristics import RandomPolicy, StraightLineRelayPolicy, run_episode
 from envs.relay_env import parallel_env
 from envs.scenario.sampler import SamplerConfig, ScenarioSampler
@@ -131,7 +130,7 @@ def test_bc_resumes_to_the_same_weights(heuristic_data):
 
 
 def test_bc_policy_in_ppo_acts_identically_before_the_first_update(heuristic_data):
-    from agents.vec_env import sb3_vec_env
+    from agents.learn.vec_env import sb3_vec_env
 
     _, rows = heuristic_data
     sp = _spaces()
@@ -169,7 +168,7 @@ class _CountingExpert:
         self.calls = 0
 
     def label(self, world, state):
-        from agents.experts import ExpertError
+        from baselines.experts import ExpertError
 
         self.calls += 1
         if self.calls % 3 == 0:
@@ -277,8 +276,8 @@ def test_policy_checkpoint_round_trip_and_errors(tmp_path):
 
 
 def test_ppo_trains_on_one_fleet_size_and_demo_mse_measures_the_gap():
-    from agents.train_rl import demo_mse, ppo_scenarios
-    from agents.train_stages import demo_rows
+    from agents.learn.rl import demo_mse, ppo_scenarios
+    from agents.learn.stages import demo_rows
     from envs.scenario.model import load_scenario
 
     scs = _scenarios(5)  # fleets 2, 3, 2, 3, 2
@@ -311,10 +310,9 @@ def _space(n):
 
 
 def test_shipped_configs_validate_and_bad_ones_are_refused(tmp_path):
-    for name in ("bc", "dagger", "bc_ppo", "ppo_v2"):
+    for name in ("bc", "dagger", "bc_ppo", "ppo_v2", "ppo"):
         cfg = load_learn_config(ROOT / "configs" / f"{name}.yaml")
-        assert cfg.algo == name.replace("_v2", "") and is_learn_config(ROOT / "configs" / f"{name}.yaml")
-    assert not is_learn_config(ROOT / "configs" / "ppo.yaml")  # the PPO script's config: the old route
+        assert cfg.algo == name.replace("_v2", "")
     p = tmp_path / "c.yaml"
     for text, msg in (({"algo": "bc"}, "needs demonstrations"), ({"algo": "sac"}, "algo"),
                       ({"algo": "ppo", "bc": {"epocs": 3}}, "epocs"),
@@ -338,12 +336,14 @@ def test_train_command_reports_bad_input_in_one_line(tmp_path, capsys):
     assert main(["train", str(p)]) == 2
     err = capsys.readouterr().err
     assert "epochs" in err and "string '5'" in err
-    # a CONFIG without algo goes to the PPO script (agents/train_ppo.py), as --config does
+    # a CONFIG without algo is refused, naming the missing key and the unknown ones
     p.write_text(yaml.safe_dump({"total_timesteps": 10, "lerning_rate": 1e-3}))
-    assert main(["train", str(p), "--output-dir", str(tmp_path / "legacy")]) == 2
-    assert "invalid PPO config" in capsys.readouterr().err and not (tmp_path / "legacy").exists()
+    assert main(["train", str(p), "--output-dir", str(tmp_path / "noalgo")]) == 2
+    err = capsys.readouterr().err
+    assert "invalid train config" in err and "algo: Field required" in err and "lerning_rate" in err
+    assert not (tmp_path / "noalgo").exists()
     assert main(["train", str(p), "--config", str(p)]) == 2
-    assert "not both" in capsys.readouterr().err
+    assert "--config is not an option" in capsys.readouterr().err
     tb = {"algo": "ppo", "tensorboard": True, "output_dir": str(tmp_path / "tb")}
     p.write_text(yaml.safe_dump(tb))
     try:
@@ -429,7 +429,7 @@ def test_a_killed_ppo_run_resumes_from_its_checkpoint(tmp_path):
     p = tmp_path / "ppo.yaml"
     p.write_text(yaml.safe_dump(cfg))
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    cmd = [sys.executable, "-m", "agents.train", str(p)]
+    cmd = [sys.executable, "-m", "agents.cli", "train", str(p)]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     state = tmp_path / "run" / "checkpoint" / "ppo.json"
     t0 = time.time()

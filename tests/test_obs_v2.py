@@ -144,7 +144,7 @@ def test_v2_passes_the_pettingzoo_api_test(paper):
 @pytest.mark.parametrize("version", [1, 2])
 def test_wrapper_and_vec_env_take_both_versions(version):
     pytest.importorskip("torch")
-    from agents.vec_env import sb3_vec_env
+    from agents.learn.vec_env import sb3_vec_env
 
     c = CentralisedRelayEnv(obs_version=version, **FAST)
     o, _ = c.reset(seed=0)

@@ -440,12 +440,13 @@ def test_cli_plan_refuses_bad_out_before_solving(tmp_path):
 
 
 def test_cli_one_parser_for_every_subcommand(tmp_path):
-    from agents.cli import _cmd_train, build_parser
+    from agents.cli import build_parser
+    from agents.cli.train import run as train_run
 
-    args = build_parser().parse_args(["train", "--total-timesteps", "64", "--no-progress"])
-    assert args.func is _cmd_train and args.total_timesteps == 64 and args.no_progress
+    args = build_parser().parse_args(["train", "--seed", "3", "--no-progress"])
+    assert args.func is train_run and args.seed == 3 and args.no_progress and args.config is None
     r = _cli("train", "--help", cwd=tmp_path)
-    assert r.returncode == 0 and "--total-timesteps" in r.stdout and r.stdout.startswith("usage: skyrelay train")
+    assert r.returncode == 0 and "--output-dir" in r.stdout and r.stdout.startswith("usage: skyrelay train")
     r = _cli("train", "--bogus", cwd=tmp_path)
     assert r.returncode == 2 and "unrecognized arguments: --bogus" in r.stderr
 
@@ -589,7 +590,7 @@ def test_signal_while_drawing_keeps_the_plan(tmp_path, one_plan, monkeypatch, ca
 
 
 def test_stop_signals_modes(sigint_default):
-    from agents.plan_cmd import Interrupted, StopSignals
+    from agents.cli.signals import Interrupted, StopSignals
 
     before = (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM))
     with StopSignals() as stop:
@@ -640,15 +641,16 @@ def test_permission_errors_simulated(tmp_path, monkeypatch, capsys):
 def test_training_config_types_are_strict():
     from pydantic import ValidationError
 
-    from agents.train_ppo import TrainConfig
+    from agents.learn.config import LearnConfig
 
-    for bad, needle in (({"total_timesteps": True}, "expected a number, got the boolean True"),
-                        ({"eval_seeds": [0, "1"]}, "eval_seeds: item 1: expected a number"),
+    for bad, needle in (({"rl": {"total_timesteps": True}}, "expected a number, got the boolean True"),
+                        ({"eval": {"seeds": [0, "1"]}}, "seeds: item 1: expected a number"),
                         ({"progress": "yes"}, "progress: expected true or false"),
                         ({"ppo": {"learning_rate": "3e-4"}}, "learning_rate: expected a number")):
         with pytest.raises(ValidationError, match=needle):
-            TrainConfig.model_validate(bad)
-    assert TrainConfig.model_validate({"total_timesteps": 64, "eval_seeds": [0, 1]}).total_timesteps == 64
+            LearnConfig.model_validate({"algo": "ppo", **bad})
+    cfg = LearnConfig.model_validate({"algo": "ppo", "rl": {"total_timesteps": 64}, "eval": {"seeds": [0, 1]}})
+    assert cfg.rl.total_timesteps == 64
 
 
 def test_planner_stops_when_asked(short_scenario, monkeypatch):
@@ -682,12 +684,13 @@ def test_planner_stops_when_asked(short_scenario, monkeypatch):
 
 def test_other_commands_stop_cleanly_on_a_signal(monkeypatch, capsys):
     import agents.cli as cli
+    import agents.cli.terrain as terrain
 
     def slow(args):
         os.kill(os.getpid(), signal.SIGTERM)
         time.sleep(0.5)
         return 0
 
-    monkeypatch.setattr(cli, "_cmd_terrain_info", slow)
+    monkeypatch.setattr(terrain, "info", slow)
     assert cli.main(["terrain", "info", "x.hgt"]) == 143
     assert capsys.readouterr().err.strip() == "skyrelay: SIGTERM: interrupted"

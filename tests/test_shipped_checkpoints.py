@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from agents.policy_io import PolicyAgent
+from agents.learn.policy_io import PolicyAgent
 from envs.relay_env import parallel_env
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -82,8 +82,8 @@ def test_the_shield_keeps_a_shipped_policy_clear_on_a_sampled_four_uav_scenario(
     """The held-out case that found the shield's repair gap (BC+PPO seed 0 on k4_lothian-001017: two
     UAVs 39 steps inside each other's boxes, one pinned at the area's edge): behind the shield now
     no violation of any kind, and no step at which nothing was safe."""
-    from agents.demos_config import build_scenario
-    from agents.evaluation import load_heldout_config
+    from agents.suites import build_scenario
+    from agents.evaluate.config import load_heldout_config
     from baselines.heuristics import run_episode
     from envs.safety import ShieldedPolicy
 

@@ -74,17 +74,21 @@ def test_plan_and_the_command_resolve_the_same_settings(tmp_path, monkeypatch):
 
 
 def test_ppo_config_defaults_to_the_shipped_file(monkeypatch):
-    train = pytest.importorskip("agents.train_ppo")
+    learn = pytest.importorskip("agents.learn.config")
+    from agents.learn.ppo import PPOHyperparameters
+
     shipped = importlib.resources.files("agents.data").joinpath("ppo.yaml")
     data = yaml.safe_load(shipped.read_text(encoding="utf-8"))
-    cfg = train.load_config(None)
-    assert cfg.model_dump() == train.TrainConfig.model_validate(data).model_dump()
-    assert cfg == train.load_config(ROOT / "configs" / "ppo.yaml")
-    # the class's own defaults agree with the shipped file (a field added to one only fails here)
-    assert train.TrainConfig() == cfg
-    monkeypatch.setattr(train, "DEFAULT_CONFIG_FILE", "no_such_ppo.yaml")
-    with pytest.raises(train.TrainConfigError, match="no_such_ppo.yaml.*missing"):
-        train.load_config(None)
+    cfg = learn.load_learn_config(None)
+    assert cfg.algo == "ppo"
+    assert cfg.model_dump(exclude={"source_dir"}) == learn.LearnConfig.model_validate(data).model_dump(exclude={"source_dir"})
+    assert cfg.digest() == learn.load_learn_config(ROOT / "configs" / "ppo.yaml").digest()
+    # the file spells out every PPO hyperparameter, at the class's own defaults (a field added to
+    # one only fails here)
+    assert set(data["ppo"]) == set(PPOHyperparameters.model_fields) and cfg.ppo == PPOHyperparameters()
+    monkeypatch.setattr(learn, "DEFAULT_CONFIG_FILE", "no_such_ppo.yaml")
+    with pytest.raises(learn.LearnConfigError, match="no_such_ppo.yaml.*missing"):
+        learn.load_learn_config(None)
 
 
 def test_shipped_data_is_declared_as_package_data():

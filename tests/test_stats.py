@@ -1,4 +1,4 @@
-"""agents.stats: the interquartile mean and stratified bootstrap intervals, against hand-computed
+"""agents.evaluate.stats: the interquartile mean and stratified bootstrap intervals, against hand-computed
 cases and their defining properties."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.stats import trim_mean
 
-from agents.stats import (
+from agents.evaluate.stats import (
     STATISTIC_NAMES,
     aggregate,
     cluster_bootstrap,

@@ -1,4 +1,4 @@
-"""envs.wrappers (the centralised gymnasium view) and agents.vec_env (the shared-parameter SB3 vec envs)."""
+"""envs.wrappers (the centralised gymnasium view) and agents.learn.vec_env (the shared-parameter SB3 vec envs)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from envs.wrappers import GYM_ID, CentralisedRelayEnv
 torch = pytest.importorskip("torch")
 torch.set_num_threads(1)
 
-from agents.vec_env import sb3_vec_env  # noqa: E402 - after the torch check
+from agents.learn.vec_env import sb3_vec_env  # noqa: E402 - after the torch check
 
 BACKENDS = ("native", "supersuit")
 FAST = dict(link_mode="proxy", itm_diagnostics=False)
@@ -163,7 +163,7 @@ def test_backends_agree():
 
 
 def test_vec_env_attr_methods(backend):
-    import agents.vec_env as W
+    import agents.learn.vec_env as W
     from stable_baselines3.common.vec_env import VecEnv
 
     vec = sb3_vec_env(n_envs=2, seed=0, backend=backend, **FAST)

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.train_config import LearnConfig
+from agents.learn.config import LearnConfig
 from baselines.heuristics import RandomPolicy, run_episode
 from envs.core.fileio import write_atomic
 
@@ -59,7 +59,7 @@ def plot_curves(cfg: LearnConfig, report: dict[str, Any], path: Path) -> None:
     """``learning_curve.png``: PPO episode returns; else the DAgger rounds or the BC losses."""
     from matplotlib.figure import Figure
 
-    from agents.train_ppo import plot_learning_curve
+    from agents.learn.ppo import plot_learning_curve
 
     if "ppo" in report:
         plot_learning_curve(report["ppo"]["episodes"], path,

@@ -1,36 +1,44 @@
 """The typed config of ``skyrelay train CONFIG`` (:class:`LearnConfig`, ``configs/bc.yaml`` and
 friends) and its loader: every key of a run in one validated object (what each stage reads is
-described in :mod:`agents.train`)."""
+described in :mod:`agents.learn.runner`). Without a CONFIG, ``skyrelay train`` runs the shipped
+PPO config (package data ``agents/data/ppo.yaml``, linked as ``configs/ppo.yaml``)."""
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import importlib.resources
 import json
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field, model_validator
 
-from agents.bc import BCConfig
-from agents.dagger import DAggerConfig
-from agents.experts import ExpertConfig
-from agents.train_ppo import PPOHyperparameters
-from envs.core.fileio import read_yaml, validation_message
+from agents.learn.bc import BCConfig
+from agents.learn.dagger import DAggerConfig
+from baselines.experts import ExpertConfig
+from agents.learn.ppo import PPOHyperparameters
+from envs.core.fileio import read_yaml, validate_spec
 from envs.core.spec import SpecModel
 
 __all__ = [
     "ALGOS",
+    "DEFAULT_CONFIG_FILE",
+    "DEFAULT_CONFIG_PACKAGE",
     "AnchorConfig",
     "DemosSource",
     "EvalSettings",
     "LearnConfig",
     "LearnConfigError",
     "RLSettings",
-    "is_learn_config",
     "load_learn_config",
 ]
 
 ALGOS = ("bc", "dagger", "ppo", "bc_ppo")
+DEFAULT_CONFIG_PACKAGE = "agents.data"
+DEFAULT_CONFIG_FILE = "ppo.yaml"
+"""The config ``skyrelay train`` runs without a CONFIG ships as package data, so an installed wheel
+trains as a checkout does."""
 
 
 class DemosSource(SpecModel):
@@ -127,29 +135,25 @@ class LearnConfigError(ValueError):
     """A train config that cannot be read or validated, or a run folder that cannot take it."""
 
 
-def is_learn_config(path: str | Path) -> bool:
-    """Whether a YAML file is a ``skyrelay train CONFIG`` config (a mapping with an ``algo`` key)."""
-    try:
-        data = read_yaml(Path(path), what="train config", error=LearnConfigError)
-    except LearnConfigError:
-        return False
-    return isinstance(data, dict) and "algo" in data
-
-
-def load_learn_config(path: str | Path, **overrides: Any) -> LearnConfig:
-    """Read and validate a train config; ``overrides`` (not None) replace top-level keys.
+def load_learn_config(path: str | Path | None = None, **overrides: Any) -> LearnConfig:
+    """Read and validate a train config (None: the shipped :data:`DEFAULT_CONFIG_FILE`);
+    ``overrides`` (not None) replace top-level keys.
 
     Raises:
-        LearnConfigError: unreadable, not YAML, not a mapping, or invalid (every failed field listed).
+        LearnConfigError: unreadable, not YAML, not a mapping, or invalid (every failed field
+            listed); the shipped default config missing from the installed package.
     """
-    p = Path(path)
-    data = read_yaml(p, what="train config", error=LearnConfigError)
-    if not isinstance(data, dict):
-        raise LearnConfigError(f"{p}: a train config must be a mapping, got {type(data).__name__}")
-    data.update({k: v for k, v in overrides.items() if v is not None})
-    data.setdefault("source_dir", str(p.parent))
-    try:
-        return LearnConfig.model_validate(data)
-    except ValidationError as exc:
-        raise LearnConfigError(validation_message(exc, title=f"{p}: invalid train config", root="(config)")) from None
-
+    with contextlib.ExitStack() as stack:
+        if path is None:
+            res = importlib.resources.files(DEFAULT_CONFIG_PACKAGE).joinpath(DEFAULT_CONFIG_FILE)
+            if not res.is_file():
+                raise LearnConfigError(f"{DEFAULT_CONFIG_PACKAGE}/{DEFAULT_CONFIG_FILE}: default train config missing "
+                                       "from the installed package (reinstall skyrelay)")
+            path = stack.enter_context(importlib.resources.as_file(res))
+        p = Path(path)
+        data = read_yaml(p, what="train config", error=LearnConfigError)
+        if isinstance(data, dict):
+            data.update({k: v for k, v in overrides.items() if v is not None})
+            data.setdefault("source_dir", str(p.parent))
+        return validate_spec(LearnConfig, data, title=f"{p}: invalid train config", error=LearnConfigError,
+                             root="(config)")

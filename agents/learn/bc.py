@@ -2,8 +2,8 @@
 
 The network trained is the ``ActorCriticPolicy`` of a ``stable_baselines3.PPO`` model built with the
 run's PPO hyperparameters (``net_arch``, ``log_std_init``), so a BC policy *is* a PPO model: saved
-with ``PPO.save`` (:mod:`agents.policy_io`), and PPO starts from it with no conversion
-(:mod:`agents.train`, ``algo: bc_ppo``). The ``imitation`` library is not used: it pins gymnasium
+with ``PPO.save`` (:mod:`agents.learn.policy_io`), and PPO starts from it with no conversion
+(:mod:`agents.learn.runner`, ``algo: bc_ppo``). The ``imitation`` library is not used: it pins gymnasium
 0.29 and SB3 2.2, which cannot be installed beside our pins.
 
 Loss. ``mse`` (default): the mean squared error between the Gaussian's mean and the expert's
@@ -17,7 +17,7 @@ importance ratios explode at the first update; the MSE leaves ``log_std`` at the
 
 Procedure (:func:`train_bc`): Adam on minibatches of ``(obs, action)`` rows (one row per agent and
 step), shuffled with a seeded torch generator; after every epoch the validation loss (the
-validation part of :meth:`agents.demos_data.DemoDataset.split`, by scenario, never by step);
+validation part of :meth:`agents.demos.data.DemoDataset.split`, by scenario, never by step);
 early stopping when it has not improved by ``min_delta`` for ``patience`` epochs, and the weights
 of the best epoch are restored. Without validation rows (a dataset of one scenario) the training
 loss plays its part. CPU, one thread (the caller sets ``torch.set_num_threads``).
@@ -36,7 +36,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field
 
-from agents.train_ppo import build_ppo
+from agents.learn.ppo import build_ppo
 from envs.core.fileio import write_atomic
 from envs.core.spec import SpecModel
 
@@ -133,7 +133,7 @@ def _spaces_vec_env(observation_space: Any, action_space: Any):
 def make_ppo_model(hyper: Any, seed: int, *, env: Any = None, observation_space: Any = None,
                    action_space: Any = None, tensorboard_log: str | None = None, device: str = "cpu"):
     """A ``stable_baselines3.PPO`` with the hyperparameters ``hyper``
-    (:class:`agents.train_ppo.PPOHyperparameters`), on ``env`` or, without one, on a spaces-only
+    (:class:`agents.learn.ppo.PPOHyperparameters`), on ``env`` or, without one, on a spaces-only
     vec env of ``observation_space`` / ``action_space`` (for BC; :meth:`PPO.set_env` attaches a real
     one later)."""
     import warnings

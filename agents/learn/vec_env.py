@@ -71,7 +71,7 @@ def _slots(indices, num_envs: int) -> list[int]:
 
 
 class RelayVecEnv(VecEnv):
-    """Every agent of every parallel env copy is one SB3 slot (see the module docstring of :mod:`agents.vec_env`).
+    """Every agent of every parallel env copy is one SB3 slot (see the module docstring of :mod:`agents.learn.vec_env`).
 
     Args:
         env_fns: callables, each returning a fresh :class:`RelayEnv` (or any PettingZoo

@@ -1,33 +1,27 @@
-"""``skyrelay evaluate CONFIG --out DIR``: the benchmark of every method on a held-out suite.
+"""The run of ``skyrelay evaluate CONFIG --out DIR`` (:mod:`agents.cli.evaluate`): the benchmark of
+every method on a held-out suite.
 
-Options: ``--cache DIR`` (plans and receding-horizon rollouts, reused on rerun; default
-``<parent of --out>/evaluate_cache``), ``--methods a,b`` (a subset of the config's methods, by
-name), ``--max-scenarios N`` (the first N scenarios), ``--no-progress``.
-
-What it does (:func:`evaluate`): validate the config (:mod:`agents.evaluation`), check its
-sampler seeds against every training config and print the report (:func:`agents.evaluation.check_disjoint`),
+What it does (:func:`evaluate`): validate the config (:mod:`agents.evaluate.config`), check its
+sampler seeds against every training config and print the report (:func:`agents.evaluate.config.check_disjoint`),
 load every checkpoint, then fly every (scenario, method) pair with a tqdm bar
-(:mod:`agents.evaluation_methods`), and write into ``--out`` as one unit
+(:mod:`agents.evaluate.methods`), and write into ``--out`` as one unit
 (:class:`envs.core.fileio.RunFolder`: the previous run or the new one, never a mix; the manifest
 last): ``per_scenario.csv``, ``aggregate.csv``, ``table.md``, ``bars.png``,
 ``traj_<scenario>.png`` for the first ``trajectory_plots`` scenarios and ``evaluation.json``
-(config, seed check, methods, cache). Metrics and the table: :mod:`agents.evaluation_report`.
-
-Exit status: 0 done; 1 when no run succeeded; 2 bad input (a bad config, an unknown method, a
-missing or unusable checkpoint, an ``obs_version`` the environment lacks, an output folder that
-cannot be used), one line ``skyrelay: error: ...`` on stderr and nothing written to ``--out``.
+(config, seed check, methods, cache). Metrics and the table: :mod:`agents.evaluate.report`.
+Bad input raises :class:`agents.evaluate.config.EvaluationError` (or
+:class:`envs.core.fileio.OutputError`) before anything is written to ``--out``.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-__all__ = ["EvaluationSummary", "add_parser", "evaluate", "is_run_file", "one_line", "run"]
+__all__ = ["EvaluationSummary", "evaluate", "is_run_file"]
 
 _OUTPUTS = ("per_scenario.csv", "aggregate.csv", "table.md", "bars.png", "evaluation.json")
 
@@ -42,26 +36,6 @@ def is_run_file(name: str) -> bool:
     if name.startswith("traj_") and name.endswith(".png"):
         return True
     return name.startswith(".") and name.endswith(".tmp")
-
-
-def one_line(message: str) -> str:
-    """A message on one line: its non-empty lines joined by "; " (a YAML error's caret line dropped)."""
-    parts = [ln.strip() for ln in message.splitlines()]
-    return "; ".join(p for p in parts if p and set(p) != {"^"})
-
-
-def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Add the ``evaluate`` subcommand to an ``argparse`` subparsers object."""
-    p = subparsers.add_parser("evaluate", help="benchmark the planner, experts, heuristics and learned policies "
-                              "on a held-out suite", description=__doc__.split("\n\n")[0])
-    p.add_argument("config", help="held-out suite YAML, e.g. configs/heldout.yaml")
-    p.add_argument("--out", required=True, help="output folder (CSV, table.md, plots, manifest)")
-    p.add_argument("--cache", default=None, help="plan cache folder (default: <parent of --out>/evaluate_cache)")
-    p.add_argument("--methods", default=None, help="comma-separated method names (default: all of the config's)")
-    p.add_argument("--max-scenarios", type=int, default=None, help="evaluate only the first N scenarios")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=run)
-    return p
 
 
 @dataclass
@@ -114,19 +88,19 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
         stream: where the seed check and the table are printed (default stdout).
 
     Raises:
-        agents.evaluation.EvaluationError: bad config, method names or checkpoints.
+        agents.evaluate.config.EvaluationError: bad config, method names or checkpoints.
         envs.core.fileio.OutputError: ``out`` cannot be used.
     """
     started = _provenance_now()
-    from agents.demos_config import build_scenario
-    from agents.evaluation import EvaluationError, check_disjoint, load_heldout_config
-    from agents.evaluation_methods import (
+    from agents.suites import build_scenario
+    from agents.evaluate.config import EvaluationError, check_disjoint, load_heldout_config
+    from agents.evaluate.methods import (
         MethodContext,
         Run,
         load_checkpoint,
         run_method,
     )
-    from agents.evaluation_report import (
+    from agents.evaluate.report import (
         ROW_FIELDS,
         aggregate_rows,
         bars_figure,
@@ -255,22 +229,3 @@ def _run_record(started: dict[str, Any]) -> dict[str, Any]:
     now = _provenance_now()
     return {"started_utc": started["utc"], "code": code_version(), "wall_s": time.perf_counter() - started["t0"],
             "load_before": started["load"], "load_after": now["load"]}
-
-
-def run(args: argparse.Namespace) -> int:
-    """The ``evaluate`` subcommand; returns the exit status."""
-    from agents.evaluation import EvaluationError
-    from envs.core.fileio import OutputError
-
-    names = None if args.methods is None else [n.strip() for n in args.methods.split(",") if n.strip()]
-    try:
-        summary = evaluate(args.config, args.out, cache_dir=args.cache, methods=names,
-                           max_scenarios=args.max_scenarios, progress=not args.no_progress)
-    except (EvaluationError, OutputError) as exc:
-        print(f"skyrelay: error: {one_line(str(exc))}", file=sys.stderr)
-        return 2
-    for r in summary.rows:
-        if r["status"] != "ok":
-            print(f"failed: {r['scenario']} {r['method']} (seed {r['seed']}): {r['reason']}", file=sys.stderr)
-    print(f"evaluate: {summary.n_ok} run(s) ok, {summary.n_failed} failed; wrote {summary.out}")
-    return 0 if summary.n_ok else 1

@@ -21,7 +21,7 @@ Metrics per run (one row of ``per_scenario.csv``: scenario x method x seed; :fun
 
 Aggregates (``aggregate.csv``; :func:`aggregate_rows`): per method and metric, over its runs
 (scenarios x seeds), the mean, median and IQM with 95 % stratified bootstrap intervals
-(:mod:`agents.stats`, strata = scenarios). ``table.md`` (:func:`table_markdown`) has one row per
+(:mod:`agents.evaluate.stats`, strata = scenarios). ``table.md`` (:func:`table_markdown`) has one row per
 method: its chain-up steps as a fraction of the planner's in aggregate (sums over the scenarios
 both have, the method's seeds averaged per scenario), the normalised score's IQM [CI], the
 chain-up fraction's IQM [CI], violations summed per kind, the median compute per episode and
@@ -41,8 +41,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.evaluation_methods import Run
-from agents.stats import aggregate, ratio_of_sums_interval
+from agents.evaluate.methods import Run
+from agents.evaluate.stats import aggregate, ratio_of_sums_interval
 from envs.core.fileio import write_atomic
 from envs.mission.rules import VIOLATIONS
 from envs.mission.world import World
@@ -173,7 +173,7 @@ def method_summary(rows: list[dict[str, Any]], method: str, planner: str | None,
                    n_boot: int = 2000, seed: int = 0) -> dict[str, Any]:
     """The aggregate facts of ``table.md`` for one method (see the module docstring);
     ``chain_vs_planner_ci`` is its interval when whole scenarios are resampled
-    (:func:`agents.stats.ratio_of_sums_interval`)."""
+    (:func:`agents.evaluate.stats.ratio_of_sums_interval`)."""
     mine = [r for r in rows if r["method"] == method and r["status"] == "ok"]
     failed = sum(1 for r in rows if r["method"] == method and r["status"] != "ok")
     plan = {r["scenario"]: r for r in rows if planner is not None and r["method"] == planner and r["status"] == "ok"}

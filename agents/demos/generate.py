@@ -1,9 +1,9 @@
 """Expert demonstrations: run the expert on every scenario of a config, replay its plan in the
 environment, write one shard per episode and a manifest (``skyrelay demos``).
 
-Per scenario (:func:`record_episode`, a pure function of a :class:`~agents.demos_config.ScenarioTask`
+Per scenario (:func:`record_episode`, a pure function of a :class:`~agents.suites.ScenarioTask`
 and a :class:`GenerationSpec`, so it runs the same in this process, a pool worker or a Ray task):
-build the scenario and its :class:`~envs.mission.world.World`, :func:`agents.experts.rollout` the
+build the scenario and its :class:`~envs.mission.world.World`, :func:`baselines.experts.rollout` the
 expert, replay the rollout's actions in :class:`envs.relay_env.RelayEnv` (the chain judged by
 ``env.link_mode``, ITM by default, the proxy radii those the expert planned each step with), and
 collect per agent and step the observation, action, reward, termination, truncation, the infos
@@ -17,11 +17,11 @@ each result as it arrives, the shard first (atomic rename), then its manifest li
 killed at any point (SIGKILL included) is resumed by running it again with the same arguments.
 Backends: ``process`` (``workers = 1``: in this process; more: a ``spawn`` process pool; a pool
 broken by a dying worker is rebuilt and its unfinished tasks resubmitted up to ``max_retries``
-times) and ``ray`` (:mod:`agents.demos_ray`). Results are written by this driver only, under an
+times) and ``ray`` (:mod:`agents.demos.ray_backend`). Results are written by this driver only, under an
 exclusive lock on the folder.
 
 Determinism: the same config and seeds give the same shards (every array and all metadata but the
-``timings``; equal :meth:`~agents.demos_format.EpisodeData.digest` s) and the same manifest lines,
+``timings``; equal :meth:`~agents.demos.format.EpisodeData.digest` s) and the same manifest lines,
 on any backend and worker count, *provided every MILP solve ends by its gap* (``optimal``). A solve
 that stops at its time limit (``time_limit_hit`` in the expert status), or a planner stopped by
 ``total_time_limit_s``, returns whatever the solver had at that moment, which depends on the load
@@ -42,8 +42,9 @@ from typing import Any, Callable, Iterable, Iterator
 
 import numpy as np
 
-from agents.demos_config import DemosConfig, ScenarioTask, build_scenario
-from agents.demos_format import (
+from agents.demos.config import DemosConfig
+from agents.suites import ScenarioTask, build_scenario
+from agents.demos.format import (
     EPISODES,
     FORMAT,
     FORMAT_VERSION,
@@ -56,7 +57,7 @@ from agents.demos_format import (
     write_header,
     write_shard,
 )
-from agents.experts import ExpertConfig, ExpertRollout, make_expert
+from baselines.experts import ExpertConfig, ExpertRollout, make_expert
 from baselines.planner import PlannerSettings
 
 __all__ = [
@@ -582,7 +583,7 @@ def generate(
 def _backend(todo: list[ScenarioTask], spec: GenerationSpec, config: DemosConfig, workers: int,
              backend: str) -> Iterable[TaskResult]:
     if backend == "ray":
-        from agents.demos_ray import ray_results
+        from agents.demos.ray_backend import ray_results
 
         return ray_results(todo, spec, config.ray, workers)
     if backend != "process":

@@ -1,6 +1,6 @@
 """The stages of ``skyrelay train CONFIG`` before PPO, and the run folder they share: the inputs'
-preflight, the demonstrations, behaviour cloning, DAgger (:func:`agents.train.train` calls them in
-that order; PPO is in :mod:`agents.train_rl`, the evaluation in :mod:`agents.train_eval`).
+preflight, the demonstrations, behaviour cloning, DAgger (:func:`agents.learn.runner.train` calls them in
+that order; PPO is in :mod:`agents.learn.rl`, the evaluation in :mod:`agents.learn.final_evaluation`).
 
 Every stage is resumable: it checkpoints into ``<output_dir>/checkpoint/`` and records itself as
 done in ``checkpoint/run.json`` (:class:`TrainRun`), so that rerunning the same command skips or
@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from agents.experts import ExpertConfig
-from agents.train_config import LearnConfig, LearnConfigError
+from baselines.experts import ExpertConfig
+from agents.learn.config import LearnConfig, LearnConfigError
 from envs.core.fileio import write_atomic
 
 __all__ = [
@@ -159,7 +159,7 @@ class TrainRun:
 
 def _demos_config(cfg: LearnConfig) -> Any:
     """The demonstrations config of ``cfg.demos.config``, checked against the run's obs_version."""
-    from agents.demos_config import load_demos_config
+    from agents.demos.config import load_demos_config
 
     assert cfg.demos is not None and cfg.demos.config is not None
     dcfg = load_demos_config(cfg.resolve(cfg.demos.config))
@@ -177,7 +177,7 @@ def preflight(cfg: LearnConfig) -> None:
     if cfg.tensorboard:
         _require_tensorboard()
     if cfg.demos is not None and cfg.demos.path is not None:
-        from agents.demos_format import read_header
+        from agents.demos.format import read_header
 
         read_header(cfg.resolve(cfg.demos.path))
     if cfg.demos is not None and cfg.demos.config is not None:
@@ -188,14 +188,14 @@ def preflight(cfg: LearnConfig) -> None:
 
 def demonstrations(cfg: LearnConfig, run: TrainRun) -> tuple[Any, Any, dict[str, Any]]:
     """(train part, validation part, facts) of the run's demonstrations (generated if asked), split
-    by scenario (:meth:`agents.demos_data.DemoDataset.split`)."""
-    from agents.demos_data import DemoDataset
+    by scenario (:meth:`agents.demos.data.DemoDataset.split`)."""
+    from agents.demos.data import DemoDataset
 
     src = cfg.demos
     assert src is not None
     t0 = time.perf_counter()
     if src.config is not None:
-        from agents.demos import generate
+        from agents.demos.generate import generate
 
         dcfg = _demos_config(cfg)
         root = run.out / "demos"
@@ -234,9 +234,9 @@ def demo_rows(ds: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def bc_stage(cfg: LearnConfig, run: TrainRun, model: Any, train_rows, val_rows, tb: TensorBoardLog) -> dict[str, Any]:
-    """Behaviour cloning of ``model.policy`` (:func:`agents.bc.train_bc`), resumable per epoch;
+    """Behaviour cloning of ``model.policy`` (:func:`agents.learn.bc.train_bc`), resumable per epoch;
     writes ``bc_curves.png``; returns the stage's record."""
-    from agents.bc import BCHistory, plot_bc_curves, train_bc
+    from agents.learn.bc import BCHistory, plot_bc_curves, train_bc
 
     final = run.ckpt / "bc_final.pt"
     rec = run.done("bc")
@@ -259,7 +259,7 @@ def bc_stage(cfg: LearnConfig, run: TrainRun, model: Any, train_rows, val_rows, 
 def dagger_expert(cfg: LearnConfig) -> Any:
     """DAgger's labeller: ``cfg.expert``, else the demonstrations config's expert, else the default;
     it must be the receding-horizon expert."""
-    from agents.experts import make_expert
+    from baselines.experts import make_expert
 
     ecfg = cfg.expert
     base = cfg.source_dir
@@ -275,11 +275,11 @@ def dagger_expert(cfg: LearnConfig) -> Any:
 
 def dagger_stage(cfg: LearnConfig, run: TrainRun, model: Any, demo_rows, val_rows, scenarios: list[Any],
                  expert: Any, tb: TensorBoardLog) -> dict[str, Any]:
-    """DAgger rounds after BC (:func:`agents.dagger.dagger_round`, then BC on the demonstrations plus
+    """DAgger rounds after BC (:func:`agents.learn.dagger.dagger_round`, then BC on the demonstrations plus
     everything aggregated), resumable per round; returns the stage's record."""
-    from agents.bc import train_bc
-    from agents.dagger import Aggregate, DAggerReport, dagger_round
-    from agents.policy_io import PolicyAgent
+    from agents.learn.bc import train_bc
+    from agents.learn.dagger import Aggregate, DAggerReport, dagger_round
+    from agents.learn.policy_io import PolicyAgent
 
     rec = run.done("dagger")
     final = run.ckpt / "dagger_final.pt"

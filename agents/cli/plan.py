@@ -36,13 +36,12 @@ import math
 import signal
 import sys
 import time
-from contextlib import contextmanager
 from pathlib import Path
-from types import FrameType
-from typing import TYPE_CHECKING, Any, Iterator, Literal, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
+from agents.cli.signals import Interrupted, StopSignals
 from envs.core.fileio import MANIFEST, RunFolder, check_output_folder, write_atomic
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -51,7 +50,21 @@ if TYPE_CHECKING:  # pragma: no cover
     from envs.mission.world import World
     from envs.scenario.model import Scenario
 
-__all__ = ["run_plan", "iteration_table", "summary_lines", "StopSignals", "Interrupted", "is_run_file"]
+__all__ = ["add_parser", "run_plan", "iteration_table", "summary_lines", "is_run_file"]
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``plan`` subcommand to an ``argparse`` subparsers object."""
+    pl = subparsers.add_parser("plan", help="run the iterative MILP + ITM planner (Algorithm 3)")
+    pl.add_argument("config", help="scenario YAML, e.g. configs/paper.yaml")
+    pl.add_argument("--out", required=True, help="output folder for the plan and figures")
+    pl.add_argument("--planner", default=None, help="planner settings YAML (default configs/planner.yaml)")
+    pl.add_argument("--solver", default=None, choices=["SCIP", "HIGHS", "CBC"], help="override the MILP solver")
+    pl.add_argument("--time-limit", type=float, default=None, help="override the per-solve time limit, s")
+    pl.add_argument("--max-iterations", type=int, default=None, help="override the iteration cap")
+    pl.add_argument("--rule", default=None, choices=["fixed", "adaptive"], help="radius update rule")
+    pl.set_defaults(func=run_plan)
+    return pl
 
 
 def _fmt(x: Any, spec: str = ".2f", none: str = "-") -> str:
@@ -136,67 +149,6 @@ def _settings_lines(sc: "Scenario", settings: "PlannerSettings") -> list[str]:
 
 def _write_text(path: Path, text: str) -> None:
     write_atomic(path, lambda fh: fh.write(text.encode("utf-8")))
-
-
-class Interrupted(KeyboardInterrupt):
-    """SIGINT or SIGTERM arrived; :attr:`signum` says which."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-
-class StopSignals:
-    """SIGINT and SIGTERM handlers for one command run (a context manager; the previous handlers
-    come back on exit, and a signal the process ignores stays ignored).
-
-    ``mode``: ``"raise"`` (the default): a signal raises :class:`Interrupted`; ``"soft"``: the
-    first signal is only recorded (the planner's ``should_stop`` polls :attr:`signum`), a second
-    one raises; ``"hold"``: signals are only recorded (while files are renamed into place).
-    """
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-        self.mode: Literal["raise", "soft", "hold"] = "raise"
-        self._old: dict[int, Any] = {}
-
-    def _handle(self, signum: int, frame: FrameType | None) -> None:
-        first = self.signum is None
-        if first:
-            self.signum = signum
-        if self.mode == "raise" or (self.mode == "soft" and not first):
-            raise Interrupted(signum)
-        if first and self.mode == "soft":
-            print(f"\nskyrelay: {signal.Signals(signum).name}: stopping before the next solve and keeping the best "
-                  "plan so far (once more to stop at once without writing)", file=sys.stderr)
-
-    @property
-    def exit_code(self) -> int:
-        """128 + the signal's number (130 for SIGINT, 143 for SIGTERM); 130 if none was recorded."""
-        return 128 + (self.signum if self.signum is not None else int(signal.SIGINT))
-
-    @contextmanager
-    def in_mode(self, mode: Literal["raise", "soft", "hold"]) -> Iterator[None]:
-        old, self.mode = self.mode, mode
-        try:
-            yield
-        finally:
-            self.mode = old
-
-    def __enter__(self) -> "StopSignals":
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
-                old = signal.getsignal(sig)
-                if old is not signal.SIG_IGN:
-                    self._old[sig] = signal.signal(sig, self._handle)
-            except ValueError:  # not the main thread: leave signals alone
-                pass
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
-        self._old = {}
 
 
 def is_run_file(name: str) -> bool:

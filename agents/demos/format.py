@@ -40,7 +40,7 @@ __all__ = [
     "READ_VERSIONS",
     "obs_version_of",
     "HEADER",
-    "MANIFEST",
+    "DATASET_MANIFEST",
     "EPISODES",
     "DatasetError",
     "EpisodeData",
@@ -62,7 +62,7 @@ shards have the version-1 observation and lack those keys."""
 READ_VERSIONS = (1, 2)
 """Format versions the reader accepts (a folder may hold both after a resumed generation)."""
 HEADER = "dataset.json"
-MANIFEST = "manifest.jsonl"
+DATASET_MANIFEST = "manifest.jsonl"
 EPISODES = "episodes"
 NONDETERMINISTIC_META = ("timings",)
 """Metadata keys left out of the digest: wall times differ between runs of the same config."""
@@ -176,7 +176,7 @@ def read_manifest(root: str | Path) -> list[dict[str, Any]]:
     Raises:
         DatasetError: a complete line that is not a JSON object with a ``key`` and a ``status``.
     """
-    p = Path(root) / MANIFEST
+    p = Path(root) / DATASET_MANIFEST
     if not p.exists():
         return []
     raw = p.read_bytes()
@@ -195,7 +195,7 @@ def read_manifest(root: str | Path) -> list[dict[str, Any]]:
 
 def repair_manifest(root: Path) -> bool:
     """Cut a last line that a crash left without its newline; returns whether anything was cut."""
-    p = root / MANIFEST
+    p = root / DATASET_MANIFEST
     if not p.exists():
         return False
     raw = p.read_bytes()
@@ -211,7 +211,7 @@ def repair_manifest(root: Path) -> bool:
 def append_manifest(root: Path, entry: dict[str, Any]) -> None:
     """Append one entry as a JSON line (one write on an O_APPEND descriptor, then fsync)."""
     line = (canonical_json(entry) + "\n").encode("utf-8")
-    fd = os.open(root / MANIFEST, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    fd = os.open(root / DATASET_MANIFEST, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     try:
         os.write(fd, line)
         os.fsync(fd)

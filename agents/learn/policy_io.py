@@ -10,7 +10,7 @@ Checkpoint format 1 (``<dir>`` is any folder)::
                                  "terrain_lookahead_s": [3, 9, 27], "link_mode": "itm"},
                          "config": {the training config}, "train_scenarios": [...]}
 
-``train_scenarios`` (written by :mod:`agents.train`): one object per training scenario; from
+``train_scenarios`` (written by :mod:`agents.learn.runner`): one object per training scenario; from
 demonstrations ``{"key", "scenario_name", "source" ("sampled" | "file"), "seed" (the sampler seed
 of a sampled scenario), "scenario_sha256", "n_uavs", "terrain"}``, for PPO on scenario files
 ``{"scenario_name", "source": "file", "path"}``. A held-out suite is disjoint when no sampled seed
@@ -23,7 +23,7 @@ written atomically (a temporary name, then a rename), ``policy.zip`` first, so a
 
 ::
 
-    from agents.policy_io import load_policy, PolicyAgent
+    from agents.learn.policy_io import load_policy, PolicyAgent
     model, meta = load_policy("runs/bc")
     agent = PolicyAgent(model, meta)               # or PolicyAgent.load("runs/bc")
     env = parallel_env(scenario=sc, **agent.env_kwargs)

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
-    from agents.demos_data import DemoDataset
+    from agents.demos.data import DemoDataset
 
 __all__ = ["import_minari", "export_minari", "INFO_KEYS"]
 
@@ -47,7 +47,7 @@ def _spaces(meta: dict[str, Any]) -> tuple[Any, Any]:
 
     import yaml
 
-    from agents.demos_format import obs_version_of
+    from agents.demos.format import obs_version_of
     from envs.scenario.model import scenario_from_dict
     from envs.wrappers import CentralisedRelayEnv
 

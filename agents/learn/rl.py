@@ -1,7 +1,7 @@
 """The PPO stage of ``skyrelay train CONFIG`` (algo ppo and bc_ppo; :func:`ppo_stage`) and what keeps
 PPO started from BC near the expert early on (the anchor, ``rl.anchor``).
 
-SB3 PPO with shared parameters through :class:`agents.vec_env.RelayVecEnv` (one slot per UAV; env
+SB3 PPO with shared parameters through :class:`agents.learn.vec_env.RelayVecEnv` (one slot per UAV; env
 copy ``e`` flies scenario ``e mod S``; the copies must share a fleet size: :func:`ppo_scenarios`).
 For bc_ppo the PPO model's policy starts as the BC weights (``load_state_dict``: the same network),
 and two switches keep it from forgetting the expert early (:func:`anchor_callback_class`):
@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.train_config import AnchorConfig, LearnConfig, LearnConfigError
-from agents.train_stages import TrainRun, write_json
+from agents.learn.config import AnchorConfig, LearnConfig, LearnConfigError
+from agents.learn.stages import TrainRun, write_json
 
 __all__ = ["anchor_callback_class", "checkpoint_callback_class", "demo_mse", "ppo_scenarios", "ppo_stage",
            "ppo_vec_env"]
@@ -90,7 +90,7 @@ def anchor_callback_class():
         def _on_rollout_start(self) -> None:
             import torch
 
-            from agents.bc import bc_loss
+            from agents.learn.bc import bc_loss
 
             if self._frozen and self.model.num_timesteps >= self.cfg.vf_warmup_timesteps:
                 self._freeze(False)
@@ -159,7 +159,7 @@ def demo_mse(policy: Any, rows) -> float | None:
     """MSE between the policy's mean action and the demonstrations' (how far it is from the expert)."""
     import torch
 
-    from agents.bc import bc_loss
+    from agents.learn.bc import bc_loss
 
     if rows is None or len(rows[0]) == 0:
         return None
@@ -173,7 +173,7 @@ def ppo_vec_env(cfg: LearnConfig, scenarios: list[Any]):
     """The shared-parameter vec env: copy ``e`` flies ``scenarios[e % S]`` (one fleet size)."""
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from agents.vec_env import RelayVecEnv
+    from agents.learn.vec_env import RelayVecEnv
     from envs.relay_env import parallel_env
 
     kw = cfg.env_kwargs()
@@ -195,8 +195,8 @@ def ppo_stage(cfg: LearnConfig, run: TrainRun, model: Any, scenarios: list[Any],
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from agents.bc import make_ppo_model, ppo_from_bc
-    from agents.train_ppo import _callback_class
+    from agents.learn.bc import make_ppo_model, ppo_from_bc
+    from agents.learn.ppo import episode_log_callback_class
 
     rl, h = cfg.rl, cfg.ppo
     rec = run.done("ppo")
@@ -227,7 +227,7 @@ def ppo_stage(cfg: LearnConfig, run: TrainRun, model: Any, scenarios: list[Any],
         else:
             ppo = make_ppo_model(h, cfg.seed, env=train_env, tensorboard_log=tb_log)
         st = {"episodes": [], "bc_losses": [], "updates": 0}
-    log = _callback_class()(n_agents, rl.total_timesteps, cfg.progress)
+    log = episode_log_callback_class()(n_agents, rl.total_timesteps, cfg.progress)
     log.episodes = list(st["episodes"])
     anchor = None
     callbacks = [log]

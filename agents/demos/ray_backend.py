@@ -23,8 +23,9 @@ import os
 from typing import TYPE_CHECKING, Any, Iterator
 
 if TYPE_CHECKING:  # pragma: no cover
-    from agents.demos import GenerationSpec, TaskResult
-    from agents.demos_config import RaySettings, ScenarioTask
+    from agents.demos.generate import GenerationSpec, TaskResult
+    from agents.demos.config import RaySettings
+    from agents.suites import ScenarioTask
 
 __all__ = ["import_ray", "ray_results"]
 
@@ -43,7 +44,7 @@ def import_ray() -> Any:
 def ray_results(tasks: list["ScenarioTask"], spec: "GenerationSpec", settings: "RaySettings",
                 workers: int) -> Iterator["TaskResult"]:
     """Run every task on Ray and yield the results as they complete (see the module docstring)."""
-    from agents.demos import TaskResult, run_task
+    from agents.demos.generate import TaskResult, run_task
 
     if not tasks:
         return

@@ -1,7 +1,7 @@
 """The methods of ``skyrelay evaluate``: each flies a scenario in the environment and returns runs
 scored by :func:`envs.mission.evaluate.score` (through :func:`baselines.heuristics.run_episode`).
 
-Registry (:data:`METHODS`, ``kind`` of :class:`agents.evaluation.MethodSpec` -> function):
+Registry (:data:`METHODS`, ``kind`` of :class:`agents.evaluate.config.MethodSpec` -> function):
 
 - ``planner``: the full-horizon planner, :func:`baselines.planner.plan` with the config's
   settings. Plans take minutes, so each is cached as a plan folder (:meth:`baselines.plan.Plan.save`)
@@ -10,7 +10,7 @@ Registry (:data:`METHODS`, ``kind`` of :class:`agents.evaluation.MethodSpec` -> 
   (:func:`planner_cache_key`), and reused when the same scenario is evaluated with the same
   settings again. The plan is replayed in the environment (its radii as the proxy's); its compute
   per episode is the planner's wall time stored in the plan file.
-- ``receding``: the receding-horizon expert (:class:`agents.experts.RecedingHorizonExpert`),
+- ``receding``: the receding-horizon expert (:class:`baselines.experts.RecedingHorizonExpert`),
   cached the same way (one ``.npz`` per scenario and settings), replayed; compute: the sum of its
   planner calls' wall times, one decision per call.
 - ``straight_line``, ``hover``: :class:`baselines.heuristics.StraightLineRelayPolicy`,
@@ -45,8 +45,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.evaluation import EvaluationError, HeldoutConfig, MethodSpec
-from agents.experts import ExpertError, make_expert, rollout
+from agents.evaluate.config import EvaluationError, HeldoutConfig, MethodSpec
+from baselines.experts import ExpertError, make_expert, rollout
 from baselines.heuristics import (
     HoverPolicy,
     RandomPolicy,
@@ -313,7 +313,7 @@ def cached_receding(world: World, cfg: HeldoutConfig, cache_dir: Path) -> tuple[
         "label_seconds" (L,), "status" dict}, hit)``.
 
     Raises:
-        agents.experts.ExpertError: some window had no plan.
+        baselines.experts.ExpertError: some window had no plan.
     """
     f = Path(cache_dir) / (receding_cache_key(world, cfg) + ".npz")
     if f.is_file():
@@ -348,14 +348,14 @@ def _replay_error(run: Run, positions: np.ndarray) -> float:
 
 def load_checkpoint(path: str | Path) -> Checkpoint:
     """Load a learned policy's checkpoint folder (``policy.zip`` + ``policy.json``) with
-    :func:`agents.policy_io.load_policy`.
+    :func:`agents.learn.policy_io.load_policy`.
 
     Raises:
         EvaluationError: a missing folder or file, a ``policy.json`` that
-            :func:`agents.policy_io.read_policy_meta` rejects, an ``obs_version`` the environment
+            :func:`agents.learn.policy_io.read_policy_meta` rejects, an ``obs_version`` the environment
             lacks, a model that cannot be loaded.
     """
-    from agents.policy_io import PolicyFormatError, load_policy
+    from agents.learn.policy_io import PolicyFormatError, load_policy
 
     d = Path(path)
     if not d.is_dir():
@@ -377,8 +377,8 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
 
 
 def _policy_agent(ck: Checkpoint, deterministic: bool) -> Any:
-    """The acting adapter of a checkpoint (:class:`agents.policy_io.PolicyAgent`)."""
-    from agents.policy_io import PolicyAgent
+    """The acting adapter of a checkpoint (:class:`agents.learn.policy_io.PolicyAgent`)."""
+    from agents.learn.policy_io import PolicyAgent
 
     return PolicyAgent(ck.model, ck.meta, deterministic=deterministic)
 

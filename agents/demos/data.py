@@ -3,7 +3,7 @@ and a train / validation split by scenario.
 
 ::
 
-    from agents.demos_data import DemoDataset
+    from agents.demos.data import DemoDataset
     ds = DemoDataset.open("runs/demos")                      # header + manifest (no shard read yet)
     ds = ds.filter(n_uavs=2, expert_status="converged")      # manifest attributes only
     train, val = ds.split(val_fraction=0.2, seed=0)          # by scenario, never by step
@@ -29,7 +29,7 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from agents.demos_format import DatasetError, EpisodeData, obs_version_of, read_header, read_manifest, read_shard
+from agents.demos.format import DatasetError, EpisodeData, obs_version_of, read_header, read_manifest, read_shard
 
 __all__ = ["DemoDataset", "Transitions", "episode_transitions"]
 

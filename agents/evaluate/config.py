@@ -3,7 +3,7 @@
 A held-out suite config (``configs/heldout.yaml``; ``configs/heldout_tiny.yaml`` for the tests)
 is validated into :class:`HeldoutConfig`::
 
-    scenarios:                    # the same block as a demonstrations config (agents.demos_config)
+    scenarios:                    # the scenario suite of agents.suites (as in a demonstrations config)
       sampled:
         - {name: k2_lothian, seeds: [1000, 1001], sampler: {n_uavs: 2, terrains: [N55W003_lothian]}}
       files:
@@ -24,9 +24,9 @@ is validated into :class:`HeldoutConfig`::
     training_configs: null        # the configs whose seeds must not be held out (null: DEFAULT_TRAINING_GLOBS)
 
 Relative paths (scenario files, planner settings, checkpoints, training configs) are relative to
-the config file's folder. Scenarios are listed with the demonstrations machinery
-(:meth:`agents.demos_config.DemosConfig.tasks`, :func:`agents.demos_config.build_scenario`), so a
-held-out scenario is built exactly as a training scenario with the same block would be.
+the config file's folder. Scenarios are listed and built by :mod:`agents.suites`
+(:func:`agents.suites.suite_tasks`, :func:`agents.suites.build_scenario`), as the demonstrations'
+are, so a held-out scenario is built exactly as a training scenario with the same block would be.
 
 :func:`check_disjoint` compares the sampler seeds of the suite with every seed a training config
 names (demonstration configs, the planner suite, and any config with ``seeds`` blocks or
@@ -44,15 +44,9 @@ from typing import Any, Literal
 
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from agents.demos_config import (
-    DemosConfig,
-    DemosConfigError,
-    ScenarioSources,
-    ScenarioTask,
-    SeedRange,
-)
-from agents.experts import ExpertConfig
-from envs.core.fileio import read_yaml, validation_message
+from agents.suites import ScenarioSources, ScenarioTask, SeedRange, suite_tasks
+from baselines.experts import ExpertConfig
+from envs.core.fileio import load_spec, read_yaml
 from envs.core.spec import SpecModel
 
 __all__ = [
@@ -163,7 +157,7 @@ class PlannerRef(SpecModel):
 
 
 class StatsSettings(SpecModel):
-    """The aggregates (:mod:`agents.stats`): interval level, bootstrap replicates, seed."""
+    """The aggregates (:mod:`agents.evaluate.stats`): interval level, bootstrap replicates, seed."""
 
     confidence: float = Field(0.95, gt=0.0, lt=1.0)
     n_boot: int = Field(2000, ge=10, le=1_000_000)
@@ -229,10 +223,7 @@ class HeldoutConfig(SpecModel):
         Raises:
             EvaluationError: duplicate keys, an unreadable scenario file.
         """
-        try:
-            return DemosConfig(scenarios=self.scenarios, source_dir=self.source_dir).tasks()
-        except DemosConfigError as exc:
-            raise EvaluationError(str(exc)) from None
+        return suite_tasks(self.scenarios, self.source_dir, error=EvaluationError)
 
     def sampled_seeds(self) -> set[int]:
         """Every sampler seed of the suite."""
@@ -263,17 +254,8 @@ def load_heldout_config(path: str | Path) -> HeldoutConfig:
     from baselines.planner import PlannerConfigError
 
     p = Path(path)
-    data = read_yaml(p, what="held-out suite config", error=EvaluationError)
-    if not isinstance(data, dict):
-        raise EvaluationError(f"{p}: a held-out suite config holds a mapping")
-    if "source_dir" in data:
-        raise EvaluationError(f"{p}: source_dir is set from the file's location, not in the file")
-    data = {**data, "source_dir": str(p.resolve().parent)}
-    try:
-        cfg = HeldoutConfig.model_validate(data)
-    except ValidationError as exc:
-        msg = validation_message(exc, title=f"{p}: invalid held-out suite config")
-        raise EvaluationError(msg.replace(":\n  ", ": ", 1).replace("\n  ", "; ")) from None
+    cfg = load_spec(p, HeldoutConfig, what="held-out suite config", error=EvaluationError, one_line=True,
+                    extra={"source_dir": str(p.resolve().parent)})
     try:
         cfg.planner.planner_settings(cfg.source_dir)
         cfg.expert.planner_settings(cfg.source_dir)

@@ -1,12 +1,12 @@
 """DAgger: fly the current policy, let the receding-horizon expert label the states it visits,
-aggregate with the demonstrations, retrain (behaviour cloning, :mod:`agents.bc`).
+aggregate with the demonstrations, retrain (behaviour cloning, :mod:`agents.learn.bc`).
 
 One round (:func:`dagger_round`): for each rollout, a training scenario (cycled in order) is flown
 by the current policy (deterministic: the Gaussian's mean) in a :class:`envs.relay_env.RelayEnv`
 with the run's observation layout and link mode (ITM by default); at every ``label_every``-th
-visited state, while the budget lasts, :meth:`agents.experts.RecedingHorizonExpert.label` plans
+visited state, while the budget lasts, :meth:`baselines.experts.RecedingHorizonExpert.label` plans
 from that state (positions, the velocity flown into them, the mission step:
-:meth:`agents.experts.ExpertState.from_info`) and the first action of its plan becomes the label of
+:meth:`baselines.experts.ExpertState.from_info`) and the first action of its plan becomes the label of
 every agent's observation of that state. The episode goes on with the *policy's* action (the
 states are the learner's, not the expert's: that is DAgger's point). A state the planner finds no
 plan from is counted (``failed``); if some UAV is then below ``d_TIN + recovery_margin_m`` over the
@@ -20,7 +20,7 @@ of their 60 calls found no plan, every one such a state; on the whole 301-episod
 10, 2 and 3 calls found no plan, and 3, 1 and 3 of those states were labelled
 with the climb; their ``report.json``, ``dagger.failed`` and
 ``dagger.recovery_labels``). Then the policy is trained again on
-the demonstrations plus every label so far (:func:`agents.bc.train_bc`, warm start from the
+the demonstrations plus every label so far (:func:`agents.learn.bc.train_bc`, warm start from the
 current weights); the validation rows are the demonstrations' validation scenarios plus the labels
 of every ``val_every_scenario``-th training scenario, and the best epoch of the retraining is kept
 even when the weights it started from scored better (``keep_initial=False``: with the starting
@@ -166,7 +166,7 @@ def dagger_round(
     module docstring); ``aggregate`` and ``report`` are extended in place.
 
     Args:
-        rnd: the round number (recorded per row). agent: a :class:`agents.policy_io.PolicyAgent`.
+        rnd: the round number (recorded per row). agent: a :class:`agents.learn.policy_io.PolicyAgent`.
         scenarios: the training scenarios (``Scenario`` objects); rollout ``j`` of the run flies
             ``scenarios[j % len(scenarios)]``. expert: anything with ``label(world, state)``.
         env_kwargs: :class:`envs.relay_env.RelayEnv` arguments (``obs_version``, ``link_mode``, ...).
@@ -176,7 +176,7 @@ def dagger_round(
     Returns:
         The round's record (also appended to ``report.rounds``).
     """
-    from agents.experts import ExpertError, ExpertState
+    from baselines.experts import ExpertError, ExpertState
     from envs.relay_env import parallel_env
 
     bar = None

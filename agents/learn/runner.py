@@ -1,31 +1,30 @@
-"""``skyrelay train CONFIG``: learned relay policies (behaviour cloning, DAgger, PPO, PPO from BC),
-one typed config per run, read top to bottom (CleanRL style).
+"""The run of ``skyrelay train CONFIG``: learned relay policies (behaviour cloning, DAgger, PPO, PPO
+from BC), one typed config per run, read top to bottom (CleanRL style).
 
 ::
 
     skyrelay train configs/bc.yaml        # algo: bc      demonstrations -> behaviour cloning
     skyrelay train configs/dagger.yaml    # algo: dagger  BC, then rounds of policy rollouts labelled by the expert
     skyrelay train configs/bc_ppo.yaml    # algo: bc_ppo  BC, then PPO from the BC weights, anchored to the demos
-    skyrelay train configs/ppo_v2.yaml    # algo: ppo     PPO from scratch (this runner: v2 observation, checkpoints)
-    skyrelay train --config configs/ppo.yaml   # the original PPO script (agents/train_ppo.py), unchanged
+    skyrelay train configs/ppo.yaml       # algo: ppo     PPO from scratch (also: skyrelay train, no CONFIG)
 
-The config is one typed object (:class:`LearnConfig`, in :mod:`agents.train_config`). What a run
+The config is one typed object (:class:`LearnConfig`, in :mod:`agents.learn.config`). What a run
 does (:func:`train`, below, read top to bottom), in stages, each checkpointed in
 ``<output_dir>/checkpoint/`` so that a killed run continues where it stopped when the same command
 is run again (a different config in the same folder is refused):
 
-1. **Demonstrations** (bc, dagger, bc_ppo; :mod:`agents.train_stages`): an existing dataset
+1. **Demonstrations** (bc, dagger, bc_ppo; :mod:`agents.learn.stages`): an existing dataset
    (``demos.path``) or one generated from a demonstrations config into ``<output_dir>/demos``
    (``demos.config``; ``skyrelay demos`` itself, resumable). Split by scenario
-   (:meth:`agents.demos_data.DemoDataset.split`); the training part's scenarios are the run's
+   (:meth:`agents.demos.data.DemoDataset.split`); the training part's scenarios are the run's
    training scenarios.
-2. **BC** (:mod:`agents.bc`, :func:`agents.train_stages.bc_stage`): the policy of a PPO model
+2. **BC** (:mod:`agents.learn.bc`, :func:`agents.learn.stages.bc_stage`): the policy of a PPO model
    fitted to the expert's actions; checkpoint every epoch.
-3. **DAgger** (:mod:`agents.dagger`, :func:`agents.train_stages.dagger_stage`): rounds of rollouts
+3. **DAgger** (:mod:`agents.learn.dagger`, :func:`agents.learn.stages.dagger_stage`): rounds of rollouts
    of the current policy on the training scenarios, labelled by the receding-horizon expert within
    ``dagger.expert_budget`` calls, aggregated, retrained; checkpoint every round.
-4. **PPO** (ppo, bc_ppo; :mod:`agents.train_rl`): SB3 PPO with shared parameters through
-   :class:`agents.vec_env.RelayVecEnv` (one slot per UAV; env copy ``e`` flies training scenario
+4. **PPO** (ppo, bc_ppo; :mod:`agents.learn.rl`): SB3 PPO with shared parameters through
+   :class:`agents.learn.vec_env.RelayVecEnv` (one slot per UAV; env copy ``e`` flies training scenario
    ``e mod S``; the copies must share a fleet size, so the scenarios of the most common size are
    used). For bc_ppo the PPO model's policy starts as the BC weights (``load_state_dict``: the same
    network), and two switches keep it from forgetting the expert early (``rl.anchor``): a **value
@@ -37,12 +36,12 @@ is run again (a different config in the same folder is refused):
    Checkpoint every ``rl.checkpoint_every`` timesteps (the model, the reward normaliser's
    statistics, the episode log); a resumed run continues the same number of timesteps, but not bit
    for bit (the env copies start new episodes).
-5. **Evaluation** (:mod:`agents.train_eval`): the final policy on the training scenarios (at most
+5. **Evaluation** (:mod:`agents.learn.final_evaluation`): the final policy on the training scenarios (at most
    ``eval.max_train_scenarios``) and ``eval.scenarios``, one episode per seed, scored by
    :func:`envs.mission.evaluate.score` through :func:`baselines.heuristics.run_episode` (the
    evaluator of plans and heuristics), beside a seeded uniform-random policy on the same episodes.
 
-Output folder: ``policy.zip`` + ``policy.json`` (:mod:`agents.policy_io`, what ``skyrelay evaluate``
+Output folder: ``policy.zip`` + ``policy.json`` (:mod:`agents.learn.policy_io`, what ``skyrelay evaluate``
 loads), ``learning_curve.png`` (BC / DAgger: the loss curves; PPO: episode returns),
 ``bc_curves.png`` (when BC ran), ``report.json`` (every stage's numbers and timings, the
 evaluation), ``config.yaml`` (the resolved config), ``tb/`` (TensorBoard, with ``tensorboard:
@@ -51,17 +50,14 @@ true``; needs the ``tensorboard`` package), ``checkpoint/``.
 
 from __future__ import annotations
 
-import argparse
-import contextlib
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from agents.train_config import LearnConfig, LearnConfigError, load_learn_config
-from agents.train_eval import evaluate, plot_curves
-from agents.train_rl import ppo_scenarios, ppo_stage
-from agents.train_stages import (
+from agents.learn.config import LearnConfig, LearnConfigError, load_learn_config
+from agents.learn.final_evaluation import evaluate, plot_curves
+from agents.learn.rl import ppo_scenarios, ppo_stage
+from agents.learn.stages import (
     TensorBoardLog,
     TrainRun,
     bc_stage,
@@ -75,12 +71,7 @@ from agents.train_stages import (
     write_json,
 )
 
-__all__ = [
-    "add_arguments",
-    "main",
-    "run",
-    "train",
-]
+__all__ = ["train"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -92,8 +83,8 @@ def train(cfg: LearnConfig) -> dict[str, Any]:
     """Run every stage of ``cfg.algo`` (resuming finished ones), save the policy, evaluate; the report."""
     import torch
 
-    from agents.bc import make_ppo_model
-    from agents.policy_io import PolicyAgent, save_policy
+    from agents.learn.bc import make_ppo_model
+    from agents.learn.policy_io import PolicyAgent, save_policy
     from envs.relay_env import parallel_env
     from envs.scenario.model import default_scenario, load_scenario
 
@@ -153,59 +144,3 @@ def train(cfg: LearnConfig) -> dict[str, Any]:
     finally:
         tb.close()
     return report
-
-
-# --------------------------------------------------------------------------------------------
-# Command line
-# --------------------------------------------------------------------------------------------
-
-
-DESCRIPTION = "Train a relay policy: algo bc | dagger | ppo | bc_ppo (one YAML config per run)."
-
-
-def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """The options of ``skyrelay train CONFIG``."""
-    p.add_argument("config", help="train YAML with an algo key (configs/bc.yaml, dagger.yaml, bc_ppo.yaml)")
-    p.add_argument("--output-dir", default=None, help="override output_dir")
-    p.add_argument("--seed", type=int, default=None, help="override seed")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    return p
-
-
-def run(args: argparse.Namespace) -> int:
-    """``skyrelay train CONFIG``: exit 0 done, 2 bad input (one line on stderr)."""
-    from agents.demos_config import DemosConfigError
-    from agents.demos_format import DatasetError
-    from agents.policy_io import PolicyFormatError
-    from baselines.planner import PlannerConfigError
-    from envs.scenario.model import ScenarioError
-
-    try:
-        cfg = load_learn_config(args.config, output_dir=args.output_dir, seed=args.seed,
-                                progress=False if args.no_progress else None)
-        report = train(cfg)
-    except (LearnConfigError, DemosConfigError, DatasetError, ScenarioError, PlannerConfigError,
-            PolicyFormatError) as exc:
-        print(f"skyrelay train: error: {exc}", file=sys.stderr)
-        return 2
-    out = Path(cfg.output_dir)
-    ev = report["evaluation"]["mean"]
-    line = f"{cfg.algo}: policy in {out / 'policy.zip'}"
-    with contextlib.suppress(KeyError, TypeError):
-        line += (f"; evaluation ({cfg.link_mode}): chain up {ev['policy']['steps_chain_up_itm']:.1f} steps, "
-                 f"J_itm {ev['policy']['J_itm']:.1f}")
-        if "random" in ev:
-            line += (f" (random: chain up {ev['random']['steps_chain_up_itm']:.1f}, "
-                     f"J_itm {ev['random']['J_itm']:.1f})")
-    print(line)
-    print(f"wrote {out / 'report.json'}, {out / 'learning_curve.png'}")
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m agents.train CONFIG [options]``."""
-    return run(add_arguments(argparse.ArgumentParser(prog="skyrelay train", description=DESCRIPTION)).parse_args(argv))
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

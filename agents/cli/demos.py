@@ -38,9 +38,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """The ``demos`` subcommand; returns the exit status."""
-    from agents.demos import generate
-    from agents.demos_config import DemosConfigError, load_demos_config
-    from agents.demos_format import DatasetError
+    from agents.demos.generate import generate
+    from agents.demos.config import DemosConfigError, load_demos_config
+    from agents.demos.format import DatasetError
 
     err = sys.stderr
     try:
@@ -56,8 +56,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"failed: {key}: {reason}", file=err)
     print(summary.line())
     if args.minari:
-        from agents.demos_data import DemoDataset
-        from agents.demos_minari import export_minari
+        from agents.demos.data import DemoDataset
+        from agents.demos.minari_export import export_minari
 
         try:
             ds = export_minari(DemoDataset.open(args.out), args.minari)

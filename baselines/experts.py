@@ -37,11 +37,12 @@ from pathlib import Path
 from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
 from baselines.plan import Plan
 from baselines.planner import NoPlanError, PlannerSettings, load_planner_settings, replan
 from envs.core.chain import n_directed_hops
+from envs.core.spec import SpecModel
 from envs.mission.world import World
 
 __all__ = [
@@ -74,7 +75,7 @@ class ExpertError(RuntimeError):
         self.step = step
 
 
-class ExpertConfig(BaseModel):
+class ExpertConfig(SpecModel):
     """Which expert and its settings (the ``expert:`` block of a demonstrations config).
 
     Attributes:
@@ -87,8 +88,6 @@ class ExpertConfig(BaseModel):
         execute_steps: receding horizon: steps taken from each window (``<= horizon_steps``).
         carry_radii: receding horizon: start each window from the radii of the previous one.
     """
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     kind: ExpertKind = "receding_horizon"
     planner: str | None = None

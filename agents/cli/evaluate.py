@@ -1,0 +1,59 @@
+"""``skyrelay evaluate CONFIG --out DIR``: the benchmark of every method on a held-out suite
+(:func:`agents.evaluate.run.evaluate`).
+
+Options: ``--cache DIR`` (plans and receding-horizon rollouts, reused on rerun; default
+``<parent of --out>/evaluate_cache``), ``--methods a,b`` (a subset of the config's methods, by
+name), ``--max-scenarios N`` (the first N scenarios), ``--no-progress``.
+
+Exit status: 0 done; 1 when no run succeeded; 2 bad input (a bad config, an unknown method, a
+missing or unusable checkpoint, an ``obs_version`` the environment lacks, an output folder that
+cannot be used), one line ``skyrelay: error: ...`` on stderr and nothing written to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+__all__ = ["add_parser", "one_line", "run"]
+
+
+def one_line(message: str) -> str:
+    """A message on one line: its non-empty lines joined by "; " (a YAML error's caret line dropped)."""
+    parts = [ln.strip() for ln in message.splitlines()]
+    return "; ".join(p for p in parts if p and set(p) != {"^"})
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``evaluate`` subcommand to an ``argparse`` subparsers object."""
+    p = subparsers.add_parser("evaluate", help="benchmark the planner, experts, heuristics and learned policies "
+                              "on a held-out suite", description=__doc__.split("\n\n")[0])
+    p.add_argument("config", help="held-out suite YAML, e.g. configs/heldout.yaml")
+    p.add_argument("--out", required=True, help="output folder (CSV, table.md, plots, manifest)")
+    p.add_argument("--cache", default=None, help="plan cache folder (default: <parent of --out>/evaluate_cache)")
+    p.add_argument("--methods", default=None, help="comma-separated method names (default: all of the config's)")
+    p.add_argument("--max-scenarios", type=int, default=None, help="evaluate only the first N scenarios")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """The ``evaluate`` subcommand; returns the exit status."""
+    from agents.evaluate.config import EvaluationError
+    from agents.evaluate.run import evaluate
+    from envs.core.fileio import OutputError
+
+    names = None if args.methods is None else [n.strip() for n in args.methods.split(",") if n.strip()]
+    try:
+        summary = evaluate(args.config, args.out, cache_dir=args.cache, methods=names,
+                           max_scenarios=args.max_scenarios, progress=not args.no_progress)
+    except (EvaluationError, OutputError) as exc:
+        print(f"skyrelay: error: {one_line(str(exc))}", file=sys.stderr)
+        return 2
+    for r in summary.rows:
+        if r["status"] != "ok":
+            print(f"failed: {r['scenario']} {r['method']} (seed {r['seed']}): {r['reason']}", file=sys.stderr)
+    print(f"evaluate: {summary.n_ok} run(s) ok, {summary.n_failed} failed; wrote {summary.out}")
+    return 0 if summary.n_ok else 1

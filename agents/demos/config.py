@@ -1,0 +1,153 @@
+"""The configuration of ``skyrelay demos`` (``configs/demos.yaml``, ``configs/demos_tiny.yaml``).
+
+A YAML file validated into :class:`DemosConfig`::
+
+    scenarios:
+      sampled:                      # seeded draws of envs.scenario.sampler.ScenarioSampler
+        - name: mixed               # key prefix: episodes are keyed mixed-000000, mixed-000001, ...
+          seeds: {start: 0, stop: 300}   # or a list: [0, 3, 7]
+          template: paper.yaml      # scenario the draws copy everything else from (default: the paper's)
+          overrides: {time: {horizon_s: 60.0}}   # deep-merged into the template before sampling
+          sampler: {n_uavs: [2, 4], n_no_fly: [0, 3]}   # SamplerConfig fields (ranges as [lo, hi])
+      files:                        # explicit scenario files
+        - path: paper.yaml
+          name: paper               # key (default: the file's stem)
+          seed: 0                   # the environment's reset seed (default 0)
+          overrides: {}             # deep-merged into the file's scenario
+    expert: {kind: receding_horizon, horizon_steps: 10, execute_steps: 1, planner: planner.yaml,
+             planner_overrides: {time_limit_s: 10}}
+    env: {link_mode: itm}
+    workers: 1                      # process pool size (--workers)
+    backend: process                # or ray (--backend)
+    ray: {address: null, max_retries: 3, num_cpus_per_task: null}
+
+The ``scenarios`` block is the scenario suite of :mod:`agents.suites`. Relative paths
+(``template``, ``path``, ``expert.planner``) are relative to the config file's folder.
+:meth:`DemosConfig.tasks` lists the scenarios as :class:`agents.suites.ScenarioTask` s, and
+:meth:`DemosConfig.digest` identifies what the dataset depends on (everything but the seed lists,
+the workers and the backend), so that a rerun into the same folder can tell a different config.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import Field
+
+from agents.suites import ScenarioSources, ScenarioTask, resolve, scenario_data, suite_tasks
+from baselines.experts import ExpertConfig
+from envs.core.fileio import load_spec
+from envs.core.spec import SpecModel
+
+__all__ = [
+    "DemosConfigError",
+    "EnvSettings",
+    "RaySettings",
+    "DemosConfig",
+    "load_demos_config",
+]
+
+
+class DemosConfigError(ValueError):
+    """An invalid demonstrations config; the message names the file, the field and the reason."""
+
+
+class EnvSettings(SpecModel):
+    """How the expert's plan is replayed: ``link_mode`` and ``obs_version`` (the observation layout
+    stored, 2 by default; 1 for models trained on the old layout) of :class:`envs.relay_env.RelayEnv`."""
+
+    link_mode: Literal["itm", "proxy"] = "itm"
+    obs_version: Literal[1, 2] = 2
+
+
+class RaySettings(SpecModel):
+    """The Ray backend (``--backend ray``).
+
+    Attributes:
+        address: the cluster to join (``HOST:6379``, ``ray://HOST:10001`` or ``auto``), or
+            ``local`` (a new local instance with ``workers`` CPUs); None: ``RAY_ADDRESS`` if set,
+            else ``local``.
+        max_retries: times Ray re-runs a task whose worker died.
+        num_cpus_per_task: CPUs reserved per task; None: the planner's ``threads``.
+    """
+
+    address: str | None = None
+    max_retries: int = Field(3, ge=0, le=100)
+    num_cpus_per_task: float | None = Field(None, gt=0)
+
+
+class DemosConfig(SpecModel):
+    """A validated demonstrations config (see the module docstring).
+
+    Attributes:
+        source_dir: the config file's folder (relative paths are resolved against it).
+    """
+
+    scenarios: ScenarioSources
+    expert: ExpertConfig = ExpertConfig()
+    env: EnvSettings = EnvSettings()
+    workers: int = Field(1, ge=1, le=1024)
+    backend: Literal["process", "ray"] = "process"
+    ray: RaySettings = RaySettings()
+    source_dir: str = "."
+
+    def resolve(self, path: str) -> Path:
+        """``path`` as given when absolute, else relative to the config file's folder."""
+        return resolve(self.source_dir, path)
+
+    def tasks(self) -> list[ScenarioTask]:
+        """Every scenario of the config, in order (sampled blocks, then files;
+        :func:`agents.suites.suite_tasks`).
+
+        Raises:
+            DemosConfigError: two scenarios with the same key, an unreadable scenario file.
+        """
+        return suite_tasks(self.scenarios, self.source_dir, error=DemosConfigError)
+
+    def _scenario_data(self, path: str, overrides: dict[str, Any]) -> dict[str, Any]:
+        return scenario_data(path, overrides, self.source_dir, error=DemosConfigError)
+
+    def digest(self) -> str:
+        """sha256 of what the dataset depends on: scenario sources (file contents, templates,
+        overrides, sampler ranges; not the seed lists), the expert with its resolved planner
+        settings, the replay settings."""
+        data = self.model_dump(mode="json", exclude={"workers", "backend", "ray", "source_dir"})
+        for block in data["scenarios"]["sampled"]:
+            block.pop("seeds")
+            if block.get("template"):
+                block["template"] = self._scenario_data(block["template"], {})
+        for f in data["scenarios"]["files"]:
+            f["content"] = self._scenario_data(f["path"], f["overrides"])
+            f.pop("path")
+        for item in data["scenarios"]["sampled"] + data["scenarios"]["files"]:
+            for d in (item.get("template"), item.get("content")):
+                if isinstance(d, dict):
+                    d.pop("_source_dir", None)
+        data["expert"]["planner_settings"] = self.expert.planner_settings(self.source_dir).model_dump(mode="json")
+        if data["env"].get("obs_version") == 1:
+            data["env"].pop("obs_version")  # obs_version 1 is not in the digest: a dataset recorded without the key resumes
+        text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def load_demos_config(path: str | Path) -> DemosConfig:
+    """Read and validate a demonstrations config.
+
+    Raises:
+        DemosConfigError: unreadable or malformed YAML, unknown keys, invalid values (every bad
+            field named), scenario files that cannot be read, invalid planner settings.
+    """
+    from baselines.planner import PlannerConfigError
+
+    p = Path(path)
+    cfg = load_spec(p, DemosConfig, what="demonstrations config", error=DemosConfigError,
+                    extra={"source_dir": str(p.resolve().parent)})
+    try:
+        cfg.expert.planner_settings(cfg.source_dir)
+    except PlannerConfigError as exc:
+        raise DemosConfigError(f"{p}: expert.planner: {exc}") from None
+    cfg.tasks()  # scenario files readable, keys distinct
+    return cfg
