@@ -30,7 +30,6 @@ of the machine: those episodes can differ between runs (recorded per label and e
 
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import sys
 import time
@@ -43,11 +42,11 @@ from typing import Any, Callable, Iterable, Iterator
 import numpy as np
 
 from agents.demos.config import DemosConfig
-from agents.suites import ScenarioTask, build_scenario
 from agents.demos.format import (
     EPISODES,
     FORMAT,
     FORMAT_VERSION,
+    HEADER,
     DatasetError,
     EpisodeData,
     append_manifest,
@@ -57,6 +56,8 @@ from agents.demos.format import (
     write_header,
     write_shard,
 )
+from agents.resumable import ResumableFolder
+from agents.suites import ScenarioTask, build_scenario
 from baselines.experts import ExpertConfig, ExpertRollout, make_expert
 from baselines.planner import PlannerSettings
 
@@ -438,39 +439,23 @@ class GenerationSummary:
                 f"scenarios; {self.transitions} agent-steps written in {self.seconds:.1f} s -> {self.out}")
 
 
-class _Lock:
-    """An exclusive ``flock`` on ``DIR/.lock`` (released by the kernel if the process dies)."""
-
-    def __init__(self, root: Path) -> None:
-        self.fh = open(root / ".lock", "a+b")
-        try:
-            fcntl.flock(self.fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            self.fh.close()
-            raise DatasetError(f"{root}: another skyrelay demos run is writing this folder") from None
-
-    def release(self) -> None:
-        fcntl.flock(self.fh.fileno(), fcntl.LOCK_UN)
-        self.fh.close()
-
-
-def _prepare(root: Path, config: DemosConfig) -> None:
-    """Create the folder, check or write its header, drop leftovers of a killed run."""
-    (root / EPISODES).mkdir(parents=True, exist_ok=True)
-    digest = config.digest()
-    if (root / "dataset.json").exists():
-        head = read_header(root)
-        if head.get("config_digest") != digest:
-            raise DatasetError(
-                f"{root} holds a dataset of another config (digest {str(head.get('config_digest'))[:12]}, this config "
-                f"{digest[:12]}): the expert, scenario sources or replay settings differ; use a new --out"
-            )
-    else:
-        write_header(root, {"config_digest": digest, "config": config.model_dump(mode="json", exclude={"source_dir"}),
-                            "created_by": "skyrelay demos"})
-    repair_manifest(root)
-    for tmp in (root / EPISODES).glob(".*.tmp"):
-        tmp.unlink(missing_ok=True)
+def _open_folder(root: Path, config: DemosConfig) -> ResumableFolder:
+    """Create and lock the dataset folder, check or write its header (:class:`agents.resumable.ResumableFolder`,
+    the header ``dataset.json`` as its state), drop leftovers of a killed run."""
+    folder = ResumableFolder(
+        root, state_file=HEADER, digest=config.digest(), digest_key="config_digest", what="dataset",
+        command="skyrelay demos", error=DatasetError, read=read_header, write=write_header,
+        hint=": the expert, scenario sources or replay settings differ; use a new --out",
+    ).open({"config": config.model_dump(mode="json", exclude={"source_dir"}), "created_by": "skyrelay demos"})
+    try:
+        (root / EPISODES).mkdir(parents=True, exist_ok=True)
+        repair_manifest(root)
+        for tmp in (root / EPISODES).glob(".*.tmp"):
+            tmp.unlink(missing_ok=True)
+    except BaseException:
+        folder.close()
+        raise
+    return folder
 
 
 def _check_same_scenarios(root: Path, tasks: list[ScenarioTask]) -> None:
@@ -545,11 +530,8 @@ def generate(
     workers = config.workers if workers is None else int(workers)
     backend = config.backend if backend is None else backend
     spec = GenerationSpec.of(config)
-    root.mkdir(parents=True, exist_ok=True)
-    lock = _Lock(root)
     summary = GenerationSummary(n_tasks=len(tasks), out=str(root))
-    try:
-        _prepare(root, config)
+    with _open_folder(root, config):
         todo = _todo(root, tasks, retry_failed)
         if todo:
             _check_same_scenarios(root, tasks)
@@ -574,8 +556,6 @@ def generate(
             close = getattr(results, "close", None)
             if close is not None:
                 close()
-    finally:
-        lock.release()
     summary.seconds = time.perf_counter() - t0
     return summary
 

@@ -143,4 +143,5 @@ def train(cfg: LearnConfig) -> dict[str, Any]:
         run.finish("evaluation", {"seconds": report["evaluation"]["seconds"]})
     finally:
         tb.close()
+        run.close()
     return report

@@ -3,8 +3,9 @@ preflight, the demonstrations, behaviour cloning, DAgger (:func:`agents.learn.ru
 that order; PPO is in :mod:`agents.learn.rl`, the evaluation in :mod:`agents.learn.final_evaluation`).
 
 Every stage is resumable: it checkpoints into ``<output_dir>/checkpoint/`` and records itself as
-done in ``checkpoint/run.json`` (:class:`TrainRun`), so that rerunning the same command skips or
-continues it.
+done in ``checkpoint/run.json`` (:class:`TrainRun`, on the resumable run folder of
+:mod:`agents.resumable` that ``skyrelay demos`` uses too), so that rerunning the same command skips
+or continues it.
 """
 
 from __future__ import annotations
@@ -18,8 +19,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-from baselines.experts import ExpertConfig
 from agents.learn.config import LearnConfig, LearnConfigError
+from agents.resumable import ResumableFolder
+from baselines.experts import ExpertConfig
 from envs.core.fileio import write_atomic
 
 __all__ = [
@@ -113,35 +115,29 @@ def scenario_id(meta: dict[str, Any]) -> dict[str, Any]:
 
 
 class TrainRun:
-    """``<output_dir>``: the config digest and the finished stages in ``checkpoint/run.json``.
+    """``<output_dir>`` of a training run: a :class:`agents.resumable.ResumableFolder` whose state,
+    ``checkpoint/run.json``, holds the config digest and the finished stages; ``config.yaml`` the
+    resolved config. Locked while the run writes (:meth:`close` releases it).
 
     Raises:
-        LearnConfigError: the folder holds a run of another config.
+        LearnConfigError: the folder holds a run of another config, or another run writes it.
     """
 
     def __init__(self, cfg: LearnConfig) -> None:
         self.cfg = cfg
         self.out = Path(cfg.output_dir)
         self.ckpt = self.out / CHECKPOINT
-        self.ckpt.mkdir(parents=True, exist_ok=True)
-        state_path = self.ckpt / "run.json"
-        digest = cfg.digest()
-        if state_path.exists():
-            self.state = json.loads(state_path.read_text())
-            if self.state.get("digest") != digest:
-                raise LearnConfigError(
-                    f"{self.out} holds a run of another config (digest {str(self.state.get('digest'))[:12]}, this "
-                    f"config {digest[:12]}); use another output_dir or delete {self.ckpt}")
-            self.resumed = True
-        else:
-            self.state = {"digest": digest, "algo": cfg.algo, "done": {}}
-            self.resumed = False
-            self.save()
+        self.folder = ResumableFolder(
+            self.out, state_file=f"{CHECKPOINT}/run.json", digest=cfg.digest(), what="run", command="skyrelay train",
+            error=LearnConfigError, hint=f"; use another output_dir or delete {self.ckpt}",
+        ).open({"algo": cfg.algo, "done": {}})
+        self.state = self.folder.state
+        self.resumed = self.folder.resumed
         cfg_text = yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False).encode()
         write_atomic(self.out / "config.yaml", lambda fh: fh.write(cfg_text))
 
     def save(self) -> None:
-        write_json(self.ckpt / "run.json", self.state)
+        self.folder.save()
 
     def done(self, stage: str) -> dict[str, Any] | None:
         """The record of a finished stage, None if it has not finished."""
@@ -150,6 +146,10 @@ class TrainRun:
     def finish(self, stage: str, record: dict[str, Any]) -> None:
         self.state["done"][stage] = record
         self.save()
+
+    def close(self) -> None:
+        """Release the folder's lock."""
+        self.folder.close()
 
 
 # --------------------------------------------------------------------------------------------
