@@ -1,6 +1,6 @@
 """Simple hand-written policies for :class:`envs.relay_env.RelayEnv`: baselines and test fixtures.
 
-Interface (every policy here, and the learned-policy adapter of :mod:`agents.learn.ppo`)::
+Interface (every policy here, and the learned-policy adapter :class:`agents.learn.policy_io.PolicyAgent`)::
 
     obs, infos = env.reset(seed=seed)
     policy.reset(env)                      # after every env.reset(): reads the scenario and starts

@@ -1,7 +1,7 @@
-# Behaviour cloning of the receding-horizon expert (agents/train.py, agents/bc.py):
+# Behaviour cloning of the receding-horizon expert (agents/learn/runner.py, agents/learn/bc.py):
 #   skyrelay demos configs/demos.yaml --out runs/demos     # the demonstrations first (resumable)
 #   skyrelay train configs/bc.yaml                         # then this; rerun the same line to resume
-# Every key is a field of agents.learn.runner.LearnConfig (unknown keys are rejected); paths are relative
+# Every key is a field of agents.learn.config.LearnConfig (unknown keys are rejected); paths are relative
 # to this file's folder.
 algo: bc
 seed: 0
@@ -14,7 +14,7 @@ ppo:                              # the network (the policy of an SB3 PPO model)
   net_arch: [128, 128]
   log_std_init: -1.0
 bc:
-  loss: mse                       # on the Gaussian's mean (why: agents/bc.py); or nll
+  loss: mse                       # on the Gaussian's mean (why: agents/learn/bc.py); or nll
   epochs: 300
   batch_size: 512
   learning_rate: 1.0e-3

@@ -2,7 +2,7 @@
 # training set (configs/demos_reference.yaml), one run per training seed (--seed 0, 1, 2):
 #   skyrelay demos configs/demos_reference.yaml --out runs/demos_reference
 #   skyrelay train configs/bc_headline.yaml --seed 0 --output-dir runs/bc_headline_s0
-# Every key is a field of agents.learn.runner.LearnConfig; paths are relative to this file's folder.
+# Every key is a field of agents.learn.config.LearnConfig; paths are relative to this file's folder.
 algo: bc
 seed: 0
 output_dir: runs/bc_headline

@@ -1,4 +1,4 @@
-# PPO initialised from behaviour cloning (agents/train.py): BC first, then PPO whose policy starts
+# PPO initialised from behaviour cloning (agents/learn/runner.py): BC first, then PPO whose policy starts
 # as the BC weights, kept near the expert early by a decaying BC term and a value warm-up.
 #   skyrelay train configs/bc_ppo.yaml     # after skyrelay demos configs/demos.yaml --out runs/demos
 algo: bc_ppo

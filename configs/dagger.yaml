@@ -1,4 +1,4 @@
-# DAgger (agents/dagger.py): BC on the demonstrations, then rounds of rollouts of the current
+# DAgger (agents/learn/dagger.py): BC on the demonstrations, then rounds of rollouts of the current
 # policy whose states the receding-horizon expert labels, aggregated and retrained.
 #   skyrelay train configs/dagger.yaml     # after skyrelay demos configs/demos.yaml --out runs/demos
 algo: dagger

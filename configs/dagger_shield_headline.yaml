@@ -1,5 +1,5 @@
 # DAgger as configs/dagger_headline.yaml, its rollouts flown behind the safety shield
-# (envs/safety.py; agents/dagger.py): the episodes run to their end, and the states labelled are the
+# (envs/safety.py; agents/learn/dagger.py): the episodes run to their end, and the states labelled are the
 # ones the shielded policy visits, as in the `*_shield` rows of `skyrelay evaluate`. The labels stay
 # the expert's and the policy trained is the unshielded one. One run per training seed:
 #   skyrelay demos configs/demos_reference.yaml --out runs/demos_reference

@@ -1,6 +1,6 @@
-"""The ``skyrelay`` command line: one module per subcommand.
+"""The ``skyrelay`` command line.
 
-Subcommands:
+Subcommands (one module each):
 
 - ``skyrelay scenario show CONFIG [--map PNG]`` (:mod:`agents.cli.scenario`): validate a scenario,
   print it with terrain statistics, write a map.

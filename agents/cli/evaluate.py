@@ -1,7 +1,6 @@
-"""``skyrelay evaluate CONFIG --out DIR``: the benchmark of every method on a held-out suite
-(:func:`agents.evaluate.run.evaluate`).
+"""``skyrelay evaluate CONFIG --out DIR``: the benchmark of every method on a held-out suite.
 
-Options: ``--cache DIR`` (plans and receding-horizon rollouts, reused on rerun; default
+The run itself is :func:`agents.evaluate.run.evaluate`. Options: ``--cache DIR`` (plans and receding-horizon rollouts, reused on rerun; default
 ``<parent of --out>/evaluate_cache``), ``--methods a,b`` (a subset of the config's methods, by
 name), ``--max-scenarios N`` (the first N scenarios), ``--no-progress``.
 

@@ -57,7 +57,7 @@ class DemosConfigError(ValueError):
 
 class EnvSettings(SpecModel):
     """How the expert's plan is replayed: ``link_mode`` and ``obs_version`` (the observation layout
-    stored, 2 by default; 1 for models trained on the old layout) of :class:`envs.relay_env.RelayEnv`."""
+    stored, 2 by default; 1 for models trained on layout 1) of :class:`envs.relay_env.RelayEnv`."""
 
     link_mode: Literal["itm", "proxy"] = "itm"
     obs_version: Literal[1, 2] = 2

@@ -56,7 +56,7 @@ __all__ = [
 
 FORMAT = "skyrelay-demos"
 FORMAT_VERSION = 2
-"""Written by this code. Version 2 (issue 13) records the observation layout of the stored ``obs``
+"""Written by this code. Version 2 records the observation layout of the stored ``obs``
 (``meta.obs_version``, ``meta.terrain_lookahead_s``; the config's ``env.obs_version``); version 1
 shards have the version-1 observation and lack those keys."""
 READ_VERSIONS = (1, 2)
@@ -143,7 +143,7 @@ def read_shard(path: str | Path) -> EpisodeData:
 
 
 def obs_version_of(meta: dict[str, Any]) -> int:
-    """The observation layout of a shard's ``obs`` (1 for format-1 shards, which predate version 2)."""
+    """The observation layout of a shard's ``obs`` (1 for format-1 shards, which do not record it)."""
     return int(meta.get("obs_version", 1))
 
 

@@ -20,6 +20,7 @@ is validated into :class:`HeldoutConfig`::
     env: {link_mode: itm}
     stats: {confidence: 0.95, n_boot: 2000, seed: 0}
     trajectory_plots: 3           # traj_<scenario>.png for the first 3 scenarios
+    chain_target: 0.9             # bars.png: the chain-up fraction of the planner's to reach (null: no line)
     plot_methods: null            # methods drawn beside the planner (null: the policies, else straight_line)
     training_configs: null        # the configs whose seeds must not be held out (null: DEFAULT_TRAINING_GLOBS)
 
@@ -42,11 +43,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, ValidationError, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from agents.suites import ScenarioSources, ScenarioTask, SeedRange, suite_tasks
 from baselines.experts import ExpertConfig
-from envs.core.fileio import load_spec, read_yaml
+from envs.core.fileio import load_spec, read_yaml, validate_spec
 from envs.core.spec import SpecModel
 
 __all__ = [
@@ -185,6 +186,8 @@ class HeldoutConfig(SpecModel):
     env: EvalEnvSettings = EvalEnvSettings()
     stats: StatsSettings = StatsSettings()
     trajectory_plots: int = Field(3, ge=0, le=1000)
+    chain_target: float | None = Field(0.9, gt=0.0, description="the chain-up steps, as a fraction of the "
+                                       "planner's, a method should reach: a dashed line in bars.png (null: none)")
     plot_methods: list[str] | None = None
     training_configs: list[str] | None = None
     source_dir: str = "."
@@ -317,9 +320,10 @@ def _seed_values(v: Any) -> list[int] | None:
         return list(v)
     if isinstance(v, dict) and set(v) <= {"start", "stop"} and "stop" in v:
         try:
-            return list(range(SeedRange.model_validate(v).start, SeedRange.model_validate(v).stop))
-        except ValidationError:
+            r = validate_spec(SeedRange, v, title="seeds")
+        except ValueError:
             return None
+        return list(range(r.start, r.stop))
     return None
 
 

@@ -324,10 +324,11 @@ def write_png(fig: Any, path: Path, dpi: int = 110) -> Path:
 
 def bars_figure(aggs: list[dict[str, Any]], methods: Sequence[str], *,
                 chain_vs_planner: dict[str, tuple[float, float, float]] | None = None,
-                target: float = 0.9) -> Any:
+                target: float | None = 0.9) -> Any:
     """Per-method bars (IQM) with their intervals: normalised score and chain-up fraction, and with
     ``chain_vs_planner`` (method -> (ratio, lo, hi)) a third panel: the chain-up steps as a fraction of
-    the planner's, the interval over scenarios, and the issue's ``target`` as a dashed line."""
+    the planner's, the interval over scenarios, and ``target`` (the fraction a method should reach,
+    the config's ``chain_target``; None: no line) as a dashed line."""
     panels = 3 if chain_vs_planner else 2
     fig = _figure(max(6.0, (0.6 * panels) * len(methods) + 3.0), 4.0)
     idx = {(a["method"], a["metric"]): a for a in aggs}
@@ -358,8 +359,9 @@ def bars_figure(aggs: list[dict[str, Any]], methods: Sequence[str], *,
         ax.bar(x, shown, color="tab:green", alpha=0.75)
         ax.errorbar(x, shown, yerr=np.clip(err, 0.0, None), fmt="none", ecolor="k", capsize=4, lw=1)
         ax.axhline(1.0, color="k", lw=0.6)
-        ax.axhline(target, color="tab:red", lw=0.8, ls="--", label=f"target {target:g}")
-        ax.legend(fontsize=7, loc="upper left")
+        if target is not None:
+            ax.axhline(target, color="tab:red", lw=0.8, ls="--", label=f"target {target:g}")
+            ax.legend(fontsize=7, loc="upper left")
         ax.set_xticks(x, list(methods), rotation=30, ha="right", fontsize=8)
         ax.set_title("chain-up steps (ITM), of the planner's: 95 % CI over scenarios", fontsize=9)
     return fig

@@ -21,6 +21,33 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
+from agents.evaluate.config import (
+    DisjointReport,
+    EvaluationError,
+    HeldoutConfig,
+    MethodSpec,
+    check_disjoint,
+    load_heldout_config,
+)
+from agents.evaluate.methods import Checkpoint, MethodContext, Run, load_checkpoint, run_method
+from agents.evaluate.report import (
+    ROW_FIELDS,
+    aggregate_rows,
+    bars_figure,
+    chain_by_scenario_markdown,
+    method_summary,
+    normalise,
+    run_rows,
+    table_markdown,
+    trajectory_figure,
+    write_csv,
+    write_png,
+)
+from agents.suites import ScenarioTask, build_scenario
+from envs.core.fileio import MANIFEST, RunFolder, check_output_folder, write_atomic
+from envs.mission.world import World
+from envs.scenario.model import ScenarioError
+
 __all__ = ["EvaluationSummary", "evaluate", "is_run_file"]
 
 _OUTPUTS = ("per_scenario.csv", "aggregate.csv", "table.md", "bars.png", "evaluation.json")
@@ -29,8 +56,6 @@ _OUTPUTS = ("per_scenario.csv", "aggregate.csv", "table.md", "bars.png", "evalua
 def is_run_file(name: str) -> bool:
     """Whether a file name in ``--out`` belongs to a ``skyrelay evaluate`` run (or is a temporary
     file of one)."""
-    from envs.core.fileio import MANIFEST
-
     if name in (*_OUTPUTS, MANIFEST):
         return True
     if name.startswith("traj_") and name.endswith(".png"):
@@ -92,31 +117,6 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
         envs.core.fileio.OutputError: ``out`` cannot be used.
     """
     started = _provenance_now()
-    from agents.suites import build_scenario
-    from agents.evaluate.config import EvaluationError, check_disjoint, load_heldout_config
-    from agents.evaluate.methods import (
-        MethodContext,
-        Run,
-        load_checkpoint,
-        run_method,
-    )
-    from agents.evaluate.report import (
-        ROW_FIELDS,
-        aggregate_rows,
-        bars_figure,
-        chain_by_scenario_markdown,
-        method_summary,
-        normalise,
-        run_rows,
-        table_markdown,
-        trajectory_figure,
-        write_csv,
-        write_png,
-    )
-    from envs.core.fileio import RunFolder, check_output_folder, write_atomic
-    from envs.mission.world import World
-    from envs.scenario.model import ScenarioError
-
     stream = stream if stream is not None else sys.stdout
     cfg = load_heldout_config(config)
     specs = cfg.selected_methods(methods)
@@ -128,6 +128,35 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
     disjoint = check_disjoint(cfg)
     for line in disjoint.lines():
         print(line, file=stream)
+    checkpoints = _load_checkpoints(cfg, specs)
+    tasks = cfg.tasks()[: max_scenarios or None]
+    with RunFolder(out, is_run_file, what="--out") as folder:
+        assert folder.staging is not None
+        rows = _fly(cfg, specs, tasks, cache, checkpoints, folder.staging, progress)
+        run_rec = _run_record(started)
+        header = _table_header(config, tasks, specs, disjoint, run_rec)
+        table, aggs = _write_results(folder.staging, cfg, specs, rows, header=header)
+        meta = {
+            "config": str(Path(config).resolve()),
+            "validated_config": cfg.model_dump(mode="json"),
+            "methods": [m.name for m in specs],
+            "scenarios": [t.key for t in tasks],
+            "cache": str(cache.resolve()),
+            "disjoint": {"ok": disjoint.ok, "lines": disjoint.lines()},
+            "run": run_rec,
+        }
+        text = json.dumps(meta, indent=1, default=str).encode("utf-8")
+        write_atomic(folder.staging / "evaluation.json", lambda fh: fh.write(text))
+        files = sorted(p.name for p in folder.staging.iterdir() if not p.name.startswith("."))
+        n_ok = sum(1 for r in rows if r["status"] == "ok")
+        folder.commit({"status": "done", "runs_ok": n_ok, "runs_failed": len(rows) - n_ok})
+    print(table, file=stream)
+    return EvaluationSummary(out=out, rows=rows, aggregates=aggs, table=table, disjoint=disjoint.lines(), n_ok=n_ok,
+                             n_failed=len(rows) - n_ok, files=files)
+
+
+def _load_checkpoints(cfg: HeldoutConfig, specs: list[MethodSpec]) -> dict[Path, Checkpoint]:
+    """Every checkpoint the policy methods name, loaded once (resolved path -> checkpoint)."""
     checkpoints = {}
     for m in specs:
         for raw in m.checkpoint_list():
@@ -137,76 +166,74 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
         import torch
 
         torch.set_num_threads(1)
-    tasks = cfg.tasks()[: max_scenarios or None]
-    names = [m.name for m in specs]
-    planner = next((m.name for m in specs if m.kind == "planner"), None)
-    random = next((m.name for m in specs if m.kind == "random" and not m.shield), None)
+    return checkpoints
+
+
+def _fly(cfg: HeldoutConfig, specs: list[MethodSpec], tasks: list[ScenarioTask], cache: Path,
+         checkpoints: dict[Path, Checkpoint], staging: Path, progress: bool) -> list[dict[str, Any]]:
+    """Every (scenario, method) pair flown, the rows of ``per_scenario.csv`` (normalised); the
+    trajectory figures of the first ``trajectory_plots`` scenarios written into ``staging``."""
     panels = _plot_panels(cfg, specs)
     rows: list[dict[str, Any]] = []
-    with RunFolder(out, is_run_file, what="--out") as folder:
-        assert folder.staging is not None
-        staging = folder.staging
-        plotted = 0
-        bar = _bar(len(tasks) * len(specs), progress)
-        try:
-            for task in tasks:
-                try:
-                    world = World(build_scenario(task))
-                except ScenarioError as exc:
-                    for m in specs:
-                        rows.append({**dict.fromkeys(ROW_FIELDS, float("nan")), "scenario": task.key, "method": m.name,
-                                     "kind": m.kind, "seed": 0, "status": "failed", "reason": f"scenario: {exc}"})
-                        bar.update(1)
-                    continue
-                ctx = MethodContext(config=cfg, world=world, reset_seed=task.seed, cache_dir=cache,
-                                    checkpoints=checkpoints)
-                runs: dict[str, list[Run]] = {}
+    plotted = 0
+    bar = _bar(len(tasks) * len(specs), progress)
+    try:
+        for task in tasks:
+            try:
+                world = World(build_scenario(task))
+            except ScenarioError as exc:
                 for m in specs:
-                    bar.set_postfix_str(f"{task.key} {m.name}", refresh=False)
-                    runs[m.name] = run_method(m, ctx)
-                    rows += run_rows(task.key, world, runs[m.name])
+                    rows.append({**dict.fromkeys(ROW_FIELDS, float("nan")), "scenario": task.key, "method": m.name,
+                                 "kind": m.kind, "seed": 0, "status": "failed", "reason": f"scenario: {exc}"})
                     bar.update(1)
-                if plotted < cfg.trajectory_plots and panels:
-                    fig = trajectory_figure(world, task.key, [(n, runs[n][0]) for n in panels if runs.get(n)])
-                    write_png(fig, staging / f"traj_{task.key}.png")
-                    plotted += 1
-        finally:
-            bar.close()
-        normalise(rows, planner=planner, random=random)
-        st = cfg.stats
-        aggs = aggregate_rows(rows, names, confidence=st.confidence, n_boot=st.n_boot, seed=st.seed)
-        run_rec = _run_record(started)
-        header = [f"# skyrelay evaluate {Path(config).name}: {len(tasks)} scenario(s), {len(names)} method(s)", "",
-                  f"run: {run_rec['started_utc']}, code {run_rec['code']}, {run_rec['wall_s']:.0f} s, load "
-                  f"{run_rec['load_before']} before and {run_rec['load_after']} after (plans from the cache keep "
-                  f"their own timings)", "", *disjoint.lines()]
-        summaries = {m: method_summary(rows, m, planner, confidence=st.confidence, n_boot=st.n_boot, seed=st.seed)
-                     for m in names}
-        table = table_markdown(rows, aggs, names, planner=planner, header_lines=header, summaries=summaries)
-        table += "\n" + chain_by_scenario_markdown(rows, names)
-        write_csv(staging / "per_scenario.csv", rows, ROW_FIELDS)
-        write_csv(staging / "aggregate.csv", aggs, list(aggs[0]) if aggs else ["method", "metric"])
-        write_atomic(staging / "table.md", lambda fh: fh.write(table.encode("utf-8")))
-        ratios = {m: (sm["chain_vs_planner"], *sm["chain_vs_planner_ci"]) for m, sm in summaries.items()}
-        write_png(bars_figure(aggs, names, chain_vs_planner=ratios if planner is not None else None),
-                  staging / "bars.png")
-        meta = {
-            "config": str(Path(config).resolve()),
-            "validated_config": cfg.model_dump(mode="json"),
-            "methods": names,
-            "scenarios": [t.key for t in tasks],
-            "cache": str(cache.resolve()),
-            "disjoint": {"ok": disjoint.ok, "lines": disjoint.lines()},
-            "run": run_rec,
-        }
-        text = json.dumps(meta, indent=1, default=str).encode("utf-8")
-        write_atomic(staging / "evaluation.json", lambda fh: fh.write(text))
-        files = sorted(p.name for p in staging.iterdir() if not p.name.startswith("."))
-        n_ok = sum(1 for r in rows if r["status"] == "ok")
-        folder.commit({"status": "done", "runs_ok": n_ok, "runs_failed": len(rows) - n_ok})
-    print(table, file=stream)
-    return EvaluationSummary(out=out, rows=rows, aggregates=aggs, table=table, disjoint=disjoint.lines(), n_ok=n_ok,
-                             n_failed=len(rows) - n_ok, files=files)
+                continue
+            ctx = MethodContext(config=cfg, world=world, reset_seed=task.seed, cache_dir=cache, checkpoints=checkpoints)
+            runs: dict[str, list[Run]] = {}
+            for m in specs:
+                bar.set_postfix_str(f"{task.key} {m.name}", refresh=False)
+                runs[m.name] = run_method(m, ctx)
+                rows += run_rows(task.key, world, runs[m.name])
+                bar.update(1)
+            if plotted < cfg.trajectory_plots and panels:
+                fig = trajectory_figure(world, task.key, [(n, runs[n][0]) for n in panels if runs.get(n)])
+                write_png(fig, staging / f"traj_{task.key}.png")
+                plotted += 1
+    finally:
+        bar.close()
+    planner = next((m.name for m in specs if m.kind == "planner"), None)
+    random = next((m.name for m in specs if m.kind == "random" and not m.shield), None)
+    normalise(rows, planner=planner, random=random)
+    return rows
+
+
+def _table_header(config: str | Path, tasks: list[ScenarioTask], specs: list[MethodSpec], disjoint: DisjointReport,
+                  run_rec: dict[str, Any]) -> list[str]:
+    """The lines above ``table.md``'s table: what was run, when, on which code, under which load."""
+    return [f"# skyrelay evaluate {Path(config).name}: {len(tasks)} scenario(s), {len(specs)} method(s)", "",
+            f"run: {run_rec['started_utc']}, code {run_rec['code']}, {run_rec['wall_s']:.0f} s, load "
+            f"{run_rec['load_before']} before and {run_rec['load_after']} after (plans from the cache keep "
+            f"their own timings)", "", *disjoint.lines()]
+
+
+def _write_results(staging: Path, cfg: HeldoutConfig, specs: list[MethodSpec], rows: list[dict[str, Any]], *,
+                   header: list[str]) -> tuple[str, list[dict[str, Any]]]:
+    """``per_scenario.csv``, ``aggregate.csv``, ``table.md`` and ``bars.png`` into ``staging``;
+    returns the table's text and the aggregate rows."""
+    names = [m.name for m in specs]
+    planner = next((m.name for m in specs if m.kind == "planner"), None)
+    st = cfg.stats
+    aggs = aggregate_rows(rows, names, confidence=st.confidence, n_boot=st.n_boot, seed=st.seed)
+    summaries = {m: method_summary(rows, m, planner, confidence=st.confidence, n_boot=st.n_boot, seed=st.seed)
+                 for m in names}
+    table = table_markdown(rows, aggs, names, planner=planner, header_lines=header, summaries=summaries)
+    table += "\n" + chain_by_scenario_markdown(rows, names)
+    write_csv(staging / "per_scenario.csv", rows, ROW_FIELDS)
+    write_csv(staging / "aggregate.csv", aggs, list(aggs[0]) if aggs else ["method", "metric"])
+    write_atomic(staging / "table.md", lambda fh: fh.write(table.encode("utf-8")))
+    ratios = {m: (sm["chain_vs_planner"], *sm["chain_vs_planner_ci"]) for m, sm in summaries.items()}
+    write_png(bars_figure(aggs, names, chain_vs_planner=ratios if planner is not None else None,
+                          target=cfg.chain_target), staging / "bars.png")
+    return table, aggs
 
 
 def _provenance_now() -> dict[str, Any]:

@@ -191,6 +191,25 @@ def _evaluate(policy: Any, obs: Any, act: Any, kind: str, batch: int = 8192) -> 
 # --------------------------------------------------------------------------------------------
 
 
+def _train_epoch(policy: Any, opt: Any, obs: Any, act: Any, gen: Any, cfg: BCConfig) -> float:
+    """One pass over the training rows ``obs (M, D)``, ``act (M, 3)`` (tensors) in minibatches of
+    ``cfg.batch_size``, shuffled by ``gen``; the mean minibatch loss."""
+    import torch
+
+    policy.set_training_mode(True)
+    perm = torch.randperm(obs.shape[0], generator=gen)
+    losses = []
+    for i in range(0, obs.shape[0], cfg.batch_size):
+        idx = perm[i : i + cfg.batch_size]
+        loss = bc_loss(policy, obs[idx], act[idx], cfg.loss)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    policy.set_training_mode(False)
+    return float(np.mean(losses))
+
+
 def train_bc(
     policy: Any,
     train: tuple[np.ndarray, np.ndarray],
@@ -236,19 +255,17 @@ def train_bc(
     params = [p for n, p in policy.named_parameters() if cfg.loss == "nll" or n != "log_std"]
     opt = torch.optim.Adam(params, lr=cfg.learning_rate, weight_decay=cfg.weight_decay)
     gen = torch.Generator().manual_seed(int(seed))
-    hist = BCHistory(n_train=int(o_tr.shape[0]), n_val=int(o_va.shape[0]) if has_val else 0)
-    start = 0
     if resume is not None:
         policy.load_state_dict(resume["policy"])
         opt.load_state_dict(resume["optimizer"])
         gen.set_state(resume["generator"])
         hist = BCHistory.from_dict(resume["history"])
-        best_state = resume["best"]
-        start = int(resume["epoch"])
+        best_state, start = resume["best"], int(resume["epoch"])
     else:
+        hist = BCHistory(n_train=int(o_tr.shape[0]), n_val=int(o_va.shape[0]) if has_val else 0)
         hist.initial_val_loss, hist.initial_val_mse = _evaluate(policy, o_va, a_va, cfg.loss)
         hist.best_val_loss = hist.initial_val_loss if keep_initial else math.inf
-        best_state = copy.deepcopy(policy.state_dict())
+        best_state, start = copy.deepcopy(policy.state_dict()), 0
     t0 = time.perf_counter() - (hist.epochs[-1]["seconds"] if hist.epochs else 0.0)
     bar = None
     if progress:
@@ -256,24 +273,13 @@ def train_bc(
 
         bar = tqdm(total=cfg.epochs, initial=start, unit="epoch", desc="BC", dynamic_ncols=True, mininterval=0.5)
     since_best = start - hist.best_epoch
-    m = o_tr.shape[0]
     for epoch in range(start + 1, cfg.epochs + 1):
         if since_best >= cfg.patience:
             hist.stopped_early = True
             break
-        policy.set_training_mode(True)
-        perm = torch.randperm(m, generator=gen)
-        losses = []
-        for i in range(0, m, cfg.batch_size):
-            idx = perm[i : i + cfg.batch_size]
-            loss = bc_loss(policy, o_tr[idx], a_tr[idx], cfg.loss)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            losses.append(float(loss.detach()))
-        policy.set_training_mode(False)
+        train_loss = _train_epoch(policy, opt, o_tr, a_tr, gen, cfg)
         v_loss, v_mse = _evaluate(policy, o_va, a_va, cfg.loss)
-        row = {"epoch": epoch, "train_loss": float(np.mean(losses)), "val_loss": v_loss, "val_mse": v_mse,
+        row = {"epoch": epoch, "train_loss": train_loss, "val_loss": v_loss, "val_mse": v_mse,
                "seconds": time.perf_counter() - t0}
         hist.epochs.append(row)
         if v_loss < hist.best_val_loss - cfg.min_delta:

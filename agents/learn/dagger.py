@@ -14,18 +14,14 @@ real terrain (``recovery_labels``), the state is labelled with the recovery the 
 model implies: those UAVs climb at full vertical speed (action ``(0, 0, 1)``), the others hold the
 velocity they flew into the state. The planner cannot plan from such a state (its terrain rows
 (41) fail at the first step), and these are exactly the states where a cloned policy drifts into
-the ground; without them its crashes are never labelled (the headline runs,
-``configs/dagger_headline.yaml`` seeds 0-2: on the 38-episode reference set shipped before session 7, 17, 8 and 11
-of their 60 calls found no plan, every one such a state; on the whole 301-episode set,
-10, 2 and 3 calls found no plan, and 3, 1 and 3 of those states were labelled
-with the climb; their ``report.json``, ``dagger.failed`` and
-``dagger.recovery_labels``). Then the policy is trained again on
-the demonstrations plus every label so far (:func:`agents.learn.bc.train_bc`, warm start from the
+the ground; without them its crashes are never labelled (a run's ``report.json`` counts them:
+``dagger.failed`` and ``dagger.recovery_labels``). Then the policy is trained again on the
+demonstrations plus every label so far (:func:`agents.learn.bc.train_bc`, warm start from the
 current weights); the validation rows are the demonstrations' validation scenarios plus the labels
 of every ``val_every_scenario``-th training scenario, and the best epoch of the retraining is kept
 even when the weights it started from scored better (``keep_initial=False``: with the starting
-weights competing, early stopping kept the pre-DAgger policy in every measured round, so DAgger
-changed nothing).
+weights competing, early stopping tends to keep the policy from before the round, and the round
+then changes nothing).
 
 With ``shield: true`` the rollouts are flown behind the safety shield (:class:`envs.safety.ShieldedPolicy`,
 its default settings): the episodes run to their end instead of stopping at the policy's first crash,
@@ -48,6 +44,7 @@ from typing import Any
 import numpy as np
 from pydantic import Field
 
+from envs.core.command import actions_from_velocities
 from envs.core.spec import SpecModel
 
 __all__ = ["Aggregate", "DAggerConfig", "DAggerReport", "budget_exhausted", "dagger_round"]
@@ -176,9 +173,6 @@ def dagger_round(
     Returns:
         The round's record (also appended to ``report.rounds``).
     """
-    from baselines.experts import ExpertError, ExpertState
-    from envs.relay_env import parallel_env
-
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -194,43 +188,11 @@ def dagger_round(
         pilot = ShieldedPolicy(agent)
     shield_changed = 0
     for j in range(first_rollout, first_rollout + cfg.rollouts_per_round):
-        si = j % len(scenarios)
-        env = parallel_env(scenario=scenarios[si], **env_kwargs)
-        world = env.world
-        obs, infos = env.reset(seed=seed + j)
-        pilot.reset(env)
-        agents = list(env.possible_agents)
-        ret, up = 0.0, 0
-        while env.agents:
-            info = infos[agents[0]]
-            t = int(info["step"])
-            if report.left > 0 and t % cfg.label_every == 0:
-                t0 = time.perf_counter()
-                try:
-                    act = np.asarray(expert.label(world, ExpertState.from_info(info)).action, dtype=np.float64)
-                except ExpertError:
-                    act = None
-                report.label_seconds.append(time.perf_counter() - t0)
-                report.calls += 1
-                if act is None:
-                    report.failed += 1
-                    act = recovery_label(world, info, cfg.recovery_margin_m) if cfg.recovery_labels else None
-                    if act is not None:
-                        report.recovery += 1
-                if act is not None:
-                    o = np.stack([obs[a] for a in agents])
-                    for _ in range(cfg.label_weight):
-                        aggregate.add(o, act, rnd, si)
-                if bar is not None:
-                    bar.update(1)
-            actions = pilot.act(obs, infos)
-            obs, rew, _, _, infos = env.step(actions)
-            ret += float(rew[agents[0]])
-            up += int(bool(infos[agents[0]]["chain_up"]))
+        ret, up = _labelled_rollout(rnd, j, pilot, scenarios, expert, cfg, aggregate, report, bar,
+                                    env_kwargs=env_kwargs, seed=seed)
         returns.append(ret)
         chain.append(up)
         shield_changed += int(getattr(pilot, "n_changed", 0))
-        env.close()
     if bar is not None:
         bar.close()
     rec = {
@@ -249,6 +211,59 @@ def dagger_round(
     return rec
 
 
+def _labelled_rollout(rnd: int, j: int, pilot: Any, scenarios: list[Any], expert: Any, cfg: DAggerConfig,
+                      aggregate: Aggregate, report: DAggerReport, bar: Any, *, env_kwargs: dict[str, Any],
+                      seed: int) -> tuple[float, int]:
+    """Rollout ``j`` of the run flown by ``pilot``, every ``label_every``-th state labelled while the
+    budget lasts; returns the episode's team return and its chain-up steps."""
+    from envs.relay_env import parallel_env
+
+    si = j % len(scenarios)
+    env = parallel_env(scenario=scenarios[si], **env_kwargs)
+    world = env.world
+    obs, infos = env.reset(seed=seed + j)
+    pilot.reset(env)
+    agents = list(env.possible_agents)
+    ret, up = 0.0, 0
+    while env.agents:
+        info = infos[agents[0]]
+        if report.left > 0 and int(info["step"]) % cfg.label_every == 0:
+            act = _label(world, info, expert, cfg, report)
+            if act is not None:
+                o = np.stack([obs[a] for a in agents])
+                for _ in range(cfg.label_weight):
+                    aggregate.add(o, act, rnd, si)
+            if bar is not None:
+                bar.update(1)
+        actions = pilot.act(obs, infos)
+        obs, rew, _, _, infos = env.step(actions)
+        ret += float(rew[agents[0]])
+        up += int(bool(infos[agents[0]]["chain_up"]))
+    env.close()
+    return ret, up
+
+
+def _label(world: Any, info: dict[str, Any], expert: Any, cfg: DAggerConfig, report: DAggerReport) -> np.ndarray | None:
+    """One expert call from the state of ``info`` (counted in ``report``, timed): the first action of
+    its plan, ``(n_p, 3)``; where it finds no plan, the recovery label (if enabled and it applies),
+    else None."""
+    from baselines.experts import ExpertError, ExpertState
+
+    t0 = time.perf_counter()
+    try:
+        act = np.asarray(expert.label(world, ExpertState.from_info(info)).action, dtype=np.float64)
+    except ExpertError:
+        act = None
+    report.label_seconds.append(time.perf_counter() - t0)
+    report.calls += 1
+    if act is None:
+        report.failed += 1
+        act = recovery_label(world, info, cfg.recovery_margin_m) if cfg.recovery_labels else None
+        if act is not None:
+            report.recovery += 1
+    return act
+
+
 def recovery_label(world: Any, info: dict[str, Any], margin_m: float) -> np.ndarray | None:
     """The recovery label of a state the planner has no plan from (module docstring), ``(n_p, 3)``
     actions, or None when no UAV is below ``d_TIN + margin_m`` over the real terrain.
@@ -262,7 +277,7 @@ def recovery_label(world: Any, info: dict[str, Any], margin_m: float) -> np.ndar
     if not low.any():
         return None
     v_max = np.array([float(u.v_max_mps) for u in sc.uavs])
-    act = np.clip(np.asarray(info["velocities_mps"], dtype=float) / v_max[:, None], -1.0, 1.0)
+    act = actions_from_velocities(info["velocities_mps"], v_max)
     act[low] = (0.0, 0.0, 1.0)
     return act
 

@@ -88,10 +88,6 @@ def anchor_callback_class():
                 self._act = torch.as_tensor(self.demo[1], dtype=torch.float32)
 
         def _on_rollout_start(self) -> None:
-            import torch
-
-            from agents.learn.bc import bc_loss
-
             if self._frozen and self.model.num_timesteps >= self.cfg.vf_warmup_timesteps:
                 self._freeze(False)
             if self.model.num_timesteps == 0 or self._opt is None or self._frozen:
@@ -103,6 +99,17 @@ def anchor_callback_class():
                 return
             for g in self._opt.param_groups:
                 g["lr"] = self.lr * w
+            mse = self._bc_steps()
+            self.bc_losses.append({"timestep": int(self.model.num_timesteps), "weight": w, "bc_mse": mse})
+            self.logger.record("anchor/bc_weight", w)
+            self.logger.record("anchor/bc_mse", mse)
+
+        def _bc_steps(self) -> float:
+            """``bc_steps`` minibatch steps of the actor on the demonstrations' MSE; their mean loss."""
+            import torch
+
+            from agents.learn.bc import bc_loss
+
             pol = self.model.policy
             pol.set_training_mode(True)
             losses = []
@@ -115,10 +122,7 @@ def anchor_callback_class():
                 self._opt.step()
                 losses.append(float(loss.detach()))
             pol.set_training_mode(False)
-            self.bc_losses.append({"timestep": int(self.model.num_timesteps), "weight": w,
-                                   "bc_mse": float(np.mean(losses))})
-            self.logger.record("anchor/bc_weight", w)
-            self.logger.record("anchor/bc_mse", float(np.mean(losses)))
+            return float(np.mean(losses))
 
         def _on_step(self) -> bool:
             return True
@@ -189,13 +193,40 @@ def ppo_vec_env(cfg: LearnConfig, scenarios: list[Any]):
     return vec
 
 
+def _ppo_model(cfg: LearnConfig, run: TrainRun, model: Any, env: Any, tb_dir: Path | None, *, from_bc: bool,
+               resumed: bool) -> tuple[Any, Any, dict[str, Any]]:
+    """(PPO model, its training env, the episode log state): from the checkpoint when ``resumed``
+    (the reward normaliser's statistics too), else new, from scratch or from ``model``'s BC weights."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.learn.bc import make_ppo_model, ppo_from_bc
+
+    rl, h = cfg.rl, cfg.ppo
+    ck_model, ck_norm, ck_state = run.ckpt / "ppo.zip", run.ckpt / "ppo_vecnormalize.pkl", run.ckpt / "ppo.json"
+    if resumed and rl.normalize_reward and ck_norm.exists():
+        train_env = VecNormalize.load(str(ck_norm), env)
+    elif rl.normalize_reward:
+        train_env = VecNormalize(env, norm_obs=False, norm_reward=True, gamma=h.gamma)
+    else:
+        train_env = env
+    tb_log = str(tb_dir) if tb_dir is not None else None
+    if resumed:
+        return PPO.load(ck_model, env=train_env, device="cpu", tensorboard_log=tb_log), train_env, json.loads(
+            ck_state.read_text())
+    if from_bc:  # the same network: the BC weights, as they are
+        ppo = ppo_from_bc(model, h, cfg.seed, train_env, tensorboard_log=tb_log)
+    else:
+        ppo = make_ppo_model(h, cfg.seed, env=train_env, tensorboard_log=tb_log)
+    return ppo, train_env, {"episodes": [], "bc_losses": [], "updates": 0}
+
+
 def ppo_stage(cfg: LearnConfig, run: TrainRun, model: Any, scenarios: list[Any], demo_rows, tb_dir: Path | None,
               from_bc: bool) -> tuple[Any, dict[str, Any]]:
     """PPO (from scratch or from ``model``'s BC weights), checkpointed; returns the trained model."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from agents.learn.bc import make_ppo_model, ppo_from_bc
     from agents.learn.ppo import episode_log_callback_class
 
     rl, h = cfg.rl, cfg.ppo
@@ -211,22 +242,7 @@ def ppo_stage(cfg: LearnConfig, run: TrainRun, model: Any, scenarios: list[Any],
                                f"{h.n_steps * slots}")
     ck_model, ck_norm, ck_state = run.ckpt / "ppo.zip", run.ckpt / "ppo_vecnormalize.pkl", run.ckpt / "ppo.json"
     resumed = ck_model.exists() and ck_state.exists()
-    if resumed and rl.normalize_reward and ck_norm.exists():
-        train_env = VecNormalize.load(str(ck_norm), env)
-    elif rl.normalize_reward:
-        train_env = VecNormalize(env, norm_obs=False, norm_reward=True, gamma=h.gamma)
-    else:
-        train_env = env
-    tb_log = str(tb_dir) if tb_dir is not None else None
-    if resumed:
-        ppo = PPO.load(ck_model, env=train_env, device="cpu", tensorboard_log=tb_log)
-        st = json.loads(ck_state.read_text())
-    else:
-        if from_bc:  # the same network: the BC weights, as they are
-            ppo = ppo_from_bc(model, h, cfg.seed, train_env, tensorboard_log=tb_log)
-        else:
-            ppo = make_ppo_model(h, cfg.seed, env=train_env, tensorboard_log=tb_log)
-        st = {"episodes": [], "bc_losses": [], "updates": 0}
+    ppo, train_env, st = _ppo_model(cfg, run, model, env, tb_dir, from_bc=from_bc, resumed=resumed)
     log = episode_log_callback_class()(n_agents, rl.total_timesteps, cfg.progress)
     log.episodes = list(st["episodes"])
     anchor = None
