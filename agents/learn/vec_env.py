@@ -22,8 +22,8 @@ convention, and (tested) the same observations for the same seed:
   'seed'``) and no working ``get_attr`` / ``env_method`` / ``set_options``. The wrapper stores
   the seed and hands it to the next ``ConcatVecEnv.reset(seed=...)``, which resets copy ``e``
   with ``seed + e`` (the native convention too). ``black_death_v3`` is *not* used: in 3.11 it
-  computes ``env_is_done = (terminations & truncations).all()`` (AND, fixed upstream by
-  SuperSuit PR #265), so an episode that ends by truncation never ends and the next step hits a
+  computes ``env_is_done = (terminations & truncations).all()`` (AND, fixed in SuperSuit
+  after 3.11), so an episode that ends by truncation never ends and the next step hits a
   finished RelayEnv (``RuntimeError``). It is not needed: RelayEnv ends all agents together.
 
 Why native by default: it is faster (``bench/bench_env.py``, figures in the README), it works
@@ -244,7 +244,7 @@ def _supersuit_vec_env(n_envs: int, env_kwargs: dict[str, Any]):
     n_agents = len(par.possible_agents)
     # No black_death_v3: in SuperSuit 3.11 it ANDs terminations with truncations
     # (``env_is_done = (terminations & truncations).all()``), so an episode that is only truncated
-    # never ends and the next step hits a finished RelayEnv (fixed upstream, SuperSuit PR #265).
+    # never ends and the next step hits a finished RelayEnv (fixed in SuperSuit after 3.11).
     # RelayEnv ends all agents together, which is what MarkovVectorEnv without black death needs.
     vec = ss.pettingzoo_env_to_vec_env_v1(par)
     vec = ss.concat_vec_envs_v1(vec, n_envs, num_cpus=0, base_class="stable_baselines3")
