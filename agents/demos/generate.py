@@ -1,9 +1,9 @@
 """Expert demonstrations: run the expert on every scenario of a config, replay its plan in the
 environment, write one shard per episode and a manifest (``skyrelay demos``).
 
-Per scenario (:func:`record_episode`, a pure function of a :class:`~agents.demos_config.ScenarioTask`
+Per scenario (:func:`record_episode`, a pure function of a :class:`~agents.suites.ScenarioTask`
 and a :class:`GenerationSpec`, so it runs the same in this process, a pool worker or a Ray task):
-build the scenario and its :class:`~envs.mission.world.World`, :func:`agents.experts.rollout` the
+build the scenario and its :class:`~envs.mission.world.World`, :func:`baselines.experts.rollout` the
 expert, replay the rollout's actions in :class:`envs.relay_env.RelayEnv` (the chain judged by
 ``env.link_mode``, ITM by default, the proxy radii those the expert planned each step with), and
 collect per agent and step the observation, action, reward, termination, truncation, the infos
@@ -17,11 +17,11 @@ each result as it arrives, the shard first (atomic rename), then its manifest li
 killed at any point (SIGKILL included) is resumed by running it again with the same arguments.
 Backends: ``process`` (``workers = 1``: in this process; more: a ``spawn`` process pool; a pool
 broken by a dying worker is rebuilt and its unfinished tasks resubmitted up to ``max_retries``
-times) and ``ray`` (:mod:`agents.demos_ray`). Results are written by this driver only, under an
+times) and ``ray`` (:mod:`agents.demos.ray_backend`). Results are written by this driver only, under an
 exclusive lock on the folder.
 
 Determinism: the same config and seeds give the same shards (every array and all metadata but the
-``timings``; equal :meth:`~agents.demos_format.EpisodeData.digest` s) and the same manifest lines,
+``timings``; equal :meth:`~agents.demos.format.EpisodeData.digest` s) and the same manifest lines,
 on any backend and worker count, *provided every MILP solve ends by its gap* (``optimal``). A solve
 that stops at its time limit (``time_limit_hit`` in the expert status), or a planner stopped by
 ``total_time_limit_s``, returns whatever the solver had at that moment, which depends on the load
@@ -30,7 +30,6 @@ of the machine: those episodes can differ between runs (recorded per label and e
 
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import sys
 import time
@@ -42,11 +41,12 @@ from typing import Any, Callable, Iterable, Iterator
 
 import numpy as np
 
-from agents.demos_config import DemosConfig, ScenarioTask, build_scenario
-from agents.demos_format import (
+from agents.demos.config import DemosConfig
+from agents.demos.format import (
     EPISODES,
     FORMAT,
     FORMAT_VERSION,
+    HEADER,
     DatasetError,
     EpisodeData,
     append_manifest,
@@ -56,7 +56,9 @@ from agents.demos_format import (
     write_header,
     write_shard,
 )
-from agents.experts import ExpertConfig, ExpertRollout, make_expert
+from agents.resumable import ResumableFolder
+from agents.suites import ScenarioTask, build_scenario
+from baselines.experts import ExpertConfig, ExpertRollout, make_expert
 from baselines.planner import PlannerSettings
 
 __all__ = [
@@ -437,39 +439,23 @@ class GenerationSummary:
                 f"scenarios; {self.transitions} agent-steps written in {self.seconds:.1f} s -> {self.out}")
 
 
-class _Lock:
-    """An exclusive ``flock`` on ``DIR/.lock`` (released by the kernel if the process dies)."""
-
-    def __init__(self, root: Path) -> None:
-        self.fh = open(root / ".lock", "a+b")
-        try:
-            fcntl.flock(self.fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            self.fh.close()
-            raise DatasetError(f"{root}: another skyrelay demos run is writing this folder") from None
-
-    def release(self) -> None:
-        fcntl.flock(self.fh.fileno(), fcntl.LOCK_UN)
-        self.fh.close()
-
-
-def _prepare(root: Path, config: DemosConfig) -> None:
-    """Create the folder, check or write its header, drop leftovers of a killed run."""
-    (root / EPISODES).mkdir(parents=True, exist_ok=True)
-    digest = config.digest()
-    if (root / "dataset.json").exists():
-        head = read_header(root)
-        if head.get("config_digest") != digest:
-            raise DatasetError(
-                f"{root} holds a dataset of another config (digest {str(head.get('config_digest'))[:12]}, this config "
-                f"{digest[:12]}): the expert, scenario sources or replay settings differ; use a new --out"
-            )
-    else:
-        write_header(root, {"config_digest": digest, "config": config.model_dump(mode="json", exclude={"source_dir"}),
-                            "created_by": "skyrelay demos"})
-    repair_manifest(root)
-    for tmp in (root / EPISODES).glob(".*.tmp"):
-        tmp.unlink(missing_ok=True)
+def _open_folder(root: Path, config: DemosConfig) -> ResumableFolder:
+    """Create and lock the dataset folder, check or write its header (:class:`agents.resumable.ResumableFolder`,
+    the header ``dataset.json`` as its state), drop leftovers of a killed run."""
+    folder = ResumableFolder(
+        root, state_file=HEADER, digest=config.digest(), digest_key="config_digest", what="dataset",
+        command="skyrelay demos", error=DatasetError, read=read_header, write=write_header,
+        hint=": the expert, scenario sources or replay settings differ; use a new --out",
+    ).open({"config": config.model_dump(mode="json", exclude={"source_dir"}), "created_by": "skyrelay demos"})
+    try:
+        (root / EPISODES).mkdir(parents=True, exist_ok=True)
+        repair_manifest(root)
+        for tmp in (root / EPISODES).glob(".*.tmp"):
+            tmp.unlink(missing_ok=True)
+    except BaseException:
+        folder.close()
+        raise
+    return folder
 
 
 def _check_same_scenarios(root: Path, tasks: list[ScenarioTask]) -> None:
@@ -544,11 +530,8 @@ def generate(
     workers = config.workers if workers is None else int(workers)
     backend = config.backend if backend is None else backend
     spec = GenerationSpec.of(config)
-    root.mkdir(parents=True, exist_ok=True)
-    lock = _Lock(root)
     summary = GenerationSummary(n_tasks=len(tasks), out=str(root))
-    try:
-        _prepare(root, config)
+    with _open_folder(root, config):
         todo = _todo(root, tasks, retry_failed)
         if todo:
             _check_same_scenarios(root, tasks)
@@ -573,8 +556,6 @@ def generate(
             close = getattr(results, "close", None)
             if close is not None:
                 close()
-    finally:
-        lock.release()
     summary.seconds = time.perf_counter() - t0
     return summary
 
@@ -582,7 +563,7 @@ def generate(
 def _backend(todo: list[ScenarioTask], spec: GenerationSpec, config: DemosConfig, workers: int,
              backend: str) -> Iterable[TaskResult]:
     if backend == "ray":
-        from agents.demos_ray import ray_results
+        from agents.demos.ray_backend import ray_results
 
         return ray_results(todo, spec, config.ray, workers)
     if backend != "process":

@@ -1,10 +1,11 @@
 """The stages of ``skyrelay train CONFIG`` before PPO, and the run folder they share: the inputs'
-preflight, the demonstrations, behaviour cloning, DAgger (:func:`agents.train.train` calls them in
-that order; PPO is in :mod:`agents.train_rl`, the evaluation in :mod:`agents.train_eval`).
+preflight, the demonstrations, behaviour cloning, DAgger (:func:`agents.learn.runner.train` calls them in
+that order; PPO is in :mod:`agents.learn.rl`, the evaluation in :mod:`agents.learn.final_evaluation`).
 
 Every stage is resumable: it checkpoints into ``<output_dir>/checkpoint/`` and records itself as
-done in ``checkpoint/run.json`` (:class:`TrainRun`), so that rerunning the same command skips or
-continues it.
+done in ``checkpoint/run.json`` (:class:`TrainRun`, on the resumable run folder of
+:mod:`agents.resumable` that ``skyrelay demos`` uses too), so that rerunning the same command skips
+or continues it.
 """
 
 from __future__ import annotations
@@ -18,8 +19,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-from agents.experts import ExpertConfig
-from agents.train_config import LearnConfig, LearnConfigError
+from agents.learn.config import LearnConfig, LearnConfigError
+from agents.resumable import ResumableFolder
+from baselines.experts import ExpertConfig
 from envs.core.fileio import write_atomic
 
 __all__ = [
@@ -113,35 +115,29 @@ def scenario_id(meta: dict[str, Any]) -> dict[str, Any]:
 
 
 class TrainRun:
-    """``<output_dir>``: the config digest and the finished stages in ``checkpoint/run.json``.
+    """``<output_dir>`` of a training run: a :class:`agents.resumable.ResumableFolder` whose state,
+    ``checkpoint/run.json``, holds the config digest and the finished stages; ``config.yaml`` the
+    resolved config. Locked while the run writes (:meth:`close` releases it).
 
     Raises:
-        LearnConfigError: the folder holds a run of another config.
+        LearnConfigError: the folder holds a run of another config, or another run writes it.
     """
 
     def __init__(self, cfg: LearnConfig) -> None:
         self.cfg = cfg
         self.out = Path(cfg.output_dir)
         self.ckpt = self.out / CHECKPOINT
-        self.ckpt.mkdir(parents=True, exist_ok=True)
-        state_path = self.ckpt / "run.json"
-        digest = cfg.digest()
-        if state_path.exists():
-            self.state = json.loads(state_path.read_text())
-            if self.state.get("digest") != digest:
-                raise LearnConfigError(
-                    f"{self.out} holds a run of another config (digest {str(self.state.get('digest'))[:12]}, this "
-                    f"config {digest[:12]}); use another output_dir or delete {self.ckpt}")
-            self.resumed = True
-        else:
-            self.state = {"digest": digest, "algo": cfg.algo, "done": {}}
-            self.resumed = False
-            self.save()
+        self.folder = ResumableFolder(
+            self.out, state_file=f"{CHECKPOINT}/run.json", digest=cfg.digest(), what="run", command="skyrelay train",
+            error=LearnConfigError, hint=f"; use another output_dir or delete {self.ckpt}",
+        ).open({"algo": cfg.algo, "done": {}})
+        self.state = self.folder.state
+        self.resumed = self.folder.resumed
         cfg_text = yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False).encode()
         write_atomic(self.out / "config.yaml", lambda fh: fh.write(cfg_text))
 
     def save(self) -> None:
-        write_json(self.ckpt / "run.json", self.state)
+        self.folder.save()
 
     def done(self, stage: str) -> dict[str, Any] | None:
         """The record of a finished stage, None if it has not finished."""
@@ -151,6 +147,10 @@ class TrainRun:
         self.state["done"][stage] = record
         self.save()
 
+    def close(self) -> None:
+        """Release the folder's lock."""
+        self.folder.close()
+
 
 # --------------------------------------------------------------------------------------------
 # Inputs: preflight, demonstrations
@@ -159,7 +159,7 @@ class TrainRun:
 
 def _demos_config(cfg: LearnConfig) -> Any:
     """The demonstrations config of ``cfg.demos.config``, checked against the run's obs_version."""
-    from agents.demos_config import load_demos_config
+    from agents.demos.config import load_demos_config
 
     assert cfg.demos is not None and cfg.demos.config is not None
     dcfg = load_demos_config(cfg.resolve(cfg.demos.config))
@@ -177,7 +177,7 @@ def preflight(cfg: LearnConfig) -> None:
     if cfg.tensorboard:
         _require_tensorboard()
     if cfg.demos is not None and cfg.demos.path is not None:
-        from agents.demos_format import read_header
+        from agents.demos.format import read_header
 
         read_header(cfg.resolve(cfg.demos.path))
     if cfg.demos is not None and cfg.demos.config is not None:
@@ -188,14 +188,14 @@ def preflight(cfg: LearnConfig) -> None:
 
 def demonstrations(cfg: LearnConfig, run: TrainRun) -> tuple[Any, Any, dict[str, Any]]:
     """(train part, validation part, facts) of the run's demonstrations (generated if asked), split
-    by scenario (:meth:`agents.demos_data.DemoDataset.split`)."""
-    from agents.demos_data import DemoDataset
+    by scenario (:meth:`agents.demos.data.DemoDataset.split`)."""
+    from agents.demos.data import DemoDataset
 
     src = cfg.demos
     assert src is not None
     t0 = time.perf_counter()
     if src.config is not None:
-        from agents.demos import generate
+        from agents.demos.generate import generate
 
         dcfg = _demos_config(cfg)
         root = run.out / "demos"
@@ -234,9 +234,9 @@ def demo_rows(ds: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def bc_stage(cfg: LearnConfig, run: TrainRun, model: Any, train_rows, val_rows, tb: TensorBoardLog) -> dict[str, Any]:
-    """Behaviour cloning of ``model.policy`` (:func:`agents.bc.train_bc`), resumable per epoch;
+    """Behaviour cloning of ``model.policy`` (:func:`agents.learn.bc.train_bc`), resumable per epoch;
     writes ``bc_curves.png``; returns the stage's record."""
-    from agents.bc import BCHistory, plot_bc_curves, train_bc
+    from agents.learn.bc import BCHistory, plot_bc_curves, train_bc
 
     final = run.ckpt / "bc_final.pt"
     rec = run.done("bc")
@@ -259,7 +259,7 @@ def bc_stage(cfg: LearnConfig, run: TrainRun, model: Any, train_rows, val_rows, 
 def dagger_expert(cfg: LearnConfig) -> Any:
     """DAgger's labeller: ``cfg.expert``, else the demonstrations config's expert, else the default;
     it must be the receding-horizon expert."""
-    from agents.experts import make_expert
+    from baselines.experts import make_expert
 
     ecfg = cfg.expert
     base = cfg.source_dir
@@ -275,11 +275,11 @@ def dagger_expert(cfg: LearnConfig) -> Any:
 
 def dagger_stage(cfg: LearnConfig, run: TrainRun, model: Any, demo_rows, val_rows, scenarios: list[Any],
                  expert: Any, tb: TensorBoardLog) -> dict[str, Any]:
-    """DAgger rounds after BC (:func:`agents.dagger.dagger_round`, then BC on the demonstrations plus
+    """DAgger rounds after BC (:func:`agents.learn.dagger.dagger_round`, then BC on the demonstrations plus
     everything aggregated), resumable per round; returns the stage's record."""
-    from agents.bc import train_bc
-    from agents.dagger import Aggregate, DAggerReport, dagger_round
-    from agents.policy_io import PolicyAgent
+    from agents.learn.bc import train_bc
+    from agents.learn.dagger import Aggregate, DAggerReport, dagger_round
+    from agents.learn.policy_io import PolicyAgent
 
     rec = run.done("dagger")
     final = run.ckpt / "dagger_final.pt"

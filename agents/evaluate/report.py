@@ -21,7 +21,7 @@ Metrics per run (one row of ``per_scenario.csv``: scenario x method x seed; :fun
 
 Aggregates (``aggregate.csv``; :func:`aggregate_rows`): per method and metric, over its runs
 (scenarios x seeds), the mean, median and IQM with 95 % stratified bootstrap intervals
-(:mod:`agents.stats`, strata = scenarios). ``table.md`` (:func:`table_markdown`) has one row per
+(:mod:`agents.evaluate.stats`, strata = scenarios). ``table.md`` (:func:`table_markdown`) has one row per
 method: its chain-up steps as a fraction of the planner's in aggregate (sums over the scenarios
 both have, the method's seeds averaged per scenario), the normalised score's IQM [CI], the
 chain-up fraction's IQM [CI], violations summed per kind, the median compute per episode and
@@ -41,8 +41,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.evaluation_methods import Run
-from agents.stats import aggregate, ratio_of_sums_interval
+from agents.evaluate.methods import Run
+from agents.evaluate.stats import aggregate, ratio_of_sums_interval
 from envs.core.fileio import write_atomic
 from envs.mission.rules import VIOLATIONS
 from envs.mission.world import World
@@ -173,7 +173,7 @@ def method_summary(rows: list[dict[str, Any]], method: str, planner: str | None,
                    n_boot: int = 2000, seed: int = 0) -> dict[str, Any]:
     """The aggregate facts of ``table.md`` for one method (see the module docstring);
     ``chain_vs_planner_ci`` is its interval when whole scenarios are resampled
-    (:func:`agents.stats.ratio_of_sums_interval`)."""
+    (:func:`agents.evaluate.stats.ratio_of_sums_interval`)."""
     mine = [r for r in rows if r["method"] == method and r["status"] == "ok"]
     failed = sum(1 for r in rows if r["method"] == method and r["status"] != "ok")
     plan = {r["scenario"]: r for r in rows if planner is not None and r["method"] == planner and r["status"] == "ok"}
@@ -324,10 +324,11 @@ def write_png(fig: Any, path: Path, dpi: int = 110) -> Path:
 
 def bars_figure(aggs: list[dict[str, Any]], methods: Sequence[str], *,
                 chain_vs_planner: dict[str, tuple[float, float, float]] | None = None,
-                target: float = 0.9) -> Any:
+                target: float | None = 0.9) -> Any:
     """Per-method bars (IQM) with their intervals: normalised score and chain-up fraction, and with
     ``chain_vs_planner`` (method -> (ratio, lo, hi)) a third panel: the chain-up steps as a fraction of
-    the planner's, the interval over scenarios, and the issue's ``target`` as a dashed line."""
+    the planner's, the interval over scenarios, and ``target`` (the fraction a method should reach,
+    the config's ``chain_target``; None: no line) as a dashed line."""
     panels = 3 if chain_vs_planner else 2
     fig = _figure(max(6.0, (0.6 * panels) * len(methods) + 3.0), 4.0)
     idx = {(a["method"], a["metric"]): a for a in aggs}
@@ -358,8 +359,9 @@ def bars_figure(aggs: list[dict[str, Any]], methods: Sequence[str], *,
         ax.bar(x, shown, color="tab:green", alpha=0.75)
         ax.errorbar(x, shown, yerr=np.clip(err, 0.0, None), fmt="none", ecolor="k", capsize=4, lw=1)
         ax.axhline(1.0, color="k", lw=0.6)
-        ax.axhline(target, color="tab:red", lw=0.8, ls="--", label=f"target {target:g}")
-        ax.legend(fontsize=7, loc="upper left")
+        if target is not None:
+            ax.axhline(target, color="tab:red", lw=0.8, ls="--", label=f"target {target:g}")
+            ax.legend(fontsize=7, loc="upper left")
         ax.set_xticks(x, list(methods), rotation=30, ha="right", fontsize=8)
         ax.set_title("chain-up steps (ITM), of the planner's: 95 % CI over scenarios", fontsize=9)
     return fig

@@ -1,7 +1,7 @@
 """The PPO stage of ``skyrelay train CONFIG`` (algo ppo and bc_ppo; :func:`ppo_stage`) and what keeps
 PPO started from BC near the expert early on (the anchor, ``rl.anchor``).
 
-SB3 PPO with shared parameters through :class:`agents.vec_env.RelayVecEnv` (one slot per UAV; env
+SB3 PPO with shared parameters through :class:`agents.learn.vec_env.RelayVecEnv` (one slot per UAV; env
 copy ``e`` flies scenario ``e mod S``; the copies must share a fleet size: :func:`ppo_scenarios`).
 For bc_ppo the PPO model's policy starts as the BC weights (``load_state_dict``: the same network),
 and two switches keep it from forgetting the expert early (:func:`anchor_callback_class`):
@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.train_config import AnchorConfig, LearnConfig, LearnConfigError
-from agents.train_stages import TrainRun, write_json
+from agents.learn.config import AnchorConfig, LearnConfig, LearnConfigError
+from agents.learn.stages import TrainRun, write_json
 
 __all__ = ["anchor_callback_class", "checkpoint_callback_class", "demo_mse", "ppo_scenarios", "ppo_stage",
            "ppo_vec_env"]
@@ -88,10 +88,6 @@ def anchor_callback_class():
                 self._act = torch.as_tensor(self.demo[1], dtype=torch.float32)
 
         def _on_rollout_start(self) -> None:
-            import torch
-
-            from agents.bc import bc_loss
-
             if self._frozen and self.model.num_timesteps >= self.cfg.vf_warmup_timesteps:
                 self._freeze(False)
             if self.model.num_timesteps == 0 or self._opt is None or self._frozen:
@@ -103,6 +99,17 @@ def anchor_callback_class():
                 return
             for g in self._opt.param_groups:
                 g["lr"] = self.lr * w
+            mse = self._bc_steps()
+            self.bc_losses.append({"timestep": int(self.model.num_timesteps), "weight": w, "bc_mse": mse})
+            self.logger.record("anchor/bc_weight", w)
+            self.logger.record("anchor/bc_mse", mse)
+
+        def _bc_steps(self) -> float:
+            """``bc_steps`` minibatch steps of the actor on the demonstrations' MSE; their mean loss."""
+            import torch
+
+            from agents.learn.bc import bc_loss
+
             pol = self.model.policy
             pol.set_training_mode(True)
             losses = []
@@ -115,10 +122,7 @@ def anchor_callback_class():
                 self._opt.step()
                 losses.append(float(loss.detach()))
             pol.set_training_mode(False)
-            self.bc_losses.append({"timestep": int(self.model.num_timesteps), "weight": w,
-                                   "bc_mse": float(np.mean(losses))})
-            self.logger.record("anchor/bc_weight", w)
-            self.logger.record("anchor/bc_mse", float(np.mean(losses)))
+            return float(np.mean(losses))
 
         def _on_step(self) -> bool:
             return True
@@ -159,7 +163,7 @@ def demo_mse(policy: Any, rows) -> float | None:
     """MSE between the policy's mean action and the demonstrations' (how far it is from the expert)."""
     import torch
 
-    from agents.bc import bc_loss
+    from agents.learn.bc import bc_loss
 
     if rows is None or len(rows[0]) == 0:
         return None
@@ -173,7 +177,7 @@ def ppo_vec_env(cfg: LearnConfig, scenarios: list[Any]):
     """The shared-parameter vec env: copy ``e`` flies ``scenarios[e % S]`` (one fleet size)."""
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from agents.vec_env import RelayVecEnv
+    from agents.learn.vec_env import RelayVecEnv
     from envs.relay_env import parallel_env
 
     kw = cfg.env_kwargs()
@@ -189,14 +193,41 @@ def ppo_vec_env(cfg: LearnConfig, scenarios: list[Any]):
     return vec
 
 
+def _ppo_model(cfg: LearnConfig, run: TrainRun, model: Any, env: Any, tb_dir: Path | None, *, from_bc: bool,
+               resumed: bool) -> tuple[Any, Any, dict[str, Any]]:
+    """(PPO model, its training env, the episode log state): from the checkpoint when ``resumed``
+    (the reward normaliser's statistics too), else new, from scratch or from ``model``'s BC weights."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.learn.bc import make_ppo_model, ppo_from_bc
+
+    rl, h = cfg.rl, cfg.ppo
+    ck_model, ck_norm, ck_state = run.ckpt / "ppo.zip", run.ckpt / "ppo_vecnormalize.pkl", run.ckpt / "ppo.json"
+    if resumed and rl.normalize_reward and ck_norm.exists():
+        train_env = VecNormalize.load(str(ck_norm), env)
+    elif rl.normalize_reward:
+        train_env = VecNormalize(env, norm_obs=False, norm_reward=True, gamma=h.gamma)
+    else:
+        train_env = env
+    tb_log = str(tb_dir) if tb_dir is not None else None
+    if resumed:
+        return PPO.load(ck_model, env=train_env, device="cpu", tensorboard_log=tb_log), train_env, json.loads(
+            ck_state.read_text())
+    if from_bc:  # the same network: the BC weights, as they are
+        ppo = ppo_from_bc(model, h, cfg.seed, train_env, tensorboard_log=tb_log)
+    else:
+        ppo = make_ppo_model(h, cfg.seed, env=train_env, tensorboard_log=tb_log)
+    return ppo, train_env, {"episodes": [], "bc_losses": [], "updates": 0}
+
+
 def ppo_stage(cfg: LearnConfig, run: TrainRun, model: Any, scenarios: list[Any], demo_rows, tb_dir: Path | None,
               from_bc: bool) -> tuple[Any, dict[str, Any]]:
     """PPO (from scratch or from ``model``'s BC weights), checkpointed; returns the trained model."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from agents.bc import make_ppo_model, ppo_from_bc
-    from agents.train_ppo import _callback_class
+    from agents.learn.ppo import episode_log_callback_class
 
     rl, h = cfg.rl, cfg.ppo
     rec = run.done("ppo")
@@ -211,23 +242,8 @@ def ppo_stage(cfg: LearnConfig, run: TrainRun, model: Any, scenarios: list[Any],
                                f"{h.n_steps * slots}")
     ck_model, ck_norm, ck_state = run.ckpt / "ppo.zip", run.ckpt / "ppo_vecnormalize.pkl", run.ckpt / "ppo.json"
     resumed = ck_model.exists() and ck_state.exists()
-    if resumed and rl.normalize_reward and ck_norm.exists():
-        train_env = VecNormalize.load(str(ck_norm), env)
-    elif rl.normalize_reward:
-        train_env = VecNormalize(env, norm_obs=False, norm_reward=True, gamma=h.gamma)
-    else:
-        train_env = env
-    tb_log = str(tb_dir) if tb_dir is not None else None
-    if resumed:
-        ppo = PPO.load(ck_model, env=train_env, device="cpu", tensorboard_log=tb_log)
-        st = json.loads(ck_state.read_text())
-    else:
-        if from_bc:  # the same network: the BC weights, as they are
-            ppo = ppo_from_bc(model, h, cfg.seed, train_env, tensorboard_log=tb_log)
-        else:
-            ppo = make_ppo_model(h, cfg.seed, env=train_env, tensorboard_log=tb_log)
-        st = {"episodes": [], "bc_losses": [], "updates": 0}
-    log = _callback_class()(n_agents, rl.total_timesteps, cfg.progress)
+    ppo, train_env, st = _ppo_model(cfg, run, model, env, tb_dir, from_bc=from_bc, resumed=resumed)
+    log = episode_log_callback_class()(n_agents, rl.total_timesteps, cfg.progress)
     log.episodes = list(st["episodes"])
     anchor = None
     callbacks = [log]
