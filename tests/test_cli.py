@@ -26,6 +26,10 @@ def test_scenario_show_prints_and_writes_map(tmp_path: Path, capsys: pytest.Capt
     text = capsys.readouterr().out
     assert "name: paper" in text and "terrain:" in text and "max_m" in text and "N = 50" in text
     assert "direct link (base <-> target)" in text and text.rstrip().count("DOWN") == 1
+    assert "class: needs relays, and a placement closes the chain (needs_relays)" in text
+    assert "relay placement: needs_relays: placement held from step" in text
+    assert "uav_1: (" in text and "loiter radius" in text
+    assert "chain-up bound: at most" in text and "proved for median quantiles" in text
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not list(out.parent.glob("*.tmp")), "no temporary file is left behind"
 

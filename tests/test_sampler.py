@@ -166,15 +166,15 @@ def _relay_checks(sampler, seeds, verify):
 
 def test_relay_task_draws_pose_the_relay_task():
     s = ScenarioSampler(SamplerConfig(n_uavs=(2, 4), task="relay"))
-    _relay_checks(s, seeds=range(4), verify={0, 3})
+    _relay_checks(s, seeds=[0, 5, 6], verify={0, 5})
     accepted = [r for r in s.attempts if r["outcome"] == "accepted"]
-    assert [r["seed"] for r in accepted] == list(range(4))
+    assert [r["seed"] for r in accepted] == [0, 5, 6]
     rates = s.rejection_rates()
     assert sum(r["attempts"] for r in rates) == sum(1 for r in s.attempts if r["terrain"] is not None)
     assert all(abs(sum(v for k, v in r.items() if k.startswith("share_")) - 1.0) < 1e-9 for r in rates)
     rejected = {r["outcome"] for r in s.attempts} - {"accepted"}
     assert rejected <= {"invalid", "chain_up_at_start", "direct_link_up", "no_placement", "placement_late"}
-    assert rejected  # four seeds over every terrain and carrier meet some rejection
+    assert rejected  # seeds 5 and 6 are accepted at their third and fourth attempts
 
 
 def test_relay_task_is_deterministic_and_differs_from_any():

@@ -52,6 +52,25 @@ def show(args: argparse.Namespace) -> int:
           f"ITM loss {direct.loss_db[0]:.1f} / {direct.loss_db[1]:.1f} dB against budgets "
           f"{direct.l_max_db[0]:.1f} / {direct.l_max_db[1]:.1f} dB (eq. 47): "
           f"{'up' if bool(direct.up.all()) else 'DOWN'}")
-    write_scenario_map(world, out)
+    pl = world.placement
+    print(f"class: {_CLASS_TEXT[pl.scenario_class]} ({pl.scenario_class})")
+    print(f"relay placement: {pl.summary()}")
+    if pl.found:
+        for u, p, r, t in zip(sc.uavs, pl.positions_m, pl.loiter_radius_m, pl.reach_s):
+            print(f"  {u.name}: ({p[0]:.1f}, {p[1]:.1f}, {p[2]:.1f}) m, loiter radius {r:.0f} m, "
+                  f"reached in {t:.0f} s at V_max")
+        print(f"  worst hop margin around the loiter circles {pl.worst_margin_db:+.1f} dB; "
+              f"chain up from step {pl.hold_step}: {pl.steps_at_placement} of {sc.n_steps} steps")
+    print(f"chain-up bound: at most {pl.chain_bound_steps} of {sc.n_steps} steps in any flight "
+          f"(first possible step {min(pl.bound_first_step, sc.n_steps + 1)}; ITM at most {pl.allowance_db:.2f} dB "
+          f"below free space, {'proved for median quantiles' if pl.bound_proved else 'assumed'})")
+    write_scenario_map(world, out, placement=pl)
     print(f"map: {out}")
     return 0
+
+
+_CLASS_TEXT = {
+    "chain_up_at_start": "the chain is up at the starts",
+    "needs_relays": "needs relays, and a placement closes the chain",
+    "unreachable": "no placement found that closes the chain within the mission",
+}

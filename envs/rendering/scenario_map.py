@@ -15,13 +15,16 @@ from envs.mission.world import World, as_world
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
 
+    from envs.mission.placement import RelayPlacement
     from envs.scenario.model import Scenario
 
 __all__ = ["draw_scenario", "write_scenario_map"]
 
 
-def draw_scenario(ax: "Axes", world: "World | Scenario", *, tin: bool = False) -> None:
-    """Draw the scenario's terrain and features on ``ax`` (axes in km east / north)."""
+def draw_scenario(ax: "Axes", world: "World | Scenario", *, tin: bool = False, placement: "RelayPlacement | None" = None) -> None:
+    """Draw the scenario's terrain and features on ``ax`` (axes in km east / north); with
+    ``placement`` (:func:`envs.mission.placement.relay_placement`) its relay points, their loiter
+    circles and the chain through them."""
     world = as_world(world)
     scenario = world.scenario
     from matplotlib.patches import Rectangle
@@ -59,14 +62,32 @@ def draw_scenario(ax: "Axes", world: "World | Scenario", *, tin: bool = False) -
     ax.scatter(s[:, 0] / 1e3, s[:, 1] / 1e3, marker="D", s=40, c="tab:red", zorder=5, label="UAV starts")
     for u, p in zip(scenario.uavs, s):
         ax.annotate(u.name, p[:2] / 1e3, xytext=(4, -10), textcoords="offset points", fontsize=7)
+    if placement is not None and placement.found:
+        _draw_placement(ax, world, placement)
     ax.set_xlabel("east [km]")
     ax.set_ylabel("north [km]")
     ax.set_aspect("equal")
     ax.figure.colorbar(im, ax=ax, shrink=0.8, label="elevation [m]")
 
 
-def write_scenario_map(world: "World | Scenario", path: str | Path, *, tin: bool = True, dpi: int = 120) -> Path:
-    """Write the scenario's map to ``path`` (PNG) and return the path.
+def _draw_placement(ax: "Axes", world: World, placement: "RelayPlacement") -> None:
+    from matplotlib.patches import Circle
+
+    st = world.stations_m
+    pos = placement.positions_m
+    chain = [st[0, :2], *pos[:, :2], st[1, :2]]
+    xs, ys = zip(*[p / 1e3 for p in chain])
+    ax.plot(xs, ys, color="tab:green", lw=1.2, zorder=6, label=f"relay chain (held from step {placement.hold_step})")
+    for k, (p, r) in enumerate(zip(pos, placement.loiter_radius_m)):
+        ax.add_patch(Circle(p[:2] / 1e3, r / 1e3, fill=False, ec="tab:green", lw=1.0, zorder=6))
+        ax.annotate(f"{k}: {p[2]:.0f} m", p[:2] / 1e3, xytext=(4, 4), textcoords="offset points", fontsize=7,
+                    color="darkgreen")
+    ax.scatter(pos[:, 0] / 1e3, pos[:, 1] / 1e3, marker="o", s=25, c="tab:green", zorder=7, label="relay placement")
+
+
+def write_scenario_map(world: "World | Scenario", path: str | Path, *, tin: bool = True, dpi: int = 120,
+                       placement: "RelayPlacement | None" = None) -> Path:
+    """Write the scenario's map to ``path`` (PNG) and return the path (``placement``: drawn too).
 
     The file is written to a temporary name first and renamed, so a failure never leaves a
     half-written map behind.
@@ -79,7 +100,7 @@ def write_scenario_map(world: "World | Scenario", path: str | Path, *, tin: bool
     path.parent.mkdir(parents=True, exist_ok=True)
     fig = Figure(figsize=(7.5, 6.5))
     ax = fig.add_subplot(1, 1, 1)
-    draw_scenario(ax, world, tin=tin)
+    draw_scenario(ax, world, tin=tin, placement=placement)
     o = scenario.terrain.origin
     lat = f"{abs(o.lat_deg):.4f} {'N' if o.lat_deg >= 0 else 'S'}"
     lon = f"{abs(o.lon_deg):.4f} {'E' if o.lon_deg >= 0 else 'W'}"
