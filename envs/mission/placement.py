@@ -473,6 +473,40 @@ def _collisions(centres: np.ndarray, box: np.ndarray) -> list[tuple[int, int]]:
     return out
 
 
+def _search_with_repairs(world: "World", st: PlacementSettings, pts: np.ndarray, radius: np.ndarray,
+                         marg: list[np.ndarray], allowed: np.ndarray, hold: np.ndarray, clear: np.ndarray,
+                         box: np.ndarray) -> tuple[list[int] | None, np.ndarray, int, int]:
+    """:func:`_search`, then the checks of the module docstring (step 3): a placement whose
+    non-consecutive UAVs collide, or whose hops fail somewhere on the loiter circles, loses the
+    offending choice (``allowed`` is changed in place) and the search runs again, at most
+    ``st.max_repairs`` times. Returns (the path or None, its hops' worst margins around the circles
+    (dB), the repairs made, the ITM links the circle checks evaluated)."""
+    n_p = world.arrays.n_uavs
+    hops = directed_hops(n_p)
+    hop_margin = np.full(2 * (n_p + 1), np.nan)
+    links = 0
+    for repairs in range(st.max_repairs + 1):
+        path = _search(marg, allowed, hold, clear, st.min_margin_db) if len(pts) else None
+        if path is None:
+            return None, hop_margin, repairs, links
+        centres = pts[path]
+        bad = _collisions(centres, box)
+        if bad:
+            allowed[bad[0][1], path[bad[0][1]]] = False  # the later UAV chooses again
+            continue
+        hop_margin = _circle_margins(world, centres, radius, st.circle_points, st.chunk_links)
+        links += sum((1 if p in (0, n_p + 1) else st.circle_points) * (1 if q in (0, n_p + 1) else st.circle_points)
+                     for p, q in hops)
+        worst = int(np.argmin(hop_margin))
+        if hop_margin[worst] >= st.min_margin_db:
+            return path, hop_margin, repairs, links
+        # remove the refuted link's UAV end (the later UAV of a UAV-UAV hop)
+        p, q = hops[worst]
+        k = min(p, q) if max(p, q) == n_p + 1 else max(p, q)
+        allowed[k - 1, path[k - 1]] = False
+    return None, np.full(2 * (n_p + 1), np.nan), st.max_repairs + 1, links
+
+
 # --------------------------------------------------------------------------------------------
 # The entry point
 # --------------------------------------------------------------------------------------------
@@ -511,31 +545,8 @@ def relay_placement(world: "World", settings: PlacementSettings | None = None) -
     clear = ~np.all(np.abs(pts[:, None, :] - pts[None, :, :]) < box, axis=2)
     allowed = np.ones((n_p, len(pts)), dtype=bool) & (hold <= n_steps)
 
-    path, hop_margin, repairs = None, np.full(2 * (n_p + 1), np.nan), 0
-    while True:
-        path = _search(marg, allowed, hold, clear, st.min_margin_db) if len(pts) else None
-        if path is None:
-            break
-        centres = pts[path]
-        bad = _collisions(centres, box)
-        if bad:
-            a, b = bad[0]
-            allowed[b, path[b]] = False  # the later UAV chooses again
-        else:
-            hop_margin = _circle_margins(world, centres, radius, st.circle_points, st.chunk_links)
-            links += sum((1 if p in (0, n_p + 1) else st.circle_points) * (1 if q in (0, n_p + 1) else st.circle_points)
-                         for p, q in directed_hops(n_p))
-            worst = int(np.argmin(hop_margin))
-            if hop_margin[worst] >= st.min_margin_db:
-                break
-            # remove the refuted link: the UAV end of the hop with the most choices left
-            p, q = directed_hops(n_p)[worst]
-            k = max(p, q) if min(p, q) == 0 else (min(p, q) if max(p, q) == n_p + 1 else max(p, q))
-            allowed[k - 1, path[k - 1]] = False
-        repairs += 1
-        if repairs > st.max_repairs:
-            path = None
-            break
+    path, hop_margin, repairs, more = _search_with_repairs(world, st, pts, radius, marg, allowed, hold, clear, box)
+    links += more
     found = path is not None
     if found:
         positions = pts[path].copy()
