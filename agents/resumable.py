@@ -12,7 +12,9 @@ file atomically (:func:`envs.core.fileio.write_atomic`), and :class:`ResumableFo
   with the same digest continues it (:attr:`ResumableFolder.resumed`), with another is refused
   (the caller's error class, naming both digests), so two configs never mix in one folder;
 - an exclusive lock (``flock`` on ``<folder>/.lock``, released by the kernel when the process
-  dies) keeps a second run out while one writes.
+  dies) keeps a second run out while one writes;
+- an optional check of the folder's content runs under the lock, before the state is read or
+  written (``check``), so that a folder the caller refuses gets no state file.
 """
 
 from __future__ import annotations
@@ -68,16 +70,19 @@ class ResumableFolder:
         self.resumed = False
         self._lock: Any = None
 
-    def open(self, initial: dict[str, Any]) -> ResumableFolder:
-        """Create and lock the folder, then continue its state (same digest) or start it as
-        ``{digest_key: digest, **initial}``.
+    def open(self, initial: dict[str, Any], *, check: Callable[[Path], None] | None = None) -> ResumableFolder:
+        """Create and lock the folder, run ``check(root)`` (under the lock; it raises to refuse the
+        folder), then continue its state (same digest) or start it as ``{digest_key: digest, **initial}``.
 
         Raises:
             error: another run holds the lock; the folder holds a run of another config.
+            whatever ``check`` raises (the state is neither read nor written).
         """
         self.root.mkdir(parents=True, exist_ok=True)
         self._acquire()
         try:
+            if check is not None:
+                check(self.root)
             if self.state_path.exists():
                 self.state = self._read(self.root)
                 found = self.state.get(self.digest_key)

@@ -43,3 +43,20 @@ def test_another_digest_and_a_second_writer_are_refused(tmp_path):
     (root / "checkpoint" / "run.json").write_text("[1, 2]")
     with pytest.raises(_Err, match="not a run state"):
         _folder(root).open({})
+
+
+def test_a_refusing_check_runs_under_the_lock_and_writes_no_state(tmp_path):
+    root = tmp_path / "run"
+    seen = []
+
+    def refuse(folder):
+        seen.append(folder)
+        with pytest.raises(_Err, match="another skyrelay train run"):  # the lock is held while it runs
+            _folder(root).open({})
+        raise _Err(f"{folder}: not mine")
+
+    with pytest.raises(_Err, match="run: not mine"):
+        _folder(root).open({"done": {}}, check=refuse)
+    assert seen == [root] and not (root / "checkpoint" / "run.json").exists()
+    with _folder(root).open({}, check=lambda folder: None) as f:  # the lock was released
+        assert not f.resumed and (root / "checkpoint" / "run.json").exists()
