@@ -255,11 +255,14 @@ def test_sigkill_after_the_first_shard_resumes_to_the_same_manifest(tiny_run, tm
     assert (again.ok, again.failed, again.skipped) == (0, 0, 2)
 
 
-def test_extending_a_dataset_whose_scenarios_this_code_would_not_draw_is_refused(tiny_run, tiny_cfg, tmp_path):
+def test_extending_a_dataset_whose_scenarios_this_code_would_not_draw_is_refused(tiny_run, tiny_cfg, tmp_path,
+                                                                                   monkeypatch):
     """The config digest does not cover the sampler's code: a sampled episode's stored scenario
-    that a fresh draw of its key no longer gives (here: its hash altered, as after a change of
+    that a fresh draw of its key no longer gives (here: the draw altered, as after a change of
     the sampler or the TIN) stops the run before anything is written."""
     import shutil
+
+    import agents.demos.generate as gen
 
     root = tmp_path / "copy"
     shutil.copytree(tiny_run[0], root)
@@ -268,11 +271,21 @@ def test_extending_a_dataset_whose_scenarios_this_code_would_not_draw_is_refused
     paper = next(e for e in lines if e["source"] == "file")
     (root / paper["shard"]).unlink()  # so that there is something left to do
     # the intact dataset resumes (the check passes on the stored scenario) ...
-    assert generate(tiny_cfg, root, progress=False, limit=0).skipped == 1
-    sampled["scenario_sha256"] = "0" * 64
-    (root / DATASET_MANIFEST).write_text("".join(json.dumps(e) + "\n" for e in lines))
+    with pytest.warns(UserWarning, match="shard missing; generating episode file-paper_short again"):
+        assert generate(tiny_cfg, root, progress=False, limit=0).skipped == 1
+
+    class Drawn:
+        def __init__(self, sc):
+            self.sc = sc
+
+        def to_yaml(self) -> str:
+            return self.sc.to_yaml() + "# drawn by other code\n"
+
+    real = gen.build_scenario
+    monkeypatch.setattr(gen, "build_scenario", lambda task: Drawn(real(task)))
     before = (root / DATASET_MANIFEST).read_bytes()
-    with pytest.raises(DatasetError, match=f"episode '{sampled['key']}' was generated from another scenario"):
+    with pytest.warns(UserWarning, match="shard missing"), \
+            pytest.raises(DatasetError, match=f"episode '{sampled['key']}' was generated from another scenario"):
         generate(tiny_cfg, root, progress=False)
     assert (root / DATASET_MANIFEST).read_bytes() == before and not (root / paper["shard"]).exists()
 

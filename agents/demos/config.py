@@ -94,6 +94,27 @@ class DemosConfig(SpecModel):
     ray: RaySettings = RaySettings()
     source_dir: str = "."
 
+    def with_overrides(self, **overrides: Any) -> "DemosConfig":
+        """This config with the given fields replaced (None: kept), validated by the same rules as
+        the file (``workers=100000`` is refused as in the YAML).
+
+        Raises:
+            DemosConfigError: an invalid value, naming the field (as the command line's ``--FIELD``).
+        """
+        given = {k: v for k, v in overrides.items() if v is not None}
+        if not given:
+            return self
+        unknown = sorted(set(given) - set(type(self).model_fields))
+        if unknown:
+            raise DemosConfigError(f"no such demonstrations config field: {', '.join(unknown)}")
+        data = {**{k: getattr(self, k) for k in type(self).model_fields}, **given}
+        try:
+            return type(self).model_validate(data)
+        except ValueError as exc:  # pydantic's ValidationError
+            errors = getattr(exc, "errors", lambda: [])()
+            why = "; ".join(_override_problem(e, given) for e in errors) or str(exc)
+            raise DemosConfigError(f"invalid option: {why}") from None
+
     def resolve(self, path: str) -> Path:
         """``path`` as given when absolute, else relative to the config file's folder."""
         return resolve(self.source_dir, path)
@@ -131,6 +152,15 @@ class DemosConfig(SpecModel):
             data["env"].pop("obs_version")  # obs_version 1 is not in the digest: a dataset recorded without the key resumes
         text = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def _override_problem(err: dict[str, Any], given: dict[str, Any]) -> str:
+    """One pydantic error of :meth:`DemosConfig.with_overrides` as ``--field VALUE: reason``."""
+    msg = str(err.get("msg", "")).removeprefix("Value error, ")
+    loc = [str(p) for p in err.get("loc", ())]
+    if not loc:  # a model-level check (strict types) names the field in its message: "workers: ..."
+        return "; ".join(f"--{part.strip()}" for part in msg.split("; "))
+    return f"--{'.'.join(loc)} {given.get(loc[0])!r}: {msg}"
 
 
 def load_demos_config(path: str | Path) -> DemosConfig:

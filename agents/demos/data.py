@@ -4,7 +4,7 @@ and a train / validation split by scenario.
 ::
 
     from agents.demos.data import DemoDataset
-    ds = DemoDataset.open("runs/demos")                      # header + manifest (no shard read yet)
+    ds = DemoDataset.open("runs/demos")                      # header + manifest, checked against the shards' metadata
     ds = ds.filter(n_uavs=2, expert_status="converged")      # manifest attributes only
     train, val = ds.split(val_fraction=0.2, seed=0)          # by scenario, never by step
     tr = train.transitions()                                 # Transitions of NumPy arrays
@@ -29,7 +29,18 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from agents.demos.format import DatasetError, EpisodeData, obs_version_of, read_header, read_manifest, read_shard
+from agents.demos.format import (
+    DatasetError,
+    EpisodeData,
+    check_entry,
+    obs_version_of,
+    read_header,
+    read_manifest,
+    read_shard,
+    read_shard_meta,
+)
+
+REGENERATE_HINT = "; run skyrelay demos on this folder again to generate it anew"
 
 __all__ = ["DemoDataset", "Transitions", "episode_transitions"]
 
@@ -117,6 +128,17 @@ def episode_transitions(data: EpisodeData) -> Transitions:
     )
 
 
+def _check_line(root: Path, entry: dict[str, Any]) -> None:
+    """One ``ok`` manifest line against its shard's metadata (DatasetError naming the shard)."""
+    shard = entry.get("shard")
+    if not isinstance(shard, str) or not shard:
+        raise DatasetError(f"{root}: the manifest line of episode {entry.get('key')!r} names no shard")
+    try:
+        check_entry(entry, read_shard_meta(root / shard), root / shard)
+    except DatasetError as exc:
+        raise DatasetError(f"{exc}{REGENERATE_HINT}") from None
+
+
 class DemoDataset:
     """A dataset folder, or a filtered part of one (see the module docstring).
 
@@ -131,17 +153,27 @@ class DemoDataset:
         self.entries = entries
 
     @classmethod
-    def open(cls, root: str | Path) -> "DemoDataset":
-        """Read the header and the manifest (the latest line per key wins).
+    def open(cls, root: str | Path, *, verify: bool = True) -> "DemoDataset":
+        """Read the header and the manifest (the latest line per key wins) and, if ``verify``,
+        check every successful episode's manifest line against its shard's metadata
+        (:func:`agents.demos.format.check_entry`; only the small ``meta`` member of each shard is
+        read), so that :meth:`filter` and :meth:`split` select on what the shards hold. The
+        shards' arrays are checked against the manifest's digest by :meth:`load`.
 
         Raises:
-            DatasetError: not a dataset folder of this format, or a corrupt manifest.
+            DatasetError: not a dataset folder of this format, a corrupt manifest, or (``verify``)
+                a shard missing, unreadable or unlike its manifest line (the message names it).
         """
         header = read_header(root)
         latest: dict[str, dict[str, Any]] = {}
         for e in read_manifest(root):
             latest[e["key"]] = e
-        return cls(root, header, [latest[k] for k in sorted(latest)])
+        entries = [latest[k] for k in sorted(latest)]
+        if verify:
+            for e in entries:
+                if e["status"] == "ok":
+                    _check_line(Path(root), e)
+        return cls(root, header, entries)
 
     # ---------------------------------------------------------------- selection
     def _with(self, entries: list[dict[str, Any]]) -> "DemoDataset":
@@ -222,9 +254,15 @@ class DemoDataset:
         entry = next((e for e in self.episodes if e["key"] == key), None)
         if entry is None:
             raise KeyError(f"no successful episode {key!r} in {self.root}")
-        data = read_shard(self.root / entry["shard"])
-        if verify and data.digest() != entry["digest"]:
-            raise DatasetError(f"{self.root / entry['shard']}: content differs from the manifest's digest")
+        path = self.root / str(entry.get("shard"))
+        try:
+            data = read_shard(path)
+            if verify:
+                if data.digest() != entry.get("digest"):
+                    raise DatasetError(f"{path}: content differs from the manifest's digest")
+                check_entry(entry, data.meta, path)
+        except DatasetError as exc:
+            raise DatasetError(f"{exc}{REGENERATE_HINT}") from None
         return data
 
     def __iter__(self) -> Iterator[EpisodeData]:

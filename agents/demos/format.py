@@ -17,6 +17,12 @@ manifest is next opened for writing (:func:`repair_manifest`); a shard without a
 ignored and regenerated. :meth:`EpisodeData.digest` (sha256 of every array and of the metadata
 without its ``timings``) is recorded in the manifest, so a reader can check that a shard is the
 one the manifest describes, and two generations can be compared.
+
+Trust: a manifest line is a copy of facts its shard holds (:func:`entry_fields`), so it is checked
+against the shard rather than believed. :func:`check_entry` compares the line with the shard's
+metadata (key, fleet size, scenario fingerprint, scores, the config digest, ...; cheap: only the
+``meta`` member is read, :func:`read_shard_meta`), the shard's digest is compared on every full read.
+A resumed generation generates a shard that fails either check again; a reader refuses it, naming it.
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ import os
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -52,6 +58,9 @@ __all__ = [
     "repair_manifest",
     "append_manifest",
     "canonical_json",
+    "entry_fields",
+    "read_shard_meta",
+    "check_entry",
 ]
 
 FORMAT = "skyrelay-demos"
@@ -140,6 +149,102 @@ def read_shard(path: str | Path) -> EpisodeData:
         raise DatasetError(f"{p}: format {meta.get('format')!r} version {meta.get('format_version')!r}, "
                            f"expected {FORMAT!r} version {' or '.join(map(str, READ_VERSIONS))}")
     return EpisodeData(arrays, meta)
+
+
+def read_shard_meta(path: str | Path) -> dict[str, Any]:
+    """A shard's metadata alone (its ``meta`` member; the arrays are not read).
+
+    Raises:
+        DatasetError: missing, truncated (no readable zip directory), without readable metadata, or
+            of another format.
+    """
+    p = Path(path)
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            text = str(z["meta"])
+    except FileNotFoundError:
+        raise DatasetError(f"{p}: shard missing") from None
+    except KeyError:
+        raise DatasetError(f"{p}: no readable metadata (no 'meta' member)") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise DatasetError(f"{p}: corrupt or truncated shard ({type(exc).__name__}: {exc})") from None
+    try:
+        meta = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise DatasetError(f"{p}: no readable metadata ({exc})") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("format_version") not in READ_VERSIONS:
+        got = meta if not isinstance(meta, dict) else f"{meta.get('format')!r} version {meta.get('format_version')!r}"
+        raise DatasetError(f"{p}: format {got}, expected {FORMAT!r} version {' or '.join(map(str, READ_VERSIONS))}")
+    return meta
+
+
+EXPERT_ENTRY_KEYS = ("kind", "status", "termination", "iterations", "labels", "max_gap", "time_limit_hit",
+                     "budget_hit")
+"""The expert facts a manifest line copies from ``meta.expert``."""
+FILTER_KEYS = ("key", "source", "scenario_sha256", "terrain", "n_uavs", "obs_version", "shard")
+"""Fields that selection (:meth:`agents.demos.data.DemoDataset.filter`, ``split``) relies on: a
+manifest line that lacks one the shard has is refused."""
+
+
+def _entry_sources(m: dict[str, Any]) -> dict[str, Callable[[], Any]]:
+    sc = lambda: m["score"]  # noqa: E731
+    return {
+        "key": lambda: m["key"],
+        "source": lambda: m["source"],
+        "seed": lambda: m["seed"],
+        "scenario_name": lambda: m["scenario_name"],
+        "scenario_sha256": lambda: m["scenario_sha256"],
+        "terrain": lambda: m["terrain"],
+        "n_uavs": lambda: m["n_uavs"],
+        "n_steps": lambda: m["n_steps"],
+        "steps_flown": lambda: m["steps_flown"],
+        "obs_version": lambda: m["obs_version"],
+        "config_digest": lambda: m["config_digest"],
+        "expert": lambda: {k: m["expert"][k] for k in EXPERT_ENTRY_KEYS},
+        "J_itm": lambda: sc()["J_itm"],
+        "J_proxy": lambda: sc()["J_proxy"],
+        "penalty_total": lambda: sc()["penalty_total"],
+        "return": lambda: m["return"],
+        "chain_steps_itm": lambda: sc()["steps_chain_up_itm"],
+        "chain_steps_proxy": lambda: sc()["steps_chain_up_proxy"],
+        "violations": lambda: sc()["violation_counts"],
+        "shard": lambda: f"{EPISODES}/{m['key']}.npz",
+    }
+
+
+def entry_fields(meta: dict[str, Any], *, partial: bool = False) -> dict[str, Any]:
+    """The fields of an ``ok`` manifest line that copy the shard's metadata ``meta`` (all but
+    ``status`` and ``digest``). ``partial``: leave out those ``meta`` lacks (older or minimal
+    shards) instead of raising KeyError."""
+    out: dict[str, Any] = {}
+    for name, get in _entry_sources(meta).items():
+        try:
+            out[name] = get()
+        except (KeyError, TypeError):
+            if not partial:
+                raise
+    return out
+
+
+def _differs(mine: Any, theirs: Any) -> bool:
+    if isinstance(mine, dict) and isinstance(theirs, dict):  # sub-facts both record (older lines have fewer)
+        return any(canonical_json(mine[k]) != canonical_json(theirs[k]) for k in mine.keys() & theirs.keys())
+    return canonical_json(mine) != canonical_json(theirs)
+
+
+def check_entry(entry: dict[str, Any], meta: dict[str, Any], path: str | Path) -> None:
+    """Check an ``ok`` manifest line against its shard's metadata (:func:`entry_fields`): every
+    field both record must agree, and the line must have every :data:`FILTER_KEYS` field the shard has.
+
+    Raises:
+        DatasetError: naming the shard, the first fields that differ and both values.
+    """
+    facts = entry_fields(meta, partial=True)
+    bad = [k for k in facts if (k in entry and _differs(entry[k], facts[k])) or (k not in entry and k in FILTER_KEYS)]
+    if bad:
+        shown = "; ".join(f"{k}: manifest {entry.get(k, '(missing)')!r}, shard {facts[k]!r}" for k in bad[:3])
+        raise DatasetError(f"{path}: the manifest line of episode {entry.get('key')!r} does not match the shard "
+                           f"({shown})")
 
 
 def obs_version_of(meta: dict[str, Any]) -> int:

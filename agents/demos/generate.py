@@ -11,8 +11,10 @@ needed to score, the global state, and per episode the scenario YAML, seed, expe
 its terms, the plan and the timings (columns in ``docs/dataset.md``). The replay must reproduce
 the rollout's positions (to 1e-6 m), else the episode fails at stage ``replay``.
 
-:func:`generate` is the driver: it lists the config's scenarios, skips those the manifest already
-records (``ok``, or ``failed`` unless ``retry_failed``), hands the rest to a backend and writes
+:func:`generate` is the driver: it checks every input before it creates anything (the overrides,
+the extras, the folder: empty, or a dataset of this config, :func:`check_folder`), lists the
+config's scenarios, skips those the manifest already records (``ok`` with a shard that passes
+verification, :func:`shard_problem`; ``failed`` unless ``retry_failed``), hands the rest to a backend and writes
 each result as it arrives, the shard first (atomic rename), then its manifest line, so that a run
 killed at any point (SIGKILL included) is resumed by running it again with the same arguments.
 Backends: ``process`` (``workers = 1``: in this process; more: a ``spawn`` process pool; a pool
@@ -33,6 +35,7 @@ from __future__ import annotations
 import hashlib
 import sys
 import time
+import warnings
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -41,8 +44,9 @@ from typing import Any, Callable, Iterable, Iterator
 
 import numpy as np
 
-from agents.demos.config import DemosConfig
+from agents.demos.config import DemosConfig, DemosConfigError
 from agents.demos.format import (
+    DATASET_MANIFEST,
     EPISODES,
     FORMAT,
     FORMAT_VERSION,
@@ -50,13 +54,19 @@ from agents.demos.format import (
     DatasetError,
     EpisodeData,
     append_manifest,
+    canonical_json,
+    check_entry,
+    entry_fields,
+    obs_version_of,
     read_header,
     read_manifest,
+    read_shard,
+    read_shard_meta,
     repair_manifest,
     write_header,
     write_shard,
 )
-from agents.resumable import ResumableFolder
+from agents.resumable import LOCK_FILE, ResumableFolder
 from agents.suites import ScenarioTask, build_scenario
 from baselines.experts import ExpertConfig, ExpertRollout, make_expert
 from baselines.planner import PlannerSettings
@@ -69,6 +79,9 @@ __all__ = [
     "record_episode",
     "run_task",
     "generate",
+    "check_folder",
+    "shard_problem",
+    "failed_entry",
     "COST_TERMS",
     "REPLAY_TOL_M",
 ]
@@ -91,17 +104,20 @@ class GenerationSpec:
         expert: the expert's config. planner: its planner settings, resolved (files read).
         link_mode: how the replay judges the chain (``itm`` or ``proxy``).
         obs_version: the observation layout recorded (:class:`envs.relay_env.RelayEnv`).
+        config_digest: :meth:`DemosConfig.digest` of the config, recorded in every shard and
+            manifest line (empty: not recorded), so that episodes tell which config made them.
     """
 
     expert: ExpertConfig
     planner: PlannerSettings
     link_mode: str = "itm"
     obs_version: int = 2
+    config_digest: str = ""
 
     @classmethod
     def of(cls, config: DemosConfig) -> "GenerationSpec":
         return cls(config.expert, config.expert.planner_settings(config.source_dir), config.env.link_mode,
-                   config.env.obs_version)
+                   config.env.obs_version, config.digest())
 
 
 @dataclass(eq=False)
@@ -276,6 +292,7 @@ def record_episode(task: ScenarioTask, spec: GenerationSpec) -> EpisodeData:
     meta = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
+        **({"config_digest": spec.config_digest} if spec.config_digest else {}),
         "key": task.key,
         "source": task.source,
         "seed": task.seed,
@@ -318,32 +335,17 @@ def record_episode(task: ScenarioTask, spec: GenerationSpec) -> EpisodeData:
 
 
 def _ok_entry(data: EpisodeData) -> dict[str, Any]:
-    m = data.meta
-    sc = m["score"]
-    return {
-        "key": m["key"],
-        "status": "ok",
-        "source": m["source"],
-        "seed": m["seed"],
-        "scenario_name": m["scenario_name"],
-        "scenario_sha256": m["scenario_sha256"],
-        "terrain": m["terrain"],
-        "n_uavs": m["n_uavs"],
-        "n_steps": m["n_steps"],
-        "steps_flown": m["steps_flown"],
-        "obs_version": m["obs_version"],
-        "expert": {k: m["expert"][k] for k in ("kind", "status", "termination", "iterations", "labels", "max_gap",
-                                               "time_limit_hit", "budget_hit")},
-        "J_itm": sc["J_itm"],
-        "J_proxy": sc["J_proxy"],
-        "penalty_total": sc["penalty_total"],
-        "return": m["return"],
-        "chain_steps_itm": sc["steps_chain_up_itm"],
-        "chain_steps_proxy": sc["steps_chain_up_proxy"],
-        "violations": sc["violation_counts"],
-        "shard": f"{EPISODES}/{m['key']}.npz",
-        "digest": data.digest(),
-    }
+    return {**entry_fields(data.meta), "status": "ok", "digest": data.digest()}
+
+
+def failed_entry(task: ScenarioTask, spec: GenerationSpec, stage: str, reason: str) -> dict[str, Any]:
+    """The manifest line of a scenario that failed at ``stage`` (``scenario``, ``expert``,
+    ``replay``, ``worker``) for ``reason``."""
+    entry = {"key": task.key, "status": "failed", "source": task.source, "seed": task.seed, "stage": stage,
+             "reason": reason}
+    if spec.config_digest:
+        entry["config_digest"] = spec.config_digest
+    return entry
 
 
 def run_task(task: ScenarioTask, spec: GenerationSpec) -> TaskResult:
@@ -353,9 +355,7 @@ def run_task(task: ScenarioTask, spec: GenerationSpec) -> TaskResult:
         data = record_episode(task, spec)
     except Exception as exc:  # noqa: BLE001 - every failure of one scenario is recorded, not fatal
         reason = f"{type(exc).__name__}: {exc}".strip()
-        entry = {"key": task.key, "status": "failed", "source": task.source, "seed": task.seed,
-                 "stage": getattr(exc, "demos_stage", "unknown"), "reason": reason}
-        return TaskResult(task.key, entry, None)
+        return TaskResult(task.key, failed_entry(task, spec, getattr(exc, "demos_stage", "unknown"), reason), None)
     return TaskResult(task.key, _ok_entry(data), data)
 
 
@@ -369,9 +369,8 @@ def _inline(tasks: list[ScenarioTask], spec: GenerationSpec) -> Iterator[TaskRes
         yield run_task(t, spec)
 
 
-def _lost(task: ScenarioTask, attempts: int, why: str) -> TaskResult:
-    entry = {"key": task.key, "status": "failed", "source": task.source, "seed": task.seed, "stage": "worker",
-             "reason": f"worker process lost {attempts} time(s): {why}"}
+def _lost(task: ScenarioTask, spec: GenerationSpec, attempts: int, why: str) -> TaskResult:
+    entry = failed_entry(task, spec, "worker", f"worker process lost {attempts} time(s): {why}")
     return TaskResult(task.key, entry, None)
 
 
@@ -398,7 +397,7 @@ def _pool(tasks: list[ScenarioTask], spec: GenerationSpec, workers: int, max_ret
                         broken = True
                         attempts[task.key] = attempts.get(task.key, 0) + 1
                         if attempts[task.key] > max_retries:
-                            yield _lost(task, attempts[task.key], str(exc) or "BrokenProcessPool")
+                            yield _lost(task, spec, attempts[task.key], str(exc) or "BrokenProcessPool")
                         else:
                             queue.append(task)
                 if broken:
@@ -419,9 +418,13 @@ class GenerationSummary:
     """What a generation did.
 
     Attributes:
-        n_tasks: scenarios in the config. skipped: already recorded before this run.
-        ok, failed: recorded by this run. transitions: agent-steps written by this run.
-        seconds: wall time. out: the dataset folder. failures: ``(key, reason)`` of this run's.
+        n_tasks: scenarios in the config. skipped: already recorded before this run (ok, or failed
+            and not retried). ok, failed: recorded by this run. transitions: agent-steps written by
+            this run. seconds: wall time. out: the dataset folder.
+        failures: ``(key, reason)`` of this run's failures. failed_before: ``(key, reason)`` of the
+            scenarios recorded as failed by an earlier run and skipped (``retry_failed`` off).
+        regenerated: ``(key, why)`` of the episodes recorded ``ok`` whose shard failed verification
+            and were generated again (or are due, when ``limit`` stopped first).
     """
 
     n_tasks: int
@@ -432,21 +435,35 @@ class GenerationSummary:
     seconds: float = 0.0
     out: str = ""
     failures: list[tuple[str, str]] = field(default_factory=list)
+    failed_before: list[tuple[str, str]] = field(default_factory=list)
+    regenerated: list[tuple[str, str]] = field(default_factory=list)
+
+    @property
+    def any_failed(self) -> bool:
+        """Whether a scenario of the config is recorded as failed (by this run or, skipped, an earlier one)."""
+        return bool(self.failed or self.failed_before)
 
     def line(self) -> str:
         """The one-line summary printed at the end."""
+        before = (f" ({len(self.failed_before)} of them failed earlier; --retry-failed runs them again)"
+                  if self.failed_before else "")
         return (f"demos: {self.ok} ok, {self.failed} failed, {self.skipped} already done of {self.n_tasks} "
-                f"scenarios; {self.transitions} agent-steps written in {self.seconds:.1f} s -> {self.out}")
+                f"scenarios{before}; {self.transitions} agent-steps written in {self.seconds:.1f} s -> {self.out}")
 
 
-def _open_folder(root: Path, config: DemosConfig) -> ResumableFolder:
-    """Create and lock the dataset folder, check or write its header (:class:`agents.resumable.ResumableFolder`,
-    the header ``dataset.json`` as its state), drop leftovers of a killed run."""
+FOREIGN_HINT = ": use an empty folder or a new --out"
+CONFIG_HINT = ": the expert, scenario sources or replay settings differ; use a new --out"
+
+
+def _open_folder(root: Path, config: DemosConfig, digest: str, check: Callable[[Path], None]) -> ResumableFolder:
+    """Create and lock the dataset folder, ``check`` it under the lock, then check or write its
+    header (:class:`agents.resumable.ResumableFolder`, the header ``dataset.json`` as its state)
+    and drop leftovers of a killed run."""
     folder = ResumableFolder(
-        root, state_file=HEADER, digest=config.digest(), digest_key="config_digest", what="dataset",
-        command="skyrelay demos", error=DatasetError, read=read_header, write=write_header,
-        hint=": the expert, scenario sources or replay settings differ; use a new --out",
-    ).open({"config": config.model_dump(mode="json", exclude={"source_dir"}), "created_by": "skyrelay demos"})
+        root, state_file=HEADER, digest=digest, digest_key="config_digest", what="dataset",
+        command="skyrelay demos", error=DatasetError, read=read_header, write=write_header, hint=CONFIG_HINT,
+    ).open({"config": config.model_dump(mode="json", exclude={"source_dir"}), "created_by": "skyrelay demos"},
+           check=check)
     try:
         (root / EPISODES).mkdir(parents=True, exist_ok=True)
         repair_manifest(root)
@@ -458,12 +475,98 @@ def _open_folder(root: Path, config: DemosConfig) -> ResumableFolder:
     return folder
 
 
-def _check_same_scenarios(root: Path, tasks: list[ScenarioTask]) -> None:
+def _foreign_files(root: Path, names: list[str]) -> list[str]:
+    """What in a header-less folder is not part of a dataset (a manifest, shards, temporary shards)."""
+    foreign = [n for n in names if n not in (DATASET_MANIFEST, EPISODES)]
+    ep = root / EPISODES
+    if ep.is_dir():
+        foreign += [f"{EPISODES}/{p.name}" for p in sorted(ep.iterdir())
+                    if not (p.is_file() and (p.suffix == ".npz" or (p.name.startswith(".") and p.name.endswith(".tmp"))))]
+    elif ep.exists():
+        foreign.append(EPISODES)
+    return foreign
+
+
+def check_folder(root: Path, tasks: list[ScenarioTask], spec: GenerationSpec) -> None:
+    """Refuse ``root`` as the dataset folder of this config, before anything is written to it.
+
+    Accepted: no folder, an empty one (a ``.lock`` aside), a dataset of this config (its header's
+    digest), and a dataset whose header is gone but whose episodes this config made
+    (:func:`_check_adoption`). Refused: anything else (foreign files, a foreign or corrupt
+    ``manifest.jsonl``, a dataset of another config).
+
+    Raises:
+        DatasetError: naming the folder and the reason.
+    """
+    if not root.exists():
+        return
+    if not root.is_dir():
+        raise DatasetError(f"{root} exists and is not a folder")
+    names = sorted(p.name for p in root.iterdir() if p.name != LOCK_FILE)
+    if not names:
+        return
+    digest = spec.config_digest
+    if (root / HEADER).exists():
+        found = read_header(root).get("config_digest")
+        if found != digest:
+            raise DatasetError(f"{root} holds a dataset of another config (digest {str(found)[:12]}, "
+                               f"this config {digest[:12]}){CONFIG_HINT}")
+        read_manifest(root)  # a corrupt manifest is refused before anything is written
+        return
+    foreign = _foreign_files(root, names)
+    if foreign:
+        shown = ", ".join(foreign[:4]) + (f" and {len(foreign) - 4} more" if len(foreign) > 4 else "")
+        raise DatasetError(f"{root} holds files that are not a demonstrations dataset ({shown}){FOREIGN_HINT}")
+    _check_adoption(root, read_manifest(root), tasks, spec)
+
+
+def _check_adoption(root: Path, entries: list[dict[str, Any]], tasks: list[ScenarioTask],
+                    spec: GenerationSpec) -> None:
+    """A dataset folder without its header: its episodes must be this config's. Each manifest line
+    records the digest of the config that made it; lines of older datasets, which do not, are
+    judged by their shards' expert, planner and replay settings and, for the scenario files and the
+    first sampled scenario, by a fresh build of the scenario."""
+    digest = spec.config_digest
+    hint = f": restore its {HEADER} or use a new --out"
+    other = sorted({str(e["config_digest"]) for e in entries if "config_digest" in e} - {digest})
+    if other:
+        raise DatasetError(f"{root} has no {HEADER}, and its episodes were made by another config (digest "
+                           f"{other[0][:12]}, this config {digest[:12]}){hint}")
+    want = {"expert": canonical_json(spec.expert.model_dump(mode="json")),
+            "planner": canonical_json(spec.planner.model_dump(mode="json")),
+            "link_mode": spec.link_mode, "obs_version": spec.obs_version}
+    by_key = {t.key: t for t in tasks}
+    sampled_seen = False
+    for e in entries:
+        if "config_digest" in e or e["status"] != "ok":
+            continue
+        try:
+            meta = read_shard_meta(root / str(e.get("shard")))
+        except DatasetError:
+            continue  # an unreadable shard is generated again (verification on resume)
+        expert = meta.get("expert") if isinstance(meta.get("expert"), dict) else {}
+        got = {"expert": canonical_json(expert.get("config")), "planner": canonical_json(expert.get("planner")),
+               "link_mode": meta.get("link_mode"), "obs_version": obs_version_of(meta)}
+        diff = [k for k in want if got[k] != want[k]]
+        if diff:
+            raise DatasetError(f"{root} has no {HEADER}, and its episode {e['key']!r} was made by another config "
+                               f"(its {', '.join(diff)} settings differ from this config's){hint}")
+        task = by_key.get(e["key"])
+        if task is None or (task.source == "sampled" and sampled_seen):
+            continue
+        sampled_seen = sampled_seen or task.source == "sampled"
+        now = hashlib.sha256(build_scenario(task).to_yaml().encode("utf-8")).hexdigest()
+        if now != meta.get("scenario_sha256"):
+            raise DatasetError(f"{root} has no {HEADER}, and its episode {e['key']!r} was made from another scenario "
+                               f"than this config gives it (the scenario sources differ){hint}")
+
+
+def _check_same_scenarios(root: Path, tasks: list[ScenarioTask], verified: set[str]) -> None:
     """Refuse to extend a dataset whose scenarios this code would not draw again.
 
     The config digest covers the scenario sources, not the code that turns a sampler seed into a
     scenario (the sampler, the terrain model the starts are placed over): after a change there,
-    resuming would mix episodes of two scenario distributions under one config. The first finished
+    resuming would mix episodes of two scenario distributions under one config. The first verified
     sampled episode's stored scenario (``scenario_sha256``) is compared with a fresh draw of its key
     (one sample, about a second).
 
@@ -471,7 +574,8 @@ def _check_same_scenarios(root: Path, tasks: list[ScenarioTask]) -> None:
         DatasetError: the fresh draw differs; the message names the key and what to do.
     """
     by_key = {t.key: t for t in tasks if t.source == "sampled"}
-    done = [e for e in read_manifest(root) if e.get("status") == "ok" and e.get("key") in by_key]
+    done = [e for e in read_manifest(root) if e.get("status") == "ok" and e.get("key") in by_key
+            and e["key"] in verified]
     if not done or "scenario_sha256" not in done[0]:
         return
     entry = done[0]
@@ -485,19 +589,50 @@ def _check_same_scenarios(root: Path, tasks: list[ScenarioTask]) -> None:
         )
 
 
-def _todo(root: Path, tasks: list[ScenarioTask], retry_failed: bool) -> list[ScenarioTask]:
+def shard_problem(root: Path, entry: dict[str, Any], digest: str) -> str | None:
+    """Why the shard of an ``ok`` manifest line cannot be trusted, or None: missing, unreadable,
+    its content unlike the line's digest, the line's fields unlike the shard's metadata
+    (:func:`agents.demos.format.check_entry`), or made by a config of another digest."""
+    shard = entry.get("shard")
+    if not isinstance(shard, str) or not shard:
+        return f"{root}: the manifest line of episode {entry['key']!r} names no shard"
+    path = root / shard
+    try:
+        data = read_shard(path)
+        if data.digest() != entry.get("digest"):
+            return f"{path}: content differs from the manifest's digest"
+        check_entry(entry, data.meta, path)
+    except DatasetError as exc:
+        return str(exc)
+    made = data.meta.get("config_digest")
+    if made is not None and made != digest:
+        return f"{path}: made by another config (digest {str(made)[:12]}, this config {digest[:12]})"
+    return None
+
+
+def _todo(root: Path, tasks: list[ScenarioTask], retry_failed: bool, digest: str,
+          summary: GenerationSummary) -> tuple[list[ScenarioTask], set[str]]:
+    """The tasks to run and the keys of the verified episodes; notes regenerated and skipped failed
+    scenarios in ``summary`` (one warning per regenerated episode)."""
     last = {e["key"]: e for e in read_manifest(root)}
-    out = []
+    out, verified = [], set()
     for t in tasks:
         e = last.get(t.key)
         if e is None:
             out.append(t)
         elif e["status"] == "ok":
-            if not (root / e["shard"]).is_file():
-                out.append(t)
+            why = shard_problem(root, e, digest)
+            if why is None:
+                verified.add(t.key)
+                continue
+            out.append(t)
+            summary.regenerated.append((t.key, why))
+            warnings.warn(f"{why}; generating episode {t.key} again", stacklevel=3)
         elif retry_failed:
             out.append(t)
-    return out
+        else:
+            summary.failed_before.append((t.key, str(e.get("reason"))))
+    return out, verified
 
 
 def generate(
@@ -513,51 +648,68 @@ def generate(
 ) -> GenerationSummary:
     """Generate (or resume) the dataset of ``config`` in ``out`` (see the module docstring).
 
+    Every input is checked before anything is created: the overrides (by the config's rules), the
+    ``ray`` extra for ``backend="ray"``, and the folder (:func:`check_folder`). On resume, every
+    episode recorded ``ok`` is verified (:func:`shard_problem`) and generated again if it fails,
+    with a warning naming it.
+
     Args:
         workers, backend: override the config's. retry_failed: run again the scenarios the
         manifest records as failed. progress: show a tqdm bar on stderr. limit: stop after this
-        many new results (for tests and trials). on_result: called after each result is written.
+        many new results (0: check and verify only). on_result: called after each result is written.
 
     Raises:
-        DatasetError: ``out`` holds a dataset of another config, or another run holds its lock.
+        DemosConfigError: an invalid override or limit.
+        DatasetError: ``out`` is not an empty folder or a dataset of this config, or another run
+            holds its lock.
         ImportError: ``backend="ray"`` without the ``ray`` extra (the message says how to install it).
     """
     t0 = time.perf_counter()
     root = Path(out)
-    if root.exists() and not root.is_dir():
-        raise DatasetError(f"{root} exists and is not a folder")
+    config = config.with_overrides(workers=workers, backend=backend)
+    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 0):
+        raise DemosConfigError(f"limit must be a whole number >= 0, got {limit!r}")
+    if config.backend == "ray":
+        from agents.demos.ray_backend import import_ray
+
+        import_ray()
     tasks = config.tasks()
-    workers = config.workers if workers is None else int(workers)
-    backend = config.backend if backend is None else backend
     spec = GenerationSpec.of(config)
     summary = GenerationSummary(n_tasks=len(tasks), out=str(root))
-    with _open_folder(root, config):
-        todo = _todo(root, tasks, retry_failed)
+    check_folder(root, tasks, spec)
+    with _open_folder(root, config, spec.config_digest, lambda r: check_folder(r, tasks, spec)):
+        todo, verified = _todo(root, tasks, retry_failed, spec.config_digest, summary)
         if todo:
-            _check_same_scenarios(root, tasks)
+            _check_same_scenarios(root, tasks, verified)
         summary.skipped = len(tasks) - len(todo)
         if limit is not None:
-            todo = todo[: max(int(limit), 0)]
-        results = _backend(todo, spec, config, workers, backend)
-        bar = _bar(len(todo), progress)
-        if bar is not None and summary.skipped:
-            bar.set_postfix(ok=0, failed=0, skipped=summary.skipped)
-        try:
-            for res in results:
-                _write(root, res, summary)
-                if on_result is not None:
-                    on_result(res)
-                if bar is not None:
-                    bar.update(1)
-                    bar.set_postfix(ok=summary.ok, failed=summary.failed, skipped=summary.skipped, refresh=False)
-        finally:
-            if bar is not None:
-                bar.close()
-            close = getattr(results, "close", None)
-            if close is not None:
-                close()
+            todo = todo[:limit]
+        _run(root, todo, spec, config, summary, progress, on_result)
     summary.seconds = time.perf_counter() - t0
     return summary
+
+
+def _run(root: Path, todo: list[ScenarioTask], spec: GenerationSpec, config: DemosConfig,
+         summary: GenerationSummary, progress: bool, on_result: Callable[[TaskResult], None] | None) -> None:
+    """Hand ``todo`` to the backend and write each result as it arrives."""
+    results = _backend(todo, spec, config, config.workers, config.backend)
+    bar = _bar(len(todo), progress)
+    if bar is not None and summary.skipped:
+        bar.set_postfix(ok=0, failed=0, skipped=summary.skipped)
+    try:
+        for res in results:
+            _write(root, res, summary)
+            if on_result is not None:
+                on_result(res)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(ok=summary.ok, failed=summary.failed, skipped=summary.skipped, refresh=False)
+    finally:
+        if bar is not None:
+            bar.close()
+        close = getattr(results, "close", None)
+        if close is not None:
+            close()
 
 
 def _backend(todo: list[ScenarioTask], spec: GenerationSpec, config: DemosConfig, workers: int,

@@ -44,7 +44,7 @@ def import_ray() -> Any:
 def ray_results(tasks: list["ScenarioTask"], spec: "GenerationSpec", settings: "RaySettings",
                 workers: int) -> Iterator["TaskResult"]:
     """Run every task on Ray and yield the results as they complete (see the module docstring)."""
-    from agents.demos.generate import TaskResult, run_task
+    from agents.demos.generate import TaskResult, failed_entry, run_task
 
     if not tasks:
         return
@@ -69,9 +69,8 @@ def ray_results(tasks: list["ScenarioTask"], spec: "GenerationSpec", settings: "
                 try:
                     yield ray.get(ref)
                 except ray.exceptions.RayError as exc:
-                    entry = {"key": task.key, "status": "failed", "source": task.source, "seed": task.seed,
-                             "stage": "worker", "reason": f"{type(exc).__name__}: {exc}".splitlines()[0]}
-                    yield TaskResult(task.key, entry, None)
+                    reason = f"{type(exc).__name__}: {exc}".splitlines()[0]
+                    yield TaskResult(task.key, failed_entry(task, spec, "worker", reason), None)
     finally:
         if started:
             ray.shutdown()
