@@ -15,14 +15,21 @@ The run is one unit (:class:`envs.core.fileio.RunFolder`): it is written into a 
 folder beside ``--out`` and renamed into place at the end, so ``--out`` holds the previous run or
 this one, never a mix, and no temporary file survives any exit (a previous run there is replaced;
 a folder holding other files is refused). ``--out`` is checked for writability before anything
-is solved.
+is solved. The run holds a lock on ``--out`` (``.<name>.lock`` beside it) from start to end: a
+second ``skyrelay plan`` into the same ``--out`` is refused at once (exit 2, naming the folder and
+the first run's pid), and the staging folders a killed run left beside ``--out`` are removed by
+the next run into it.
 
 Signals. SIGINT (Ctrl-C) or SIGTERM while the planner runs stops it before its next MILP solve (a
 solve in progress runs to its end, at most ``--time-limit``; SCIP ends its search at once on
 Ctrl-C); the best plan so far is written, flagged ``interrupted``, without figures. A second
-signal, or one before the planner started, stops at once and writes nothing. A signal while the
+signal (counted as it arrives, also while a solve holds the process in native code, see
+:mod:`agents.cli.signals`), or one before the planner started, stops without writing: ``--out``
+is left as it was, whenever before the final rename the second signal comes. A signal while the
 figures are drawn skips the figures and writes the rest, flagged; while the plan and the report
-are saved it waits until the run is in place.
+are saved it waits until the run is in place. An interrupted run never replaces a complete one:
+when ``--out`` holds a run whose manifest says ``complete``, the interrupted run goes to the
+folder beside it, ``<out>.interrupted`` (replacing an earlier interrupted run there).
 
 Exit status: 0 with a plan (also a flagged, non-converged one: the flags are printed), 2 for a
 user error (bad scenario or planner settings, an --out that cannot be written), 1 when the solver
@@ -33,6 +40,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import signal
 import sys
 import time
@@ -50,7 +58,11 @@ if TYPE_CHECKING:  # pragma: no cover
     from envs.mission.world import World
     from envs.scenario.model import Scenario
 
-__all__ = ["add_parser", "run_plan", "iteration_table", "summary_lines", "is_run_file"]
+__all__ = ["add_parser", "run_plan", "iteration_table", "summary_lines", "is_run_file", "time_limit_arg",
+           "interrupted_target", "holds_complete_run", "INTERRUPTED_SUFFIX"]
+
+INTERRUPTED_SUFFIX = ".interrupted"
+"""Suffix of the sibling folder an interrupted run goes to when ``--out`` holds a complete run."""
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -60,11 +72,29 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     pl.add_argument("--out", required=True, help="output folder for the plan and figures")
     pl.add_argument("--planner", default=None, help="planner settings YAML (default configs/planner.yaml)")
     pl.add_argument("--solver", default=None, choices=["SCIP", "HIGHS", "CBC"], help="override the MILP solver")
-    pl.add_argument("--time-limit", type=float, default=None, help="override the per-solve time limit, s")
+    pl.add_argument("--time-limit", type=time_limit_arg, default=None, metavar="SECONDS",
+                    help="override the per-solve time limit, s (a finite number > 0)")
     pl.add_argument("--max-iterations", type=int, default=None, help="override the iteration cap")
     pl.add_argument("--rule", default=None, choices=["fixed", "adaptive"], help="radius update rule")
+    # argparse reads "-inf" (unlike "-5") as an option, and would answer "expected one argument":
+    # take every negative number, -inf / -nan included, as a value, so that time_limit_arg judges it
+    pl._negative_number_matcher = re.compile(r"^-(\d+\.?\d*([eE][-+]?\d+)?|\.\d+([eE][-+]?\d+)?|inf|infinity|nan)$",
+                                             re.IGNORECASE)
     pl.set_defaults(func=run_plan)
     return pl
+
+
+def time_limit_arg(text: str) -> float:
+    """``--time-limit``: a finite number of seconds > 0. Parsed here (not by ``float``) so that
+    ``-inf``, ``-5``, ``inf`` and ``nan`` reach this check and get its message (argparse would
+    take ``-inf`` for an option), and a user error exits 2 in one line."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text!r}")
+    return value
 
 
 def _fmt(x: Any, spec: str = ".2f", none: str = "-") -> str:
@@ -161,14 +191,34 @@ def is_run_file(name: str) -> bool:
     return name in outputs or (name.startswith(".") and name.endswith((".tmp", ".bak")))
 
 
+def holds_complete_run(folder: Path) -> bool:
+    """Whether ``folder`` holds a run whose manifest says ``status: complete``."""
+    from envs.core.fileio import read_json
+
+    try:
+        manifest = read_json(folder / MANIFEST)
+    except ValueError:
+        return False
+    return isinstance(manifest, dict) and manifest.get("status") == "complete"
+
+
+def interrupted_target(out: Path) -> Path:
+    """Where an interrupted run is put: ``out``, unless ``out`` holds a complete run, which an
+    interrupted one never replaces; then the folder beside it, ``<out>.interrupted``."""
+    return out.with_name(out.name + INTERRUPTED_SUFFIX) if holds_complete_run(out) else out
+
+
 def _load_inputs(args: argparse.Namespace) -> "tuple[World, PlannerSettings]":
-    from baselines.planner import load_planner_settings
+    from baselines.planner import PlannerConfigError, load_planner_settings
     from envs.mission.world import World
     from envs.scenario.model import load_scenario
 
     settings = load_planner_settings(args.planner).with_overrides(
         solver=args.solver, time_limit_s=args.time_limit, max_iterations=args.max_iterations, rule=args.rule
     )
+    if not math.isfinite(settings.time_limit_s):  # a planner YAML may say .inf; SolverOptions refuses it later
+        raise PlannerConfigError(f"{args.planner or 'planner settings'}: time_limit_s must be a finite number of "
+                                 f"seconds > 0, got {settings.time_limit_s}")
     world = World(load_scenario(args.config, check_terrain=False))
     world.tin  # a TIN that cannot be built is the scenario's problem: report it before solving
     return world, settings
@@ -260,6 +310,7 @@ def _write_run(run: RunFolder, result: "Plan", world: "World", settings: "Planne
 
     staging = run.staging
     assert staging is not None
+    stop.check_second()
     table = iteration_table(result.history)
     summ = summary_lines(result)
     print()
@@ -284,10 +335,14 @@ def _write_run(run: RunFolder, result: "Plan", world: "World", settings: "Planne
          f"wall time of the command's planning: {wall_s:.1f} s", ""]
     )
     _write_text(staging / "report.md", report)
+    first = run.target
+    if signame is not None:
+        run.retarget(interrupted_target(first))
     out = run.commit({"format": "skyrelay-run", "status": "complete" if signame is None else "interrupted",
                       "termination": result.termination, "scenario": sc.name,
                       "scenario_fingerprint": result.scenario_fingerprint,
-                      "figures": sorted(p.name for p in figs.values())})
+                      "figures": sorted(p.name for p in figs.values())},
+                     before_rename=stop.check_second)
     print()
     print(f"plan: {out / 'plan.json'} + {out / 'plan.npz'}")
     if figs:
@@ -296,6 +351,7 @@ def _write_run(run: RunFolder, result: "Plan", world: "World", settings: "Planne
     if signame is None:
         return 0
     what = "best plan so far" if result.termination == "interrupted" else "plan"
-    print(f"skyrelay: {signame}: interrupted; {out} holds the {what}, flagged in {MANIFEST} (no figures)",
+    kept = "" if out == first else f"; {first} keeps its complete run"
+    print(f"skyrelay: {signame}: interrupted; {out} holds the {what}, flagged in {MANIFEST} (no figures){kept}",
           file=sys.stderr)
     return stop.exit_code

@@ -19,17 +19,24 @@
 - :class:`RunFolder`: a folder of results written as one unit: everything goes into a hidden
   staging folder beside the target, a manifest naming the files is written last, and the staging
   folder is renamed into place, so a reader sees the previous run or the new one, never a mix.
+  It holds a :class:`FolderLock` beside the target while it runs, so a second run into the same
+  target is refused, and removes the staging folders that a killed run of the same target left.
+- :class:`FolderLock`: an exclusive ``flock`` on a lock file, naming the holder's pid, released by
+  the kernel when the process dies.
 - :func:`check_output_folder`: whether a folder can be created and written, before any work.
 """
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import importlib.resources
 import json
 import os
 import shutil
 import tempfile
 import uuid
+from glob import escape as glob_escape
 from pathlib import Path
 from typing import Any, BinaryIO, Callable, TypeVar
 
@@ -51,6 +58,7 @@ __all__ = [
     "write_atomic",
     "check_output_folder",
     "RunFolder",
+    "FolderLock",
     "MANIFEST",
 ]
 
@@ -277,16 +285,99 @@ def check_output_folder(path: str | Path, *, what: str = "output folder") -> Non
         raise OutputError(f"{what} {p} is not writable{where}")
 
 
+class FolderLock:
+    """An exclusive lock on the file ``path`` (``flock``; the kernel releases it when the process
+    dies, so a killed holder never leaves a stale lock). The holder writes its pid into the file,
+    so that a refused run can name it.
+
+    Args:
+        path: the lock file (created, with the umask's permissions).
+        what: what the lock guards, for the message (e.g. ``"--out /runs/a"``).
+        error: the class of the error raised when another process holds the lock.
+    """
+
+    def __init__(self, path: str | Path, *, what: str, error: type[Exception] = OutputError) -> None:
+        self.path = Path(path)
+        self.what = what
+        self.error = error
+        self._fd: int | None = None
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def acquire(self) -> "FolderLock":
+        """Take the lock without waiting.
+
+        Raises:
+            error: another process holds it (the message names ``what`` and the holder's pid).
+        """
+        if self._fd is not None:
+            return self
+        for _ in range(100):
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, new_file_mode())
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as exc:
+                pid = _read_pid(fd)
+                os.close(fd)
+                if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN):
+                    raise
+                holder = f"pid {pid}" if pid is not None else "another process"
+                raise self.error(f"{self.what}: another run ({holder}) is writing it; wait for it to end "
+                                 f"or choose another folder") from None
+            # a holder that released may have removed the file meanwhile: lock the file the path names
+            try:
+                same = os.path.samestat(os.stat(self.path), os.fstat(fd))
+            except FileNotFoundError:
+                same = False
+            if same:
+                os.ftruncate(fd, 0)
+                os.write(fd, f"{os.getpid()}\n".encode("ascii"))
+                self._fd = fd
+                return self
+            os.close(fd)
+        raise self.error(f"{self.what}: cannot take the lock {self.path} (it keeps being replaced)")
+
+    def release(self, *, remove: bool = True) -> None:
+        """Release the lock; ``remove``: delete the lock file first (while still holding it)."""
+        if self._fd is None:
+            return
+        if remove:
+            _unlink_quietly(self.path)
+        fcntl.flock(self._fd, fcntl.LOCK_UN)
+        os.close(self._fd)
+        self._fd = None
+
+    def __enter__(self) -> "FolderLock":
+        return self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def _read_pid(fd: int) -> int | None:
+    try:
+        text = os.pread(fd, 32, 0).decode("ascii").strip()
+        return int(text) if text else None
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+
+
 class RunFolder:
     """The outputs of one run, made visible at ``target`` all at once.
 
-    :meth:`open` checks the target (a folder that does not exist, is empty, or holds only files
-    ``is_run_file`` accepts: a previous run's) and creates a hidden staging folder beside it;
-    write the run's files into :attr:`staging`; :meth:`commit` writes the manifest
-    (:data:`MANIFEST`: every file's name and size, plus ``meta``) last and renames the staging folder
-    to ``target`` (a previous run there is moved aside first and then deleted, file by file, so
-    nothing that is not a run file is ever deleted). :meth:`discard` (also on leaving a ``with``
-    block without a commit) removes the staging folder and any parent folders :meth:`open` created.
+    :meth:`open` takes the run's lock (:class:`FolderLock` on ``.<name>.lock`` beside the target: a
+    second run into the same target is refused, naming the holder's pid), removes the staging
+    folders and moved-aside runs that a killed run of the same target left beside it, checks the
+    target (a folder that does not exist, is empty, or holds only files ``is_run_file`` accepts: a
+    previous run's) and creates a hidden staging folder beside it; write the run's files into
+    :attr:`staging`; :meth:`commit` writes the manifest (:data:`MANIFEST`: every file's name and
+    size, plus ``meta``) last and renames the staging folder to ``target`` (a previous run there is
+    moved aside first and then deleted, file by file, so nothing that is not a run file is ever
+    deleted). :meth:`discard` (also on leaving a ``with`` block without a commit) removes the
+    staging folder and any parent folders :meth:`open` created. The lock is released on leaving
+    the ``with`` block (or by :meth:`close`) and its file removed.
     """
 
     def __init__(self, target: str | Path, is_run_file: Callable[[str], bool], *, what: str = "output folder") -> None:
@@ -295,25 +386,23 @@ class RunFolder:
         self._is_run_file = is_run_file
         self.staging: Path | None = None
         self._made_parents: list[Path] = []
+        self._locks: list[FolderLock] = []
         self.committed = False
 
+    @property
+    def lock_path(self) -> Path:
+        """The lock file, beside the target: ``.<name>.lock``."""
+        return self.target.absolute().parent / f".{self.target.name}.lock"
+
     def open(self) -> Path:
-        """Check the target and create the staging folder; returns its path.
+        """Lock, clean up after killed runs, check the target and create the staging folder;
+        returns the staging folder's path.
 
         Raises:
-            OutputError: the target cannot be written, or it holds files that are not a run's.
+            OutputError: another run holds the lock, the target cannot be written, or it holds
+                files that are not a run's.
         """
         check_output_folder(self.target, what=self.what)
-        if self.target.is_dir():
-            try:
-                foreign = sorted(e.name for e in self.target.iterdir() if not self._is_run_file(e.name))
-            except OSError as exc:
-                raise OutputError(f"{self.what} {self.target}: cannot list it ({exc.strerror or exc})") from None
-            if foreign:
-                raise OutputError(
-                    f"{self.what} {self.target} holds files that are not a previous run's ({', '.join(foreign[:5])}"
-                    f"{', ...' if len(foreign) > 5 else ''}); choose a new or empty folder"
-                )
         parent = self.target.absolute().parent
         missing = []
         p = parent
@@ -324,14 +413,83 @@ class RunFolder:
             for m in reversed(missing):
                 m.mkdir()
                 self._made_parents.append(m)
+            self._locks.append(FolderLock(self.lock_path, what=f"{self.what} {self.target}").acquire())
+        except OSError as exc:
+            self.discard()
+            raise OutputError(f"{self.what} {self.target}: cannot create a folder there ({exc.strerror or exc})") from None
+        except BaseException:
+            self.discard()
+            raise
+        try:
+            self._remove_stale()
+            self._check_target()
             self.staging = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.partial-", dir=parent))
         except OSError as exc:
             self.discard()
             raise OutputError(f"{self.what} {self.target}: cannot create a folder there ({exc.strerror or exc})") from None
+        except BaseException:
+            self.discard()
+            raise
         return self.staging
 
-    def commit(self, meta: dict[str, Any] | None = None) -> Path:
-        """Write the manifest and move the staging folder to the target; returns the target."""
+    def retarget(self, target: str | Path) -> None:
+        """Commit to ``target`` instead of the folder given at construction: a folder beside it
+        (same parent, so the staging folder is renamed there as well). Its lock is taken, what
+        killed runs left beside it is removed and it is checked as :meth:`open` checks; the first
+        target stays locked until the run ends.
+
+        Raises:
+            OutputError: ``target`` has another parent, is locked by another run or holds files
+                that are not a run's.
+        """
+        new = Path(target)
+        if new.absolute() == self.target.absolute():
+            return
+        if new.absolute().parent != self.target.absolute().parent:
+            raise OutputError(f"{self.what} {new}: a run can only be moved to a folder beside {self.target}")
+        check_output_folder(new, what=self.what)
+        lock = FolderLock(new.absolute().parent / f".{new.name}.lock", what=f"{self.what} {new}").acquire()
+        self._locks.append(lock)
+        self.target = new
+        self._remove_stale()
+        self._check_target()
+
+    def _check_target(self) -> None:
+        if not self.target.is_dir():
+            return
+        try:
+            foreign = sorted(e.name for e in self.target.iterdir() if not self._is_run_file(e.name))
+        except OSError as exc:
+            raise OutputError(f"{self.what} {self.target}: cannot list it ({exc.strerror or exc})") from None
+        if foreign:
+            raise OutputError(
+                f"{self.what} {self.target} holds files that are not a previous run's ({', '.join(foreign[:5])}"
+                f"{', ...' if len(foreign) > 5 else ''}); choose a new or empty folder"
+            )
+
+    def _remove_stale(self) -> None:
+        """Remove what killed runs of this target left beside it: staging folders
+        (``.<name>.partial-*``) and moved-aside previous runs (``.<name>.old-*``). Called with the
+        lock held, so no live run of this target owns them; only run files are deleted. A run
+        killed between moving the previous run aside and renaming its own into place left no
+        target: the previous run is then moved back instead."""
+        parent = self.target.absolute().parent
+        name = glob_escape(self.target.name)
+        for pattern in (f".{name}.partial-*", f".{name}.old-*"):
+            stale = [e for e in parent.glob(pattern) if e.is_dir() and not e.is_symlink()]
+            if ".old-" in pattern and stale and not self.target.exists():
+                newest = max(stale, key=lambda e: e.stat().st_mtime)
+                os.rename(newest, self.target)
+                stale.remove(newest)
+            for e in stale:
+                self._remove_old_run(e)
+
+    def commit(self, meta: dict[str, Any] | None = None, *, before_rename: Callable[[], None] | None = None) -> Path:
+        """Write the manifest and move the staging folder to the target; returns the target.
+
+        ``before_rename``: called just before the target is touched; an exception it raises
+        leaves the target as it was (the staging folder is then removed on leaving the ``with``
+        block, or by :meth:`discard`)."""
         if self.staging is None:
             raise RuntimeError("RunFolder.commit before open")
         files = sorted(
@@ -342,6 +500,8 @@ class RunFolder:
         text = json.dumps(manifest, indent=1).encode("utf-8")
         write_atomic(self.staging / MANIFEST, lambda fh: fh.write(text))
         os.chmod(self.staging, new_file_mode(0o777))
+        if before_rename is not None:
+            before_rename()
         old: Path | None = None
         if self.target.exists():
             old = self.target.with_name(f".{self.target.name}.old-{uuid.uuid4().hex[:12]}")
@@ -367,16 +527,23 @@ class RunFolder:
             pass  # something that is not a run file appeared there meanwhile: keep it
 
     def discard(self) -> None:
-        """Remove the staging folder (if any) and the parent folders :meth:`open` created."""
+        """Remove the staging folder (if any), release the lock and remove the parent folders
+        :meth:`open` created."""
         if self.staging is not None:
             shutil.rmtree(self.staging, ignore_errors=True)
             self.staging = None
+        self.close()
         for m in reversed(self._made_parents):
             try:
                 m.rmdir()
             except OSError:
                 break
         self._made_parents = []
+
+    def close(self) -> None:
+        """Release the lock (and remove its file)."""
+        while self._locks:
+            self._locks.pop().release()
 
     def __enter__(self) -> "RunFolder":
         self.open()
@@ -385,3 +552,4 @@ class RunFolder:
     def __exit__(self, *exc: object) -> None:
         if not self.committed:
             self.discard()
+        self.close()
