@@ -46,7 +46,7 @@ from envs.core.command import actions_from_velocities
 if TYPE_CHECKING:  # pragma: no cover
     from envs.scenario.model import Scenario
 
-__all__ = ["PlanError", "IterationRecord", "Plan", "validate_plan_arrays", "PLAN_JSON", "PLAN_NPZ", "FORMAT_VERSION"]
+__all__ = ["PlanError", "IterationRecord", "Plan", "validate_plan_arrays", "check_plan", "verify_plan", "PLAN_JSON", "PLAN_NPZ", "FORMAT_VERSION"]
 
 PLAN_JSON = "plan.json"
 PLAN_NPZ = "plan.npz"
@@ -436,11 +436,17 @@ class Plan:
         return d
 
     @classmethod
-    def load(cls, directory: str | Path) -> "Plan":
-        """Read a plan written by :meth:`save`.
+    def load(cls, directory: str | Path, *, verify: bool = False) -> "Plan":
+        """Read a plan written by :meth:`save`, checking every field (:func:`check_plan`).
+
+        ``verify``: also fly the plan through the evaluator on its stored scenario
+        (:func:`verify_plan`: the terrain is loaded and ITM run, about 2 s) and refuse an ITM
+        verdict, margin or cost that differs from the recomputation.
 
         Raises:
-            PlanError: a missing, unreadable, corrupt or mismatched ``plan.json`` / ``plan.npz``.
+            PlanError: a missing, unreadable, corrupt or mismatched ``plan.json`` / ``plan.npz``,
+                or a field of the wrong type, shape or range, or one that disagrees with what the
+                positions and velocities give; the message names the field.
         """
         d = Path(directory)
         jpath, npath = d / PLAN_JSON, d / PLAN_NPZ
@@ -502,10 +508,14 @@ class Plan:
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise PlanError(f"{d}: incomplete plan ({type(exc).__name__}: {exc})") from None
-        validate_plan_arrays(plan, where=str(d))
+        if not isinstance(plan.scenario, dict):
+            raise PlanError(f"{jpath}: scenario must be a mapping, got {type(plan.scenario).__name__}")
         stored = meta.get("scenario_fingerprint")
         if stored is not None and stored != plan.scenario_fingerprint:
             raise PlanError(f"{jpath}: the scenario stored in the plan does not match its fingerprint (edited?)")
+        check_plan(plan, where=str(d))
+        if verify:
+            verify_plan(plan, where=str(d))
         return plan
 
 
@@ -547,6 +557,208 @@ def validate_plan_arrays(plan: Plan, *, where: str) -> None:
         raise PlanError(
             f"{where}: positions_m do not follow eq. (2) from velocities_mps (off by up to {off:.3g} m)"
         )
+
+
+_BINARY = ("b_con", "b_chain")
+_PER_HOP = ("b_con", "r_con_m", "r_con_next_m", "hop_up_itm", "margin_db")
+
+
+def check_plan(plan: Plan, *, where: str) -> None:
+    """Every field of a loaded plan: :func:`validate_plan_arrays`, then types and ranges (binaries
+    in {0, 1}, ``hop_up_itm`` boolean and equal to ``margin_db >= 0``, finite margins and
+    non-negative radii, the scalars' types, a known termination, a selected iteration that
+    exists), the history's arrays, and the cost terms recomputed from the positions and
+    velocities (:func:`check_plan_costs`).
+
+    Raises:
+        PlanError: naming ``where`` and the field.
+    """
+    validate_plan_arrays(plan, where=where)
+    _check_plan_arrays(plan, where)
+    _check_plan_scalars(plan, where)
+    for rec in plan.history:
+        _check_record(rec, plan, where)
+    check_plan_costs(plan, where=where)
+
+
+def _check_plan_arrays(plan: Plan, where: str) -> None:
+    n, n_h = plan.n_steps, np.shape(plan.b_con)[0]
+    for name in ("r_con_next_m", "margin_db"):
+        got = np.shape(getattr(plan, name))
+        if got != (n_h, n):
+            raise PlanError(f"{where}: {name} has shape {got}, expected {(n_h, n)} (inconsistent arrays)")
+    for name in _BINARY:
+        a = np.asarray(getattr(plan, name))
+        if not np.all((a == 0) | (a == 1)):
+            raise PlanError(f"{where}: {name} must hold binaries 0 / 1, found {_first_bad(a, (a != 0) & (a != 1))}")
+    up = np.asarray(plan.hop_up_itm)
+    if up.dtype != np.bool_:
+        raise PlanError(f"{where}: hop_up_itm must be boolean, got dtype {up.dtype}")
+    for name in ("r_con_next_m", "margin_db"):
+        a = np.asarray(getattr(plan, name))
+        if a.dtype.kind not in "biuf" or not np.all(np.isfinite(a)):
+            raise PlanError(f"{where}: {name} holds NaN, inf or non-numbers")
+    for name in ("r_con_m", "r_con_next_m"):
+        if np.any(np.asarray(getattr(plan, name)) < 0):
+            raise PlanError(f"{where}: {name} holds a negative radius")
+    if not np.array_equal(up, np.asarray(plan.margin_db) >= 0):
+        raise PlanError(f"{where}: hop_up_itm disagrees with margin_db (a hop is up exactly where its margin is >= 0 dB) "
+                        f"at {int(np.sum(up != (np.asarray(plan.margin_db) >= 0)))} (hop, step) pair(s)")
+    if plan.v_prev_mps is not None:
+        vp = np.asarray(plan.v_prev_mps)
+        if vp.shape != (plan.n_uavs, 3) or vp.dtype.kind not in "biuf" or not np.all(np.isfinite(vp)):
+            raise PlanError(f"{where}: v_prev_mps must be a finite ({plan.n_uavs}, 3) array, got shape {vp.shape}")
+
+
+def _first_bad(a: np.ndarray, bad: np.ndarray) -> str:
+    idx = tuple(int(i) for i in np.argwhere(bad)[0])
+    return f"{a[idx]!r} at {idx}"
+
+
+def _check_plan_scalars(plan: Plan, where: str) -> None:
+    from baselines.planner.state import TERMINATIONS
+
+    def real(name: str, value: Any, lo: float | None = None) -> None:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+                or (lo is not None and value < lo):
+            raise PlanError(f"{where}: {name} must be a finite number{'' if lo is None else f' >= {lo:g}'}, got {value!r}")
+
+    if not isinstance(plan.step_offset, int) or plan.step_offset < 0:
+        raise PlanError(f"{where}: step_offset must be an integer >= 0, got {plan.step_offset!r}")
+    real("dynamics_residual_m", plan.dynamics_residual_m, 0.0)
+    real("total_time_s", plan.total_time_s, 0.0)
+    if plan.termination not in TERMINATIONS:
+        raise PlanError(f"{where}: termination {plan.termination!r} is not one of {', '.join(TERMINATIONS)}")
+    for name in ("scenario_name", "message"):
+        if not isinstance(getattr(plan, name), str):
+            raise PlanError(f"{where}: {name} must be a string, got {type(getattr(plan, name)).__name__}")
+    if not all(isinstance(f, str) for f in plan.flags):
+        raise PlanError(f"{where}: flags must be a list of strings")
+    for name in ("solver", "score_itm", "score_proxy"):
+        if not isinstance(getattr(plan, name), dict):
+            raise PlanError(f"{where}: {name} must be a mapping, got {type(getattr(plan, name)).__name__}")
+    if plan.history and not 0 <= plan.selected_iteration < len(plan.history):
+        raise PlanError(f"{where}: selected_iteration {plan.selected_iteration} is not an iteration of the history "
+                        f"(0..{len(plan.history) - 1})")
+    for cname in ("cost_solver", "cost_itm", "cost_proxy"):
+        c = getattr(plan, cname)
+        if not isinstance(c, dict):
+            raise PlanError(f"{where}: {cname} must be a mapping of J terms, got {type(c).__name__}")
+        for term in (_TERMS if cname != "cost_solver" else ()):
+            if term not in c:
+                raise PlanError(f"{where}: {cname}.{term} is missing")
+        for term, value in c.items():
+            if value is not None:
+                real(f"{cname}.{term}", value)
+
+
+def _check_record(rec: IterationRecord, plan: Plan, where: str) -> None:
+    at = f"{where}: history[{rec.index}]"
+    n, n_p, n_h = plan.n_steps, plan.n_uavs, np.shape(plan.b_con)[0]
+    shapes = {"positions_m": (n + 1, n_p, 3), "velocities_mps": (n, n_p, 3), "b_chain": (n,), "b_anchor": (n,),
+              "link_floor_m": (n_p, n)}
+    if not isinstance(rec.status, str):
+        raise PlanError(f"{at}.status must be a string")
+    for name, a in rec.arrays().items():
+        a = np.asarray(a)
+        if a.dtype.kind not in "biuf" or not np.all(np.isfinite(a)):
+            raise PlanError(f"{at}.{name} holds NaN, inf or non-numbers")
+        if name in _BINARY and not np.all((a == 0) | (a == 1)):
+            raise PlanError(f"{at}.{name} must hold binaries 0 / 1, found {_first_bad(a, (a != 0) & (a != 1))}")
+        if name in ("hop_up_itm", "failing") and a.dtype != np.bool_:
+            raise PlanError(f"{at}.{name} must be boolean, got dtype {a.dtype}")
+        want = shapes.get(name, (n_h, n))
+        if a.shape != want:
+            raise PlanError(f"{at}.{name} has shape {a.shape}, expected {want} (inconsistent arrays)")
+
+
+_TERMS = ("drag", "acceleration", "gravity", "chain", "total")
+
+
+def _recomputed_costs(plan: Plan, chain_up: np.ndarray) -> dict[str, float]:
+    """J terms of the plan's trajectory with the chain ``chain_up`` ``(N,)`` (what
+    :func:`envs.mission.charges.step_charges` charges, from the scenario stored in the plan)."""
+    from envs.core.polyhedral import direction_set
+    from envs.mission.cost import acceleration_per_step, step_costs, total_costs
+    from envs.scenario.model import scenario_from_dict
+
+    sc = scenario_from_dict(plan.scenario)
+    r_acc = np.array([u.r_acc for u in sc.uavs], dtype=np.float64).reshape(sc.n_uavs, 3)
+    v = np.asarray(plan.velocities_mps, dtype=np.float64)
+    costs = step_costs(
+        np.asarray(plan.positions_m, dtype=np.float64), v, chain_up,
+        v_min_mps=sc.uav_array("v_min_mps"), v_cruise_mps=sc.uav_array("v_cruise_mps"), t_p=sc.uav_array("t_p"),
+        r_acc=r_acc, g_p=sc.uav_array("g_p"), gamma_chain=float(sc.milp.gamma_chain),
+        vel_directions=direction_set(sc.milp.d_vel), gravity_sign=sc.milp.gravity_sign,
+        gravity_last_move_free=plan.step_offset + plan.n_steps >= sc.n_steps,
+    )
+    if plan.v_prev_mps is not None:
+        costs["acceleration"][0] = acceleration_per_step(np.array((plan.v_prev_mps, v[0])), r_acc)[0]
+    out = total_costs(costs).as_dict()
+    out["gamma_chain"] = float(sc.milp.gamma_chain)
+    return out
+
+
+def _close(a: float, b: float) -> bool:
+    return abs(a - b) <= 1e-9 * max(1.0, abs(a), abs(b))
+
+
+def check_plan_costs(plan: Plan, *, where: str) -> None:
+    """The stored ``cost_itm`` and ``cost_proxy`` against the J terms recomputed from the positions
+    and velocities (drag, acceleration and gravity of both; the ITM chain term from
+    ``hop_up_itm``; the proxy's chain term a whole number of ``gamma_chain`` steps; each total
+    the sum of its terms), to a relative 1e-9.
+
+    Raises:
+        PlanError: naming the field (``cost_itm.total``, ...) and both values.
+    """
+    again = _recomputed_costs(plan, np.all(np.asarray(plan.hop_up_itm), axis=0))
+    gamma = again.pop("gamma_chain")
+    for cname in ("cost_itm", "cost_proxy"):
+        c = getattr(plan, cname)
+        terms = ("drag", "acceleration", "gravity", "chain") if cname == "cost_itm" else ("drag", "acceleration", "gravity")
+        for term in terms:
+            if not _close(float(c[term]), again[term]):
+                raise PlanError(f"{where}: {cname}.{term} = {c[term]!r} does not match the trajectory "
+                                f"({again[term]!r} recomputed from positions, velocities and hop_up_itm)")
+        k = float(c["chain"]) / gamma if gamma > 0 else 0.0
+        if gamma > 0 and (abs(k - round(k)) > 1e-9 * max(1.0, k) or not 0 <= round(k) <= plan.n_steps):
+            raise PlanError(f"{where}: {cname}.chain = {c['chain']!r} is not gamma_chain ({gamma:g}) times a step count "
+                            f"in 0..{plan.n_steps}")
+        total = sum(float(c[t]) for t in ("drag", "acceleration", "gravity", "chain"))
+        if not _close(float(c["total"]), total):
+            raise PlanError(f"{where}: {cname}.total = {c['total']!r} is not the sum of its terms ({total!r})")
+
+
+def verify_plan(plan: Plan, *, where: str) -> None:
+    """Fly the plan through :func:`envs.mission.evaluate.score` on its stored scenario (terrain
+    loaded, ITM with the scenario's default link model, the proxy at :attr:`Plan.r_con_m`) and
+    refuse an ITM verdict (``hop_up_itm``), margin (``margin_db``, to 1e-6 dB) or J term
+    (``cost_itm``, ``cost_proxy``, to a relative 1e-9) other than the stored one. A plan made
+    with a link model other than the scenario's default does not pass.
+
+    Raises:
+        PlanError: naming ``where`` and the first field that differs.
+    """
+    from envs.mission.evaluate import score
+    from envs.mission.world import World
+
+    sc = score(World(plan.scenario_object()), plan.positions_m, plan.velocities_mps, r_con_m=plan.r_con_m,
+               step_offset=plan.step_offset, v_prev_mps=plan.v_prev_mps, start_tol_m=None)
+    up = np.asarray(sc.hop_up_itm, dtype=bool).T
+    if not np.array_equal(up, plan.hop_up_itm):
+        raise PlanError(f"{where}: hop_up_itm differs from ITM's verdict on the plan's positions at "
+                        f"{int(np.sum(up != plan.hop_up_itm))} (hop, step) pair(s)")
+    margin = np.asarray(sc.margin_db, dtype=np.float64).T
+    off = float(np.max(np.abs(margin - plan.margin_db)))
+    if off > 1e-6:
+        raise PlanError(f"{where}: margin_db differs from ITM's margins on the plan's positions by up to {off:.3g} dB")
+    for cname, mode in (("cost_itm", "itm"), ("cost_proxy", "proxy")):
+        again = sc.costs(mode).as_dict()
+        for term in _TERMS:
+            if not _close(float(getattr(plan, cname)[term]), again[term]):
+                raise PlanError(f"{where}: {cname}.{term} = {getattr(plan, cname)[term]!r} differs from the evaluator's "
+                                f"{again[term]!r}")
 
 
 def _plain(obj: Any) -> Any:
