@@ -612,7 +612,7 @@ def _check_plan_arrays(plan: Plan, where: str) -> None:
 
 def _first_bad(a: np.ndarray, bad: np.ndarray) -> str:
     idx = tuple(int(i) for i in np.argwhere(bad)[0])
-    return f"{a[idx]!r} at {idx}"
+    return f"{a[idx].item()!r} at {idx}"
 
 
 def _check_plan_scalars(plan: Plan, where: str) -> None:

@@ -183,3 +183,20 @@ def test_cli_prints_the_diagnosis_in_one_line(tmp_path) -> None:
     assert "no plan, nothing written: infeasible: terrain: uav_0" in lines[0]
     assert "below TIN + d_TIN" in lines[0]
     assert not out.exists()
+
+
+def test_an_area_smaller_than_one_step_at_v_min(inst) -> None:
+    # an 8 m box (every axis) about uav_0's start: at v_min 6 m/s and dt 3 s it moves >= 17 m a step
+    p0 = inst.p0_m.copy()
+    p0[1] = p0[0] + [2.0, 2.0, 0.0]
+    lo, hi = p0[0] - 4.0, p0[0] + 4.0
+    small = inst.replace(p0_m=p0, area_min_m=lo, area_max_m=hi, no_fly_m=np.zeros((0, 6)),
+                         d_col_m=np.zeros(3), d_tin_m=0.0)
+    d = diagnose(small, uav_names=NAMES)
+    assert d.method == "reach" and d.groups[0] == "speed"
+    f = d.findings[0]
+    need = 3.0 * 6.0 / small.alpha_vel
+    assert f.uavs == (0,) and f.shortfall > 0 and f.shortfall < need
+    assert "too small for uav_0's minimum speed: v_min 6 m/s moves it at least 17.1 m" in d.summary()
+    # a roomy area at the same speeds: no such finding
+    assert "speed" not in diagnose(inst, uav_names=NAMES).groups

@@ -209,16 +209,13 @@ def interrupted_target(out: Path) -> Path:
 
 
 def _load_inputs(args: argparse.Namespace) -> "tuple[World, PlannerSettings]":
-    from baselines.planner import PlannerConfigError, load_planner_settings
+    from baselines.planner import load_planner_settings
     from envs.mission.world import World
     from envs.scenario.model import load_scenario
 
     settings = load_planner_settings(args.planner).with_overrides(
         solver=args.solver, time_limit_s=args.time_limit, max_iterations=args.max_iterations, rule=args.rule
     )
-    if not math.isfinite(settings.time_limit_s):  # a planner YAML may say .inf; SolverOptions refuses it later
-        raise PlannerConfigError(f"{args.planner or 'planner settings'}: time_limit_s must be a finite number of "
-                                 f"seconds > 0, got {settings.time_limit_s}")
     world = World(load_scenario(args.config, check_terrain=False))
     world.tin  # a TIN that cannot be built is the scenario's problem: report it before solving
     return world, settings

@@ -10,6 +10,9 @@
    a failed one proves the instance infeasible:
 
    - area: the reach box at step 1 meets the area box;
+   - area against speed: one move at the minimum speed (``dt V_min / alpha`` in the speed
+     polytope's norm) fits inside the area box (its height counted above the terrain's lowest
+     ``TIN + d_TIN``);
    - terrain: somewhere in the reach box (within the area and the TIN), the highest reachable
      altitude ``min(z_0 + i dt V_max c_z, z_max)`` is at least ``TIN + d_TIN`` (the TIN's minimum
      over a rectangle is attained at a vertex, a corner or an edge crossing, so it is exact);
@@ -181,6 +184,35 @@ def _check_area(r: _Reach) -> Iterator[Finding]:
                    f"area box [{inst.area_min_m[j]:g}, {inst.area_max_m[j]:g}] m than it can fly in one step "
                    f"({r.step_m[q, j]:.1f} m at V_max): move its start into the area")
             yield Finding("area", (q,), 1, float(gap[j]), msg)
+
+
+def _check_area_speed(r: _Reach) -> Iterator[Finding]:
+    """UAVs whose minimum speed takes them out of the area in one step.
+
+    The speed set (5), (20) asks ``alpha N(v) >= V_min`` at every step, so each move
+    ``p_{i+1} - p_i`` has the polyhedral norm ``N >= dt V_min / alpha``. Two positions in the area
+    box differ by at most its extents ``e`` per axis (in z, the part above the terrain's lowest
+    ``TIN + d_TIN``), and ``N`` over the box ``[-e, e]`` is at most ``max_k sum_j |xi_kj| e_j``:
+    below the minimum move, no step of a plan of two or more steps can stay in the area."""
+    inst = r.inst
+    if inst.n_steps < 2:
+        return
+    ext = np.asarray(inst.area_max_m, dtype=np.float64) - np.asarray(inst.area_min_m, dtype=np.float64)
+    tin = inst.tin_data
+    floor = tin_min_over_rectangle(tin, float(inst.area_min_m[0]), float(inst.area_max_m[0]),
+                                   float(inst.area_min_m[1]), float(inst.area_max_m[1])) + inst.d_tin_m
+    if math.isfinite(floor):
+        ext[2] = max(0.0, float(inst.area_max_m[2]) - max(float(inst.area_min_m[2]), floor))
+    xi = speed_polytope(inst.d_vel).directions
+    reach = float(np.max(np.abs(xi) @ np.maximum(ext, 0.0)))
+    for q in range(inst.n_uav):
+        need = inst.dt_s * float(inst.v_min_mps[q]) / inst.alpha_vel
+        if need > reach + 1e-9:
+            yield Finding("speed", (q,), 2, need - reach, (
+                f"the area ({ext[0]:g} x {ext[1]:g} m, {ext[2]:g} m of height above TIN + d_TIN) is too small for "
+                f"{r.names[q]}'s minimum speed: v_min {inst.v_min_mps[q]:g} m/s moves it at least "
+                f"{need:.1f} m per {inst.dt_s:g} s step, and no two points of the area are that far apart in the "
+                f"speed polytope's norm (at most {reach:.1f} m): enlarge the area or lower v_min"))
 
 
 def _check_terrain(r: _Reach) -> Iterator[Finding]:
@@ -373,7 +405,7 @@ def diagnose(
     ext = speed_polytope(instance.d_vel).axis_extent
     reach = _Reach(inst=instance, names=names, step_m=instance.dt_s * instance.v_max_mps[:, None] * ext[None, :])
     findings: list[Finding] = []
-    for check in (_check_area, _check_no_fly, _check_collision, _check_terrain, _check_chain_bound):
+    for check in (_check_area, _check_area_speed, _check_no_fly, _check_collision, _check_terrain, _check_chain_bound):
         findings.extend(check(reach))
     if findings:
         return Diagnosis(findings=tuple(findings), method="reach")
