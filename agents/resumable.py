@@ -13,20 +13,77 @@ file atomically (:func:`envs.core.fileio.write_atomic`), and :class:`ResumableFo
   (the caller's error class, naming both digests), so two configs never mix in one folder;
 - an exclusive lock (``flock`` on ``<folder>/.lock``, released by the kernel when the process
   dies) keeps a second run out while one writes.
+
+The lock alone is :class:`FolderLock` (``skyrelay evaluate`` takes it on its output and cache
+folders): the holder writes its pid into the lock file, so a refused run can name it.
 """
 
 from __future__ import annotations
 
 import fcntl
 import json
+import os
 from pathlib import Path
 from typing import Any, Callable
 
 from envs.core.fileio import read_json, write_atomic
 
-__all__ = ["LOCK_FILE", "ResumableFolder"]
+__all__ = ["LOCK_FILE", "FolderLock", "ResumableFolder"]
 
 LOCK_FILE = ".lock"
+
+
+class FolderLock:
+    """An exclusive, non-blocking ``flock`` on the file ``path`` (created with its parents), held
+    until :meth:`release` or the process's end (the kernel releases it when the process dies, so
+    a killed run never leaves a stale lock). The holder's pid is written into the file.
+
+    Args:
+        path: the lock file (e.g. ``<folder>/.lock``).
+        message: what the refusal says, without the holder's pid (e.g. ``"<folder>: another
+            skyrelay train run is writing this folder"``).
+        error: the class of the refusal.
+    """
+
+    def __init__(self, path: str | Path, *, message: str, error: type[Exception] = ValueError) -> None:
+        self.path, self.message, self.error = Path(path), message, error
+        self._fh: Any = None
+
+    def acquire(self) -> FolderLock:
+        """Take the lock.
+
+        Raises:
+            error: another process holds it (the message names its pid when the file has it).
+        """
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fh = open(self.path, "a+b")
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.seek(0)
+            holder = fh.read(32).decode("ascii", "replace").strip()
+            fh.close()
+            pid = f" (pid {holder})" if holder.isdigit() else ""
+            raise self.error(f"{self.message}{pid}") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(str(os.getpid()).encode("ascii"))
+        fh.flush()
+        self._fh = fh
+        return self
+
+    def release(self) -> None:
+        """Release the lock (the file stays: removing it would let a third run lock another file)."""
+        if self._fh is not None:
+            fcntl.flock(self._fh.fileno(), fcntl.LOCK_UN)
+            self._fh.close()
+            self._fh = None
+
+    def __enter__(self) -> FolderLock:
+        return self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
 
 
 def _read_state(path: Path, error: type[Exception]) -> dict[str, Any]:
@@ -99,19 +156,13 @@ class ResumableFolder:
         self._write(self.root, self.state)
 
     def _acquire(self) -> None:
-        fh = open(self.root / LOCK_FILE, "a+b")
-        try:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            fh.close()
-            raise self.error(f"{self.root}: another {self.command} run is writing this folder") from None
-        self._lock = fh
+        self._lock = FolderLock(self.root / LOCK_FILE, error=self.error,
+                                message=f"{self.root}: another {self.command} run is writing this folder").acquire()
 
     def close(self) -> None:
         """Release the lock (the folder and its state stay)."""
         if self._lock is not None:
-            fcntl.flock(self._lock.fileno(), fcntl.LOCK_UN)
-            self._lock.close()
+            self._lock.release()
             self._lock = None
 
     def __enter__(self) -> ResumableFolder:

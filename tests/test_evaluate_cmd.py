@@ -177,7 +177,7 @@ def test_normalised_score_and_summary_hand_computed():
     assert md[6] == "| all scenarios | 50.0 | 0.0 | 35.0 |"   # 35 / 50: chain_vs_planner above
     quiet = [_row("c", "planner", 1.0, steps=0), _row("c", "pol", 2.0, steps=0)]
     assert chain_by_scenario_markdown(quiet, ["planner", "pol", "gone"]).splitlines()[4:] == [
-        "| all scenarios | 0.0 | 0.0 | 0.0 |"]   # no scenario row where nobody chained
+        "| all scenarios | 0.0 | 0.0 | - |"]   # no scenario row where nobody chained; no total without runs
     # no random method: undefined, not invented
     rows2 = [_row("a", "planner", 1.0), _row("a", "pol", 2.0)]
     normalise(rows2, planner="planner", random=None)
@@ -436,4 +436,4 @@ def test_a_policy_for_another_observation_size_fails_its_runs_not_the_evaluation
     assert len(bc) == 1 and bc[0]["status"] == "failed"
     assert f"({d + 3},)" in bc[0]["reason"] and f"({d},)" in bc[0]["reason"] and f"{n} UAVs" in bc[0]["reason"]
     assert [r["status"] for r in res.rows if r["method"] == "hover"] == ["ok"]
-    assert "| bc | 0 (1) |" in res.table
+    assert f"| bc | failed (1 of 1 runs): checkpoint k3 expects observations of shape ({d + 3},)" in res.table

@@ -2,11 +2,17 @@
 
 The run itself is :func:`agents.evaluate.run.evaluate`. Options: ``--cache DIR`` (plans and receding-horizon rollouts, reused on rerun; default
 ``<parent of --out>/evaluate_cache``), ``--methods a,b`` (a subset of the config's methods, by
-name), ``--max-scenarios N`` (the first N scenarios), ``--no-progress``.
+name), ``--max-scenarios N`` (the first N scenarios), ``--allow-overlap`` (evaluate learned
+methods on held-out scenarios they were trained on, their rows marked, instead of refusing),
+``--no-progress``.
 
-Exit status: 0 done; 1 when no run succeeded; 2 bad input (a bad config, an unknown method, a
-missing or unusable checkpoint, an ``obs_version`` the environment lacks, an output folder that
-cannot be used), one line ``skyrelay: error: ...`` on stderr and nothing written to ``--out``.
+Exit status: 0 every run succeeded; 1 some run failed (a scenario without a plan, a policy whose
+observations do not fit): the outputs are written, each failure is listed on stderr and a method
+whose every run failed says so in ``table.md``; 2 bad input (a bad config, ``--methods`` naming no
+or an unknown method, a missing or unusable checkpoint, an ``obs_version`` the environment lacks,
+a held-out scenario a checkpoint or training config trained on without ``--allow-overlap``, an
+output or cache folder that cannot be used or that another evaluate run holds), one line
+``skyrelay: error: ...`` on stderr and nothing written to ``--out``.
 """
 
 from __future__ import annotations
@@ -33,6 +39,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--cache", default=None, help="plan cache folder (default: <parent of --out>/evaluate_cache)")
     p.add_argument("--methods", default=None, help="comma-separated method names (default: all of the config's)")
     p.add_argument("--max-scenarios", type=int, default=None, help="evaluate only the first N scenarios")
+    p.add_argument("--allow-overlap", action="store_true",
+                   help="evaluate learned methods on held-out scenarios they were trained on (rows marked in table.md)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
     return p
@@ -47,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
     names = None if args.methods is None else [n.strip() for n in args.methods.split(",") if n.strip()]
     try:
         summary = evaluate(args.config, args.out, cache_dir=args.cache, methods=names,
-                           max_scenarios=args.max_scenarios, progress=not args.no_progress)
+                           max_scenarios=args.max_scenarios, progress=not args.no_progress,
+                           allow_overlap=args.allow_overlap)
     except (EvaluationError, OutputError) as exc:
         print(f"skyrelay: error: {one_line(str(exc))}", file=sys.stderr)
         return 2
@@ -55,4 +64,4 @@ def run(args: argparse.Namespace) -> int:
         if r["status"] != "ok":
             print(f"failed: {r['scenario']} {r['method']} (seed {r['seed']}): {r['reason']}", file=sys.stderr)
     print(f"evaluate: {summary.n_ok} run(s) ok, {summary.n_failed} failed; wrote {summary.out}")
-    return 0 if summary.n_ok else 1
+    return 1 if summary.n_failed else 0

@@ -31,14 +31,18 @@ are, so a held-out scenario is built exactly as a training scenario with the sam
 
 :func:`check_disjoint` compares the sampler seeds of the suite with every seed a training config
 names (demonstration configs, the planner suite, and any config with ``seeds`` blocks or
-references to such configs); :class:`DisjointReport` lists what overlaps. Scenario files shared
-with a training config (the paper scenario is one of the demonstrations) are reported beside it,
-not counted as an overlap of seeds.
+references to such configs), and every held-out scenario with the scenarios each evaluated
+checkpoint was trained on (the ``train_scenarios`` of its ``policy.json``, compared by the
+scenario's SHA-256, :func:`scenario_sha256`); :class:`DisjointReport` lists what overlaps.
+Scenario files shared with a training config are reported beside it, not counted as an overlap
+of seeds (the file may be trained on with other overrides); a checkpoint trained on the very
+scenario is an overlap.
 """
 
 from __future__ import annotations
 
 import glob
+import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -63,7 +67,10 @@ __all__ = [
     "StatsSettings",
     "TrainingSeeds",
     "check_disjoint",
+    "checkpoint_overlaps",
+    "scenario_sha256",
     "load_heldout_config",
+    "training_config_dirs",
     "training_config_paths",
     "training_seeds",
 ]
@@ -236,14 +243,16 @@ class HeldoutConfig(SpecModel):
         """The methods named (in the config's order), or all of them for None.
 
         Raises:
-            EvaluationError: a name that is not a method of the config.
+            EvaluationError: an empty list, a name that is not a method of the config.
         """
         if names is None:
             return list(self.methods)
         known = [m.name for m in self.methods]
+        if not names:
+            raise EvaluationError(f"--methods names no method; known: {', '.join(known)}")
         bad = [n for n in names if n not in known]
         if bad:
-            raise EvaluationError(f"--methods: unknown method(s) {bad}; the config has {known}")
+            raise EvaluationError(f"--methods: unknown method(s) {', '.join(bad)}; known: {', '.join(known)}")
         return [m for m in self.methods if m.name in names]
 
 
@@ -284,12 +293,20 @@ DEFAULT_TRAINING_GLOBS: tuple[str, ...] = (
 demonstration sets, every training config, and the planner benchmark suite."""
 
 
+def _training_patterns(cfg: HeldoutConfig) -> list[str]:
+    return list(cfg.training_configs) if cfg.training_configs is not None else list(DEFAULT_TRAINING_GLOBS)
+
+
+def training_config_dirs(cfg: HeldoutConfig) -> list[Path]:
+    """The folders :func:`training_config_paths` searches (the folders of its patterns, resolved)."""
+    return sorted({cfg.resolve(pat).parent.resolve() for pat in _training_patterns(cfg)})
+
+
 def training_config_paths(cfg: HeldoutConfig) -> list[Path]:
     """The training configs of ``cfg``: its ``training_configs`` (globs relative to its folder),
     else :data:`DEFAULT_TRAINING_GLOBS` in its folder; sorted, without duplicates."""
-    patterns = cfg.training_configs if cfg.training_configs is not None else list(DEFAULT_TRAINING_GLOBS)
     out: set[Path] = set()
-    for pat in patterns:
+    for pat in _training_patterns(cfg):
         full = str(cfg.resolve(pat))
         hits = glob.glob(full)
         if not hits and not glob.has_magic(pat):
@@ -401,6 +418,73 @@ def training_seeds(path: str | Path) -> TrainingSeeds:
     return out
 
 
+def scenario_sha256(scenario: Any) -> str:
+    """The SHA-256 (64 hex digits) of a scenario's YAML (:meth:`envs.scenario.model.Scenario.to_yaml`):
+    what a demonstration shard and the ``train_scenarios`` of a ``policy.json`` store as
+    ``scenario_sha256``."""
+    return hashlib.sha256(scenario.to_yaml().encode("utf-8")).hexdigest()
+
+
+def _trained_file_sha(path: str, checkpoint: Path) -> str | None:
+    """The :func:`scenario_sha256` of a scenario file a checkpoint names in ``train_scenarios``
+    (a path as the training run wrote it: absolute, or relative to the folder it ran in, looked
+    for in the current folder and in the checkpoint's folder and its parents); None when not found
+    or unreadable."""
+    from envs.scenario.model import ScenarioError, load_scenario
+
+    p = Path(path)
+    bases = [Path.cwd(), checkpoint, *checkpoint.parents] if not p.is_absolute() else [Path("/")]
+    for base in bases:
+        f = base / p
+        if f.is_file():
+            try:
+                return scenario_sha256(load_scenario(f))
+            except (ScenarioError, ValueError, OSError):
+                return None
+    return None
+
+
+def checkpoint_overlaps(scenarios: dict[str, Any], checkpoints: dict[Path, dict[str, Any]]
+                        ) -> tuple[list[tuple[str, Path, str]], list[str]]:
+    """The held-out scenarios each checkpoint was trained on.
+
+    Args:
+        scenarios: held-out scenario key -> its :class:`envs.scenario.model.Scenario` (or None
+            when it could not be built; not compared).
+        checkpoints: checkpoint folder -> its ``policy.json`` data.
+
+    Returns:
+        ``(overlaps, notes)``: ``(scenario key, checkpoint, what matched)`` for every held-out
+        scenario whose SHA-256 is a ``scenario_sha256`` of the checkpoint's ``train_scenarios``
+        (or of a scenario file an entry names by ``path``); notes for entries that could not be
+        compared.
+    """
+    by_sha: dict[str, str] = {}
+    for key, sc in scenarios.items():
+        if sc is not None:
+            by_sha.setdefault(scenario_sha256(sc), key)
+    overlaps: list[tuple[str, Path, str]] = []
+    notes: list[str] = []
+    for ck, meta in checkpoints.items():
+        entries = meta.get("train_scenarios") if isinstance(meta.get("train_scenarios"), list) else []
+        found: dict[str, str] = {}
+        for i, e in enumerate(entries):
+            if not isinstance(e, dict):
+                continue
+            sha = e.get("scenario_sha256")
+            if not isinstance(sha, str) and isinstance(e.get("path"), str):
+                sha = _trained_file_sha(e["path"], ck)
+                if sha is None:
+                    notes.append(f"checkpoint {ck.name}: train_scenarios[{i}]: scenario file {e['path']} not found "
+                                 f"or unreadable, not compared")
+                    continue
+            if isinstance(sha, str) and sha in by_sha:
+                label = e.get("key") or e.get("path") or e.get("scenario_name") or "?"
+                found.setdefault(by_sha[sha], f"sha256 {sha[:12]}, train_scenarios[{i}] {label}")
+        overlaps += [(key, ck, why) for key, why in found.items()]
+    return overlaps, notes
+
+
 @dataclass
 class DisjointReport:
     """The outcome of :func:`check_disjoint`.
@@ -411,6 +495,13 @@ class DisjointReport:
         shared_files: ``(training config, scenario file)`` held-out scenario files a training config
             also uses (reported, not an overlap of seeds).
         notes: what could not be read.
+        searched: the folders the training configs were looked for in (empty: given by name).
+        patterns: the patterns looked for there.
+        seed_keys: held-out sampler seed -> the scenario keys drawn with it.
+        checkpoints: the checkpoints compared (None: none were).
+        checkpoint_overlaps: ``(scenario key, checkpoint, what matched)`` for each held-out scenario a
+            checkpoint was trained on (:func:`checkpoint_overlaps`).
+        allowed: the overlaps were allowed (``--allow-overlap``): evaluated, their rows marked.
     """
 
     heldout_seeds: set[int]
@@ -418,38 +509,94 @@ class DisjointReport:
     overlaps: list[tuple[Path, int, str]]
     shared_files: list[tuple[Path, Path]]
     notes: list[str]
+    searched: list[Path] = field(default_factory=list)
+    patterns: list[str] = field(default_factory=list)
+    seed_keys: dict[int, list[str]] = field(default_factory=dict)
+    checkpoints: list[Path] | None = None
+    checkpoint_overlaps: list[tuple[str, Path, str]] = field(default_factory=list)
+    allowed: bool = False
 
     @property
     def ok(self) -> bool:
-        """No held-out sampler seed is a training seed."""
-        return not self.overlaps
+        """No held-out sampler seed is a training seed, and no checkpoint was trained on a held-out
+        scenario."""
+        return not self.overlaps and not self.checkpoint_overlaps
+
+    def marks(self) -> dict[tuple[str, str | None], list[str]]:
+        """What to mark on the rows of learned methods: ``(scenario key, checkpoint path or None
+        for every checkpoint)`` -> why."""
+        out: dict[tuple[str, str | None], list[str]] = {}
+        for path, seed, _ in self.overlaps:
+            for key in self.seed_keys.get(seed, []):
+                out.setdefault((key, None), []).append(f"seed {seed} in {path.name}")
+        for key, ck, _ in self.checkpoint_overlaps:
+            out.setdefault((key, str(ck)), []).append(f"trained on by {ck.name}")
+        return out
+
+    def refusal(self) -> str:
+        """The one-line error of an overlap that is not allowed (naming the first one)."""
+        if self.checkpoint_overlaps:
+            key, ck, why = self.checkpoint_overlaps[0]
+            first = f"held-out scenario {key} is one checkpoint {ck} was trained on ({why})"
+        else:
+            path, seed, where = self.overlaps[0]
+            keys = ", ".join(self.seed_keys.get(seed, [])) or f"seed {seed}"
+            first = f"held-out scenario {keys} uses sampler seed {seed}, which training config {path} names ({where})"
+        n = len(self.overlaps) + len(self.checkpoint_overlaps)
+        more = f" (and {n - 1} more overlap(s))" if n > 1 else ""
+        return (f"{first}{more}: the suite is not held out; use other seeds, or pass --allow-overlap to evaluate "
+                f"anyway (those rows are marked in table.md)")
 
     def lines(self) -> list[str]:
         """The report in a few lines (what the CLI prints and ``table.md`` carries)."""
         lo, hi = (min(self.heldout_seeds), max(self.heldout_seeds)) if self.heldout_seeds else (None, None)
         names = ", ".join(p.name for p in self.checked) or "none"
+        where = f" found in {', '.join(map(str, self.searched))}" if self.searched else ""
+        allowed = " (allowed by --allow-overlap; their rows are marked)" if self.allowed else ""
         head = (f"held-out seeds ({len(self.heldout_seeds)}, {lo}..{hi}) against {len(self.checked)} training "
-                f"config(s) ({names}): ")
-        out = [head + ("disjoint" if self.ok else f"{len(self.overlaps)} overlap(s)")]
-        for path, seed, where in self.overlaps[:20]:
-            out.append(f"  overlap: seed {seed} is also in {path.name} ({where})")
+                f"config(s){where} ({names}): ")
+        out = [head + ("disjoint" if not self.overlaps else f"{len(self.overlaps)} overlap(s){allowed}")]
+        if self.searched and not self.checked:
+            out.append(f"  note: no training config in {', '.join(map(str, self.searched))} matches "
+                       f"{', '.join(self.patterns)}; name them with training_configs")
+        for path, seed, where_ in self.overlaps[:20]:
+            out.append(f"  overlap: seed {seed} is also in {path.name} ({where_})")
         for path, f in self.shared_files:
             out.append(f"  shared scenario file: {f.name} is also used by {path.name}")
+        if self.checkpoints is not None:
+            n_ov = len(self.checkpoint_overlaps)
+            out.append(f"held-out scenarios against the train_scenarios of {len(self.checkpoints)} checkpoint(s): "
+                       + ("disjoint" if not n_ov else f"{n_ov} overlap(s){allowed}"))
+            for key, ck, why in self.checkpoint_overlaps[:20]:
+                out.append(f"  overlap: scenario {key} was trained on by checkpoint {ck.name} ({why})")
         for n in self.notes:
             out.append(f"  note: {n}")
         return out
 
 
-def check_disjoint(heldout: HeldoutConfig, training_configs: list[str | Path] | None = None) -> DisjointReport:
-    """Compare the held-out suite's sampler seeds with every training config's.
+def check_disjoint(heldout: HeldoutConfig, training_configs: list[str | Path] | None = None, *,
+                   scenarios: dict[str, Any] | None = None,
+                   checkpoints: dict[Path, dict[str, Any]] | None = None) -> DisjointReport:
+    """Compare the held-out suite's sampler seeds with every training config's, and its scenarios
+    with every checkpoint's training scenarios.
 
     Args:
         heldout: the suite.
         training_configs: config files to check against; None: :func:`training_config_paths`.
+        scenarios: held-out scenario key -> scenario (None: an unbuilt one), for ``checkpoints``.
+        checkpoints: checkpoint folder -> its ``policy.json`` data (None: not compared).
     """
-    paths = [Path(p).resolve() for p in training_configs] if training_configs is not None else training_config_paths(heldout)
+    if training_configs is not None:
+        paths, searched, patterns = [Path(p).resolve() for p in training_configs], [], []
+    else:
+        paths, searched, patterns = training_config_paths(heldout), training_config_dirs(heldout), _training_patterns(heldout)
     mine = heldout.sampled_seeds()
-    my_files = {Path(t.path).resolve() for t in heldout.tasks() if t.path is not None}
+    tasks = heldout.tasks()
+    my_files = {Path(t.path).resolve() for t in tasks if t.path is not None}
+    seed_keys: dict[int, list[str]] = {}
+    for t in tasks:
+        if t.source == "sampled":
+            seed_keys.setdefault(t.seed, []).append(t.key)
     overlaps: list[tuple[Path, int, str]] = []
     shared: list[tuple[Path, Path]] = []
     notes: list[str] = []
@@ -458,4 +605,11 @@ def check_disjoint(heldout: HeldoutConfig, training_configs: list[str | Path] | 
         overlaps += [(p, s, ts.seeds[s]) for s in sorted(mine & set(ts.seeds))]
         shared += [(p, f) for f in sorted(my_files & ts.files)]
         notes += [f"{p.name}: {n}" for n in ts.notes]
-    return DisjointReport(heldout_seeds=mine, checked=paths, overlaps=overlaps, shared_files=shared, notes=notes)
+    ck_overlaps: list[tuple[str, Path, str]] = []
+    if checkpoints is not None:
+        ck_overlaps, ck_notes = checkpoint_overlaps(scenarios or {}, checkpoints)
+        notes += ck_notes
+    return DisjointReport(heldout_seeds=mine, checked=paths, overlaps=overlaps, shared_files=shared, notes=notes,
+                          searched=searched, patterns=patterns, seed_keys=seed_keys,
+                          checkpoints=None if checkpoints is None else list(checkpoints),
+                          checkpoint_overlaps=ck_overlaps)

@@ -22,6 +22,11 @@ Registry (:data:`METHODS`, ``kind`` of :class:`agents.evaluate.config.MethodSpec
   ``env`` keywords of ``policy.json`` and its ``obs_version`` (:func:`make_env`, the one place that
   passes it).
 
+A cache entry is trusted only when it is whole and replays: an entry that cannot be read (a
+truncated or foreign file, arrays of the wrong shape) and an entry whose replay in the
+environment misses its own positions by more than :data:`REPLAY_TOL_M` are misses, each with one
+warning line, recomputed and replaced.
+
 Compute per decision: ``time.perf_counter`` around each call of the policy's ``act`` (the whole
 team's decision for one step: the ``n_p`` observations in one forward pass of the shared network,
 one environment, no batching across scenarios; torch on one thread); the environment's step is
@@ -37,6 +42,9 @@ import os
 import shutil
 import tempfile
 import time
+import warnings
+import zipfile
+import zlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -67,6 +75,7 @@ __all__ = [
     "METHODS",
     "POLICY_JSON",
     "POLICY_ZIP",
+    "REPLAY_TOL_M",
     "Checkpoint",
     "MethodContext",
     "ReplayPolicy",
@@ -274,8 +283,25 @@ def receding_cache_key(world: World, cfg: HeldoutConfig) -> str:
     return f"receding-{scenario_fingerprint(world.scenario)}-{_digest({'expert': e, 'settings': s})}"
 
 
-def cached_plan(world: World, settings: Any, cache_dir: Path) -> tuple[Plan, bool]:
+REPLAY_TOL_M = 1e-6
+"""Largest replay error (m) of a cache hit: the most a position flown in the environment from a
+cached entry's actions may differ from the entry's own positions. A genuine entry is replayed to
+rounding (about 1e-13 m on 50-step missions: the environment integrates the velocities the
+actions command, ``p_{i+1} = p_i + dt v_i``, exactly as the planner does); an entry whose replay
+misses by more was not made from its velocities and is recomputed."""
+
+
+def _damaged(entry: Path, why: str, what: str) -> None:
+    """The one warning line of a cache entry that is not used."""
+    warnings.warn(f"cache entry {entry} {why}: {what} again and replacing it", stacklevel=3)
+
+
+def cached_plan(world: World, settings: Any, cache_dir: Path, *, refresh: bool = False) -> tuple[Plan, bool]:
     """The full-horizon plan of ``world`` under ``settings``, from the cache or solved (and cached).
+
+    A damaged entry (a plan folder :meth:`baselines.plan.Plan.load` refuses, or one of another
+    scenario) is a miss: one warning line, solved again, replaced. ``refresh`` solves and replaces
+    without reading the entry (an entry whose replay did not match, :data:`REPLAY_TOL_M`).
 
     Returns:
         ``(plan, hit)``; ``hit`` is True when the plan came from the cache.
@@ -284,13 +310,13 @@ def cached_plan(world: World, settings: Any, cache_dir: Path) -> tuple[Plan, boo
         baselines.planner.NoPlanError: the planner found no plan (nothing is cached).
     """
     d = Path(cache_dir) / planner_cache_key(world, settings)
-    if (d / PLAN_JSON).is_file():
+    if not refresh and (d / PLAN_JSON).is_file():
         try:
             p = Plan.load(d)
             p.check_scenario(world.scenario)
             return p, True
-        except PlanError:
-            pass  # a damaged entry: solve again and replace it
+        except PlanError as exc:
+            _damaged(d, f"is damaged ({exc})", "solving")
     p = plan(world, settings)
     Path(cache_dir).mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{d.name}.partial-", dir=cache_dir))
@@ -305,8 +331,39 @@ def cached_plan(world: World, settings: Any, cache_dir: Path) -> tuple[Plan, boo
     return p, False
 
 
-def cached_receding(world: World, cfg: HeldoutConfig, cache_dir: Path) -> tuple[dict[str, Any], bool]:
+_ROLLOUT_ARRAYS = ("velocities_mps", "positions_m", "r_con_m", "label_seconds")
+
+
+def _read_receding(f: Path, world: World) -> dict[str, Any]:
+    """A cached rollout (see :func:`cached_receding`).
+
+    Raises:
+        ValueError: the file cannot be read (truncated, not an ``.npz``, an array or the status
+            missing) or its arrays do not fit ``world``'s scenario.
+    """
+    sc = world.scenario
+    try:
+        with np.load(f, allow_pickle=False) as z:
+            out: dict[str, Any] = {k: np.array(z[k]) for k in _ROLLOUT_ARRAYS}
+            out["status"] = json.loads(str(z["status"]))
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+        raise ValueError(f"is damaged ({type(exc).__name__}: {exc})") from None
+    shapes = {"velocities_mps": (sc.n_steps, sc.n_uavs, 3), "positions_m": (sc.n_steps + 1, sc.n_uavs, 3)}
+    for k, want in shapes.items():
+        a = out[k]
+        if a.shape != want or not np.issubdtype(a.dtype, np.floating) or not np.all(np.isfinite(a)):
+            raise ValueError(f"is damaged ({k}: shape {a.shape}, dtype {a.dtype}; the scenario needs finite {want})")
+    if not isinstance(out["status"], dict):
+        raise ValueError("is damaged (status is not a JSON object)")
+    return out
+
+
+def cached_receding(world: World, cfg: HeldoutConfig, cache_dir: Path, *,
+                    refresh: bool = False) -> tuple[dict[str, Any], bool]:
     """The receding-horizon expert's episode of ``world``, from the cache or run (and cached).
+
+    A damaged entry (unreadable, truncated, arrays missing or of the wrong shape) is a miss: one
+    warning line, run again, replaced. ``refresh`` runs and replaces without reading the entry.
 
     Returns:
         ``({"velocities_mps" (N, n_p, 3), "positions_m" (N+1, n_p, 3), "r_con_m" (n_hops, N),
@@ -316,15 +373,11 @@ def cached_receding(world: World, cfg: HeldoutConfig, cache_dir: Path) -> tuple[
         baselines.experts.ExpertError: some window had no plan.
     """
     f = Path(cache_dir) / (receding_cache_key(world, cfg) + ".npz")
-    if f.is_file():
+    if not refresh and f.is_file():
         try:
-            with np.load(f, allow_pickle=False) as z:
-                out = {k: np.array(z[k]) for k in ("velocities_mps", "positions_m", "r_con_m", "label_seconds")}
-                out["status"] = json.loads(str(z["status"]))
-            if out["velocities_mps"].shape[:2] == (world.scenario.n_steps, world.scenario.n_uavs):
-                return out, True
-        except (OSError, ValueError, KeyError):
-            pass  # a damaged entry: run again and replace it
+            return _read_receding(f, world), True
+        except ValueError as exc:
+            _damaged(f, str(exc), "running the expert")
     expert = make_expert(cfg.expert, cfg.source_dir)
     r = rollout(expert, world)
     out = {"velocities_mps": r.velocities_mps, "positions_m": r.positions_m, "r_con_m": r.r_con_m,
@@ -336,9 +389,16 @@ def cached_receding(world: World, cfg: HeldoutConfig, cache_dir: Path) -> tuple[
 
 
 def _replay_error(run: Run, positions: np.ndarray) -> float:
+    """The largest difference (m) between the flown and the cached positions (inf when the
+    episode ended early or the shapes differ)."""
     if run.positions_m is None or run.positions_m.shape != positions.shape:
         return math.inf
     return float(np.max(np.abs(run.positions_m - positions)))
+
+
+def _replay_mismatch(entry: str, err: float) -> None:
+    warnings.warn(f"cache entry {entry}: its replay misses its own positions by {err:.3g} m (more than "
+                  f"{REPLAY_TOL_M:g} m): recomputing it and replacing it", stacklevel=3)
 
 
 # --------------------------------------------------------------------------------------------
@@ -390,35 +450,47 @@ def _policy_agent(ck: Checkpoint, deterministic: bool) -> Any:
 
 def _planner(spec: MethodSpec, ctx: MethodContext) -> list[Run]:
     settings = ctx.config.planner.planner_settings(ctx.config.source_dir)
-    try:
-        p, hit = cached_plan(ctx.world, settings, ctx.cache_dir)
-    except NoPlanError as exc:
-        return [Run(spec.name, spec.kind, 0, status="failed", reason=f"no plan: {exc}")]
-    env = make_env(ctx.world, link_mode=ctx.config.env.link_mode, r_con_m=p.r_con_m)
-    run = _fly(ctx, spec, 0, ReplayPolicy(p.to_actions(ctx.world.scenario)), env)
+    refresh = False
+    while True:
+        try:
+            p, hit = cached_plan(ctx.world, settings, ctx.cache_dir, refresh=refresh)
+        except NoPlanError as exc:
+            return [Run(spec.name, spec.kind, 0, status="failed", reason=f"no plan: {exc}")]
+        env = make_env(ctx.world, link_mode=ctx.config.env.link_mode, r_con_m=p.r_con_m)
+        run = _fly(ctx, spec, 0, ReplayPolicy(p.to_actions(ctx.world.scenario)), env)
+        err = _replay_error(run, p.positions_m)
+        if not hit or err <= REPLAY_TOL_M:
+            break
+        _replay_mismatch(planner_cache_key(ctx.world, settings), err)
+        refresh = True
     run.decision_s = np.zeros(0)
     run.episode_compute_s = run.planner_wall_s = float(p.total_time_s)
     run.meta.update(cache_hit=hit, termination=p.termination, converged=p.converged,
-                    plan_J_itm=p.j_itm, plan_chain_steps_itm=p.itm_chain_steps,
-                    replay_error_m=_replay_error(run, p.positions_m))
+                    plan_J_itm=p.j_itm, plan_chain_steps_itm=p.itm_chain_steps, replay_error_m=err)
     return [run]
 
 
 def _receding(spec: MethodSpec, ctx: MethodContext) -> list[Run]:
-    try:
-        r, hit = cached_receding(ctx.world, ctx.config, ctx.cache_dir)
-    except ExpertError as exc:
-        return [Run(spec.name, spec.kind, 0, status="failed", reason=f"no plan: {exc}")]
     sc = ctx.world.scenario
     names = [f"uav_{k}" for k in range(sc.n_uavs)]
-    a = actions_from_velocities(r["velocities_mps"], sc.uav_array("v_max_mps"))
-    actions = [{names[k]: a[i, k].copy() for k in range(sc.n_uavs)} for i in range(a.shape[0])]
-    env = make_env(ctx.world, link_mode=ctx.config.env.link_mode, r_con_m=r["r_con_m"])
-    run = _fly(ctx, spec, 0, ReplayPolicy(actions), env)
+    refresh = False
+    while True:
+        try:
+            r, hit = cached_receding(ctx.world, ctx.config, ctx.cache_dir, refresh=refresh)
+        except ExpertError as exc:
+            return [Run(spec.name, spec.kind, 0, status="failed", reason=f"no plan: {exc}")]
+        a = actions_from_velocities(r["velocities_mps"], sc.uav_array("v_max_mps"))
+        actions = [{names[k]: a[i, k].copy() for k in range(sc.n_uavs)} for i in range(a.shape[0])]
+        env = make_env(ctx.world, link_mode=ctx.config.env.link_mode, r_con_m=r["r_con_m"])
+        run = _fly(ctx, spec, 0, ReplayPolicy(actions), env)
+        err = _replay_error(run, r["positions_m"])
+        if not hit or err <= REPLAY_TOL_M:
+            break
+        _replay_mismatch(receding_cache_key(ctx.world, ctx.config) + ".npz", err)
+        refresh = True
     run.decision_s = np.asarray(r["label_seconds"], dtype=np.float64)
     run.episode_compute_s = float(run.decision_s.sum())
-    run.meta.update(cache_hit=hit, termination=r["status"].get("termination"),
-                    replay_error_m=_replay_error(run, r["positions_m"]))
+    run.meta.update(cache_hit=hit, termination=r["status"].get("termination"), replay_error_m=err)
     return [run]
 
 

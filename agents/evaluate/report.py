@@ -70,7 +70,7 @@ ROW_FIELDS: tuple[str, ...] = (
     "penalty_total", "pen_area", "pen_no_fly", "pen_collision", "pen_ground", "pen_early_end",
     *(f"viol_{k}" for k in VIOLATIONS), "terminated_at", "J_random", "J_planner", "norm_score", "norm_cost",
     "decisions", "decision_p50_ms", "decision_p99_ms", "episode_compute_s", "planner_wall_s", "compute_ratio",
-    "cache_hit", "termination", "replay_error_m", "checkpoint", "shield_changed", "shield_unsafe",
+    "cache_hit", "termination", "replay_error_m", "checkpoint", "shield_changed", "shield_unsafe", "overlap",
 )
 """Columns of ``per_scenario.csv``."""
 
@@ -103,7 +103,7 @@ def run_rows(key: str, world: World, runs: Sequence[Run]) -> list[dict[str, Any]
                    cache_hit=r.meta.get("cache_hit", ""), termination=r.meta.get("termination", ""),
                    replay_error_m=r.meta.get("replay_error_m", _NAN), checkpoint=r.meta.get("checkpoint", ""),
                    planner_wall_s=r.planner_wall_s, terminated_at="", shield_changed=r.meta.get("shield_changed", ""),
-                   shield_unsafe=r.meta.get("shield_unsafe", ""))
+                   shield_unsafe=r.meta.get("shield_unsafe", ""), overlap="")
         s = r.score
         if s is not None:
             c = s.costs_itm
@@ -175,7 +175,8 @@ def method_summary(rows: list[dict[str, Any]], method: str, planner: str | None,
     ``chain_vs_planner_ci`` is its interval when whole scenarios are resampled
     (:func:`agents.evaluate.stats.ratio_of_sums_interval`)."""
     mine = [r for r in rows if r["method"] == method and r["status"] == "ok"]
-    failed = sum(1 for r in rows if r["method"] == method and r["status"] != "ok")
+    failures = [r for r in rows if r["method"] == method and r["status"] != "ok"]
+    failed = len(failures)
     plan = {r["scenario"]: r for r in rows if planner is not None and r["method"] == planner and r["status"] == "ok"}
     per_scen: dict[str, list[float]] = {}
     for r in mine:
@@ -191,6 +192,8 @@ def method_summary(rows: list[dict[str, Any]], method: str, planner: str | None,
     return {
         "runs": len(mine),
         "failed": failed,
+        "reasons": sorted({str(r.get("reason", "")) for r in failures}),
+        "overlap_runs": sum(1 for r in mine if r.get("overlap")),
         "scenarios": len(per_scen),
         "chain_vs_planner": m_steps / p_steps if p_steps > 0 else _NAN,
         "chain_vs_planner_ci": ratio_ci,
@@ -240,22 +243,12 @@ def table_markdown(rows: list[dict[str, Any]], aggs: list[dict[str, Any]], metho
          "compute per episode (median) | planner / compute | decision p50 / p99 |"),
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
+    overlap = False
     for m in methods:
         s = (summaries or {}).get(m) or method_summary(rows, m, planner, confidence=confidence, n_boot=n_boot,
                                                        seed=seed)
-        v = s["violations"]
-        lo, hi = s["chain_vs_planner_ci"]
-        frac = (f"{100 * s['chain_vs_planner']:.1f} % ({100 * lo:.0f}-{100 * hi:.0f})"
-                if math.isfinite(s["chain_vs_planner"]) and math.isfinite(lo) else
-                f"{100 * s['chain_vs_planner']:.1f} %" if math.isfinite(s["chain_vs_planner"]) else "–")
-        ratio = _ratio(s["compute_ratio"])
-        dec = (f"{_fmt(s['decision_p50_ms'], 3)} / {_fmt(s['decision_p99_ms'], 3)} ms"
-               if math.isfinite(s["decision_p50_ms"]) else "–")
-        out.append(
-            f"| {m} | {s['runs']} ({s['failed']}) | {frac} | {_ci(idx.get((m, 'chain_up_frac')))} | "
-            f"{_ci(idx.get((m, 'norm_score')))} | {v['area']} / {v['no_fly']} / {v['collision']} / {v['ground']} / "
-            f"{v['crash']} | {_time(s['compute_median_s'])} | {ratio} | {dec} |"
-        )
+        out.append(_method_line(m, s, idx))
+        overlap = overlap or s["overlap_runs"] > 0
     out += [
         "",
         "Chain-up steps under ITM, summed over the scenarios both flew (seeds averaged per scenario), as a fraction",
@@ -266,29 +259,68 @@ def table_markdown(rows: list[dict[str, Any]], aggs: list[dict[str, Any]], metho
         "scenario); (over scenarios): 95 % interval when whole scenarios are resampled. Violations: UAV-steps summed",
         "over runs. planner / compute: summed planner wall time over summed compute per episode on the same",
         "scenarios. Decision: wall time of one act call (all UAVs of one step), median of the runs' p50 / largest",
-        "p99 (receding: one planner call).",
+        "p99 (receding: one planner call). A method whose every run failed shows why instead of metrics.",
     ]
+    if overlap:
+        out += ["", "†: runs on held-out scenarios the checkpoint (or a training config) was trained on, evaluated "
+                    "with --allow-overlap (column overlap of per_scenario.csv); they are in the aggregates."]
     return "\n".join(out) + "\n"
+
+
+def _cell(text: str, limit: int = 160) -> str:
+    """``text`` as one Markdown table cell: on one line, ``|`` escaped, at most ``limit`` characters."""
+    t = " ".join(text.split()).replace("|", "\\|")
+    return t if len(t) <= limit else t[: limit - 3] + "..."
+
+
+def _method_line(m: str, s: dict[str, Any], idx: dict[tuple[str, str], dict[str, Any]]) -> str:
+    """One method's row of ``table.md`` (:func:`table_markdown`): its metrics, or, when every run
+    failed, ``failed (n of n runs): reason`` and no metrics."""
+    name = f"{m} † ({s['overlap_runs']} run(s) on training scenarios)" if s["overlap_runs"] else m
+    if s["runs"] == 0:
+        n = s["failed"]
+        why = "; ".join(s["reasons"]) or "no run"
+        return f"| {name} | failed ({n} of {n} runs): {_cell(why)} |" + " – |" * 7
+    v = s["violations"]
+    lo, hi = s["chain_vs_planner_ci"]
+    frac = (f"{100 * s['chain_vs_planner']:.1f} % ({100 * lo:.0f}-{100 * hi:.0f})"
+            if math.isfinite(s["chain_vs_planner"]) and math.isfinite(lo) else
+            f"{100 * s['chain_vs_planner']:.1f} %" if math.isfinite(s["chain_vs_planner"]) else "–")
+    ratio = _ratio(s["compute_ratio"])
+    dec = (f"{_fmt(s['decision_p50_ms'], 3)} / {_fmt(s['decision_p99_ms'], 3)} ms"
+           if math.isfinite(s["decision_p50_ms"]) else "–")
+    return (f"| {name} | {s['runs']} ({s['failed']}) | {frac} | {_ci(idx.get((m, 'chain_up_frac')))} | "
+            f"{_ci(idx.get((m, 'norm_score')))} | {v['area']} / {v['no_fly']} / {v['collision']} / {v['ground']} / "
+            f"{v['crash']} | {_time(s['compute_median_s'])} | {ratio} | {dec} |")
 
 
 def chain_by_scenario_markdown(rows: list[dict[str, Any]], methods: Sequence[str], *,
                                max_methods: int | None = None) -> str:
     """Where the chain-up steps of ``table.md`` come from: one row per scenario on which some method
     of ``methods[:max_methods]`` (all of them for None) held the chain up under ITM (its steps, seeds averaged; ``-`` where
-    it did not fly), then the totals over every scenario. A method's total over the planner's is the
+    it did not fly), then the totals over every scenario (``failed`` for a method whose every run
+    failed, ``-`` for one without runs); ``†`` marks a scenario a learned method was trained on. A method's total over the planner's is the
     table's *chain-up steps, of the planner's* when both flew the same scenarios."""
     ms = list(methods)[:max_methods]
     steps: dict[str, dict[str, list[float]]] = {}
+    marked: set[str] = set()
+    failed = {r["method"] for r in rows if r["status"] != "ok"}
     for r in rows:
         if r["method"] in ms and r["status"] == "ok":
             steps.setdefault(r["scenario"], {}).setdefault(r["method"], []).append(float(r["chain_up_steps"]))
+            if r.get("overlap"):
+                marked.add(r["scenario"])
     mean = {k: {m: float(np.mean(v)) for m, v in d.items()} for k, d in steps.items()}
     out = ["Chain-up steps under ITM by scenario (seeds averaged), where any of these methods held the chain:", "",
            "| scenario | " + " | ".join(ms) + " |", "|---|" + "---:|" * len(ms)]
     for k, d in mean.items():
         if any(v > 0 for v in d.values()):
-            out.append(f"| {k} | " + " | ".join(f"{d[m]:.1f}" if m in d else "-" for m in ms) + " |")
-    out.append("| all scenarios | " + " | ".join(f"{sum(d.get(m, 0.0) for d in mean.values()):.1f}" for m in ms) + " |")
+            name = f"{k} †" if k in marked else k
+            out.append(f"| {name} | " + " | ".join(f"{d[m]:.1f}" if m in d else "-" for m in ms) + " |")
+    flew = {m for d in mean.values() for m in d}
+    totals = [f"{sum(d.get(m, 0.0) for d in mean.values()):.1f}" if m in flew else "failed" if m in failed else "-"
+              for m in ms]
+    out.append("| all scenarios | " + " | ".join(totals) + " |")
     return "\n".join(out) + "\n"
 
 

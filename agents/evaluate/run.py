@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import sys
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -43,12 +44,13 @@ from agents.evaluate.report import (
     write_csv,
     write_png,
 )
+from agents.resumable import LOCK_FILE, FolderLock
 from agents.suites import ScenarioTask, build_scenario
 from envs.core.fileio import MANIFEST, RunFolder, check_output_folder, write_atomic
 from envs.mission.world import World
-from envs.scenario.model import ScenarioError
+from envs.scenario.model import Scenario, ScenarioError
 
-__all__ = ["EvaluationSummary", "evaluate", "is_run_file"]
+__all__ = ["CACHED_KINDS", "EvaluationSummary", "evaluate", "folder_lock", "is_run_file"]
 
 _OUTPUTS = ("per_scenario.csv", "aggregate.csv", "table.md", "bars.png", "evaluation.json")
 
@@ -103,7 +105,7 @@ def _plot_panels(cfg: Any, specs: list[Any]) -> list[str]:
 
 def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | None = None,
              methods: list[str] | None = None, max_scenarios: int | None = None, progress: bool = True,
-             stream: TextIO | None = None) -> EvaluationSummary:
+             stream: TextIO | None = None, allow_overlap: bool = False) -> EvaluationSummary:
     """Run the benchmark (see the module docstring) and write its outputs into ``out``.
 
     Args:
@@ -111,9 +113,13 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
             ``<parent of out>/evaluate_cache``). methods: method names (None: all).
         max_scenarios: evaluate only the first N scenarios. progress: tqdm bar on stderr.
         stream: where the seed check and the table are printed (default stdout).
+        allow_overlap: evaluate learned methods on held-out scenarios they (or a training config)
+            were trained on, marking those rows, instead of refusing.
 
     Raises:
-        agents.evaluate.config.EvaluationError: bad config, method names or checkpoints.
+        agents.evaluate.config.EvaluationError: bad config, method names or checkpoints; a held-out
+            scenario a checkpoint or training config trained on (without ``allow_overlap``);
+            another run holds ``out`` or the cache.
         envs.core.fileio.OutputError: ``out`` cannot be used.
     """
     started = _provenance_now()
@@ -125,34 +131,98 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
     out = Path(out)
     cache = Path(cache_dir) if cache_dir is not None else out.absolute().parent / "evaluate_cache"
     check_output_folder(cache, what="--cache")
-    disjoint = check_disjoint(cfg)
-    for line in disjoint.lines():
-        print(line, file=stream)
+    check_output_folder(out, what="--out")
     checkpoints = _load_checkpoints(cfg, specs)
     tasks = cfg.tasks()[: max_scenarios or None]
-    with RunFolder(out, is_run_file, what="--out") as folder:
-        assert folder.staging is not None
-        rows = _fly(cfg, specs, tasks, cache, checkpoints, folder.staging, progress)
-        run_rec = _run_record(started)
-        header = _table_header(config, tasks, specs, disjoint, run_rec)
-        table, aggs = _write_results(folder.staging, cfg, specs, rows, header=header)
-        meta = {
-            "config": str(Path(config).resolve()),
-            "validated_config": cfg.model_dump(mode="json"),
-            "methods": [m.name for m in specs],
-            "scenarios": [t.key for t in tasks],
-            "cache": str(cache.resolve()),
-            "disjoint": {"ok": disjoint.ok, "lines": disjoint.lines()},
-            "run": run_rec,
-        }
-        text = json.dumps(meta, indent=1, default=str).encode("utf-8")
-        write_atomic(folder.staging / "evaluation.json", lambda fh: fh.write(text))
-        files = sorted(p.name for p in folder.staging.iterdir() if not p.name.startswith("."))
-        n_ok = sum(1 for r in rows if r["status"] == "ok")
-        folder.commit({"status": "done", "runs_ok": n_ok, "runs_failed": len(rows) - n_ok})
+    with ExitStack() as locks:
+        if any(m.kind in CACHED_KINDS for m in specs):
+            locks.enter_context(folder_lock(cache, cache / LOCK_FILE, what="--cache"))
+        locks.enter_context(folder_lock(out, out.absolute().parent / f".{out.name}.lock", what="--out"))
+        with RunFolder(out, is_run_file, what="--out") as folder:
+            assert folder.staging is not None
+            scenarios = _build_scenarios(tasks)
+            disjoint = _held_out_check(cfg, specs, scenarios, checkpoints, allow_overlap)
+            for line in disjoint.lines():
+                print(line, file=stream)
+            rows = _fly(cfg, specs, tasks, scenarios, cache, checkpoints, folder.staging, progress)
+            _mark_overlaps(rows, disjoint)
+            run_rec = _run_record(started)
+            header = _table_header(config, tasks, specs, disjoint, run_rec)
+            table, aggs = _write_results(folder.staging, cfg, specs, rows, header=header)
+            meta = {
+                "config": str(Path(config).resolve()),
+                "validated_config": cfg.model_dump(mode="json"),
+                "methods": [m.name for m in specs],
+                "scenarios": [t.key for t in tasks],
+                "cache": str(cache.resolve()),
+                "disjoint": {"ok": disjoint.ok, "allowed": disjoint.allowed, "lines": disjoint.lines()},
+                "run": run_rec,
+            }
+            text = json.dumps(meta, indent=1, default=str).encode("utf-8")
+            write_atomic(folder.staging / "evaluation.json", lambda fh: fh.write(text))
+            files = sorted(p.name for p in folder.staging.iterdir() if not p.name.startswith("."))
+            n_ok = sum(1 for r in rows if r["status"] == "ok")
+            folder.commit({"status": "done", "runs_ok": n_ok, "runs_failed": len(rows) - n_ok})
     print(table, file=stream)
     return EvaluationSummary(out=out, rows=rows, aggregates=aggs, table=table, disjoint=disjoint.lines(), n_ok=n_ok,
                              n_failed=len(rows) - n_ok, files=files)
+
+
+CACHED_KINDS: tuple[str, ...] = ("planner", "receding")
+"""Method kinds whose results live in the cache folder (locked while a run uses it)."""
+
+
+def folder_lock(folder: Path, lock_file: Path, *, what: str) -> FolderLock:
+    """The exclusive lock of ``folder`` (an output or cache folder) on ``lock_file``: a second
+    ``skyrelay evaluate`` on the same folder is refused, naming the folder and the holder's pid.
+
+    Raises:
+        EvaluationError: another run holds it.
+    """
+    return FolderLock(lock_file, error=EvaluationError,
+                      message=f"{what} {folder}: another skyrelay evaluate run is using this folder")
+
+
+def _build_scenarios(tasks: list[ScenarioTask]) -> dict[str, Scenario | ScenarioError]:
+    """Every task's scenario (built once, for the held-out check and the flights), or the error
+    that refused it."""
+    out: dict[str, Scenario | ScenarioError] = {}
+    for task in tasks:
+        try:
+            out[task.key] = build_scenario(task)
+        except ScenarioError as exc:
+            out[task.key] = exc
+    return out
+
+
+def _held_out_check(cfg: HeldoutConfig, specs: list[MethodSpec], scenarios: dict[str, Scenario | ScenarioError],
+                    checkpoints: dict[Path, Checkpoint], allow_overlap: bool) -> DisjointReport:
+    """:func:`agents.evaluate.config.check_disjoint` against the training configs and the
+    checkpoints' own training scenarios.
+
+    Raises:
+        EvaluationError: learned methods are evaluated, some held-out scenario overlaps, and
+            ``allow_overlap`` is False.
+    """
+    built = {k: (None if isinstance(v, ScenarioError) else v) for k, v in scenarios.items()}
+    report = check_disjoint(cfg, scenarios=built,
+                            checkpoints={p: ck.meta for p, ck in checkpoints.items()} if checkpoints else None)
+    if not report.ok and any(m.kind == "policy" for m in specs):
+        if not allow_overlap:
+            raise EvaluationError(report.refusal())
+        report.allowed = True
+    return report
+
+
+def _mark_overlaps(rows: list[dict[str, Any]], report: DisjointReport) -> None:
+    """``overlap`` of every learned method's row on a scenario it (or a training config) trained on."""
+    marks = report.marks()
+    for r in rows:
+        if r["kind"] == "policy":
+            why = marks.get((r["scenario"], r["checkpoint"]), []) + marks.get((r["scenario"], None), [])
+            r["overlap"] = "; ".join(why)
+        else:
+            r["overlap"] = ""
 
 
 def _load_checkpoints(cfg: HeldoutConfig, specs: list[MethodSpec]) -> dict[Path, Checkpoint]:
@@ -169,8 +239,9 @@ def _load_checkpoints(cfg: HeldoutConfig, specs: list[MethodSpec]) -> dict[Path,
     return checkpoints
 
 
-def _fly(cfg: HeldoutConfig, specs: list[MethodSpec], tasks: list[ScenarioTask], cache: Path,
-         checkpoints: dict[Path, Checkpoint], staging: Path, progress: bool) -> list[dict[str, Any]]:
+def _fly(cfg: HeldoutConfig, specs: list[MethodSpec], tasks: list[ScenarioTask],
+         scenarios: dict[str, Scenario | ScenarioError], cache: Path, checkpoints: dict[Path, Checkpoint],
+         staging: Path, progress: bool) -> list[dict[str, Any]]:
     """Every (scenario, method) pair flown, the rows of ``per_scenario.csv`` (normalised); the
     trajectory figures of the first ``trajectory_plots`` scenarios written into ``staging``."""
     panels = _plot_panels(cfg, specs)
@@ -180,7 +251,10 @@ def _fly(cfg: HeldoutConfig, specs: list[MethodSpec], tasks: list[ScenarioTask],
     try:
         for task in tasks:
             try:
-                world = World(build_scenario(task))
+                sc = scenarios[task.key]
+                if isinstance(sc, ScenarioError):
+                    raise sc
+                world = World(sc)
             except ScenarioError as exc:
                 for m in specs:
                     rows.append({**dict.fromkeys(ROW_FIELDS, float("nan")), "scenario": task.key, "method": m.name,
