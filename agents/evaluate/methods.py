@@ -343,7 +343,7 @@ def _read_receding(f: Path, world: World) -> dict[str, Any]:
     """
     sc = world.scenario
     try:
-        with np.load(f, allow_pickle=False) as z:
+        with open(f, "rb") as fh, np.load(fh, allow_pickle=False) as z:  # the file closed on a bad zip too
             out: dict[str, Any] = {k: np.array(z[k]) for k in _ROLLOUT_ARRAYS}
             out["status"] = json.loads(str(z["status"]))
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
