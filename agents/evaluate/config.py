@@ -544,7 +544,7 @@ class DisjointReport:
             first = f"held-out scenario {keys} uses sampler seed {seed}, which training config {path} names ({where})"
         n = len(self.overlaps) + len(self.checkpoint_overlaps)
         more = f" (and {n - 1} more overlap(s))" if n > 1 else ""
-        return (f"{first}{more}: the suite is not held out; use other seeds, or pass --allow-overlap to evaluate "
+        return (f"{first}{more}: the suite is not held out; leave it out of the suite, or pass --allow-overlap to evaluate "
                 f"anyway (those rows are marked in table.md)")
 
     def lines(self) -> list[str]:

@@ -1,9 +1,13 @@
 """The run of ``skyrelay evaluate CONFIG --out DIR`` (:mod:`agents.cli.evaluate`): the benchmark of
 every method on a held-out suite.
 
-What it does (:func:`evaluate`): validate the config (:mod:`agents.evaluate.config`), check its
-sampler seeds against every training config and print the report (:func:`agents.evaluate.config.check_disjoint`),
-load every checkpoint, then fly every (scenario, method) pair with a tqdm bar
+What it does (:func:`evaluate`): validate the config (:mod:`agents.evaluate.config`), load every
+checkpoint, lock ``--out`` and (for the planner and the receding-horizon expert) the cache
+(:func:`folder_lock`: a second run on either is refused, naming the holder's pid), build every
+scenario once, check the suite against every training config's seeds and every checkpoint's
+training scenarios and print the report (:func:`agents.evaluate.config.check_disjoint`; an overlap
+is refused when learned methods are evaluated, unless ``allow_overlap``, which marks those rows),
+then fly every (scenario, method) pair with a tqdm bar
 (:mod:`agents.evaluate.methods`), and write into ``--out`` as one unit
 (:class:`envs.core.fileio.RunFolder`: the previous run or the new one, never a mix; the manifest
 last): ``per_scenario.csv``, ``aggregate.csv``, ``table.md``, ``bars.png``,
@@ -140,8 +144,10 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
         locks.enter_context(folder_lock(out, out.absolute().parent / f".{out.name}.lock", what="--out"))
         with RunFolder(out, is_run_file, what="--out") as folder:
             assert folder.staging is not None
-            scenarios = _build_scenarios(tasks)
-            disjoint = _held_out_check(cfg, specs, scenarios, checkpoints, allow_overlap)
+            scenarios: dict[str, Scenario | ScenarioError] = {}
+            for source in ("file", "sampled"):  # files first: they take no sampling, so an overlap is refused early
+                scenarios.update(_build_scenarios([t for t in tasks if t.source == source]))
+                disjoint = _held_out_check(cfg, specs, scenarios, checkpoints, allow_overlap)
             for line in disjoint.lines():
                 print(line, file=stream)
             rows = _fly(cfg, specs, tasks, scenarios, cache, checkpoints, folder.staging, progress)
