@@ -11,22 +11,21 @@ file atomically (:func:`envs.core.fileio.write_atomic`), and :class:`ResumableFo
 - a state file (JSON) names the digest of the config that made the folder: opening the folder
   with the same digest continues it (:attr:`ResumableFolder.resumed`), with another is refused
   (the caller's error class, naming both digests), so two configs never mix in one folder;
-- an exclusive lock (``flock`` on ``<folder>/.lock``, released by the kernel when the process
-  dies) keeps a second run out while one writes;
+- an exclusive lock (:class:`envs.core.fileio.FolderLock` on ``<folder>/.lock``, released by the
+  kernel when the process dies) keeps a second run out while one writes;
 - an optional check of the folder's content runs under the lock, before the state is read or
   written (``check``), so that a folder the caller refuses gets no state file.
 """
 
 from __future__ import annotations
 
-import fcntl
 import json
 from pathlib import Path
 from typing import Any, Callable
 
-from envs.core.fileio import read_json, write_atomic
+from envs.core.fileio import FolderLock, read_json, write_atomic
 
-__all__ = ["LOCK_FILE", "ResumableFolder"]
+__all__ = ["LOCK_FILE", "FolderLock", "ResumableFolder"]
 
 LOCK_FILE = ".lock"
 
@@ -41,6 +40,8 @@ def _read_state(path: Path, error: type[Exception]) -> dict[str, Any]:
 def _write_state(path: Path, state: dict[str, Any]) -> None:
     text = json.dumps(state, indent=1, allow_nan=True, default=float).encode("utf-8")
     write_atomic(path, lambda fh: fh.write(text))
+
+
 
 
 class ResumableFolder:
@@ -104,19 +105,13 @@ class ResumableFolder:
         self._write(self.root, self.state)
 
     def _acquire(self) -> None:
-        fh = open(self.root / LOCK_FILE, "a+b")
-        try:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            fh.close()
-            raise self.error(f"{self.root}: another {self.command} run is writing this folder") from None
-        self._lock = fh
+        self._lock = FolderLock(self.root / LOCK_FILE, error=self.error, remove=False,
+                                message=f"{self.root}: another {self.command} run is writing this folder").acquire()
 
     def close(self) -> None:
         """Release the lock (the folder and its state stay)."""
         if self._lock is not None:
-            fcntl.flock(self._lock.fileno(), fcntl.LOCK_UN)
-            self._lock.close()
+            self._lock.release()
             self._lock = None
 
     def __enter__(self) -> ResumableFolder:

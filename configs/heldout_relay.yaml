@@ -40,4 +40,5 @@ env: {link_mode: itm}
 stats: {confidence: 0.95, n_boot: 2000, seed: 0}
 trajectory_plots: 4
 plot_methods: null
+shared_scenarios: [file-paper]   # every learned policy also trained on the paper scenario: its rows are marked, not refused
 training_configs: null

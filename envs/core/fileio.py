@@ -291,15 +291,24 @@ class FolderLock:
     so that a refused run can name it.
 
     Args:
-        path: the lock file (created, with the umask's permissions).
+        path: the lock file (created, with its parents and the umask's permissions).
         what: what the lock guards, for the message (e.g. ``"--out /runs/a"``).
         error: the class of the error raised when another process holds the lock.
+        message: the whole refusal instead (``"<message> (pid N)"``), e.g. ``"<folder>: another
+            skyrelay train run is writing this folder"``.
+        remove: delete the lock file on :meth:`release` (default). A lock file inside the folder
+            it guards (``<folder>/.lock``) is kept instead.
     """
 
-    def __init__(self, path: str | Path, *, what: str, error: type[Exception] = OutputError) -> None:
+    def __init__(self, path: str | Path, *, what: str = "", error: type[Exception] = OutputError,
+                 message: str | None = None, remove: bool = True) -> None:
+        if not what and message is None:
+            raise ValueError("FolderLock needs what= or message=")
         self.path = Path(path)
         self.what = what
         self.error = error
+        self.message = message
+        self.remove = remove
         self._fd: int | None = None
 
     @property
@@ -314,6 +323,7 @@ class FolderLock:
         """
         if self._fd is not None:
             return self
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         for _ in range(100):
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, new_file_mode())
             try:
@@ -323,6 +333,8 @@ class FolderLock:
                 os.close(fd)
                 if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN):
                     raise
+                if self.message is not None:
+                    raise self.error(self.message + (f" (pid {pid})" if pid is not None else "")) from None
                 holder = f"pid {pid}" if pid is not None else "another process"
                 raise self.error(f"{self.what}: another run ({holder}) is writing it; wait for it to end "
                                  f"or choose another folder") from None
@@ -339,11 +351,12 @@ class FolderLock:
             os.close(fd)
         raise self.error(f"{self.what}: cannot take the lock {self.path} (it keeps being replaced)")
 
-    def release(self, *, remove: bool = True) -> None:
-        """Release the lock; ``remove``: delete the lock file first (while still holding it)."""
+    def release(self, *, remove: bool | None = None) -> None:
+        """Release the lock; ``remove`` (default: the constructor's): delete the lock file first
+        (while still holding it)."""
         if self._fd is None:
             return
-        if remove:
+        if self.remove if remove is None else remove:
             _unlink_quietly(self.path)
         fcntl.flock(self._fd, fcntl.LOCK_UN)
         os.close(self._fd)
