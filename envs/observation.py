@@ -46,7 +46,8 @@ OBS_VERSIONS = (1, 2)
 NEIGHBOURS = 3
 """Version 2: number of nearest other UAVs each agent sees (padded with zeros and masked)."""
 MAX_FLEET = 6
-"""Version 2: ``fleet_size = n_p / MAX_FLEET`` (the fleets a shared policy is meant for: 1 to 6 UAVs)."""
+"""Version 2: ``fleet_size = n_p / MAX_FLEET`` (the fleets a shared policy is meant for: 1 to 6 UAVs;
+:class:`envs.relay_env.RelayEnv` refuses a larger fleet in version 2, which would look like 6)."""
 
 
 def observation_size(n_uavs: int, n_lookahead: int, obs_version: int = 2) -> int:

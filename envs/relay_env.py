@@ -6,6 +6,8 @@
 
 * **Actions**: ``Box(-1, 1, (3,), float32)`` per agent, the commanded velocity ``a V_max`` (m/s),
   projected onto the MILP's speed set (:mod:`envs.core.command`); ``p_{i+1} = p_i + dt v_i``.
+  Finite values outside ``[-1, 1]`` are clipped and reported (``infos[a]["clipped"]``,
+  ``clipped_steps``).
 * **Observations**: float32 ``Box`` per agent, ``48 + K`` values in version 2 (any fleet),
   ``20 + 3 (n_p - 1) + K`` in version 1; :attr:`RelayEnv.observation_layout` names the slices.
   ``state()`` is the global state (``state_space``).
@@ -15,7 +17,9 @@
   ``score.episode_return(link_mode)`` of :func:`envs.mission.evaluate.score` on :meth:`RelayEnv.trajectory`.
 * **Termination**: every agent is truncated after ``N`` steps; a ``terminate_on`` violation
   (default ``crash``) terminates every agent, and is charged the chain cost of the steps left.
-* ``reset(seed=...)`` is deterministic from the seed; a step that raises leaves the episode unchanged.
+* ``reset(seed=...)`` is deterministic from the seed and seeds every agent's action and observation
+  space; an unknown ``options`` key is named in a :class:`ResetOptionWarning`; a step that raises leaves the episode unchanged.
+* **Fleets**: the version-2 observation observes 1 to :data:`MAX_FLEET` UAVs (more are refused).
 
 Keyword arguments, options, infos and every observation field: ``docs/environment.md``.
 """
@@ -23,6 +27,8 @@ Keyword arguments, options, infos and every observation field: ``docs/environmen
 from __future__ import annotations
 
 import math
+import warnings
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -65,6 +71,7 @@ __all__ = [
     "NEIGHBOURS",
     "OBS_VERSIONS",
     "RelayEnv",
+    "ResetOptionWarning",
     "env",
     "env_v1",
     "env_v2",
@@ -73,6 +80,10 @@ __all__ = [
     "parallel_env_v1",
     "parallel_env_v2",
 ]
+
+class ResetOptionWarning(UserWarning):
+    """A ``reset(options=...)`` key the environment does not know (ignored; see ``RelayEnv.RESET_OPTIONS``)."""
+
 
 def _default_scenario() -> Scenario:
     """The paper scenario (loaded for each environment: no state is shared between instances)."""
@@ -138,6 +149,7 @@ class RelayEnv(ParallelEnv):
 
         world = _as_world(scenario)
         self._n = world.scenario.n_uavs
+        self._check_fleet(world.scenario, self.obs_version)
         self._accel_arg = max_accel_mps2
         self.possible_agents = [f"uav_{k}" for k in range(self._n)]
         self.agents: list[str] = []
@@ -181,6 +193,19 @@ class RelayEnv(ParallelEnv):
         if sampler is not None and not callable(getattr(sampler, "sample", None)):
             raise TypeError("sampler must have a sample(seed) -> Scenario method")
         return look
+
+    @staticmethod
+    def _check_fleet(sc: Scenario, obs_version: int) -> None:
+        """Refuse a fleet the observation cannot tell apart: version 2 encodes ``fleet_size = n_p /
+        MAX_FLEET``, so it observes fleets of 1 to :data:`MAX_FLEET` UAVs.
+
+        Raises:
+            ValueError: ``obs_version`` 2 and more than :data:`MAX_FLEET` UAVs.
+        """
+        if obs_version == 2 and sc.n_uavs > MAX_FLEET:
+            raise ValueError(f"scenario {sc.name!r} has {sc.n_uavs} UAVs; the version-2 observation "
+                             f"(fleet_size = n_p / {MAX_FLEET}) observes fleets of 1 to {MAX_FLEET} UAVs: use fewer "
+                             "UAVs or obs_version=1")
 
     def _declare_spaces(self) -> None:
         """The observation, action and state spaces: declared once, one object per agent (a
@@ -245,12 +270,16 @@ class RelayEnv(ParallelEnv):
         """Steps taken in the current episode (time index ``i`` of the current positions)."""
         return self._t
 
+    RESET_OPTIONS = ("scenario", "sampler", "randomize_starts")
+    """The keys ``reset(options=...)`` accepts (``docs/environment.md``, *Episode*)."""
+
     def reset(self, seed: int | None = None, options: dict | None = None):
+        options = self._check_options(options)
         if seed is not None:
             self._rng = np.random.default_rng(seed)
+            self._seed_spaces(seed)
         elif self._rng is None:
             self._rng = np.random.default_rng()
-        options = options or {}
         new_sc = None
         sampler = options.get("sampler", self._sampler)
         if "scenario" in options and options["scenario"] is not None:
@@ -284,15 +313,45 @@ class RelayEnv(ParallelEnv):
         self._P = self._pos[0]
         self._V = zeros
         self._t = 0
+        self._clipped_steps = np.zeros(n, dtype=np.int64)
         obs, link, rules = self._evaluate_state(starts, zeros, 0)
         self._commit_link(0, link, rules)
         costs = {"drag": 0.0, "acceleration": 0.0, "gravity": 0.0, "chain": 0.0, "total": 0.0}
         pens = dict.fromkeys(PENALISED_VIOLATIONS, 0.0)
         infos = self._infos(0, starts, zeros, zeros.copy(), np.zeros(n, dtype=bool), link, rules, costs, pens,
-                            0.0, 0.0, ())
+                            0.0, 0.0, (), np.zeros(n, dtype=bool))
         self.agents = self.possible_agents[:]
         self._started = True
         return {a: obs[k] for k, a in enumerate(self.possible_agents)}, infos
+
+    def _check_options(self, options: Any) -> dict[str, Any]:
+        """The reset options as a dict; an unknown key is named in a :class:`ResetOptionWarning`
+        (with the known ones) and ignored. A warning, not an error, because PettingZoo's own API
+        tests (``parallel_api_test``, ``api_test``) reset with ``options={"options": 1}``; make it an
+        error with ``warnings.simplefilter("error", ResetOptionWarning)``.
+
+        Raises:
+            TypeError: not a mapping.
+        """
+        if options is None:
+            return {}
+        if not isinstance(options, Mapping):
+            raise TypeError(f"reset(): options must be a dict with keys from {self.RESET_OPTIONS}, "
+                            f"got {type(options).__name__}")
+        unknown = sorted(str(k) for k in options if k not in self.RESET_OPTIONS)
+        if unknown:
+            warnings.warn(f"reset(): unknown option(s) {unknown} ignored; known options: "
+                          f"{', '.join(self.RESET_OPTIONS)}", ResetOptionWarning, stacklevel=3)
+        return {k: v for k, v in options.items() if k in self.RESET_OPTIONS}
+
+    def _seed_spaces(self, seed: int) -> None:
+        """Seed every agent's action and observation space from the reset seed, so that
+        ``action_space(a).sample()`` after ``reset(seed=s)`` is the same in every process. The seeds
+        come from ``SeedSequence(s).spawn``: streams independent of the episode's own generator."""
+        children = np.random.SeedSequence(seed).spawn(2 * len(self.possible_agents))
+        for k, a in enumerate(self.possible_agents):
+            self._action_spaces[a].seed(int(children[2 * k].generate_state(1, np.uint64)[0]))
+            self._observation_spaces[a].seed(int(children[2 * k + 1].generate_state(1, np.uint64)[0]))
 
     def step(self, actions: dict[str, Any]):
         if not self.agents:
@@ -312,6 +371,7 @@ class RelayEnv(ParallelEnv):
         if bad >= 0:
             bad_agents = [agents[k] for k in range(n) if not np.all(np.isfinite(a_all[k]))]
             raise ValueError(f"step(): non-finite action (NaN or inf) for agent(s) {bad_agents}; the state is unchanged")
+        clipped = np.any(np.abs(a_all) > 1.0, axis=1)  # finite values outside [-1, 1], clipped by command_step
         p_new = self._P + w.dt_s * v
         # Staged in the history slots after the current step: not part of the state until the commit.
         self._pos[i + 1] = p_new
@@ -334,7 +394,9 @@ class RelayEnv(ParallelEnv):
         self._P = self._pos[i + 1]
         self._V = self._vel[i]
         self._commit_link(i + 1, link, rules)
-        infos = self._infos(i + 1, p_new, v, cmd, projected, link, rules, costs, pens, pen_total, reward, ended_by)
+        self._clipped_steps += clipped
+        infos = self._infos(i + 1, p_new, v, cmd, projected, link, rules, costs, pens, pen_total, reward, ended_by,
+                            clipped)
         observations = {a: obs[k] for k, a in enumerate(agents)}
         rewards = dict.fromkeys(agents, reward)
         terminations = dict.fromkeys(agents, terminated)
@@ -519,13 +581,15 @@ class RelayEnv(ParallelEnv):
 
     _ITM_KEYS = ("chain_up_itm", "hop_up_itm", "loss_db", "l_max_db", "margin_db", "itm_warnings")
 
-    def _infos(self, t, p, v, cmd, projected, link, rules, costs, pens, pen_total, reward, ended_by):
+    def _infos(self, t, p, v, cmd, projected, link, rules, costs, pens, pen_total, reward, ended_by, clipped):
         common = {
             "step": t,
             "positions_m": p.copy(),
             "velocities_mps": v.copy(),
             "commanded_mps": cmd,
             "projected": projected,
+            "clipped": clipped,
+            "clipped_steps": self._clipped_steps.copy(),
             "chain_up": link["chain_up"],
             "chain_up_proxy": rules["chain_up_proxy"],
             "hop_up_proxy": rules["hop_up_proxy"],

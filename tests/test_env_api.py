@@ -225,8 +225,8 @@ def test_infos_are_separate_dicts_with_fresh_arrays():
     a["extra"] = 1  # e.g. SB3's terminal_observation: must not leak into the other agent's info
     assert "extra" not in b
     expected = {
-        "step", "positions_m", "velocities_mps", "commanded_mps", "projected", "chain_up", "chain_up_itm",
-        "chain_up_proxy", "hop_up_itm", "hop_up_proxy", "loss_db", "l_max_db", "margin_db", "itm_warnings",
+        "step", "positions_m", "velocities_mps", "commanded_mps", "projected", "clipped", "clipped_steps",
+        "chain_up", "chain_up_itm", "chain_up_proxy", "hop_up_itm", "hop_up_proxy", "loss_db", "l_max_db", "margin_db", "itm_warnings",
         "proxy_norm_m", "r_con_m", "proxy_margin_db", "costs", "violations", "clearance_m", "penalties",
         "penalty_total", "reward", "terminated_by", "agent", "agent_index",
     }
@@ -282,7 +282,7 @@ def test_randomized_starts_are_valid_and_within_radius(paper):
 
 def test_reset_scenario_swap(paper):
     e = parallel_env(link_mode="proxy", itm_diagnostics=False)
-    e.reset(seed=0, options={"options": 1})  # unknown keys are ignored
+    e.reset(seed=0, options={"randomize_starts": 0.0})
     moved = _scenario_with_uavs(paper, [(5000.0, 6000.0, 300.0), (5500.0, 6500.0, 300.0)])
     _, infos = e.reset(seed=0, options={"scenario": moved})
     np.testing.assert_array_equal(infos["uav_0"]["positions_m"], moved.starts_m)
