@@ -22,13 +22,23 @@ __all__ = ["DESCRIPTION", "add_arguments", "add_parser", "run"]
 DESCRIPTION = "Train a relay policy: algo bc | dagger | ppo | bc_ppo (one YAML config per run)."
 
 
+def _seed(text: str) -> int:
+    """``--seed``: :func:`agents.learn.config.parse_seed`, as argparse's error (exit 2, naming the value)."""
+    from agents.learn.config import parse_seed
+
+    try:
+        return parse_seed(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The options of ``skyrelay train``."""
     p.add_argument("config", nargs="?", default=None, metavar="CONFIG",
                    help="train YAML with an algo key (configs/bc.yaml, dagger.yaml, bc_ppo.yaml, ppo.yaml); "
                         "default: the shipped configs/ppo.yaml")
     p.add_argument("--output-dir", default=None, help="override output_dir")
-    p.add_argument("--seed", type=int, default=None, help="override seed")
+    p.add_argument("--seed", type=_seed, default=None, help="override seed (an integer, 0 <= SEED < 2**32)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--config", dest="config_option", default=None, help=argparse.SUPPRESS)
     return p

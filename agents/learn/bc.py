@@ -43,7 +43,9 @@ from envs.core.spec import SpecModel
 __all__ = [
     "BCConfig",
     "BCHistory",
+    "BC_RESUME_KEYS",
     "bc_loss",
+    "check_bc_resume",
     "make_ppo_model",
     "plot_bc_curves",
     "policy_mean",
@@ -208,6 +210,38 @@ def _train_epoch(policy: Any, opt: Any, obs: Any, act: Any, gen: Any, cfg: BCCon
         losses.append(float(loss.detach()))
     policy.set_training_mode(False)
     return float(np.mean(losses))
+
+
+BC_RESUME_KEYS = ("epoch", "policy", "optimizer", "best", "history", "generator")
+"""The keys of the resumable state :func:`train_bc` gives ``on_epoch`` and takes as ``resume``."""
+
+
+def check_bc_resume(policy: Any, state: Any) -> dict[str, Any]:
+    """``state`` if :func:`train_bc` can resume ``policy`` from it: a dict with every
+    :data:`BC_RESUME_KEYS`, whose weights (``policy``, ``best``) fit the network, whose optimizer
+    state has Adam's parameter groups and whose generator state and history are readable. Loads
+    the weights into ``policy`` on the way (train_bc loads them again).
+
+    Raises:
+        ValueError: the first thing that does not fit (named).
+    """
+    import torch
+
+    if not isinstance(state, dict):
+        raise ValueError(f"a {type(state).__name__}, not a behaviour-cloning state")
+    missing = [k for k in BC_RESUME_KEYS if k not in state]
+    if missing:
+        raise ValueError(f"a behaviour-cloning state lacks {missing}")
+    policy.load_state_dict(state["best"])
+    policy.load_state_dict(state["policy"])
+    opt = state["optimizer"]
+    if not (isinstance(opt, dict) and isinstance(opt.get("param_groups"), list) and isinstance(opt.get("state"), dict)):
+        raise ValueError("its optimizer state is not an Adam state dict")
+    torch.Generator().set_state(state["generator"])
+    BCHistory.from_dict(state["history"])
+    if int(state["epoch"]) < 0:
+        raise ValueError(f"epoch {state['epoch']} < 0")
+    return state
 
 
 def train_bc(

@@ -31,10 +31,14 @@ __all__ = [
     "LearnConfig",
     "LearnConfigError",
     "RLSettings",
+    "SEED_LIMIT",
     "load_learn_config",
+    "parse_seed",
 ]
 
 ALGOS = ("bc", "dagger", "ppo", "bc_ppo")
+SEED_LIMIT = 2**32
+"""A run's seed is below this (numpy's legacy seeding, which SB3 uses, takes 32-bit seeds)."""
 DEFAULT_CONFIG_PACKAGE = "agents.data"
 DEFAULT_CONFIG_FILE = "ppo.yaml"
 """The config ``skyrelay train`` runs without a CONFIG ships as package data, so an installed wheel
@@ -92,7 +96,7 @@ class LearnConfig(SpecModel):
     """Everything a ``skyrelay train CONFIG`` run needs (``configs/bc.yaml`` and friends)."""
 
     algo: Literal["bc", "dagger", "ppo", "bc_ppo"]
-    seed: int = 0
+    seed: int = Field(0, ge=0, lt=SEED_LIMIT, description="the run's seed: numpy, torch and SB3 (0 <= seed < 2**32)")
     output_dir: str = "runs/learn"
     obs_version: Literal[1, 2] = 2
     terrain_lookahead_s: list[float] = Field(default_factory=lambda: [3.0, 9.0, 27.0])
@@ -133,6 +137,21 @@ class LearnConfig(SpecModel):
 
 class LearnConfigError(ValueError):
     """A train config that cannot be read or validated, or a run folder that cannot take it."""
+
+
+def parse_seed(text: str) -> int:
+    """A run's seed from the command line: an integer with ``0 <= seed < 2**32``.
+
+    Raises:
+        ValueError: anything else (the message names the value and the range).
+    """
+    try:
+        seed = int(text, 10)
+    except (TypeError, ValueError):
+        seed = None
+    if seed is None or not 0 <= seed < SEED_LIMIT:
+        raise ValueError(f"the seed must be an integer with 0 <= seed < 2**32, got {text!r}")
+    return seed
 
 
 def load_learn_config(path: str | Path | None = None, **overrides: Any) -> LearnConfig:

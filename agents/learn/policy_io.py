@@ -53,6 +53,7 @@ __all__ = [
     "POLICY_ZIP",
     "PolicyAgent",
     "PolicyFormatError",
+    "check_observation_size",
     "env_kwargs",
     "load_policy",
     "read_policy_meta",
@@ -144,16 +145,49 @@ def read_policy_meta(directory: str | Path) -> dict[str, Any]:
 
 
 def load_policy(directory: str | Path, *, device: str = "cpu") -> tuple[Any, dict[str, Any]]:
-    """``(model, meta)`` of a checkpoint: ``PPO.load(<dir>/policy.zip)`` and ``policy.json``.
+    """``(model, meta)`` of a checkpoint: ``PPO.load(<dir>/policy.zip)`` and ``policy.json``,
+    checked against each other (:func:`check_observation_size`).
 
     Raises:
-        PolicyFormatError: see :func:`read_policy_meta`.
+        PolicyFormatError: see :func:`read_policy_meta`; ``policy.json``'s env settings give
+            observations of another size than the network in ``policy.zip`` takes.
     """
     from stable_baselines3 import PPO
 
     meta = read_policy_meta(directory)
     model = PPO.load(Path(directory) / POLICY_ZIP, device=device)
+    try:
+        check_observation_size(meta, int(np.prod(model.observation_space.shape)))
+    except PolicyFormatError as exc:
+        raise PolicyFormatError(f"{Path(directory) / POLICY_JSON}: {exc}") from None
     return model, meta
+
+
+def check_observation_size(meta: dict[str, Any], obs_dim: int) -> None:
+    """Check that the env settings of ``meta`` (``obs_version``, ``env.terrain_lookahead_s``)
+    build observations of the network's length ``obs_dim``: ``48 + K`` values in version 2,
+    ``20 + 3 (n_p - 1) + K`` for some fleet ``n_p >= 1`` in version 1 (``K`` look-ahead times).
+
+    Raises:
+        PolicyFormatError: a look-ahead that is not a list of positive times, or a size that does
+            not fit; the message names the field and both sizes.
+    """
+    from envs.observation import DEFAULT_LOOKAHEAD_S, observation_size
+
+    look = (meta.get("env") or {}).get("terrain_lookahead_s", DEFAULT_LOOKAHEAD_S)
+    if not isinstance(look, (list, tuple)) or not all(
+            isinstance(t, (int, float)) and not isinstance(t, bool) and t > 0 for t in look):
+        raise PolicyFormatError(f"env.terrain_lookahead_s must be a list of positive times in seconds, got {look!r}")
+    k, version = len(look), int(meta["obs_version"])
+    if version == 2 and observation_size(1, k, 2) != obs_dim:
+        raise PolicyFormatError(
+            f"env.terrain_lookahead_s has {k} time(s), so obs_version 2 observations have "
+            f"{observation_size(1, k, 2)} values, but the network in {POLICY_ZIP} takes {obs_dim} "
+            f"(it was trained with {obs_dim - observation_size(1, 0, 2)} look-ahead time(s)); the two files disagree")
+    if version == 1 and (obs_dim - observation_size(1, k, 1) < 0 or (obs_dim - observation_size(1, k, 1)) % 3):
+        raise PolicyFormatError(
+            f"env.terrain_lookahead_s has {k} time(s), and no fleet gives obs_version 1 observations of the "
+            f"{obs_dim} values the network in {POLICY_ZIP} takes (20 + 3 (n_p - 1) + {k}); the two files disagree")
 
 
 def env_kwargs(meta: dict[str, Any]) -> dict[str, Any]:
@@ -170,8 +204,12 @@ class PolicyAgent:
 
     Args:
         model: the SB3 model (``model.policy`` an ``ActorCriticPolicy``).
-        meta: its checkpoint metadata (optional; gives :attr:`env_kwargs` and checks the env's
+        meta: its checkpoint metadata (optional; gives :attr:`env_kwargs`, checked against the
+            network's observation size (:func:`check_observation_size`), and checks the env's
             observation size at :meth:`reset`).
+
+    Raises:
+        PolicyFormatError: ``meta``'s env settings do not fit the network.
         deterministic: act with the Gaussian's mean (default) or sample.
 
     Deterministic acting of a plain MLP actor runs in NumPy (:attr:`numpy_forward`) on a copy of
@@ -181,6 +219,8 @@ class PolicyAgent:
     def __init__(self, model: Any, meta: dict[str, Any] | None = None, *, deterministic: bool = True) -> None:
         self.model = model
         self.meta = dict(meta) if meta is not None else None
+        if self.meta is not None:
+            check_observation_size(self.meta, self.obs_dim)
         self.deterministic = bool(deterministic)
         self._agents: list[str] = []
         self._layers = _numpy_actor(model) if self.deterministic else None

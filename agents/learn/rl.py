@@ -23,15 +23,17 @@ import json
 import time
 from collections import Counter
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, TypeVar
 
 import numpy as np
 
 from agents.learn.config import AnchorConfig, LearnConfig, LearnConfigError
-from agents.learn.stages import TrainRun, write_json
+from agents.learn.stages import TrainRun, error_reason, write_json
+
+T = TypeVar("T")
 
 __all__ = ["anchor_callback_class", "checkpoint_callback_class", "demo_mse", "ppo_scenarios", "ppo_stage",
-           "ppo_vec_env"]
+           "ppo_vec_env", "read_ppo_checkpoint"]
 
 
 def ppo_scenarios(cfg: LearnConfig, scenarios: list[Any]) -> list[Any]:
@@ -204,21 +206,45 @@ def _ppo_model(cfg: LearnConfig, run: TrainRun, model: Any, env: Any, tb_dir: Pa
 
     rl, h = cfg.rl, cfg.ppo
     ck_model, ck_norm, ck_state = run.ckpt / "ppo.zip", run.ckpt / "ppo_vecnormalize.pkl", run.ckpt / "ppo.json"
+    remedy = f"delete {ck_model.name}, {ck_norm.name} and {ck_state.name} to restart PPO from its first timestep"
     if resumed and rl.normalize_reward and ck_norm.exists():
-        train_env = VecNormalize.load(str(ck_norm), env)
+        train_env = read_ppo_checkpoint(ck_norm, lambda p: VecNormalize.load(str(p), env), remedy)
     elif rl.normalize_reward:
         train_env = VecNormalize(env, norm_obs=False, norm_reward=True, gamma=h.gamma)
     else:
         train_env = env
     tb_log = str(tb_dir) if tb_dir is not None else None
     if resumed:
-        return PPO.load(ck_model, env=train_env, device="cpu", tensorboard_log=tb_log), train_env, json.loads(
-            ck_state.read_text())
+        st = read_ppo_checkpoint(ck_state, _episode_log_state, remedy)
+        ppo = read_ppo_checkpoint(ck_model, lambda p: PPO.load(p, env=train_env, device="cpu", tensorboard_log=tb_log),
+                                  remedy)
+        return ppo, train_env, st
     if from_bc:  # the same network: the BC weights, as they are
         ppo = ppo_from_bc(model, h, cfg.seed, train_env, tensorboard_log=tb_log)
     else:
         ppo = make_ppo_model(h, cfg.seed, env=train_env, tensorboard_log=tb_log)
     return ppo, train_env, {"episodes": [], "bc_losses": [], "updates": 0}
+
+
+def read_ppo_checkpoint(path: Path, read: Callable[[Path], T], remedy: str) -> T:
+    """``read(path)`` for a PPO checkpoint file (the model, the reward normaliser, the episode log).
+
+    Raises:
+        LearnConfigError: it cannot be read or does not fit the run (named, with ``remedy``).
+    """
+    try:
+        return read(path)
+    except Exception as exc:  # noqa: BLE001 - zip, pickle, torch and SB3 raise many kinds for a damaged file
+        raise LearnConfigError(f"{path}: not a usable checkpoint ({error_reason(exc)}); {remedy}") from None
+
+
+def _episode_log_state(path: Path) -> dict[str, Any]:
+    """``ppo.json``: the episode log, the anchor's losses and its update count."""
+    st = json.loads(path.read_text(encoding="utf-8"))
+    if not (isinstance(st, dict) and isinstance(st.get("episodes"), list) and isinstance(st.get("bc_losses"), list)
+            and isinstance(st.get("updates"), int)):
+        raise ValueError("not an object with the lists 'episodes', 'bc_losses' and the integer 'updates'")
+    return st
 
 
 def ppo_stage(cfg: LearnConfig, run: TrainRun, model: Any, scenarios: list[Any], demo_rows, tb_dir: Path | None,
@@ -233,7 +259,8 @@ def ppo_stage(cfg: LearnConfig, run: TrainRun, model: Any, scenarios: list[Any],
     rec = run.done("ppo")
     final = run.ckpt / "ppo_final.zip"
     if rec is not None and final.exists():
-        return PPO.load(final, device="cpu"), rec
+        return read_ppo_checkpoint(final, lambda p: PPO.load(p, device="cpu"),
+                                   f"delete it to redo PPO's end from {run.ckpt / 'ppo.zip'}"), rec
     n_agents = scenarios[0].n_uavs
     env = ppo_vec_env(cfg, scenarios)
     slots = env.num_envs

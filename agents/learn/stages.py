@@ -14,7 +14,7 @@ import json
 import math
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, TypeVar
 
 import numpy as np
 import yaml
@@ -26,13 +26,17 @@ from envs.core.fileio import write_atomic
 
 __all__ = [
     "CHECKPOINT",
+    "RUN_FILES",
     "TensorBoardLog",
     "TrainRun",
     "bc_stage",
     "dagger_expert",
     "dagger_stage",
     "demo_rows",
+    "is_run_file",
+    "load_checkpoint",
     "demonstrations",
+    "error_reason",
     "preflight",
     "scenario_id",
     "scenario_of",
@@ -42,6 +46,11 @@ __all__ = [
 ]
 
 CHECKPOINT = "checkpoint"
+RUN_FILES = frozenset({"policy.zip", "policy.json", "learning_curve.png", "bc_curves.png", "report.json", "config.yaml",
+                       "tb", CHECKPOINT, "demos", ".lock"})
+"""What a ``skyrelay train`` run writes into its folder (besides hidden temporary files of these)."""
+
+T = TypeVar("T")
 
 
 # --------------------------------------------------------------------------------------------
@@ -67,6 +76,28 @@ def torch_load(path: Path) -> Any:
     import torch
 
     return torch.load(path, map_location="cpu", weights_only=False)
+
+
+def load_checkpoint(path: Path, use: Callable[[Any], T], *, remedy: str) -> T:
+    """``use(torch_load(path))``: a stage's checkpoint, read and applied (a state dict loaded into
+    the network, a resume state checked).
+
+    Raises:
+        LearnConfigError: the file cannot be read (truncated, not a torch file) or does not fit
+            (another network, missing keys); the message names the file, the reason and
+            ``remedy`` (what deleting it does).
+    """
+    try:
+        return use(torch_load(path))
+    except Exception as exc:  # noqa: BLE001 - torch and pickle raise many kinds for a damaged file
+        raise LearnConfigError(f"{path}: not a usable checkpoint ({error_reason(exc)}); {remedy}") from None
+
+
+def error_reason(exc: BaseException) -> str:
+    """The first line of an exception's message, at most 160 characters, with its type."""
+    text = (str(exc).strip().splitlines() or [""])[0]
+    text = text if len(text) <= 160 else text[:157] + "..."
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 class TensorBoardLog:
@@ -114,27 +145,83 @@ def scenario_id(meta: dict[str, Any]) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------
 
 
+def is_run_file(name: str) -> bool:
+    """Whether a name in an output folder belongs to a ``skyrelay train`` run (:data:`RUN_FILES`,
+    or a hidden temporary file of one of them)."""
+    return name in RUN_FILES or (name.startswith(".") and any(name.startswith(f".{f}") for f in RUN_FILES))
+
+
+def check_run_folder(out: Path) -> None:
+    """Refuse an output folder that holds anything but a train run's files (as ``skyrelay plan``
+    does): a new or empty folder, or one of a previous run.
+
+    Raises:
+        LearnConfigError: foreign files (the first five named), or ``out`` is a file.
+    """
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise LearnConfigError(f"output_dir {out} exists and is not a folder")
+    try:
+        foreign = sorted(e.name for e in out.iterdir() if not is_run_file(e.name))
+    except OSError as exc:
+        raise LearnConfigError(f"output_dir {out}: cannot list it ({exc.strerror or exc})") from None
+    if foreign:
+        more = ", ..." if len(foreign) > 5 else ""
+        raise LearnConfigError(f"output_dir {out} holds files that are not a train run's ({', '.join(foreign[:5])}"
+                               f"{more}); choose a new or empty folder")
+
+
 class TrainRun:
     """``<output_dir>`` of a training run: a :class:`agents.resumable.ResumableFolder` whose state,
     ``checkpoint/run.json``, holds the config digest and the finished stages; ``config.yaml`` the
     resolved config. Locked while the run writes (:meth:`close` releases it).
 
+    The folder must be new, empty, or hold only a train run's files (:func:`check_run_folder`). A
+    state of another config is taken over when that run left nothing to resume (no finished stage,
+    no checkpoint but ``run.json``: e.g. it failed on its input), else refused.
+
     Raises:
-        LearnConfigError: the folder holds a run of another config, or another run writes it.
+        LearnConfigError: foreign files in the folder; the folder holds a run of another config
+            with something to resume, or another run writes it; ``run.json`` is not a run state.
     """
 
     def __init__(self, cfg: LearnConfig) -> None:
         self.cfg = cfg
         self.out = Path(cfg.output_dir)
         self.ckpt = self.out / CHECKPOINT
+        check_run_folder(self.out)
+        self.taken_over = False
         self.folder = ResumableFolder(
             self.out, state_file=f"{CHECKPOINT}/run.json", digest=cfg.digest(), what="run", command="skyrelay train",
-            error=LearnConfigError, hint=f"; use another output_dir or delete {self.ckpt}",
+            error=LearnConfigError, hint=f"; use another output_dir or delete {self.ckpt} to start over",
+            read=self._read_state,
         ).open({"algo": cfg.algo, "done": {}})
         self.state = self.folder.state
-        self.resumed = self.folder.resumed
+        self.resumed = self.folder.resumed and not self.taken_over
+        if self.taken_over:
+            self.save()
         cfg_text = yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False).encode()
         write_atomic(self.out / "config.yaml", lambda fh: fh.write(cfg_text))
+
+    def _read_state(self, root: Path) -> dict[str, Any]:
+        """``checkpoint/run.json``, checked (called under the folder's lock); a state of another
+        config with nothing to resume comes back as a new state of this one."""
+        path = self.ckpt / "run.json"
+        fix = f"delete {self.ckpt} to start the run over"
+        try:
+            state = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise LearnConfigError(f"{path}: not a train run state ({error_reason(exc)}); {fix}") from None
+        problem = _state_problem(state)
+        if problem:
+            raise LearnConfigError(f"{path}: not a train run state ({problem}); {fix}")
+        digest = self.cfg.digest()
+        leftovers = [e.name for e in self.ckpt.iterdir() if e.name != "run.json"]
+        if state["digest"] != digest and not state["done"] and not leftovers:
+            self.taken_over = True
+            return {"digest": digest, "algo": self.cfg.algo, "done": {}}
+        return state
 
     def save(self) -> None:
         self.folder.save()
@@ -150,6 +237,21 @@ class TrainRun:
     def close(self) -> None:
         """Release the folder's lock."""
         self.folder.close()
+
+
+def _state_problem(state: Any) -> str | None:
+    """What makes ``state`` no train run state (None: it is one)."""
+    if not isinstance(state, dict):
+        return f"a JSON {type(state).__name__}, not an object"
+    if not isinstance(state.get("digest"), str):
+        return "no config digest"
+    done = state.get("done")
+    if not isinstance(done, dict) or not all(isinstance(v, dict) for v in done.values()):
+        return "'done' is not a mapping of stage records"
+    unknown = sorted(set(done) - {"bc", "dagger", "ppo", "evaluation"})
+    if unknown:
+        return f"unknown stage(s) {unknown} in 'done'"
+    return None
 
 
 # --------------------------------------------------------------------------------------------
@@ -236,15 +338,17 @@ def demo_rows(ds: Any) -> tuple[np.ndarray, np.ndarray]:
 def bc_stage(cfg: LearnConfig, run: TrainRun, model: Any, train_rows, val_rows, tb: TensorBoardLog) -> dict[str, Any]:
     """Behaviour cloning of ``model.policy`` (:func:`agents.learn.bc.train_bc`), resumable per epoch;
     writes ``bc_curves.png``; returns the stage's record."""
-    from agents.learn.bc import BCHistory, plot_bc_curves, train_bc
+    from agents.learn.bc import BCHistory, check_bc_resume, plot_bc_curves, train_bc
 
     final = run.ckpt / "bc_final.pt"
+    path = run.ckpt / "bc.pt"
     rec = run.done("bc")
     if rec is not None and final.exists():
-        model.policy.load_state_dict(torch_load(final))
+        load_checkpoint(final, model.policy.load_state_dict,
+                        remedy=f"delete it to redo behaviour cloning's end from {path.name}")
         return rec
-    path = run.ckpt / "bc.pt"
-    resume = torch_load(path) if path.exists() else None
+    resume = load_checkpoint(path, lambda st: check_bc_resume(model.policy, st),
+                             remedy="delete it to restart behaviour cloning from epoch 0") if path.exists() else None
     t0 = time.perf_counter()
     hist: BCHistory = train_bc(model.policy, train_rows, val_rows, cfg.bc, seed=cfg.seed, progress=cfg.progress,
                                resume=resume, on_epoch=lambda st: torch_save(path, st), log=tb)
@@ -283,17 +387,18 @@ def dagger_stage(cfg: LearnConfig, run: TrainRun, model: Any, demo_rows, val_row
 
     rec = run.done("dagger")
     final = run.ckpt / "dagger_final.pt"
-    if rec is not None and final.exists():
-        model.policy.load_state_dict(torch_load(final))
-        return rec
     path = run.ckpt / "dagger.pt"
+    if rec is not None and final.exists():
+        load_checkpoint(final, model.policy.load_state_dict,
+                        remedy=f"delete it to redo DAgger's end from {path.name}")
+        return rec
     d = cfg.dagger
     if path.exists():
-        st = torch_load(path)
-        model.policy.load_state_dict(st["policy"])
-        agg = Aggregate(**st["aggregate"])
-        report = DAggerReport.from_dict(st["report"])
-        start = int(st["round"])
+        def resume(st: Any) -> tuple[Aggregate, DAggerReport, int]:
+            model.policy.load_state_dict(st["policy"])
+            return Aggregate(**st["aggregate"]), DAggerReport.from_dict(st["report"]), int(st["round"])
+
+        agg, report, start = load_checkpoint(path, resume, remedy="delete it to restart DAgger from its first round")
     else:
         agg = Aggregate.empty(demo_rows[0].shape[1])
         report = DAggerReport(budget=d.expert_budget)
