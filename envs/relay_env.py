@@ -18,7 +18,8 @@
 * **Termination**: every agent is truncated after ``N`` steps; a ``terminate_on`` violation
   (default ``crash``) terminates every agent, and is charged the chain cost of the steps left.
 * ``reset(seed=...)`` is deterministic from the seed and seeds every agent's action and observation
-  space; an unknown ``options`` key is named in a :class:`ResetOptionWarning`; a step that raises leaves the episode unchanged.
+  space; an unknown ``options`` key is named in a :class:`ResetOptionWarning`; a step that raises
+  leaves the episode unchanged.
 * **Fleets**: the version-2 observation observes 1 to :data:`MAX_FLEET` UAVs (more are refused).
 
 Keyword arguments, options, infos and every observation field: ``docs/environment.md``.

@@ -226,7 +226,8 @@ def test_infos_are_separate_dicts_with_fresh_arrays():
     assert "extra" not in b
     expected = {
         "step", "positions_m", "velocities_mps", "commanded_mps", "projected", "clipped", "clipped_steps",
-        "chain_up", "chain_up_itm", "chain_up_proxy", "hop_up_itm", "hop_up_proxy", "loss_db", "l_max_db", "margin_db", "itm_warnings",
+        "chain_up", "chain_up_itm", "chain_up_proxy", "hop_up_itm", "hop_up_proxy", "loss_db", "l_max_db", "margin_db",
+        "itm_warnings",
         "proxy_norm_m", "r_con_m", "proxy_margin_db", "costs", "violations", "clearance_m", "penalties",
         "penalty_total", "reward", "terminated_by", "agent", "agent_index",
     }

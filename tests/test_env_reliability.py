@@ -1,5 +1,6 @@
 """Bad input to the environment API: fleets the observation cannot tell apart, clipped actions,
-unknown reset options (named in a warning), and seeded action / observation spaces (the same samples in every process)."""
+unknown reset options (named in a warning), and seeded action / observation spaces (the same
+samples in every process)."""
 
 from __future__ import annotations
 

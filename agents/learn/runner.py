@@ -11,7 +11,9 @@ from BC), one typed config per run, read top to bottom (CleanRL style).
 The config is one typed object (:class:`LearnConfig`, in :mod:`agents.learn.config`). What a run
 does (:func:`train`, below, read top to bottom), in stages, each checkpointed in
 ``<output_dir>/checkpoint/`` so that a killed run continues where it stopped when the same command
-is run again (a different config in the same folder is refused):
+is run again (the folder must be new, empty or a train run's; a different config in the same
+folder is refused, unless the run there failed before it checkpointed anything:
+:class:`agents.learn.stages.TrainRun`):
 
 1. **Demonstrations** (bc, dagger, bc_ppo; :mod:`agents.learn.stages`): an existing dataset
    (``demos.path``) or one generated from a demonstrations config into ``<output_dir>/demos``
