@@ -182,6 +182,16 @@ def test_a_damaged_run_state_is_named_with_the_way_out(tmp_path, capsys, text):
     _one_error(err, f"{state}: not a train run state (", f"delete {out / CHECKPOINT} to start the run over")
 
 
+def test_checkpoints_without_a_run_state_are_not_trusted(tmp_path):
+    cfg = _bc_cfg(tmp_path)
+    (tmp_path / "run" / CHECKPOINT).mkdir(parents=True)
+    (tmp_path / "run" / CHECKPOINT / "bc.pt").write_bytes(b"of some config")
+    with pytest.raises(LearnConfigError, match=r"holds checkpoints \(bc\.pt\) but no run\.json, so no config can "
+                                               r"be matched to them; delete .*checkpoint to start the run over"):
+        TrainRun(cfg)
+    assert sorted(p.name for p in (tmp_path / "run").rglob("*")) == ["bc.pt", CHECKPOINT]
+
+
 def _bc_run(tmp_path: Path) -> tuple[LearnConfig, TrainRun, object]:
     cfg = _bc_cfg(tmp_path)
     return cfg, TrainRun(cfg), _model(cfg)

@@ -183,7 +183,8 @@ class TrainRun:
 
     Raises:
         LearnConfigError: foreign files in the folder; the folder holds a run of another config
-            with something to resume, or another run writes it; ``run.json`` is not a run state.
+            with something to resume, or another run writes it; ``run.json`` is not a run state,
+            or checkpoints lie there without one.
     """
 
     def __init__(self, cfg: LearnConfig) -> None:
@@ -191,6 +192,10 @@ class TrainRun:
         self.out = Path(cfg.output_dir)
         self.ckpt = self.out / CHECKPOINT
         check_run_folder(self.out)
+        orphans = sorted(e.name for e in self.ckpt.iterdir()) if self.ckpt.is_dir() else []
+        if orphans and "run.json" not in orphans:
+            raise LearnConfigError(f"{self.ckpt} holds checkpoints ({', '.join(orphans[:3])}) but no run.json, so "
+                                   f"no config can be matched to them; delete {self.ckpt} to start the run over")
         self.taken_over = False
         self.folder = ResumableFolder(
             self.out, state_file=f"{CHECKPOINT}/run.json", digest=cfg.digest(), what="run", command="skyrelay train",
