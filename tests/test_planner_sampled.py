@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from baselines.heuristics import StraightLineRelayPolicy, run_episode
-from baselines.planner import plan
+from baselines.planner import load_planner_settings, plan
 from envs.mission.evaluate import score
 from envs.mission.world import World
 from envs.relay_env import RelayEnv
@@ -63,3 +63,28 @@ def test_sampled_scenario_without_a_chain_says_so(n_uavs, seed, horizon_s):
     assert sum(s.violation_counts.values()) == 0
     line = run_episode(RelayEnv(scenario=world), StraightLineRelayPolicy(), seed=0)
     assert line.score.steps_chain_up_itm == 0 and s.steps_chain_up_itm == 0
+
+
+def test_a_relay_run_out_of_budget_returns_the_relay_flight_and_it_round_trips(tmp_path):
+    """A relay-task scenario with one short solve: the radius loop's plan holds no verified chain,
+    the relay heuristic's flight does; the flight is returned (status "heuristic", flagged, not
+    converged), its claims are its ITM-verified steps, and the plan saves and loads."""
+    from baselines.plan import Plan
+    from envs.mission.evaluate import score
+    from envs.scenario.sampler import SamplerConfig, ScenarioSampler
+
+    world = World(ScenarioSampler(SamplerConfig(n_uavs=2, task="relay", terrains=("N55W003_lothian",))).sample(0))
+    settings = load_planner_settings().with_overrides(time_limit_s=2.0, total_time_limit_s=1.0, max_iterations=1)
+    p = plan(world, settings)
+    flight = max(p.history, key=lambda r: r.index)
+    assert flight.status == "heuristic" and p.selected_iteration == flight.index
+    assert not p.converged and any("relay heuristic's flight is returned" in f for f in p.flags)
+    sc = score(world, p.positions_m, p.velocities_mps, r_con_m=p.r_con_m)
+    assert sum(sc.violation_counts.values()) == 0 and sc.steps_chain_up_itm > 0
+    assert p.claimed_chain_steps == p.verified_chain_steps == sc.steps_chain_up_itm
+    first = p.history[0]
+    assert sc.J_itm < first.j_itm
+    p.save(tmp_path / "p")
+    q = Plan.load(tmp_path / "p")
+    assert q.history[q.selected_iteration].status == "heuristic"
+    np.testing.assert_array_equal(q.positions_m, p.positions_m)
