@@ -258,7 +258,7 @@ def summary(rows: list[dict[str, Any]]) -> list[str]:
         f"- plan found: {len(found)} of {n} (target: all)",
         f"- converged: {len(conv)} of {n} ({100 * len(conv) / max(n, 1):.0f} %, target >= 90 %); "
         f"no chain (nothing claimed): {len(nochain)} ({', '.join(r['name'] for r in nochain) or '-'})",
-        f"- every claimed chain step ITM-verified (the issue's sense of convergence: converged or no chain): "
+        f"- every claimed chain step ITM-verified (converged, or no chain claimed): "
         f"{len(conv) + len(nochain)} of {n} ({100 * (len(conv) + len(nochain)) / max(n, 1):.0f} %); of the no-chain "
         f"cases the straight-line heuristic has no chain step either in {len(nochain_both)}",
         f"- wall time: median {_f(statistics.median(walls) if walls else None)} s (target <= 60 s)"

@@ -1,4 +1,4 @@
-# The headline policy (issue 13): behaviour cloning of the full-horizon expert on the reference
+# The headline policy: behaviour cloning of the full-horizon expert on the reference
 # training set (configs/demos_reference.yaml), one run per training seed (--seed 0, 1, 2):
 #   skyrelay demos configs/demos_reference.yaml --out runs/demos_reference
 #   skyrelay train configs/bc_headline.yaml --seed 0 --output-dir runs/bc_headline_s0

@@ -1,4 +1,4 @@
-# PPO initialised from the headline BC (issue 13) on the reference training set: BC first, then PPO
+# PPO initialised from the headline BC on the reference training set: BC first, then PPO
 # from the BC weights, kept near the expert early by a decaying BC term and a value warm-up.
 #   skyrelay train configs/bc_ppo_headline.yaml --seed 0 --output-dir runs/bc_ppo_headline_s0
 algo: bc_ppo

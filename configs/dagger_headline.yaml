@@ -1,4 +1,4 @@
-# The headline policy (issue 13): behaviour cloning of the full-horizon expert on the reference
+# The headline policy: behaviour cloning of the full-horizon expert on the reference
 # training set, then DAgger: the receding-horizon expert labels the states the policy visits
 # (BC alone drifts below the safe height and crashes: its errors compound where the expert flies
 # at d_TIN over the TIN). One run per training seed:

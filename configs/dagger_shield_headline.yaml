@@ -5,7 +5,7 @@
 #   skyrelay demos configs/demos_reference.yaml --out runs/demos_reference
 #   skyrelay train configs/dagger_shield_headline.yaml --seed 0 --output-dir runs/dagger_shield_headline_s0
 # The shipped dagger_sr_s0..2 (agents/data/checkpoints/) were trained with it at commit 5a3e70f, with the
-# shield before its repair pass (envs/safety.py, session 8): a rerun flies the repaired shield.
+# shield before its repair pass (envs/safety.py; docs/decisions.md): a rerun flies the repaired shield.
 algo: dagger
 seed: 0
 output_dir: runs/dagger_shield_headline

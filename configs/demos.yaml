@@ -3,8 +3,8 @@
 #   skyrelay demos configs/demos.yaml --out runs/demos --workers 2
 #   RAY_ADDRESS=HEAD:6379 skyrelay demos configs/demos.yaml --out runs/demos --backend ray
 # Rerun the same command to resume after an interruption. The window (horizon_steps,
-# execute_steps) is provisional: issue 12 asks to pick it from the measured label times and the
-# gap to the full-horizon expert's J on the planner suite.
+# execute_steps) is the receding expert's: bench/bench_expert_labels.py measures its label times and
+# its gap to the full-horizon expert's J on the planner suite.
 scenarios:
   sampled:
     - name: mixed

@@ -1,10 +1,10 @@
-# The reference training set (issue 12): the full-horizon expert (Algorithm 3 with link floors) on
+# The reference training set: the full-horizon expert (Algorithm 3 with link floors) on
 # sampled scenarios with 2-4 UAVs over every shipped terrain, plus the paper scenario. Training
 # seeds 0-299; the held-out suite (configs/heldout.yaml) uses seeds from 1000 on.
 #   skyrelay demos configs/demos_reference.yaml --out datasets/demos_reference --workers 2
 # Rerun the same command to resume; a scenario whose expert fails is recorded with its reason.
 # datasets/demos_reference ships the paper episode and seeds 0-143 (145 episodes, 19.4 MB, under the
-# issue's 20 MB; its STATS.md), generated at commit 108fec1 (the planner with its anchored phase) as the
+# 20 MB limit of a shipped set; its STATS.md), generated at commit 108fec1 (the planner with its anchored phase) as the
 # start of the whole set: the same command on that folder resumes it towards all 301 (about 63 s an
 # episode a worker, bench/results/demos_reference_full.md).
 # Budget per scenario: solves of at most 10 s, no new solve after 60 s (the shipped planner

@@ -1,4 +1,4 @@
-# The held-out benchmark suite of `skyrelay evaluate` (issue 13): 24 sampled scenarios (2, 3 and 4
+# The held-out benchmark suite of `skyrelay evaluate` (the any-task suite, v1): 24 sampled scenarios (2, 3 and 4
 # UAVs on each of the four shipped terrains, two seeds each) plus the paper scenario, every method
 # flown and scored by envs.mission.evaluate.score (ITM).
 #   skyrelay evaluate configs/heldout.yaml --out runs/heldout [--cache runs/plan_cache] [--methods planner,bc]

@@ -1,4 +1,4 @@
-# The planner benchmark suite (issue 10): bench/bench_planner_suite.py runs the planner and the
+# The planner benchmark suite: bench/bench_planner_suite.py runs the planner and the
 # straight-line relay heuristic on every case and reports plan found, converged, wall time (model
 # build / warm start / solve / ITM), J under ITM, steps with the chain up under ITM, violations and
 # peak memory.

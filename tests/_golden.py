@@ -1,8 +1,8 @@
 """Behaviour fingerprints of the environment, the heuristics and the planner (see test_golden.py).
 
 ``compute()`` runs fixed episodes and a short planner case and returns named arrays; the stored
-copy ``tests/data/golden/behaviour.npz`` was computed before the layout of issue 9 moved the
-modules, so the test proves that the move changed no rollout, score or plan. Regenerate it only
+copy ``tests/data/golden/behaviour.npz`` is the behaviour of the code as it stands, so a refactoring that changes no
+rollout, score or plan passes. Regenerate it only
 for a change that is meant to alter behaviour (``python tests/_golden.py``), and say why in the
 commit.
 """
@@ -51,7 +51,7 @@ def compute(*, planner: bool = True) -> dict[str, np.ndarray]:
     from envs.scenario.sampler import SamplerConfig, ScenarioSampler
 
     out: dict[str, np.ndarray] = {}
-    v1 = {"obs_version": 1}  # the observations were fingerprinted in the version-1 layout (issue 13 added 2)
+    v1 = {"obs_version": 1}  # the observations were fingerprinted in the version-1 layout (version 2 is the default)
     env = parallel_env(**v1)
     for s in (0, 1):
         _rollout(env, s, f"paper_s{s}", out)

@@ -1,4 +1,4 @@
-"""bench/bench_demos.py (issue 12's throughput benchmark) on the tiny config: every row is measured
+"""bench/bench_demos.py (the demonstrations' throughput benchmark) on the tiny config: every row is measured
 (a real generation per expert and worker count) and the report says what the rows hold."""
 
 from __future__ import annotations

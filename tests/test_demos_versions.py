@@ -1,4 +1,4 @@
-"""Demonstrations format 2 (issue 13): the observation layout is recorded; format-1 folders and
+"""Demonstrations format 2: the observation layout is recorded; format-1 folders and
 shards are still read (as layout 1); layout-2 episodes of different fleet sizes stack, layouts
 never mix."""
 
@@ -43,7 +43,7 @@ def _folder(root, episodes, header_version):
     root.mkdir()
     (root / "episodes").mkdir()
     write_header(root, {"config_digest": "x"})
-    if header_version != FORMAT_VERSION:  # a folder written by the code before issue 13
+    if header_version != FORMAT_VERSION:  # a folder written in format 1
         import json
 
         h = json.loads((root / "dataset.json").read_text())

@@ -1,4 +1,4 @@
-"""Learned relay policies (issue 13): BC learns, a BC policy is PPO's starting point as it is,
+"""Learned relay policies: BC learns, a BC policy is PPO's starting point as it is,
 DAgger stays within its expert budget, checkpoints resume, the policy format, ``skyrelay train``."""
 
 from __future__ import annotations

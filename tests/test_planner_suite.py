@@ -75,7 +75,7 @@ def test_table_and_summary_report_against_the_targets():
     assert len(t) == 2 + len(rows) and all(r["name"] in "".join(t) for r in rows)
     s = "\n".join(summary(rows))
     assert "plan found: 2 of 3" in s and "converged: 1 of 3" in s and "no chain (nothing claimed): 1 (k2_s0)" in s
-    assert "ITM-verified (the issue's sense of convergence: converged or no chain): 2 of 3 (67 %)" in s
+    assert "ITM-verified (converged, or no chain claimed): 2 of 3 (67 %)" in s
     assert "no chain step either in 0" in s
     assert "median 50.0 s" in s and "paper 50.0 s" in s and "violations in returned plans: 1" in s
     assert "heuristic's: k2_s0" in s and "k3_s1 (infeasible)" in s

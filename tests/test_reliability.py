@@ -1,4 +1,4 @@
-"""Reliability (issue 11): bad input gets one clear error, implausible input is refused, and work is
+"""Reliability: bad input gets one clear error, implausible input is refused, and work is
 never lost (output checked before solving, a run written as one unit, SIGINT / SIGTERM handled).
 
 CLI cases run ``python -m agents.cli`` in a subprocess and check the exit status, that stderr holds
