@@ -66,14 +66,22 @@ def test_sampled_scenario_without_a_chain_says_so(n_uavs, seed, horizon_s):
 
 
 def test_a_relay_run_out_of_budget_returns_the_relay_flight_and_it_round_trips(tmp_path):
-    """A relay-task scenario with one short solve: the radius loop's plan holds no verified chain,
+    """A relay-task scenario (chain weight just below the relay task's, so the radius loop runs first)
+    with one short solve: the radius loop's plan holds no verified chain,
     the relay heuristic's flight does; the flight is returned (status "heuristic", flagged, not
     converged), its claims are its ITM-verified steps, and the plan saves and loads."""
     from baselines.plan import Plan
     from envs.mission.evaluate import score
     from envs.scenario.sampler import SamplerConfig, ScenarioSampler
 
-    world = World(ScenarioSampler(SamplerConfig(n_uavs=2, task="relay", terrains=("N55W003_lothian",))).sample(0))
+    from envs.mission.relay_task import step_cost_spread
+    from envs.scenario.model import scenario_from_dict
+
+    sc = ScenarioSampler(SamplerConfig(n_uavs=2, task="relay", terrains=("N55W003_lothian",))).sample(0)
+    data = sc.to_dict()
+    # just below the relay weight: the paper's order (radius loop first), and the chain still pays
+    data["milp"]["gamma_chain"] = float(int(1.9 * step_cost_spread(World(sc).arrays)))
+    world = World(scenario_from_dict(data))
     settings = load_planner_settings().with_overrides(time_limit_s=2.0, total_time_limit_s=1.0, max_iterations=1)
     p = plan(world, settings)
     flight = max(p.history, key=lambda r: r.index)
@@ -88,3 +96,18 @@ def test_a_relay_run_out_of_budget_returns_the_relay_flight_and_it_round_trips(t
     q = Plan.load(tmp_path / "p")
     assert q.history[q.selected_iteration].status == "heuristic"
     np.testing.assert_array_equal(q.positions_m, p.positions_m)
+
+
+def test_a_relay_weighted_run_is_anchored_from_the_first_solve():
+    """Under the relay task's chain weight the MILP claims only inside the anchor boxes of the relay
+    heuristic's flight from the first solve on, and converges with the chain ITM-verified."""
+    from envs.scenario.sampler import SamplerConfig, ScenarioSampler
+
+    world = World(ScenarioSampler(SamplerConfig(n_uavs=2, task="relay", terrains=("N55W003_lothian",))).sample(0))
+    p = plan(world, load_planner_settings().with_overrides(time_limit_s=10.0, total_time_limit_s=30.0))
+    assert "from the first solve" in p.message
+    assert all(r.anchor_steps_allowed > 0 for r in p.history if r.status != "heuristic")
+    assert np.all(p.history[0].r_con_m == 0.0)
+    sc = score(world, p.positions_m, p.velocities_mps, r_con_m=p.r_con_m)
+    assert sum(sc.violation_counts.values()) == 0 and sc.steps_chain_up_itm >= 30
+    assert p.verified_chain_steps == p.claimed_chain_steps > 0

@@ -81,14 +81,50 @@ def plan(
         # no chain can close: plan without one (radii 0: no hop can be claimed), in one solve
         run.radii = np.zeros_like(radii)
     calls = (on_solve_start, on_iteration, should_stop)
-    _loop(problem, run, reason, t_start, 0, calls)
+    boxes = None if reason else _first_anchors(problem)
+    if boxes is not None:
+        # the chain weight makes a held chain pay: anchored claims from the first solve on
+        anchored = dataclasses.replace(problem, models={}, anchor_box_m=boxes)
+        run.anchor_ok = np.ones(problem.n_steps, dtype=bool)
+        run.radii = np.zeros_like(radii)  # claims inside the anchor boxes only: where ITM closed the chain
+        _loop(anchored, run, reason, t_start, 0, calls)
+        run.message += f" (anchored on the {problem.flight.label}'s flight from the first solve)"
+    else:
+        _loop(problem, run, reason, t_start, 0, calls)
     if not any(v is not None for v in run.verdicts):
         raise no_plan(run, problem)
     sel = select(run)
     if not reason:
-        run, sel = _anchored_phase(problem, run, sel, radii, t_start, calls)
+        if boxes is None:
+            run, sel = _anchored_phase(problem, run, sel, radii, t_start, calls)
         run, sel = flight_fallback(problem, run, sel, radii)
     return assemble(problem, run, sel, time.perf_counter() - t_start)
+
+
+def _first_anchors(problem: Problem) -> np.ndarray | None:
+    """Anchor boxes for the first solve on, or None for the paper's order (the radius-only loop,
+    then the anchored phase when it did not converge).
+
+    Anchored claims come first when the scenario's chain weight makes a held chain pay
+    (``gamma_chain >= 2 Delta``, :func:`envs.mission.relay_task.step_cost_spread`: the relay task's
+    weight) and the relay heuristic's flight holds the chain under ITM without breaking a rule. A
+    MILP then claims the chain only with every UAV in its anchor box (radii 0): the distance model's
+    claims are guesses of where the chain closes that ITM refutes over and over on sampled terrain,
+    while the boxes hold a configuration at which ITM verified it. The chain-up steps that ITM
+    grants elsewhere (in transit) still count in J under ITM. Whole missions only."""
+    from envs.mission.relay_task import step_cost_spread
+
+    s = problem.settings
+    whole_mission = problem.i0 == 0 and problem.n_steps == problem.world.scenario.n_steps
+    if not s.anchors.enabled or not whole_mission:
+        return None
+    w = problem.world.arrays
+    if w.gamma_chain < 2.0 * step_cost_spread(w) - 1e-9:
+        return None
+    f = problem.flight
+    if f.violations > 0 or f.steps_chain_up_itm == 0:
+        return None
+    return anchor_boxes(f, s.anchors)
 
 
 def new_run(problem: Problem, radii: np.ndarray) -> Run:
