@@ -157,9 +157,10 @@ def test_warm_start_prefers_the_heuristic_first_and_ranks_by_the_judge():
     assert label.startswith("constructive plan")
 
 
-def _short_paper(horizon_s: float = 24.0, gamma_chain: float = 600.0):
+def _short_paper(horizon_s: float = 24.0, gamma_chain: float = 440.0):
     """The paper scenario cut to N = 8, with a chain weight (eq. (30)) at which the heuristic's
-    late chain (steps 6-8 under ITM) pays for the flight to it."""
+    late chain (steps 6-8 under ITM) pays for the flight to it, just below the relay task's weight
+    (2 Delta = 442 here), so the radius-only loop runs first."""
     from envs.scenario.model import default_scenario, scenario_from_dict
 
     base = default_scenario()
