@@ -246,9 +246,10 @@ def test_load_checkpoint_errors(tmp_path, tiny_world, monkeypatch):
         with pytest.raises(EvaluationError, match=needle):
             em.load_checkpoint(ck)
     (ck / "policy.json").write_text(json.dumps({**meta, "obs_version": 2}))
-    monkeypatch.setattr(em, "env_obs_versions", lambda: (1,))
-    with pytest.raises(EvaluationError, match="obs_version 2: this environment offers"):
+    # policy.json naming another layout than the network's is refused by the size check
+    with pytest.raises(EvaluationError, match="obs_version 2 observations have .* values, but the network"):
         em.load_checkpoint(ck)
+    monkeypatch.setattr(em, "env_obs_versions", lambda: (1,))
     with pytest.raises(EvaluationError, match="obs_version 2"):
         em.make_env(tiny_world, obs_version=2)
     with pytest.raises(EvaluationError, match="environment keywords"):
