@@ -66,6 +66,9 @@ from envs.observation import (
 )
 from envs.scenario.model import Scenario, load_scenario
 
+SAMPLER_TASKS = ("relay", "any")
+"""The ``sampler`` strings: a scenario sampler of the env's fleet size posing the relay task, or any draw."""
+
 __all__ = [
     "GEOM_CLIP",
     "MAX_FLEET",
@@ -191,7 +194,10 @@ class RelayEnv(ParallelEnv):
             raise ValueError(f"randomize_starts must be a radius >= 0 in metres, got {randomize_starts}")
         if not (speed_tolerance >= 0):
             raise ValueError(f"speed_tolerance must be >= 0, got {speed_tolerance}")
-        if sampler is not None and not callable(getattr(sampler, "sample", None)):
+        if isinstance(sampler, str):
+            if sampler not in SAMPLER_TASKS:
+                raise ValueError(f"sampler must be one of {SAMPLER_TASKS} or an object with sample(seed), got {sampler!r}")
+        elif sampler is not None and not callable(getattr(sampler, "sample", None)):
             raise TypeError("sampler must have a sample(seed) -> Scenario method")
         return look
 
@@ -272,6 +278,21 @@ class RelayEnv(ParallelEnv):
         return self._t
 
     RESET_OPTIONS = ("scenario", "sampler", "randomize_starts")
+
+    def _resolve_sampler(self, sampler: Any) -> Any:
+        """``"relay"`` / ``"any"``: a :class:`~envs.scenario.sampler.ScenarioSampler` of this env's
+        fleet size with that task (built once per task); anything else as it is."""
+        if not isinstance(sampler, str):
+            return sampler
+        if sampler not in SAMPLER_TASKS:
+            raise ValueError(f"options['sampler'] must be one of {SAMPLER_TASKS} or an object with sample(seed), "
+                             f"got {sampler!r}")
+        cache = self.__dict__.setdefault("_task_samplers", {})
+        if sampler not in cache:
+            from envs.scenario.sampler import SamplerConfig, ScenarioSampler
+
+            cache[sampler] = ScenarioSampler(SamplerConfig(n_uavs=self._n, task=sampler))
+        return cache[sampler]
     """The keys ``reset(options=...)`` accepts (``docs/environment.md``, *Episode*)."""
 
     def reset(self, seed: int | None = None, options: dict | None = None):
@@ -282,7 +303,7 @@ class RelayEnv(ParallelEnv):
         elif self._rng is None:
             self._rng = np.random.default_rng()
         new_sc = None
-        sampler = options.get("sampler", self._sampler)
+        sampler = self._resolve_sampler(options.get("sampler", self._sampler))
         if "scenario" in options and options["scenario"] is not None:
             new_sc = options["scenario"]
             if not isinstance(new_sc, World) and new_sc is self._sc:

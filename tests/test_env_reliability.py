@@ -126,3 +126,17 @@ def test_the_readme_example_samples_the_same_actions_in_two_processes():
     assert r1.returncode == 0 and r2.returncode == 0, r1.stderr + r2.stderr
     a1, a2 = json.loads(r1.stdout.splitlines()[-1]), json.loads(r2.stdout.splitlines()[-1])
     assert a1 == a2 and set(a1) == {"uav_0", "uav_1"}
+
+
+def test_the_sampler_option_draws_relay_task_scenarios_by_name():
+    from envs.relay_env import RelayEnv
+    from envs.scenario.model import default_scenario
+
+    env = RelayEnv(scenario=default_scenario(), sampler="relay")
+    env.reset(seed=3)
+    sc = env.unwrapped.scenario
+    assert sc.n_uavs == 2 and "relay task (gamma_chain" in sc.description
+    env.reset(seed=3, options={"sampler": "any"})
+    assert "relay task" not in env.unwrapped.scenario.description
+    with pytest.raises(ValueError, match="sampler must be one of \\('relay', 'any'\\)"):
+        RelayEnv(scenario=default_scenario(), sampler="relays")
