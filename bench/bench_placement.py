@@ -71,7 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".json").write_text(json.dumps({"machine": machine, "rows": rows, "relay_rates": rates,
                                                     "relay_seconds": relay_s}, indent=1, default=str))
-    md = [f"# Relay placement search (`python bench/bench_placement.py --seeds {args.seeds} --uavs {args.uavs}`)", "",
+    md = [f"# Relay placement search (`python bench/bench_placement.py --seeds {args.seeds} --uavs {args.uavs} "
+          f"--relay-seeds {args.relay_seeds}`)", "",
           f"code {machine['code']}, {machine['date_utc']}, {machine['cpu']}, load {load_before} before, "
           f"{machine['load_after']} after", "",
           "| UAVs | searches | seconds median | seconds max | ITM links median | classes |",
