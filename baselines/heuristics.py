@@ -69,6 +69,7 @@ import numpy as np
 from envs.core.command import actions_from_velocities
 from envs.core.polyhedral import polyhedral_norm
 from envs.mission.evaluate import Score, score
+from envs.mission.placement import loiter_radius_m, loiter_speed_mps
 from envs.mission.rules import ScenarioArrays, area_violation, ground_violation, pair_collision_depth
 from envs.mission.trajectory import Trajectory
 
@@ -102,12 +103,9 @@ class Policy(Protocol):
 
 def min_loiter_speed(w: ScenarioArrays, rel_margin: float = 0.01) -> np.ndarray:
     """``(n_p,)`` slowest Euclidean speed that is inside the speed set for every horizontal
-    direction: ``V_min / (alpha_vel min_u N(u))`` times ``1 + rel_margin`` (at most ``V_max``)."""
-    ang = np.linspace(0.0, 2.0 * np.pi, 3601)
-    u = np.stack([np.cos(ang), np.sin(ang), np.zeros_like(ang)], axis=-1)
-    n_min = float(np.min(polyhedral_norm(u, w.vel_dirs)))
-    s = w.v_min / (w.alpha_vel * n_min) * (1.0 + rel_margin)
-    return np.minimum(s, w.v_max)
+    direction: ``V_min / (alpha_vel min_u N(u))`` times ``1 + rel_margin`` (at most ``V_max``;
+    :func:`envs.mission.placement.loiter_speed_mps`, whose circles the placement search checks)."""
+    return loiter_speed_mps(w.v_min, w.v_max, w.alpha_vel, w.vel_dirs, rel_margin)
 
 
 def _grown(boxes: np.ndarray, m: float) -> np.ndarray:
@@ -277,7 +275,7 @@ class _Base:
         w = self._w
         self._s_loiter = min_loiter_speed(w)
         self._v_fast = w.v_max * (1.0 - 1e-6)
-        self._r_loiter = self._s_loiter * w.dt_s / (2.0 * math.sin(math.pi / self.steps_per_lap))
+        self._r_loiter = loiter_radius_m(self._s_loiter, w.dt_s, self.steps_per_lap)
         self._z_ceiling = float(w.area_hi[2]) - self.ceiling_margin_m
         return _current_positions(env)
 

@@ -2,18 +2,7 @@
 
 A YAML file validated into :class:`DemosConfig`::
 
-    scenarios:
-      sampled:                      # seeded draws of envs.scenario.sampler.ScenarioSampler
-        - name: mixed               # key prefix: episodes are keyed mixed-000000, mixed-000001, ...
-          seeds: {start: 0, stop: 300}   # or a list: [0, 3, 7]
-          template: paper.yaml      # scenario the draws copy everything else from (default: the paper's)
-          overrides: {time: {horizon_s: 60.0}}   # deep-merged into the template before sampling
-          sampler: {n_uavs: [2, 4], n_no_fly: [0, 3]}   # SamplerConfig fields (ranges as [lo, hi])
-      files:                        # explicit scenario files
-        - path: paper.yaml
-          name: paper               # key (default: the file's stem)
-          seed: 0                   # the environment's reset seed (default 0)
-          overrides: {}             # deep-merged into the file's scenario
+    scenarios: {...}                # the scenario suite: see agents.suites
     expert: {kind: receding_horizon, horizon_steps: 10, execute_steps: 1, planner: planner.yaml,
              planner_overrides: {time_limit_s: 10}}
     env: {link_mode: itm}
