@@ -21,6 +21,7 @@ from baselines.plan import PLAN_JSON, PLAN_NPZ, Plan, PlanError
 from baselines.planner import PlannerSettings, plan
 from envs.core.fileio import MANIFEST, FolderLock, OutputError, RunFolder, write_atomic
 from envs.scenario.model import default_scenario_path, scenario_from_dict
+from test_reliability import _rewrite_npz
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -39,14 +40,6 @@ def short_scenario():
 @pytest.fixture(scope="module")
 def one_plan(short_scenario):
     return plan(short_scenario, PlannerSettings(rule="fixed", time_limit_s=20.0, rel_gap=1e-3, max_iterations=1))
-
-
-def _rewrite_npz(folder: Path, **changes: np.ndarray) -> None:
-    with np.load(folder / PLAN_NPZ) as z:
-        arrays = {k: z[k] for k in z.files}
-    arrays.update(changes)
-    with open(folder / PLAN_NPZ, "wb") as fh:
-        np.savez(fh, **arrays)
 
 
 def _rewrite_json(folder: Path, edit) -> None:

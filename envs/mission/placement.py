@@ -69,6 +69,7 @@ __all__ = [
     "RelayPlacement",
     "ScenarioClass",
     "relay_placement",
+    "start_links",
     "chain_bound",
     "itm_allowance_db",
     "free_space_reach_m",
@@ -512,6 +513,13 @@ def _search_with_repairs(world: "World", st: PlacementSettings, pts: np.ndarray,
 # --------------------------------------------------------------------------------------------
 
 
+def start_links(world: "World") -> tuple[bool, bool]:
+    """``(chain up under ITM at the starts, direct base-target link up both ways)`` of ``world``."""
+    w, lm = world.arrays, world.link_model
+    chain_up0 = bool(lm.evaluate(np.vstack([w.stations[0], w.starts, w.stations[1]])).chain_up[0])
+    return chain_up0, bool(np.all(lm.station_link().up))
+
+
 def relay_placement(world: "World", settings: PlacementSettings | None = None) -> RelayPlacement:
     """Classify ``world``'s scenario, search a relay placement and bound the chain-up steps
     (module docstring).
@@ -525,9 +533,7 @@ def relay_placement(world: "World", settings: PlacementSettings | None = None) -
     w = world.arrays
     lm = world.link_model
     n_p, n_steps = w.n_uavs, w.n_steps
-    start_nodes = np.vstack([w.stations[0], w.starts, w.stations[1]])
-    chain_up0 = bool(lm.evaluate(start_nodes).chain_up[0])
-    direct_up = bool(np.all(lm.station_link().up))
+    chain_up0, direct_up = start_links(world)
     allowance, proved = itm_allowance_db(world)
     if not proved:
         allowance = st.allowance_db

@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from envs.mission.placement import PlacementSettings, RelayPlacement, max_speed_mps, relay_placement
+from envs.mission.placement import PlacementSettings, RelayPlacement, max_speed_mps, relay_placement, start_links
 
 if TYPE_CHECKING:  # pragma: no cover
     from envs.mission.rules import ScenarioArrays
@@ -71,11 +71,10 @@ def relay_task_verdict(world: "World", settings: PlacementSettings | None = None
     """The relay-task test of the module docstring on ``world`` (``placement``: one already
     computed for it, else searched with ``settings``)."""
     if placement is None:
-        w = world.arrays
-        lm = world.link_model
-        if bool(lm.evaluate(np.vstack([w.stations[0], w.starts, w.stations[1]])).chain_up[0]):
+        chain_up0, direct_up = start_links(world)
+        if chain_up0:
             return RelayTaskVerdict(False, "chain_up_at_start", None)
-        if bool(np.all(lm.station_link().up)):
+        if direct_up:
             return RelayTaskVerdict(False, "direct_link_up", None)
     pl = placement if placement is not None else relay_placement(world, settings)
     half = world.scenario.n_steps // 2
