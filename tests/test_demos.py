@@ -442,3 +442,17 @@ def test_process_pool_resubmits_the_tasks_of_a_killed_worker(tiny_run, tmp_path)
     t.join()
     assert killed and (s.ok, s.failed) == (2, 0)
     assert _canonical(tmp_path / "pool") == _canonical(tiny_run[0])
+
+
+def test_interleave_blocks_round_robin_keeps_each_blocks_order():
+    from agents.demos.generate import interleave_blocks
+    from agents.suites import ScenarioTask
+
+    def t(key, source="sampled"):
+        return ScenarioTask(key=key, source=source, seed=0, scenario=None, overrides={}, sampler=None)
+
+    tasks = [t("a-000000"), t("a-000001"), t("a-000002"), t("b-000010"), t("file-paper", "file"),
+             t("file-other", "file")]
+    keys = [x.key for x in interleave_blocks(tasks)]
+    assert keys == ["a-000000", "b-000010", "file-paper", "file-other", "a-000001", "a-000002"]
+    assert interleave_blocks([]) == []

@@ -14,8 +14,8 @@ the rollout's positions (to 1e-6 m), else the episode fails at stage ``replay``.
 :func:`generate` is the driver: it checks every input before it creates anything (the overrides,
 the extras, the folder: empty, or a dataset of this config, :func:`check_folder`), lists the
 config's scenarios, skips those the manifest already records (``ok`` with a shard that passes
-verification, :func:`shard_problem`; ``failed`` unless ``retry_failed``), hands the rest to a backend and writes
-each result as it arrives, the shard first (atomic rename), then its manifest line, so that a run
+verification, :func:`shard_problem`; ``failed`` unless ``retry_failed``), hands the rest to a
+backend in round-robin order over the config's blocks (:func:`interleave_blocks`) and writes each result as it arrives, the shard first (atomic rename), then its manifest line, so that a run
 killed at any point (SIGKILL included) is resumed by running it again with the same arguments.
 Backends: ``process`` (``workers = 1``: in this process; more: a ``spawn`` process pool; a pool
 broken by a dying worker is rebuilt and its unfinished tasks resubmitted up to ``max_retries``
@@ -635,6 +635,20 @@ def _todo(root: Path, tasks: list[ScenarioTask], retry_failed: bool, digest: str
     return out, verified
 
 
+def interleave_blocks(tasks: list[ScenarioTask]) -> list[ScenarioTask]:
+    """``tasks`` in round-robin order over their blocks (the key before its last ``-``; files are
+    one block each), keeping each block's own order: a run stopped part-way (or ``--limit``) has
+    covered every block alike, not the first blocks only."""
+    blocks: dict[str, list[ScenarioTask]] = {}
+    for t in tasks:
+        blocks.setdefault(t.key if t.source == "file" else t.key.rsplit("-", 1)[0], []).append(t)
+    queues = list(blocks.values())
+    out: list[ScenarioTask] = []
+    for i in range(max((len(q) for q in queues), default=0)):
+        out += [q[i] for q in queues if i < len(q)]
+    return out
+
+
 def generate(
     config: DemosConfig,
     out: str | Path,
@@ -682,6 +696,7 @@ def generate(
         if todo:
             _check_same_scenarios(root, tasks, verified)
         summary.skipped = len(tasks) - len(todo)
+        todo = interleave_blocks(todo)
         if limit is not None:
             todo = todo[:limit]
         _run(root, todo, spec, config, summary, progress, on_result)
