@@ -2,6 +2,7 @@
 # chain down at the starts, direct link down, a placement held by step N/2, the relay task's chain
 # weight): 4 seeds x 3 fleet sizes (2, 3, 4 UAVs) x 4 terrains, plus the paper scenario.
 #   skyrelay evaluate configs/heldout_relay.yaml --out runs/heldout_relay [--cache runs/plan_cache]
+#       [--backend process|ray --workers N]   (the planner's 49 solves in parallel; cached, resumable)
 # Sampler seeds 2000-2047: disjoint from every training seed (configs/demos*.yaml use 0-299, the
 # planner suites 0-10; `skyrelay evaluate` checks this against every training config). The paper
 # scenario is also a demonstration: its row is flagged as shared in table.md.
@@ -32,6 +33,7 @@ expert:
   planner_overrides: {time_limit_s: 10.0, max_iterations: 8, total_time_limit_s: 60.0}
 methods:
   - {name: planner, kind: planner}
+  - {name: placement, kind: placement}
   - {name: straight_line, kind: straight_line}
   - {name: hover, kind: hover}
   - {name: random, kind: random, seeds: [0, 1, 2]}

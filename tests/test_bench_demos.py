@@ -33,3 +33,36 @@ def test_throughput_rows_are_measured(tmp_path):
         assert r["bytes_per_episode"] > 1000
     md = out.with_suffix(".md").read_text()
     assert "Extrapolated (not measured)" in md and "| full_horizon | 1 | 1 (0) |" in md
+
+
+def test_demos_stats_puts_the_chain_beside_the_placement_bound(tmp_path):
+    from agents.demos.config import load_demos_config
+    from agents.demos.format import read_manifest, read_shard_meta
+    from agents.demos.generate import generate
+    from agents.learn.stages import scenario_of
+    from bench.demos_stats import BOUNDS_JSON, main as stats_main
+    from envs.mission.world import World
+
+    root = tmp_path / "ds"
+    cfg = load_demos_config(ROOT / "configs" / "demos_tiny.yaml")
+    generate(cfg, root, progress=False, limit=2)
+    out = tmp_path / "STATS.md"
+    assert stats_main([str(root), "--bounds", "--out", str(out)]) == 0
+    bounds = json.loads((root / BOUNDS_JSON).read_text())
+    ok = [e for e in read_manifest(root) if e["status"] == "ok"]
+    assert len(ok) == 2 and set(bounds) == {e["scenario_sha256"] for e in ok}
+    total_bound = total_chain = 0
+    for e in ok:
+        pl = World(scenario_of(read_shard_meta(root / e["shard"]))).placement
+        b = bounds[e["scenario_sha256"]]
+        assert (b["chain_bound_steps"], b["bound_proved"], b["scenario_class"]) == (
+            pl.chain_bound_steps, pl.bound_proved, pl.scenario_class)
+        total_bound += b["chain_bound_steps"]
+        total_chain += e["chain_steps_itm"]
+    text = out.read_text()
+    steps = sum(e["n_steps"] for e in ok)
+    assert f"| all | 2 | {total_chain} | {100.0 * total_chain / steps:.1f} % | {total_bound} |" in text
+    # a second run reads the kept bounds (the file is not rewritten)
+    before = (root / BOUNDS_JSON).stat().st_mtime_ns
+    assert stats_main([str(root), "--bounds"]) == 0
+    assert (root / BOUNDS_JSON).stat().st_mtime_ns == before

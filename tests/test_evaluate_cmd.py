@@ -63,6 +63,32 @@ def test_shipped_heldout_suite_is_disjoint_from_every_training_config():
     assert check_disjoint(tiny).ok
 
 
+def test_shipped_relay_suites_cover_the_task_and_the_unseen_terrain_split():
+    from agents.learn.config import load_learn_config
+
+    cfg = load_heldout_config(CONFIGS / "heldout_relay.yaml")
+    report = check_disjoint(cfg)
+    assert report.ok, report.lines()
+    assert "demos_relay.yaml" in {p.name for p in report.checked}
+    blocks = cfg.scenarios.sampled
+    assert all(b.sampler["task"] == "relay" and len(b.seeds) == 4 for b in blocks) and len(blocks) == 12
+    assert {(b.sampler["n_uavs"], b.sampler["terrains"][0]) for b in blocks} == {
+        (n, t) for n in (2, 3, 4) for t in TERRAINS}
+    assert len(cfg.tasks()) == 49 and len(cfg.sampled_seeds()) == 48
+    assert {m.kind for m in cfg.methods} >= {"planner", "placement", "hover", "random"}
+    # the unseen-terrain suite: the White Mountains scenarios of the relay suite, the same planner
+    unseen = load_heldout_config(CONFIGS / "heldout_relay_unseen.yaml")
+    wm = {(t.key, t.seed) for t in cfg.tasks() if "white_mountains" in t.key}
+    assert {(t.key, t.seed) for t in unseen.tasks()} == wm and len(wm) == 12
+    assert unseen.planner == cfg.planner and check_disjoint(unseen).ok
+    # the policies of the split never saw that terrain; the relay policies train on the relay set
+    split = load_learn_config(CONFIGS / "bc_relay_unseen.yaml")
+    assert set(split.demos.terrains) == TERRAINS - {"N44W072_white_mountains"}
+    for name in ("bc_relay.yaml", "dagger_relay.yaml", "bc_ppo_relay.yaml", "bc_relay_unseen.yaml"):
+        c = load_learn_config(CONFIGS / name)
+        assert c.demos.path == "../datasets/demos_relay" and c.bc.select == "rollouts", name
+
+
 def test_check_disjoint_finds_overlaps_in_any_training_config(tmp_path):
     cfg = load_heldout_config(TINY)  # sampler seed 1002
     demos = tmp_path / "demos_x.yaml"
@@ -140,9 +166,13 @@ def test_method_spec_lists():
 # --------------------------------------------------------------------------------------------
 
 
+BOUND = {"a": 45, "b": 20, "c": 0}
+
+
 def _row(scen, method, j, pen=0.0, steps=0, comp=1.0, wall=float("nan"), status="ok"):
     return {"scenario": scen, "method": method, "status": status, "J_itm": j, "penalty_total": pen,
             "chain_up_steps": steps, "episode_compute_s": comp, "planner_wall_s": wall,
+            "chain_bound_steps": BOUND[scen],
             **{f"viol_{k}": 0 for k in ("area", "no_fly", "collision", "ground", "crash")},
             "decision_p50_ms": 0.1, "decision_p99_ms": 0.2}
 
@@ -171,6 +201,16 @@ def test_normalised_score_and_summary_hand_computed():
     lo, hi = s["chain_vs_planner_ci"]   # scenarios resampled: {a, a} 25/40, {b, b} 10/10, mixed 35/50
     assert lo == pytest.approx(25 / 40) and hi == pytest.approx(1.0)
     assert s["compute_ratio"] == pytest.approx((300 + 100) / (0.02 + 0.02))
+    # the best any method held: a 40 (planner; pol 25), b 10 (planner and pol, the failed run left out)
+    assert [r["chain_best_steps"] for r in rows] == [40.0] * 5 + [10.0] * 4
+    assert s["chain_vs_best"] == pytest.approx(35 / 50) and s["best_chain_steps"] == 50
+    assert s["chain_vs_best_ci"] == pytest.approx((25 / 40, 1.0))
+    assert s["chain_vs_bound"] == pytest.approx(35 / (45 + 20)) and s["bound_chain_steps"] == 65
+    assert s["chain_vs_bound_ci"] == pytest.approx((10 / 20, 25 / 45))
+    p = method_summary(rows, "planner", "planner")
+    assert p["chain_vs_best"] == pytest.approx(1.0) and p["chain_vs_bound"] == pytest.approx(50 / 65)
+    r = method_summary(rows, "random", "planner")
+    assert r["chain_vs_best"] == 0.0 and r["chain_vs_planner"] == 0.0
     md = chain_by_scenario_markdown(rows, ["planner", "random", "pol"]).splitlines()
     assert md[2] == "| scenario | planner | random | pol |"
     assert md[4] == "| a | 40.0 | 0.0 | 25.0 |" and md[5] == "| b | 10.0 | 0.0 | 10.0 |"   # failed runs left out

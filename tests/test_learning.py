@@ -129,6 +129,70 @@ def test_bc_resumes_to_the_same_weights(heuristic_data):
         assert torch.equal(v, resumed.policy.state_dict()[k]), k
 
 
+def test_bc_model_selection_by_rollouts_keeps_the_best_flying_epoch(heuristic_data):
+    _, rows = heuristic_data
+    tr, va = rows[0], rows[1]
+    sp = _spaces()
+    model = make_ppo_model(SMALL, 0, observation_space=sp[0], action_space=sp[1])
+    scores = iter([0.0, 3.0, 7.0, 7.0, 5.0, 2.0, 1.0])   # epochs 0 (untrained), 2, 4, 6, 8, 10, 12
+    calls = []
+
+    def select():
+        calls.append(1)
+        return {"score": next(scores), "chain_up_steps": 0.0}
+
+    states = {}
+    cfg = BCConfig(epochs=20, batch_size=32, patience=7, select="rollouts", select_every=2)
+    hist = train_bc(model.policy, tr, va, cfg, seed=1, select=select,
+                    on_epoch=lambda st: states.setdefault(st["epoch"], {k: v.clone() for k, v in st["policy"].items()}))
+    loss = {r["epoch"]: r["val_loss"] for r in hist.epochs}
+    best = 4 if loss[4] <= loss[6] else 6   # a tie on the score goes to the lower validation loss
+    assert hist.best_epoch == best and hist.best_score == 7.0 and hist.best_val_loss == loss[best]
+    # patience: 7 epochs after the best without a better score, then stop
+    assert hist.stopped_early and hist.epochs[-1]["epoch"] == best + 7
+    assert [c["epoch"] for c in hist.selection] == list(range(0, best + 8, 2)) and len(calls) == len(hist.selection)
+    for k, v in model.policy.state_dict().items():
+        assert torch.equal(v, states[best][k]), k
+    # the last epoch is always checked; without a selector the validation loss decides
+    last = train_bc(make_ppo_model(SMALL, 0, observation_space=sp[0], action_space=sp[1]).policy, tr, va,
+                    cfg.model_copy(update={"epochs": 3, "patience": 10}), seed=1,
+                    select=lambda: {"score": 1.0})
+    assert [c["epoch"] for c in last.selection] == [0, 2, 3] and last.best_epoch == 0   # nothing beat the untrained
+    plain = train_bc(make_ppo_model(SMALL, 0, observation_space=sp[0], action_space=sp[1]).policy, tr, va,
+                     cfg.model_copy(update={"epochs": 3}), seed=1)
+    assert plain.selection == [] and plain.best_epoch > 0
+    with pytest.raises(ValueError, match=r"patience \(3\) must be at least select_every \(5\)"):
+        BCConfig(select="rollouts", select_every=5, patience=3)
+
+
+def test_rollout_selector_scores_the_shielded_flight_of_the_current_weights(heuristic_data):
+    from agents.learn.selection import RolloutSelector
+    from envs.safety import ShieldedPolicy
+
+    scs, _ = heuristic_data
+    sp = _spaces()
+    model = make_ppo_model(SMALL, 0, observation_space=sp[0], action_space=sp[1])
+    sel = RolloutSelector(model, scs[:2], FAST, shield=True)
+    got = sel()
+    want_chain, want_viol = 0, 0
+    for sc in scs[:2]:
+        d = run_episode(parallel_env(scenario=sc, **FAST), ShieldedPolicy(PolicyAgent(model)), seed=0).score.to_dict()
+        want_chain += d["steps_chain_up_proxy"]
+        want_viol += sum(d["violation_counts"].values())
+    assert got["score"] == got["chain_up_steps"] == want_chain and got["violations"] == want_viol
+    with torch.no_grad():   # the selector flies the weights as they are now, not a copy from its creation
+        for p in model.policy.action_net.parameters():
+            p.zero_()
+    hover_like = sel()
+    assert hover_like["seconds"] > 0
+    d = run_episode(parallel_env(scenario=scs[0], **FAST), ShieldedPolicy(PolicyAgent(model)), seed=0).score
+    d1 = run_episode(parallel_env(scenario=scs[1], **FAST), ShieldedPolicy(PolicyAgent(model)), seed=0).score
+    assert hover_like["chain_up_steps"] == d.steps_chain_up_proxy + d1.steps_chain_up_proxy
+    sel.close()
+    with pytest.raises(ValueError, match="at least one validation scenario"):
+        RolloutSelector(model, [], FAST)
+
+
 def test_bc_policy_in_ppo_acts_identically_before_the_first_update(heuristic_data):
     from agents.learn.vec_env import sb3_vec_env
 
@@ -196,6 +260,36 @@ def test_dagger_stays_within_its_budget_and_aggregates():
     r2 = dagger_round(2, agent, [default_scenario()], ex, cfg, agg, rep, env_kwargs=FAST)
     assert r2["calls"] == 0 and ex.calls == 7 and len(agg) == 10  # nothing left to spend
     assert DAggerReport.from_dict(rep.as_dict()).summary() == rep.summary()
+    assert rep.summary()["label_chain_fraction"] is None   # labels without window plans: nothing to measure
+
+
+class _WindowExpert:
+    """Labels with a window plan of 6 steps, 4 of them chain-up under ITM."""
+
+    calls = 0
+
+    def label(self, world, state):
+        class L:
+            action = np.full((world.scenario.n_uavs, 3), 0.1)
+            plan = type("P", (), {"itm_chain_steps": 4})()
+            record = type("R", (), {"window_steps": 6})()
+
+        self.calls += 1
+        return L()
+
+
+def test_dagger_measures_how_often_its_labeller_holds_the_chain():
+    from envs.scenario.model import default_scenario
+
+    sp = _spaces()
+    agent = PolicyAgent(make_ppo_model(SMALL, 0, observation_space=sp[0], action_space=sp[1]))
+    cfg = DAggerConfig(rounds=1, rollouts_per_round=1, label_every=1, expert_budget=5)
+    rep = DAggerReport(budget=5)
+    dagger_round(1, agent, [default_scenario()], _WindowExpert(), cfg, Aggregate.empty(sp[0].shape[0]), rep,
+                 env_kwargs=FAST)
+    s = rep.summary()
+    assert (s["label_chain_steps"], s["label_window_steps"]) == (20, 30) and s["label_chain_fraction"] == pytest.approx(2 / 3)
+    assert DAggerReport.from_dict(rep.as_dict()).summary() == s
 
 
 class _DivingPilot:

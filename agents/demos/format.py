@@ -8,8 +8,8 @@ A dataset folder holds::
     episodes/<key>.npz    one shard per successful episode
     .lock                 held (flock) by the generating process
 
-A shard is an uncompressed ``.npz`` (NumPy arrays, read with ``allow_pickle=False``) plus one
-0-d string array ``meta`` holding the episode's JSON metadata; every column, shape and unit is
+A shard is a deflate-compressed ``.npz`` (``np.savez_compressed``; uncompressed shards read the
+same; NumPy arrays, read with ``allow_pickle=False``) plus one 0-d string array ``meta`` holding the episode's JSON metadata; every column, shape and unit is
 listed in ``docs/dataset.md``. Safety: a shard is written to a temporary name in ``episodes/``,
 flushed to disk and renamed; only then is its manifest line appended (one ``write`` on an
 ``O_APPEND`` descriptor, then ``fsync``). A line cut off by a crash is dropped when the
@@ -32,6 +32,7 @@ import io
 import json
 import os
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -121,7 +122,7 @@ def write_shard(path: str | Path, data: EpisodeData) -> Path:
     if "meta" in data.arrays:
         raise ValueError("an array may not be called 'meta'")
     buf = io.BytesIO()
-    np.savez(buf, meta=np.array(json.dumps(data.meta, allow_nan=True)), **data.arrays)
+    np.savez_compressed(buf, meta=np.array(json.dumps(data.meta, allow_nan=True)), **data.arrays)
     out = write_atomic(path, _fsync_writer(buf.getvalue()))
     os.chmod(out, 0o644)  # mkstemp's 0600 would hide the shard from other users of the dataset
     return out
@@ -139,7 +140,7 @@ def read_shard(path: str | Path) -> EpisodeData:
             arrays = {k: z[k] for k in z.files}
     except FileNotFoundError:
         raise DatasetError(f"{p}: shard missing") from None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise DatasetError(f"{p}: corrupt or truncated shard ({type(exc).__name__}: {exc})") from None
     try:
         meta = json.loads(str(arrays.pop("meta")))
@@ -166,7 +167,7 @@ def read_shard_meta(path: str | Path) -> dict[str, Any]:
         raise DatasetError(f"{p}: shard missing") from None
     except KeyError:
         raise DatasetError(f"{p}: no readable metadata (no 'meta' member)") from None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise DatasetError(f"{p}: corrupt or truncated shard ({type(exc).__name__}: {exc})") from None
     try:
         meta = json.loads(text)

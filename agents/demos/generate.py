@@ -36,8 +36,6 @@ import hashlib
 import sys
 import time
 import warnings
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
@@ -67,6 +65,7 @@ from agents.demos.format import (
     write_shard,
 )
 from agents.resumable import LOCK_FILE, ResumableFolder
+from agents.scaleout import Lost, pool_map
 from agents.suites import ScenarioTask, build_scenario
 from baselines.experts import ExpertConfig, ExpertRollout, make_expert
 from baselines.planner import PlannerSettings
@@ -375,37 +374,10 @@ def _lost(task: ScenarioTask, spec: GenerationSpec, attempts: int, why: str) -> 
 
 
 def _pool(tasks: list[ScenarioTask], spec: GenerationSpec, workers: int, max_retries: int) -> Iterator[TaskResult]:
-    """A spawn process pool; a pool broken by a dying worker is rebuilt and the tasks it still
-    held are resubmitted (each at most ``max_retries`` times)."""
-    import multiprocessing
-
-    ctx = multiprocessing.get_context("spawn")
-    queue = list(tasks)
-    attempts: dict[str, int] = {}
-    while queue:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            pending = {pool.submit(run_task, t, spec): t for t in queue}
-            queue = []
-            broken = False
-            while pending:
-                done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
-                for fut in done:
-                    task = pending.pop(fut)
-                    try:
-                        yield fut.result()
-                    except BrokenProcessPool as exc:
-                        broken = True
-                        attempts[task.key] = attempts.get(task.key, 0) + 1
-                        if attempts[task.key] > max_retries:
-                            yield _lost(task, spec, attempts[task.key], str(exc) or "BrokenProcessPool")
-                        else:
-                            queue.append(task)
-                if broken:
-                    break
-            if broken:
-                queue += list(pending.values())
-                pool.shutdown(wait=False, cancel_futures=True)
-        queue.sort(key=lambda t: t.key)
+    """A spawn process pool (:func:`agents.scaleout.pool_map`): a pool broken by a dying worker is
+    rebuilt and the tasks it still held are resubmitted (each at most ``max_retries`` times)."""
+    for task, out in pool_map(run_task, tasks, spec, workers=workers, max_retries=max_retries, key=lambda t: t.key):
+        yield _lost(task, spec, out.attempts, out.why) if isinstance(out, Lost) else out
 
 
 # --------------------------------------------------------------------------------------------

@@ -19,58 +19,28 @@ needs to exist where the driver runs: the driver writes every file).
 
 from __future__ import annotations
 
-import os
-from typing import TYPE_CHECKING, Any, Iterator
+from typing import TYPE_CHECKING, Iterator
+
+from agents.scaleout import INSTALL_HINT, Lost, import_ray, ray_map
 
 if TYPE_CHECKING:  # pragma: no cover
     from agents.demos.generate import GenerationSpec, TaskResult
     from agents.demos.config import RaySettings
     from agents.suites import ScenarioTask
 
-__all__ = ["import_ray", "ray_results"]
-
-INSTALL_HINT = 'the Ray backend needs the ray extra: pip install -e ".[ray]" (or pip install "ray[default]>=2.54")'
-
-
-def import_ray() -> Any:
-    """``import ray``, or an ImportError that says how to install it."""
-    try:
-        import ray
-    except ImportError as exc:
-        raise ImportError(f"{INSTALL_HINT} ({exc})") from None
-    return ray
+__all__ = ["INSTALL_HINT", "import_ray", "ray_results"]
 
 
 def ray_results(tasks: list["ScenarioTask"], spec: "GenerationSpec", settings: "RaySettings",
                 workers: int) -> Iterator["TaskResult"]:
-    """Run every task on Ray and yield the results as they complete (see the module docstring)."""
+    """Run every task on Ray and yield the results as they complete (see the module docstring;
+    :func:`agents.scaleout.ray_map`)."""
     from agents.demos.generate import TaskResult, failed_entry, run_task
 
-    if not tasks:
-        return
-    ray = import_ray()
-    started = False
-    if not ray.is_initialized():
-        address = settings.address or os.environ.get("RAY_ADDRESS") or "local"
-        if address == "local":  # a new local instance with --workers CPUs
-            ray.init(address="local", num_cpus=max(int(workers), 1), include_dashboard=False, log_to_driver=False)
+    cpus = settings.num_cpus_per_task if settings.num_cpus_per_task is not None else float(spec.planner.threads)
+    for task, out in ray_map(run_task, tasks, spec, address=settings.address, workers=workers, num_cpus=cpus,
+                             max_retries=settings.max_retries):
+        if isinstance(out, Lost):
+            yield TaskResult(task.key, failed_entry(task, spec, "worker", out.why), None)
         else:
-            ray.init(address=address, log_to_driver=False)
-        started = True
-    try:
-        cpus = settings.num_cpus_per_task if settings.num_cpus_per_task is not None else float(spec.planner.threads)
-        remote = ray.remote(run_task).options(num_cpus=cpus, max_retries=settings.max_retries, retry_exceptions=False)
-        spec_ref = ray.put(spec)
-        pending = {remote.remote(t, spec_ref): t for t in tasks}
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
-            for ref in done:
-                task = pending.pop(ref)
-                try:
-                    yield ray.get(ref)
-                except ray.exceptions.RayError as exc:
-                    reason = f"{type(exc).__name__}: {exc}".splitlines()[0]
-                    yield TaskResult(task.key, failed_entry(task, spec, "worker", reason), None)
-    finally:
-        if started:
-            ray.shutdown()
+            yield out

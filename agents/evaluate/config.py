@@ -80,8 +80,8 @@ class EvaluationError(ValueError):
     """Bad input to the evaluation (config, checkpoint, method selection); one line naming it."""
 
 
-MethodKind = Literal["planner", "receding", "straight_line", "hover", "random", "policy"]
-METHOD_KINDS: tuple[str, ...] = ("planner", "receding", "straight_line", "hover", "random", "policy")
+MethodKind = Literal["planner", "receding", "placement", "straight_line", "hover", "random", "policy"]
+METHOD_KINDS: tuple[str, ...] = ("planner", "receding", "placement", "straight_line", "hover", "random", "policy")
 
 
 class MethodSpec(SpecModel):
@@ -90,13 +90,15 @@ class MethodSpec(SpecModel):
     Attributes:
         name: its name in the outputs (unique in the config).
         kind: ``planner`` (full-horizon Algorithm 3, cached), ``receding`` (the receding-horizon
-            expert, cached), ``straight_line`` / ``hover`` (:mod:`baselines.heuristics`),
+            expert, cached), ``placement`` (the relay placement flight: fly to the placement the
+            search of :func:`envs.mission.placement.relay_placement` found and hold it), ``straight_line``
+            / ``hover`` (:mod:`baselines.heuristics`),
             ``random`` (seeded uniform actions), ``policy`` (learned, from checkpoints).
         checkpoint / checkpoints: ``policy`` only: one checkpoint folder, or one per training seed
             (each holds ``policy.zip`` and ``policy.json``).
         seeds: ``random`` only: the action seeds (one run each; default ``[0, 1, 2]``).
         deterministic: ``policy`` only: act with the policy's mean action (default) or sample.
-        shield: ``policy``, ``straight_line``, ``hover`` and ``random`` only: pass the actions through
+        shield: ``policy``, ``placement``, ``straight_line``, ``hover`` and ``random`` only: pass the actions through
             the safety shield (:class:`envs.safety.ShieldedPolicy`, default settings); its cost is
             part of the compute per decision.
     """

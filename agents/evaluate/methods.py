@@ -13,6 +13,9 @@ Registry (:data:`METHODS`, ``kind`` of :class:`agents.evaluate.config.MethodSpec
 - ``receding``: the receding-horizon expert (:class:`baselines.experts.RecedingHorizonExpert`),
   cached the same way (one ``.npz`` per scenario and settings), replayed; compute: the sum of its
   planner calls' wall times, one decision per call.
+- ``placement``: :class:`baselines.heuristics.PlacementFlightPolicy` (the relay placement of
+  :func:`envs.mission.placement.relay_placement`, flown to and held); its compute per episode
+  includes the placement search's wall time (``RelayPlacement.seconds``).
 - ``straight_line``, ``hover``: :class:`baselines.heuristics.StraightLineRelayPolicy`,
   :class:`baselines.heuristics.HoverPolicy`.
 - ``random``: uniform actions in ``[-1, 1]^3`` per UAV and step from ``numpy.random.default_rng(seed)``.
@@ -57,6 +60,7 @@ from agents.evaluate.config import EvaluationError, HeldoutConfig, MethodSpec
 from baselines.experts import ExpertError, make_expert, rollout
 from baselines.heuristics import (
     HoverPolicy,
+    PlacementFlightPolicy,
     RandomPolicy,
     StraightLineRelayPolicy,
     run_episode,
@@ -88,7 +92,10 @@ __all__ = [
     "make_env",
     "planner_cache_key",
     "receding_cache_key",
+    "receding_episode",
     "run_method",
+    "store_plan",
+    "store_receding",
 ]
 
 POLICY_ZIP = "policy.zip"
@@ -153,6 +160,8 @@ class MethodContext:
         config: the suite. world: the scenario's world (built once for all methods).
         reset_seed: the environment's reset seed (the task's). cache_dir: plans and rollouts.
         checkpoints: loaded checkpoints by folder (loaded once per evaluation, shared).
+        failures: method kind (``planner``, ``receding``) -> why it already failed on this
+            scenario (in :func:`agents.evaluate.backend.fill_cache`): a failed run, not run again.
     """
 
     config: HeldoutConfig
@@ -160,6 +169,7 @@ class MethodContext:
     reset_seed: int
     cache_dir: Path
     checkpoints: dict[Path, Checkpoint] = field(default_factory=dict)
+    failures: dict[str, str] = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------------------------
@@ -318,6 +328,14 @@ def cached_plan(world: World, settings: Any, cache_dir: Path, *, refresh: bool =
         except PlanError as exc:
             _damaged(d, f"is damaged ({exc})", "solving")
     p = plan(world, settings)
+    store_plan(world, settings, cache_dir, p)
+    return p, False
+
+
+def store_plan(world: World, settings: Any, cache_dir: Path, p: Plan) -> Path:
+    """Write ``p`` as the cache entry of ``world`` under ``settings`` (staged beside it, then renamed
+    into place, replacing an older entry); returns the entry's folder."""
+    d = Path(cache_dir) / planner_cache_key(world, settings)
     Path(cache_dir).mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{d.name}.partial-", dir=cache_dir))
     try:
@@ -328,7 +346,7 @@ def cached_plan(world: World, settings: Any, cache_dir: Path, *, refresh: bool =
         os.rename(staging, d)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
-    return p, False
+    return d
 
 
 _ROLLOUT_ARRAYS = ("velocities_mps", "positions_m", "r_con_m", "label_seconds")
@@ -378,14 +396,29 @@ def cached_receding(world: World, cfg: HeldoutConfig, cache_dir: Path, *,
             return _read_receding(f, world), True
         except ValueError as exc:
             _damaged(f, str(exc), "running the expert")
+    out = receding_episode(world, cfg)
+    store_receding(world, cfg, cache_dir, out)
+    return out, False
+
+
+def receding_episode(world: World, cfg: HeldoutConfig) -> dict[str, Any]:
+    """The receding-horizon expert's episode of ``world`` (the dict :func:`cached_receding` returns).
+
+    Raises:
+        baselines.experts.ExpertError: some window had no plan.
+    """
     expert = make_expert(cfg.expert, cfg.source_dir)
     r = rollout(expert, world)
-    out = {"velocities_mps": r.velocities_mps, "positions_m": r.positions_m, "r_con_m": r.r_con_m,
-           "label_seconds": np.array([rec.seconds for rec in r.labels]), "status": r.status.as_dict()}
+    return {"velocities_mps": r.velocities_mps, "positions_m": r.positions_m, "r_con_m": r.r_con_m,
+            "label_seconds": np.array([rec.seconds for rec in r.labels]), "status": r.status.as_dict()}
+
+
+def store_receding(world: World, cfg: HeldoutConfig, cache_dir: Path, out: dict[str, Any]) -> Path:
+    """Write a :func:`receding_episode` as the cache entry of ``world`` (atomically); returns the file."""
+    f = Path(cache_dir) / (receding_cache_key(world, cfg) + ".npz")
     Path(cache_dir).mkdir(parents=True, exist_ok=True)
     arrays = {k: v for k, v in out.items() if k != "status"}
-    write_atomic(f, lambda fh: np.savez(fh, status=np.array(json.dumps(out["status"])), **arrays))
-    return out, False
+    return write_atomic(f, lambda fh: np.savez(fh, status=np.array(json.dumps(out["status"])), **arrays))
 
 
 def _replay_error(run: Run, positions: np.ndarray) -> float:
@@ -449,6 +482,8 @@ def _policy_agent(ck: Checkpoint, deterministic: bool) -> Any:
 
 
 def _planner(spec: MethodSpec, ctx: MethodContext) -> list[Run]:
+    if spec.kind in ctx.failures:
+        return [Run(spec.name, spec.kind, 0, status="failed", reason=ctx.failures[spec.kind])]
     settings = ctx.config.planner.planner_settings(ctx.config.source_dir)
     refresh = False
     while True:
@@ -471,6 +506,8 @@ def _planner(spec: MethodSpec, ctx: MethodContext) -> list[Run]:
 
 
 def _receding(spec: MethodSpec, ctx: MethodContext) -> list[Run]:
+    if spec.kind in ctx.failures:
+        return [Run(spec.name, spec.kind, 0, status="failed", reason=ctx.failures[spec.kind])]
     sc = ctx.world.scenario
     names = [f"uav_{k}" for k in range(sc.n_uavs)]
     refresh = False
@@ -500,6 +537,15 @@ def _heuristic(make: Callable[[], Any]) -> Callable[[MethodSpec, MethodContext],
         return [_fly(ctx, spec, 0, make(), env)]
 
     return method
+
+
+def _placement(spec: MethodSpec, ctx: MethodContext) -> list[Run]:
+    env = make_env(ctx.world, link_mode=ctx.config.env.link_mode)
+    run = _fly(ctx, spec, 0, PlacementFlightPolicy(), env)
+    pl = ctx.world.placement
+    run.episode_compute_s += float(pl.seconds)  # the search is part of the method's work
+    run.meta.update(placement_found=bool(pl.found), placement_search_s=float(pl.seconds))
+    return [run]
 
 
 def _random(spec: MethodSpec, ctx: MethodContext) -> list[Run]:
@@ -535,6 +581,7 @@ def _policy(spec: MethodSpec, ctx: MethodContext) -> list[Run]:
 METHODS: Mapping[str, Callable[[MethodSpec, MethodContext], list[Run]]] = MappingProxyType({
     "planner": _planner,
     "receding": _receding,
+    "placement": _placement,
     "straight_line": _heuristic(StraightLineRelayPolicy),
     "hover": _heuristic(HoverPolicy),
     "random": _random,

@@ -70,7 +70,7 @@ ROW_FIELDS: tuple[str, ...] = (
     "penalty_total", "pen_area", "pen_no_fly", "pen_collision", "pen_ground", "pen_early_end",
     *(f"viol_{k}" for k in VIOLATIONS), "terminated_at", "J_random", "J_planner", "norm_score", "norm_cost",
     "decisions", "decision_p50_ms", "decision_p99_ms", "episode_compute_s", "planner_wall_s", "compute_ratio",
-    "cache_hit", "termination", "replay_error_m", "checkpoint", "shield_changed", "shield_unsafe", "overlap",
+    "chain_best_steps", "chain_bound_steps", "bound_proved", "scenario_class", "cache_hit", "termination", "replay_error_m", "checkpoint", "shield_changed", "shield_unsafe", "overlap",
 )
 """Columns of ``per_scenario.csv``."""
 
@@ -81,6 +81,9 @@ AGGREGATED_METRICS: tuple[str, ...] = (
 """Metrics of ``aggregate.csv``."""
 
 _NAN = float("nan")
+
+NORM_SCORE_TEXT = "(J_random - J) / (J_random - J_planner): 1 = the planner, 0 = random"
+"""What ``norm_score`` is, as ``table.md`` states it."""
 
 
 def terrain_name(world: World) -> str:
@@ -95,9 +98,12 @@ def run_rows(key: str, world: World, runs: Sequence[Run]) -> list[dict[str, Any]
     """One row (:data:`ROW_FIELDS`) per run of one scenario (the normalised scores are filled in
     by :func:`normalise`)."""
     sc = world.scenario
+    pl = world.placement
     rows = []
     for r in runs:
         row: dict[str, Any] = dict.fromkeys(ROW_FIELDS, _NAN)
+        row.update(chain_bound_steps=int(pl.chain_bound_steps), bound_proved=bool(pl.bound_proved),
+                   scenario_class=str(pl.scenario_class))
         row.update(scenario=key, fingerprint=scenario_fingerprint(sc), method=r.method, kind=r.kind, seed=r.seed, status=r.status, reason=r.reason,
                    n_uavs=sc.n_uavs, terrain=terrain_name(world), n_steps=sc.n_steps,
                    cache_hit=r.meta.get("cache_hit", ""), termination=r.meta.get("termination", ""),
@@ -127,8 +133,9 @@ def run_rows(key: str, world: World, runs: Sequence[Run]) -> list[dict[str, Any]
 
 
 def normalise(rows: list[dict[str, Any]], *, planner: str | None, random: str | None) -> None:
-    """Fill ``J_random``, ``J_planner``, ``norm_score``, ``norm_cost``, ``planner_wall_s`` and
-    ``compute_ratio`` of every row, per scenario, from the planner's and the random method's rows
+    """Fill ``J_random``, ``J_planner``, ``norm_score``, ``norm_cost``, ``planner_wall_s``,
+    ``compute_ratio`` and ``chain_best_steps`` (the most chain-up steps any evaluated method held
+    there, seeds averaged) of every row, per scenario, from the planner's and the random method's rows
     (their names; None: not evaluated, the scores stay NaN)."""
     by_scen: dict[str, list[dict[str, Any]]] = {}
     for r in rows:
@@ -153,6 +160,19 @@ def normalise(rows: list[dict[str, Any]], *, planner: str | None, random: str | 
             r["norm_cost"] = (c_r - (r["J_itm"] + r["penalty_total"])) / den_c if abs(den_c) > 1e-9 else _NAN
             comp = r["episode_compute_s"]
             r["compute_ratio"] = wall / comp if comp > 0 and math.isfinite(wall) else _NAN
+        best = _best_chain_steps(rs)
+        for r in rs:
+            r["chain_best_steps"] = best
+
+
+def _best_chain_steps(rs: list[dict[str, Any]]) -> float:
+    """The most chain-up steps any method held on one scenario (its seeds averaged), over the
+    successful rows ``rs`` of that scenario; NaN when none succeeded."""
+    per: dict[str, list[float]] = {}
+    for r in rs:
+        if r["status"] == "ok":
+            per.setdefault(r["method"], []).append(float(r["chain_up_steps"]))
+    return max((float(np.mean(v)) for v in per.values()), default=_NAN)
 
 
 def aggregate_rows(rows: list[dict[str, Any]], methods: Sequence[str], *, confidence: float, n_boot: int,
@@ -171,9 +191,12 @@ def aggregate_rows(rows: list[dict[str, Any]], methods: Sequence[str], *, confid
 
 def method_summary(rows: list[dict[str, Any]], method: str, planner: str | None, *, confidence: float = 0.95,
                    n_boot: int = 2000, seed: int = 0) -> dict[str, Any]:
-    """The aggregate facts of ``table.md`` for one method (see the module docstring);
-    ``chain_vs_planner_ci`` is its interval when whole scenarios are resampled
-    (:func:`agents.evaluate.stats.ratio_of_sums_interval`)."""
+    """The aggregate facts of ``table.md`` for one method (see the module docstring): its chain-up
+    steps (seeds averaged per scenario) summed and divided by the planner's on the scenarios both
+    flew (``chain_vs_planner``), by the best any method held on each scenario it flew
+    (``chain_vs_best``, ``chain_best_steps`` of the rows) and by the upper bound there
+    (``chain_vs_bound``, ``chain_bound_steps``); each ``*_ci`` is its interval when whole
+    scenarios are resampled (:func:`agents.evaluate.stats.ratio_of_sums_interval`)."""
     mine = [r for r in rows if r["method"] == method and r["status"] == "ok"]
     failures = [r for r in rows if r["method"] == method and r["status"] != "ok"]
     failed = len(failures)
@@ -186,6 +209,18 @@ def method_summary(rows: list[dict[str, Any]], method: str, planner: str | None,
     m_per = [float(np.mean(per_scen[k])) for k in common]
     p_steps, m_steps = sum(p_per), sum(m_per)
     ratio_ci = ratio_of_sums_interval(m_per, p_per, confidence=confidence, n_boot=n_boot, seed=seed)
+    first = {r["scenario"]: r for r in mine}
+    flown = list(per_scen)
+    own = [float(np.mean(per_scen[k])) for k in flown]
+    refs = {}
+    for ref in ("chain_best_steps", "chain_bound_steps"):
+        den = [float(first[k].get(ref, _NAN)) for k in flown]
+        ok = [i for i, d in enumerate(den) if math.isfinite(d)]
+        num_ok, den_ok = [own[i] for i in ok], [den[i] for i in ok]
+        total = sum(den_ok)
+        refs[ref] = (sum(num_ok) / total if total > 0 else _NAN,
+                     ratio_of_sums_interval(num_ok, den_ok, confidence=confidence, n_boot=n_boot, seed=seed),
+                     total)
     comp = [float(r["episode_compute_s"]) for r in mine if math.isfinite(float(r["episode_compute_s"]))]
     wall = sum(float(plan[k]["planner_wall_s"]) for k in common)
     m_comp = sum(float(np.mean([r["episode_compute_s"] for r in mine if r["scenario"] == k])) for k in common)
@@ -199,6 +234,12 @@ def method_summary(rows: list[dict[str, Any]], method: str, planner: str | None,
         "chain_vs_planner_ci": ratio_ci,
         "chain_steps": m_steps,
         "planner_chain_steps": p_steps,
+        "chain_vs_best": refs["chain_best_steps"][0],
+        "chain_vs_best_ci": refs["chain_best_steps"][1],
+        "best_chain_steps": refs["chain_best_steps"][2],
+        "chain_vs_bound": refs["chain_bound_steps"][0],
+        "chain_vs_bound_ci": refs["chain_bound_steps"][1],
+        "bound_chain_steps": refs["chain_bound_steps"][2],
         "violations": {k: int(sum(int(r[f"viol_{k}"]) for r in mine)) for k in VIOLATIONS},
         "compute_median_s": float(np.median(comp)) if comp else _NAN,
         "compute_ratio": wall / m_comp if m_comp > 0 else _NAN,
@@ -238,10 +279,11 @@ def table_markdown(rows: list[dict[str, Any]], aggs: list[dict[str, Any]], metho
     idx = {(a["method"], a["metric"]): a for a in aggs}
     out = [*header_lines, ""] if header_lines else []
     out += [
-        ("| method | runs (failed) | chain-up steps, of the planner's (95 % CI over scenarios) | chain-up fraction IQM [95 % CI] (over scenarios) | "
+        ("| method | runs (failed) | chain-up steps, of the planner's (95 % CI over scenarios) | of the best on each "
+         "scenario (CI) | of the upper bound (CI) | chain-up fraction IQM [95 % CI] (over scenarios) | "
          "normalised score IQM [95 % CI] (over scenarios) | violations (area / no-fly / collision / ground / crash) | "
          "compute per episode (median) | planner / compute | decision p50 / p99 |"),
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     overlap = False
     for m in methods:
@@ -253,8 +295,10 @@ def table_markdown(rows: list[dict[str, Any]], aggs: list[dict[str, Any]], metho
         "",
         "Chain-up steps under ITM, summed over the scenarios both flew (seeds averaged per scenario), as a fraction",
         "of the planner's; in parentheses its 95 % interval, in per cent, when whole scenarios are resampled (draws",
-        "in which the planner holds no chain step are left out). Normalised score (J_random - J) / (J_random - J_planner) per run: 1 = the planner,",
-        "0 = random. IQM = interquartile mean over runs (scenarios x seeds); [95 % CI] from a stratified bootstrap",
+        "in which the planner holds no chain step are left out). Of the best: the same sums over the most chain-up",
+        "steps any evaluated method held on each scenario the method flew; of the upper bound: over the bound of",
+        "envs.mission.placement (no flight holds more), each with its interval over scenarios.",
+        f"Normalised score {NORM_SCORE_TEXT} per run. IQM = interquartile mean over runs (scenarios x seeds); [95 % CI] from a stratified bootstrap",
         "(runs resampled within each scenario: the spread over training seeds, zero for a method with one run per",
         "scenario); (over scenarios): 95 % interval when whole scenarios are resampled. Violations: UAV-steps summed",
         "over runs. planner / compute: summed planner wall time over summed compute per episode on the same",
@@ -273,6 +317,14 @@ def _cell(text: str, limit: int = 160) -> str:
     return t if len(t) <= limit else t[: limit - 3] + "..."
 
 
+def _percent(x: float, ci: tuple[float, float]) -> str:
+    """A fraction as ``12.3 % (lo-hi)`` in per cent (``–`` when undefined)."""
+    if not math.isfinite(x):
+        return "–"
+    lo, hi = ci
+    return f"{100 * x:.1f} % ({100 * lo:.0f}-{100 * hi:.0f})" if math.isfinite(lo) else f"{100 * x:.1f} %"
+
+
 def _method_line(m: str, s: dict[str, Any], idx: dict[tuple[str, str], dict[str, Any]]) -> str:
     """One method's row of ``table.md`` (:func:`table_markdown`): its metrics, or, when every run
     failed, ``failed (n of n runs): reason`` and no metrics."""
@@ -280,16 +332,13 @@ def _method_line(m: str, s: dict[str, Any], idx: dict[tuple[str, str], dict[str,
     if s["runs"] == 0:
         n = s["failed"]
         why = "; ".join(s["reasons"]) or "no run"
-        return f"| {name} | failed ({n} of {n} runs): {_cell(why)} |" + " – |" * 7
+        return f"| {name} | failed ({n} of {n} runs): {_cell(why)} |" + " – |" * 9
     v = s["violations"]
-    lo, hi = s["chain_vs_planner_ci"]
-    frac = (f"{100 * s['chain_vs_planner']:.1f} % ({100 * lo:.0f}-{100 * hi:.0f})"
-            if math.isfinite(s["chain_vs_planner"]) and math.isfinite(lo) else
-            f"{100 * s['chain_vs_planner']:.1f} %" if math.isfinite(s["chain_vs_planner"]) else "–")
+    frac, best, bound = (_percent(s[k], s[f"{k}_ci"]) for k in ("chain_vs_planner", "chain_vs_best", "chain_vs_bound"))
     ratio = _ratio(s["compute_ratio"])
     dec = (f"{_fmt(s['decision_p50_ms'], 3)} / {_fmt(s['decision_p99_ms'], 3)} ms"
            if math.isfinite(s["decision_p50_ms"]) else "–")
-    return (f"| {name} | {s['runs']} ({s['failed']}) | {frac} | {_ci(idx.get((m, 'chain_up_frac')))} | "
+    return (f"| {name} | {s['runs']} ({s['failed']}) | {frac} | {best} | {bound} | {_ci(idx.get((m, 'chain_up_frac')))} | "
             f"{_ci(idx.get((m, 'norm_score')))} | {v['area']} / {v['no_fly']} / {v['collision']} / {v['ground']} / "
             f"{v['crash']} | {_time(s['compute_median_s'])} | {ratio} | {dec} |")
 

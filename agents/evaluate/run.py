@@ -7,7 +7,8 @@ checkpoint, lock ``--out`` and (for the planner and the receding-horizon expert)
 scenario once, check the suite against every training config's seeds and every checkpoint's
 training scenarios and print the report (:func:`agents.evaluate.config.check_disjoint`; an overlap
 is refused when learned methods are evaluated, unless ``allow_overlap``, which marks those rows),
-then fly every (scenario, method) pair with a tqdm bar
+compute the missing planner and receding-horizon cache entries on the backend (``--backend``,
+``--workers``: :mod:`agents.evaluate.backend`), then fly every (scenario, method) pair with a tqdm bar
 (:mod:`agents.evaluate.methods`), and write into ``--out`` as one unit
 (:class:`envs.core.fileio.RunFolder`: the previous run or the new one, never a mix; the manifest
 last): ``per_scenario.csv``, ``aggregate.csv``, ``table.md``, ``bars.png``,
@@ -26,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
+from agents.evaluate.backend import check_backend, fill_cache
 from agents.evaluate.config import (
     DisjointReport,
     EvaluationError,
@@ -109,7 +111,8 @@ def _plot_panels(cfg: Any, specs: list[Any]) -> list[str]:
 
 def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | None = None,
              methods: list[str] | None = None, max_scenarios: int | None = None, progress: bool = True,
-             stream: TextIO | None = None, allow_overlap: bool = False) -> EvaluationSummary:
+             stream: TextIO | None = None, allow_overlap: bool = False, backend: str = "process",
+             workers: int = 1) -> EvaluationSummary:
     """Run the benchmark (see the module docstring) and write its outputs into ``out``.
 
     Args:
@@ -119,6 +122,9 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
         stream: where the seed check and the table are printed (default stdout).
         allow_overlap: evaluate learned methods on held-out scenarios they (or a training config)
             were trained on, marking those rows, instead of refusing.
+        backend, workers: where the planner's and the receding-horizon expert's missing cache
+            entries are computed before the flights (:func:`agents.evaluate.backend.fill_cache`):
+            ``process`` with 1 worker (default) computes each when its scenario is flown.
 
     Raises:
         agents.evaluate.config.EvaluationError: bad config, method names or checkpoints; a held-out
@@ -132,6 +138,7 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
     specs = cfg.selected_methods(methods)
     if max_scenarios is not None and max_scenarios < 1:
         raise EvaluationError(f"--max-scenarios must be >= 1, got {max_scenarios}")
+    check_backend(backend, workers)
     out = Path(out)
     cache = Path(cache_dir) if cache_dir is not None else out.absolute().parent / "evaluate_cache"
     check_output_folder(cache, what="--cache")
@@ -150,7 +157,9 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
                 disjoint = _held_out_check(cfg, specs, scenarios, checkpoints, allow_overlap)
             for line in disjoint.lines():
                 print(line, file=stream)
-            rows = _fly(cfg, specs, tasks, scenarios, cache, checkpoints, folder.staging, progress)
+            failures = fill_cache(cfg, specs, tasks, scenarios, cache, backend=backend, workers=workers,
+                                  progress=progress)
+            rows = _fly(cfg, specs, tasks, scenarios, cache, checkpoints, folder.staging, progress, failures)
             _mark_overlaps(rows, disjoint)
             run_rec = _run_record(started)
             header = _table_header(config, tasks, specs, disjoint, run_rec)
@@ -248,9 +257,10 @@ def _load_checkpoints(cfg: HeldoutConfig, specs: list[MethodSpec]) -> dict[Path,
 
 def _fly(cfg: HeldoutConfig, specs: list[MethodSpec], tasks: list[ScenarioTask],
          scenarios: dict[str, Scenario | ScenarioError], cache: Path, checkpoints: dict[Path, Checkpoint],
-         staging: Path, progress: bool) -> list[dict[str, Any]]:
+         staging: Path, progress: bool, failures: dict[str, dict[str, str]] | None = None) -> list[dict[str, Any]]:
     """Every (scenario, method) pair flown, the rows of ``per_scenario.csv`` (normalised); the
-    trajectory figures of the first ``trajectory_plots`` scenarios written into ``staging``."""
+    trajectory figures of the first ``trajectory_plots`` scenarios written into ``staging``;
+    ``failures``: the cache entries :func:`agents.evaluate.backend.fill_cache` found no plan for."""
     panels = _plot_panels(cfg, specs)
     rows: list[dict[str, Any]] = []
     plotted = 0
@@ -268,7 +278,8 @@ def _fly(cfg: HeldoutConfig, specs: list[MethodSpec], tasks: list[ScenarioTask],
                                  "kind": m.kind, "seed": 0, "status": "failed", "reason": f"scenario: {exc}"})
                     bar.update(1)
                 continue
-            ctx = MethodContext(config=cfg, world=world, reset_seed=task.seed, cache_dir=cache, checkpoints=checkpoints)
+            ctx = MethodContext(config=cfg, world=world, reset_seed=task.seed, cache_dir=cache, checkpoints=checkpoints,
+                                failures=dict((failures or {}).get(task.key, {})))
             runs: dict[str, list[Run]] = {}
             for m in specs:
                 bar.set_postfix_str(f"{task.key} {m.name}", refresh=False)

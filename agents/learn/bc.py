@@ -21,6 +21,15 @@ validation part of :meth:`agents.demos.data.DemoDataset.split`, by scenario, nev
 early stopping when it has not improved by ``min_delta`` for ``patience`` epochs, and the weights
 of the best epoch are restored. Without validation rows (a dataset of one scenario) the training
 loss plays its part. CPU, one thread (the caller sets ``torch.set_num_threads``).
+
+Model selection (``select``). ``val_loss`` (default) keeps the epoch of the lowest validation
+loss, as above. ``rollouts`` keeps the epoch whose policy flies best: every ``select_every`` epochs
+(and at the last) the policy is flown on validation scenarios (:mod:`agents.learn.selection`:
+deterministic, behind the safety shield by default, ITM links) and scored by the chain-up steps
+it holds there; the best score wins, ties go to the lower validation loss, and ``patience``
+counts epochs since the score last improved. A low imitation loss need not mean a policy that
+flies to the relay points and holds them: one small error early in an episode compounds, and the
+loss weighs every step alike.
 """
 
 from __future__ import annotations
@@ -34,7 +43,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from agents.learn.ppo import build_ppo
 from envs.core.fileio import write_atomic
@@ -66,6 +75,20 @@ class BCConfig(SpecModel):
     split_seed: int = 0
     patience: int = Field(20, ge=1, description="epochs without a validation improvement before stopping")
     min_delta: float = Field(0.0, ge=0)
+    select: Literal["val_loss", "rollouts"] = Field(
+        "val_loss", description="keep the epoch of the lowest validation loss, or of the most chain-up steps "
+                                "when flown on validation scenarios")
+    select_every: int = Field(10, ge=1, description="select: rollouts: epochs between two rollout checks")
+    select_scenarios: int = Field(12, ge=1, description="select: rollouts: validation scenarios flown per check "
+                                                       "(the first ones of the validation part)")
+    select_shield: bool = Field(True, description="select: rollouts: fly behind the safety shield (as evaluated)")
+
+    @model_validator(mode="after")
+    def _patience_covers_a_check(self) -> BCConfig:
+        if self.select == "rollouts" and self.patience < self.select_every:
+            raise ValueError(f"patience ({self.patience}) must be at least select_every ({self.select_every}): "
+                             "it counts epochs since the rollout score last improved")
+        return self
 
 
 @dataclass
@@ -80,6 +103,9 @@ class BCHistory:
         best_epoch: the epoch whose weights were kept (0: none improved on the initial).
         stopped_early: stopped by patience before ``epochs``.
         n_train, n_val: rows.
+        selection: with ``select: rollouts``, one dict per check: ``epoch`` (0: the untrained
+            network), ``val_loss`` and the selector's result (``score``, ``chain_up_steps``, ...).
+        best_score: the kept epoch's rollout score (``-inf`` without rollouts).
     """
 
     epochs: list[dict[str, float]] = field(default_factory=list)
@@ -90,6 +116,8 @@ class BCHistory:
     stopped_early: bool = False
     n_train: int = 0
     n_val: int = 0
+    selection: list[dict[str, float]] = field(default_factory=list)
+    best_score: float = -math.inf
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -101,6 +129,8 @@ class BCHistory:
             "stopped_early": self.stopped_early,
             "n_train": self.n_train,
             "n_val": self.n_val,
+            "selection": self.selection,
+            "best_score": self.best_score,
         }
 
     @classmethod
@@ -256,6 +286,7 @@ def train_bc(
     on_epoch: Callable[[dict[str, Any]], None] | None = None,
     log: Callable[[str, float, int], None] | None = None,
     keep_initial: bool = True,
+    select: Callable[[], dict[str, float]] | None = None,
 ) -> BCHistory:
     """Fit ``policy`` (an SB3 ``ActorCriticPolicy``, changed in place) to the expert's actions.
 
@@ -273,12 +304,16 @@ def train_bc(
             starting weights are the previous round's policy, whose rows did not include the new
             labels, so the best epoch of the retraining is kept even if it is worse on the
             validation rows than the policy it started from.
+        select: with ``cfg.select == "rollouts"``, the rollout check: flies the policy as it is now
+            and returns a dict with ``score`` (higher is better; see the module docstring). None:
+            selection by the validation loss whatever ``cfg.select`` says.
 
     Returns:
         The history; ``policy`` holds the weights of the best epoch.
     """
     import torch
 
+    rollouts = select is not None and cfg.select == "rollouts"
     dev = policy.device
     to = lambda x: torch.as_tensor(np.asarray(x, dtype=np.float32), device=dev)
     o_tr, a_tr = to(train[0]), to(train[1])
@@ -299,6 +334,10 @@ def train_bc(
         hist = BCHistory(n_train=int(o_tr.shape[0]), n_val=int(o_va.shape[0]) if has_val else 0)
         hist.initial_val_loss, hist.initial_val_mse = _evaluate(policy, o_va, a_va, cfg.loss)
         hist.best_val_loss = hist.initial_val_loss if keep_initial else math.inf
+        if rollouts and keep_initial:
+            check = {"epoch": 0, "val_loss": hist.initial_val_loss, **select()}
+            hist.selection.append(check)
+            hist.best_score = float(check["score"])
         best_state, start = copy.deepcopy(policy.state_dict()), 0
     t0 = time.perf_counter() - (hist.epochs[-1]["seconds"] if hist.epochs else 0.0)
     bar = None
@@ -316,15 +355,28 @@ def train_bc(
         row = {"epoch": epoch, "train_loss": train_loss, "val_loss": v_loss, "val_mse": v_mse,
                "seconds": time.perf_counter() - t0}
         hist.epochs.append(row)
-        if v_loss < hist.best_val_loss - cfg.min_delta:
-            hist.best_val_loss, hist.best_epoch = v_loss, epoch
+        improved = False
+        if not rollouts:
+            improved = v_loss < hist.best_val_loss - cfg.min_delta
+            if improved:
+                hist.best_val_loss = v_loss
+        elif epoch % cfg.select_every == 0 or epoch == cfg.epochs:
+            check = {"epoch": epoch, "val_loss": v_loss, **select()}
+            hist.selection.append(check)
+            row["select_score"] = float(check["score"])
+            improved = (float(check["score"]), -v_loss) > (hist.best_score, -hist.best_val_loss)
+            if improved:
+                hist.best_score, hist.best_val_loss = float(check["score"]), v_loss
+        if improved:
+            hist.best_epoch = epoch
             best_state = copy.deepcopy(policy.state_dict())
             since_best = 0
         else:
             since_best += 1
         if log is not None:
-            for k in ("train_loss", "val_loss", "val_mse"):
-                log(f"bc/{k}", row[k], epoch)
+            for k in ("train_loss", "val_loss", "val_mse", "select_score"):
+                if k in row:
+                    log(f"bc/{k}", row[k], epoch)
         if bar is not None:
             bar.update(1)
             bar.set_postfix(train=f"{row['train_loss']:.4f}", val=f"{v_loss:.4f}", refresh=False)
@@ -358,7 +410,13 @@ def plot_bc_curves(history: BCHistory, path: str | Path, *, title: str = "behavi
     ax.set_ylabel("loss")
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(loc="upper left", fontsize=8)
+    if history.selection:  # model selection by rollouts: the score of every check
+        ax2 = ax.twinx()
+        ax2.plot([c["epoch"] for c in history.selection], [c["score"] for c in history.selection], "o-", color="C2",
+                 ms=3, label="rollouts on validation scenarios: chain-up steps")
+        ax2.set_ylabel("chain-up steps (rollouts)")
+        ax2.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)

@@ -53,6 +53,8 @@ class DemosSource(SpecModel):
     path: str | None = None
     config: str | None = None
     n_uavs: list[int] | None = Field(None, description="keep only these fleet sizes (None: all)")
+    terrains: list[str] | None = Field(None, description="keep only the episodes on these terrains (None: all); "
+                                                         "the unseen-terrain split trains on three of the four")
 
     @model_validator(mode="after")
     def _one(self) -> DemosSource:

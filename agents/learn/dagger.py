@@ -107,6 +107,10 @@ class DAggerReport:
             ``episodes``, ``mean_return`` (the policy's own rollouts, team reward),
             ``mean_chain_up_steps`` (judged in the env's link mode), and after retraining
             ``val_loss``.
+        label_chain_steps, label_window_steps: over the calls with a plan, the ITM-verified
+            chain-up steps of the window plans the labels come from, and the steps those windows
+            cover: how often the labeller itself holds the chain (``label_chain_fraction`` of
+            :meth:`summary`).
     """
 
     budget: int
@@ -115,6 +119,8 @@ class DAggerReport:
     recovery: int = 0
     label_seconds: list[float] = field(default_factory=list)
     rounds: list[dict[str, Any]] = field(default_factory=list)
+    label_chain_steps: int = 0
+    label_window_steps: int = 0
 
     @property
     def left(self) -> int:
@@ -127,6 +133,10 @@ class DAggerReport:
             "calls": self.calls,
             "failed": self.failed,
             "recovery_labels": self.recovery,
+            "label_chain_steps": self.label_chain_steps,
+            "label_window_steps": self.label_window_steps,
+            "label_chain_fraction": (self.label_chain_steps / self.label_window_steps
+                                     if self.label_window_steps else None),
             "seconds_per_label": {
                 "mean": float(s.mean()) if s.size else None,
                 "median": float(np.median(s)) if s.size else None,
@@ -138,7 +148,8 @@ class DAggerReport:
 
     def as_dict(self) -> dict[str, Any]:
         return {"budget": self.budget, "calls": self.calls, "failed": self.failed, "recovery": self.recovery,
-                "label_seconds": list(self.label_seconds), "rounds": list(self.rounds)}
+                "label_seconds": list(self.label_seconds), "rounds": list(self.rounds),
+                "label_chain_steps": self.label_chain_steps, "label_window_steps": self.label_window_steps}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> DAggerReport:
@@ -251,7 +262,11 @@ def _label(world: Any, info: dict[str, Any], expert: Any, cfg: DAggerConfig, rep
 
     t0 = time.perf_counter()
     try:
-        act = np.asarray(expert.label(world, ExpertState.from_info(info)).action, dtype=np.float64)
+        lab = expert.label(world, ExpertState.from_info(info))
+        act = np.asarray(lab.action, dtype=np.float64)
+        if getattr(lab, "plan", None) is not None:  # the window plan the label is the first action of
+            report.label_chain_steps += int(lab.plan.itm_chain_steps)
+            report.label_window_steps += int(lab.record.window_steps)
     except ExpertError:
         act = None
     report.label_seconds.append(time.perf_counter() - t0)

@@ -21,7 +21,9 @@ folder is refused, unless the run there failed before it checkpointed anything:
    (:meth:`agents.demos.data.DemoDataset.split`); the training part's scenarios are the run's
    training scenarios.
 2. **BC** (:mod:`agents.learn.bc`, :func:`agents.learn.stages.bc_stage`): the policy of a PPO model
-   fitted to the expert's actions; checkpoint every epoch.
+   fitted to the expert's actions; checkpoint every epoch. The epoch kept: the lowest validation
+   loss, or (``bc.select: rollouts``) the most chain-up steps when flown on the validation part's
+   scenarios (:mod:`agents.learn.selection`).
 3. **DAgger** (:mod:`agents.learn.dagger`, :func:`agents.learn.stages.dagger_stage`): rounds of rollouts
    of the current policy on the training scenarios, labelled by the receding-horizon expert within
    ``dagger.expert_budget`` calls, aggregated, retrained; checkpoint every round.
@@ -100,6 +102,7 @@ def train(cfg: LearnConfig) -> dict[str, Any]:
     try:
         # ---- demonstrations and training scenarios
         train_rows = val_rows = None
+        val_scenarios: list[Any] = []
         if cfg.demos is not None:
             train_ds, val_ds, report["demos"] = demonstrations(cfg, run)
             train_rows, val_rows = demo_rows(train_ds), demo_rows(val_ds)
@@ -108,6 +111,7 @@ def train(cfg: LearnConfig) -> dict[str, Any]:
             metas = [train_ds.load(k).meta for k in train_ds.keys]
             scenarios = [scenario_of(m) for m in metas]
             train_ids = [scenario_id(m) for m in metas]
+            val_scenarios = [scenario_of(val_ds.load(k).meta) for k in val_ds.keys]
         else:
             files = [cfg.resolve(s) for s in (cfg.rl.scenarios or [])]
             scenarios = [load_scenario(f) for f in files] or [default_scenario()]
@@ -123,7 +127,7 @@ def train(cfg: LearnConfig) -> dict[str, Any]:
                                    f"env's {obs_space.shape[0]} (terrain_lookahead_s differs?)")
         # ---- stages
         if cfg.algo in ("bc", "dagger", "bc_ppo"):
-            report["bc"] = bc_stage(cfg, run, model, train_rows, val_rows, tb)
+            report["bc"] = bc_stage(cfg, run, model, train_rows, val_rows, tb, val_scenarios)
         if cfg.algo == "dagger":
             report["dagger"] = dagger_stage(cfg, run, model, train_rows, val_rows, scenarios, dagger_expert(cfg), tb)
         if cfg.algo in ("ppo", "bc_ppo"):

@@ -314,8 +314,15 @@ def demonstrations(cfg: LearnConfig, run: TrainRun) -> tuple[Any, Any, dict[str,
     ds = DemoDataset.open(root)
     if src.n_uavs is not None:
         ds = ds.filter(n_uavs=src.n_uavs)
+    if src.terrains is not None:
+        have = sorted({e["terrain"] for e in ds.episodes})
+        unknown = [t for t in src.terrains if t not in have]
+        if unknown:
+            raise LearnConfigError(f"{root}: demos.terrains names {unknown}, which no episode flies over "
+                                   f"(the dataset's terrains: {have})")
+        ds = ds.filter(terrain=src.terrains)
     if not len(ds):
-        raise LearnConfigError(f"{root}: no successful demonstration episodes (after the n_uavs filter)")
+        raise LearnConfigError(f"{root}: no successful demonstration episodes (after the n_uavs and terrains filters)")
     versions = {e.get("obs_version", 1) for e in ds.episodes}
     if versions != {cfg.obs_version}:
         raise LearnConfigError(f"{root}: episodes of observation layout(s) {sorted(versions)}, the run's obs_version "
@@ -340,10 +347,18 @@ def demo_rows(ds: Any) -> tuple[np.ndarray, np.ndarray]:
 # --------------------------------------------------------------------------------------------
 
 
-def bc_stage(cfg: LearnConfig, run: TrainRun, model: Any, train_rows, val_rows, tb: TensorBoardLog) -> dict[str, Any]:
+def bc_stage(cfg: LearnConfig, run: TrainRun, model: Any, train_rows, val_rows, tb: TensorBoardLog,
+             val_scenarios: list[Any] | None = None) -> dict[str, Any]:
     """Behaviour cloning of ``model.policy`` (:func:`agents.learn.bc.train_bc`), resumable per epoch;
-    writes ``bc_curves.png``; returns the stage's record."""
+    writes ``bc_curves.png``; returns the stage's record. With ``bc.select: rollouts`` the epoch
+    kept is chosen by flying the first ``bc.select_scenarios`` of ``val_scenarios`` (the
+    validation part's scenarios; :class:`agents.learn.selection.RolloutSelector`).
+
+    Raises:
+        LearnConfigError: ``bc.select: rollouts`` without validation scenarios.
+    """
     from agents.learn.bc import BCHistory, check_bc_resume, plot_bc_curves, train_bc
+    from agents.learn.selection import RolloutSelector
 
     final = run.ckpt / "bc_final.pt"
     path = run.ckpt / "bc.pt"
@@ -354,9 +369,20 @@ def bc_stage(cfg: LearnConfig, run: TrainRun, model: Any, train_rows, val_rows, 
         return rec
     resume = load_checkpoint(path, lambda st: check_bc_resume(model.policy, st),
                              remedy="delete it to restart behaviour cloning from epoch 0") if path.exists() else None
+    selector = None
+    if cfg.bc.select == "rollouts":
+        if not val_scenarios:
+            raise LearnConfigError("bc.select: rollouts needs validation scenarios (bc.val_fraction > 0 and a "
+                                   "dataset of more than one scenario)")
+        selector = RolloutSelector(model, val_scenarios[: cfg.bc.select_scenarios], cfg.env_kwargs(),
+                                   shield=cfg.bc.select_shield)
     t0 = time.perf_counter()
-    hist: BCHistory = train_bc(model.policy, train_rows, val_rows, cfg.bc, seed=cfg.seed, progress=cfg.progress,
-                               resume=resume, on_epoch=lambda st: torch_save(path, st), log=tb)
+    try:
+        hist: BCHistory = train_bc(model.policy, train_rows, val_rows, cfg.bc, seed=cfg.seed, progress=cfg.progress,
+                                   resume=resume, on_epoch=lambda st: torch_save(path, st), log=tb, select=selector)
+    finally:
+        if selector is not None:
+            selector.close()
     torch_save(final, model.policy.state_dict())
     plot_bc_curves(hist, run.out / "bc_curves.png", title=f"behaviour cloning ({cfg.bc.loss}), seed {cfg.seed}")
     rec = {**hist.as_dict(), "resumed_from_epoch": int(resume["epoch"]) if resume else 0,
