@@ -151,3 +151,14 @@ def test_placement_method_flies_the_placement_and_counts_its_search(tmp_path):
         assert r["bound_proved"] == pl.bound_proved
         assert r["chain_up_steps"] <= r["chain_bound_steps"] or not r["bound_proved"]
         assert math.isfinite(r["chain_best_steps"]) and r["chain_best_steps"] >= r["chain_up_steps"]
+
+
+def test_scenarios_are_sampled_on_the_workers_as_in_one_process():
+    from agents.evaluate.run import _build_scenarios
+    from envs.scenario.model import scenario_fingerprint
+
+    tasks = [t for t in load_heldout_config(CONFIGS / "heldout.yaml").tasks() if t.source == "sampled"][:3]
+    serial = _build_scenarios(tasks)
+    parallel = _build_scenarios(tasks, workers=2)
+    assert list(parallel) == [t.key for t in tasks]   # in the suite's order, whatever order they finished in
+    assert [scenario_fingerprint(parallel[k]) for k in parallel] == [scenario_fingerprint(serial[k]) for k in serial]

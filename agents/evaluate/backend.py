@@ -53,10 +53,13 @@ MAX_RETRIES = 2
 
 @dataclass(frozen=True)
 class CacheJob:
-    """One cache entry to compute: ``kind`` (``planner`` or ``receding``) on ``task``'s scenario."""
+    """One cache entry to compute: ``kind`` (``planner`` or ``receding``) on ``task``'s scenario
+    (``scenario``: the one already built, sent to the worker so that it is not sampled again; a
+    relay-task draw takes seconds)."""
 
     task: ScenarioTask
     kind: Literal["planner", "receding"]
+    scenario: Scenario | None = None
 
     @property
     def name(self) -> str:
@@ -96,19 +99,19 @@ def cache_jobs(cfg: HeldoutConfig, specs: list[MethodSpec], tasks: list[Scenario
         if not isinstance(sc, Scenario):
             continue
         world = World(sc)
-        jobs += [CacheJob(task, k) for k in kinds if not _entry_exists(k, world, cfg, cache, settings)]
+        jobs += [CacheJob(task, k, sc) for k in kinds if not _entry_exists(k, world, cfg, cache, settings)]
     return jobs
 
 
 def compute_entry(job: CacheJob, cfg: HeldoutConfig) -> CacheResult:
-    """Compute one entry (in a worker): build the scenario, run the planner or the expert. A
-    scenario with no plan is a ``failure``, not an exception."""
+    """Compute one entry (in a worker): the scenario (the job's, else built from its task), then the
+    planner or the expert. A scenario with no plan is a ``failure``, not an exception."""
     from agents.suites import build_scenario
     from baselines.experts import ExpertError
     from baselines.planner import NoPlanError, plan
 
     t0 = time.perf_counter()
-    world = World(build_scenario(job.task))
+    world = World(job.scenario if job.scenario is not None else build_scenario(job.task))
     out = CacheResult(job)
     try:
         if job.kind == "planner":

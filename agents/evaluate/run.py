@@ -153,7 +153,8 @@ def evaluate(config: str | Path, out: str | Path, *, cache_dir: str | Path | Non
             assert folder.staging is not None
             scenarios: dict[str, Scenario | ScenarioError] = {}
             for source in ("file", "sampled"):  # files first: they take no sampling, so an overlap is refused early
-                scenarios.update(_build_scenarios([t for t in tasks if t.source == source]))
+                scenarios.update(_build_scenarios([t for t in tasks if t.source == source], workers=workers,
+                                                  progress=progress))
                 disjoint = _held_out_check(cfg, specs, scenarios, checkpoints, allow_overlap)
             for line in disjoint.lines():
                 print(line, file=stream)
@@ -198,16 +199,31 @@ def folder_lock(folder: Path, lock_file: Path, *, what: str) -> FolderLock:
                       message=f"{what} {folder}: another skyrelay evaluate run is using this folder")
 
 
-def _build_scenarios(tasks: list[ScenarioTask]) -> dict[str, Scenario | ScenarioError]:
+def _build_one(task: ScenarioTask, _shared: Any = None) -> Scenario | ScenarioError:
+    try:
+        return build_scenario(task)
+    except ScenarioError as exc:
+        return exc
+
+
+def _build_scenarios(tasks: list[ScenarioTask], *, workers: int = 1,
+                     progress: bool = False) -> dict[str, Scenario | ScenarioError]:
     """Every task's scenario (built once, for the held-out check and the flights), or the error
-    that refused it."""
+    that refused it; on ``workers`` processes when more than one (a relay-task draw samples and
+    searches placements until one poses the task: seconds each)."""
+    if workers <= 1 or len(tasks) <= 1:
+        return {t.key: _build_one(t) for t in tasks}
+    from tqdm import tqdm
+
+    from agents.scaleout import Lost, pool_map
+
     out: dict[str, Scenario | ScenarioError] = {}
-    for task in tasks:
-        try:
-            out[task.key] = build_scenario(task)
-        except ScenarioError as exc:
-            out[task.key] = exc
-    return out
+    with tqdm(total=len(tasks), desc="scenarios", unit="scenario", file=sys.stderr, dynamic_ncols=True,
+              disable=not progress) as bar:
+        for task, res in pool_map(_build_one, tasks, None, workers=workers, max_retries=1, key=lambda t: t.key):
+            out[task.key] = ScenarioError(f"worker lost while sampling: {res.why}") if isinstance(res, Lost) else res
+            bar.update(1)
+    return {t.key: out[t.key] for t in tasks}
 
 
 def _held_out_check(cfg: HeldoutConfig, specs: list[MethodSpec], scenarios: dict[str, Scenario | ScenarioError],
