@@ -8,7 +8,6 @@ import math
 from pathlib import Path
 
 import pytest
-import yaml
 
 import agents.evaluate.backend as eb
 import agents.evaluate.methods as em
@@ -19,20 +18,7 @@ from agents.evaluate.run import evaluate
 from agents.suites import build_scenario
 from baselines.plan import Plan
 
-ROOT = Path(__file__).resolve().parents[1]
-CONFIGS = ROOT / "configs"
-TINY = CONFIGS / "heldout_tiny.yaml"
-
-
-def _config(tmp_path: Path, methods: list[dict]) -> Path:
-    data = yaml.safe_load(TINY.read_text())
-    data["scenarios"]["files"][0]["path"] = str(CONFIGS / "paper.yaml")
-    data["planner"]["settings"] = data["expert"]["planner"] = str(CONFIGS / "planner.yaml")
-    data["methods"] = methods
-    data["training_configs"] = [str(CONFIGS / "demos*.yaml"), str(CONFIGS / "planner_suite.yaml")]
-    p = tmp_path / "heldout_test.yaml"
-    p.write_text(yaml.safe_dump(data, sort_keys=False))
-    return p
+from test_evaluate_cmd import CONFIGS, _tiny_config as _config
 
 
 PLANNER_AND_RECEDING = [{"name": "planner", "kind": "planner"}, {"name": "receding", "kind": "receding"}]

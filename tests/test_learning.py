@@ -514,6 +514,31 @@ def test_end_to_end_demos_bc_dagger_then_ppo_from_bc(tmp_path, capsys):
     assert main(["train", str(p)]) == 2
     assert "another config" in capsys.readouterr().err
 
+    # BC on one terrain of the same demonstrations, the epoch kept by rollouts on the validation scenario
+    from agents.demos.format import read_manifest
+
+    eps = read_manifest(out / "demos")
+    terrains = sorted({e["terrain"] for e in eps})
+    bc = {"algo": "bc", "output_dir": str(tmp_path / "bc_sel"), "demos": {"path": str(out / "demos"), "terrains": ["N00X000_nowhere"]},
+          "ppo": net, "bc": {"epochs": 4, "batch_size": 8, "val_fraction": 0.5, "select": "rollouts", "select_every": 2,
+                             "patience": 4, "select_scenarios": 1},
+          "eval": {"seeds": [0], "max_train_scenarios": 1, "random_baseline": False}, "progress": False}
+    p = tmp_path / "bc_sel.yaml"
+    p.write_text(yaml.safe_dump(bc))
+    assert main(["train", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert "demos.terrains names ['N00X000_nowhere'], which no episode flies over" in err and terrains[0] in err
+    assert not (tmp_path / "bc_sel").exists() or not (tmp_path / "bc_sel" / "policy.zip").exists()
+    bc["demos"]["terrains"] = terrains   # every terrain: both scenarios, one of them validates
+    bc["output_dir"] = str(tmp_path / "bc_sel2")
+    p.write_text(yaml.safe_dump(bc))
+    assert main(["train", str(p)]) == 0
+    rep = json.loads((tmp_path / "bc_sel2" / "report.json").read_text())
+    assert [c["epoch"] for c in rep["bc"]["selection"]] == [0, 2, 4]
+    assert rep["bc"]["best_score"] == max(c["score"] for c in rep["bc"]["selection"])
+    assert rep["demos"]["train_episodes"] == 1 and rep["demos"]["val_episodes"] == 1
+    assert (tmp_path / "bc_sel2" / "bc_curves.png").is_file()
+
 
 def test_a_killed_ppo_run_resumes_from_its_checkpoint(tmp_path):
     cfg = {"algo": "ppo", "output_dir": str(tmp_path / "run"), "link_mode": "proxy",

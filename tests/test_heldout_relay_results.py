@@ -1,0 +1,62 @@
+"""The shipped held-out relay table (bench/results/heldout_relay/): its per-run rows, scored again by
+agents.evaluate.report, rank the trivial methods below the planner, and the sanity target holds on
+every relay scenario."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import pytest
+
+from agents.evaluate.report import aggregate_rows, method_summary, normalise
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "bench" / "results" / "heldout_relay"
+NUMERIC = ("J_itm", "penalty_total", "chain_up_steps", "chain_up_frac", "episode_compute_s", "planner_wall_s",
+           "chain_bound_steps", "norm_score", "norm_cost", "decision_p50_ms", "decision_p99_ms",
+           "viol_area", "viol_no_fly", "viol_collision", "viol_ground", "viol_crash", "n_steps")
+
+
+def _rows() -> list[dict]:
+    path = RESULTS / "per_scenario.csv"
+    if not path.is_file():
+        pytest.fail(f"{path} is not shipped")
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    for r in rows:
+        for k in NUMERIC:
+            r[k] = float(r[k]) if r.get(k) not in (None, "") else math.nan
+    return rows
+
+
+def test_the_metrics_rank_hover_and_random_clearly_below_the_planner():
+    rows = _rows()
+    normalise(rows, planner="planner", random="random")   # the scores again, from J and the steps
+    aggs = {(a["method"], a["metric"]): a for a in aggregate_rows(rows, ["planner", "hover", "random"],
+                                                                  confidence=0.95, n_boot=500, seed=0)}
+    planner = method_summary(rows, "planner", "planner", n_boot=200)
+    assert planner["runs"] >= 49 and planner["failed"] == 0
+    for trivial in ("hover", "random"):
+        s = method_summary(rows, trivial, "planner", n_boot=200)
+        # chain-up steps: a small fraction of the planner's and of the best
+        assert s["chain_vs_planner"] < 0.25 and s["chain_vs_best"] < 0.25, (trivial, s["chain_vs_planner"])
+        # the chain-up fraction's and the normalised score's IQM: clearly below the planner's, with
+        # the upper end of the interval over scenarios below the planner's IQM
+        for metric in ("chain_up_frac", "norm_score"):
+            mine, ref = aggs[(trivial, metric)], aggs[("planner", metric)]
+            assert mine["iqm"] < ref["iqm"] - 0.3, (trivial, metric, mine["iqm"], ref["iqm"])
+
+
+def test_sanity_on_every_relay_scenario_the_planner_holds_at_least_hover_and_random():
+    rows = _rows()
+    per = {}
+    for r in rows:
+        if r["status"] == "ok":
+            per.setdefault(r["scenario"], {}).setdefault(r["method"], []).append(r["chain_up_steps"])
+    relay = [k for k in per if not k.startswith("file-")]
+    assert len(relay) == 48
+    for k in relay:
+        p = per[k]["planner"][0]
+        assert p >= max(per[k]["hover"]) and p >= max(per[k]["random"]), (k, per[k])
