@@ -346,7 +346,7 @@ def test_a_method_whose_every_run_fails_says_so_and_the_exit_code_is_1(tiny, tmp
     table = (out / "table.md").read_text()
     bc = next(ln for ln in table.splitlines() if ln.startswith("| bc |"))
     assert bc.startswith(f"| bc | failed (2 of 2 runs): checkpoint k3 expects observations of shape ({d + 3},)")
-    assert "0 / 0 / 0 / 0 / 0" not in bc and "0.0" not in bc and bc.count("| – ") == 7
+    assert "0 / 0 / 0 / 0 / 0" not in bc and "0.0" not in bc and bc.count("| – ") == 9
     hover = next(ln for ln in table.splitlines() if ln.startswith("| hover |"))
     assert hover.startswith("| hover | 2 (0) |")
     assert table.splitlines()[-1].endswith("| failed |")   # no chain-step total for bc
