@@ -60,3 +60,22 @@ def test_sanity_on_every_relay_scenario_the_planner_holds_at_least_hover_and_ran
     for k in relay:
         p = per[k]["planner"][0]
         assert p >= max(per[k]["hover"]) and p >= max(per[k]["random"]), (k, per[k])
+
+
+def test_the_shipped_cache_reproduces_the_first_scenarios_runs(tmp_path):
+    import shutil
+
+    from agents.evaluate.run import evaluate
+
+    cache = tmp_path / "cache"
+    shutil.copytree(ROOT / "bench" / "results" / "heldout_relay_cache", cache)
+    res = evaluate(ROOT / "configs" / "heldout_relay.yaml", tmp_path / "out", cache_dir=cache, max_scenarios=2,
+                   methods=["planner", "placement", "hover", "random"], progress=False)
+    shipped = {(r["scenario"], r["method"], r["seed"]): r for r in _rows()}
+    assert len(res.rows) == 2 * 6
+    for r in res.rows:
+        s = shipped[(r["scenario"], r["method"], str(r["seed"]))]
+        assert r["status"] == "ok" and (r["method"] != "planner" or r["cache_hit"] is True)
+        assert r["J_itm"] == pytest.approx(s["J_itm"], rel=1e-9, abs=1e-6), r["method"]
+        assert r["chain_up_steps"] == s["chain_up_steps"] and r["penalty_total"] == pytest.approx(s["penalty_total"])
+        assert r["chain_bound_steps"] == s["chain_bound_steps"]
