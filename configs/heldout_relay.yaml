@@ -38,6 +38,14 @@ methods:
   - {name: hover, kind: hover}
   - {name: random, kind: random, seeds: [0, 1, 2]}
   - {name: straight_line_shield, kind: straight_line, shield: true}
+  # the relay policies (configs/bc_relay.yaml, dagger_relay.yaml, bc_ppo_relay.yaml), each with --seed 0, 1, 2,
+  # flown without and with the safety shield (envs/safety.py)
+  - {name: bc, kind: policy, checkpoints: [../agents/data/checkpoints/relay/bc_relay_s0, ../agents/data/checkpoints/relay/bc_relay_s1, ../agents/data/checkpoints/relay/bc_relay_s2]}
+  - {name: dagger, kind: policy, checkpoints: [../agents/data/checkpoints/relay/dagger_relay_s0, ../agents/data/checkpoints/relay/dagger_relay_s1, ../agents/data/checkpoints/relay/dagger_relay_s2]}
+  - {name: bc_ppo, kind: policy, checkpoints: [../agents/data/checkpoints/relay/bc_ppo_relay_s0, ../agents/data/checkpoints/relay/bc_ppo_relay_s1, ../agents/data/checkpoints/relay/bc_ppo_relay_s2]}
+  - {name: bc_shield, kind: policy, shield: true, checkpoints: [../agents/data/checkpoints/relay/bc_relay_s0, ../agents/data/checkpoints/relay/bc_relay_s1, ../agents/data/checkpoints/relay/bc_relay_s2]}
+  - {name: dagger_shield, kind: policy, shield: true, checkpoints: [../agents/data/checkpoints/relay/dagger_relay_s0, ../agents/data/checkpoints/relay/dagger_relay_s1, ../agents/data/checkpoints/relay/dagger_relay_s2]}
+  - {name: bc_ppo_shield, kind: policy, shield: true, checkpoints: [../agents/data/checkpoints/relay/bc_ppo_relay_s0, ../agents/data/checkpoints/relay/bc_ppo_relay_s1, ../agents/data/checkpoints/relay/bc_ppo_relay_s2]}
 env: {link_mode: itm}
 stats: {confidence: 0.95, n_boot: 2000, seed: 0}
 trajectory_plots: 4

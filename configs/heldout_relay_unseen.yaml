@@ -14,6 +14,10 @@ methods:
   - {name: straight_line, kind: straight_line}
   - {name: hover, kind: hover}
   - {name: random, kind: random, seeds: [0, 1, 2]}
+  # BC trained without White Mountains (configs/bc_relay_unseen.yaml), and on all four terrains (configs/bc_relay.yaml)
+  - {name: bc_unseen_shield, kind: policy, shield: true, checkpoints: [../agents/data/checkpoints/relay/bc_relay_unseen_s0, ../agents/data/checkpoints/relay/bc_relay_unseen_s1, ../agents/data/checkpoints/relay/bc_relay_unseen_s2]}
+  - {name: bc_shield, kind: policy, shield: true, checkpoints: [../agents/data/checkpoints/relay/bc_relay_s0, ../agents/data/checkpoints/relay/bc_relay_s1, ../agents/data/checkpoints/relay/bc_relay_s2]}
+  - {name: dagger_shield, kind: policy, shield: true, checkpoints: [../agents/data/checkpoints/relay/dagger_relay_s0, ../agents/data/checkpoints/relay/dagger_relay_s1, ../agents/data/checkpoints/relay/dagger_relay_s2]}
 env: {link_mode: itm}
 stats: {confidence: 0.95, n_boot: 2000, seed: 0}
 trajectory_plots: 2

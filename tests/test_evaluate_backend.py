@@ -132,7 +132,8 @@ def test_placement_method_flies_the_placement_and_counts_its_search(tmp_path):
 
     for task, r in zip(c.tasks(), rows):
         pl = World(build_scenario(task)).placement
-        assert r["episode_compute_s"] >= pl.seconds * 0.5   # the search's wall time is part of the work
+        assert r["placement_search_s"] > 0.0
+        assert r["episode_compute_s"] > r["placement_search_s"]   # the search's wall time is part of the work
         assert r["chain_bound_steps"] == pl.chain_bound_steps and r["scenario_class"] == pl.scenario_class
         assert r["bound_proved"] == pl.bound_proved
         assert r["chain_up_steps"] <= r["chain_bound_steps"] or not r["bound_proved"]

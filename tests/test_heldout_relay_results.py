@@ -70,12 +70,30 @@ def test_the_shipped_cache_reproduces_the_first_scenarios_runs(tmp_path):
     cache = tmp_path / "cache"
     shutil.copytree(ROOT / "bench" / "results" / "heldout_relay_cache", cache)
     res = evaluate(ROOT / "configs" / "heldout_relay.yaml", tmp_path / "out", cache_dir=cache, max_scenarios=2,
-                   methods=["planner", "placement", "hover", "random"], progress=False)
+                   methods=["planner", "placement", "hover", "random", "bc_ppo_shield"], progress=False)
     shipped = {(r["scenario"], r["method"], r["seed"]): r for r in _rows()}
-    assert len(res.rows) == 2 * 6
+    assert len(res.rows) == 2 * (6 + 3)   # bc_ppo_shield: the three shipped checkpoints
     for r in res.rows:
         s = shipped[(r["scenario"], r["method"], str(r["seed"]))]
         assert r["status"] == "ok" and (r["method"] != "planner" or r["cache_hit"] is True)
         assert r["J_itm"] == pytest.approx(s["J_itm"], rel=1e-9, abs=1e-6), r["method"]
         assert r["chain_up_steps"] == s["chain_up_steps"] and r["penalty_total"] == pytest.approx(s["penalty_total"])
         assert r["chain_bound_steps"] == s["chain_bound_steps"]
+
+
+LEARNED = ("bc", "dagger", "bc_ppo")
+
+
+def test_the_learned_rows_are_every_checkpoint_on_every_scenario_and_the_shield_keeps_them_safe():
+    rows = _rows()
+    for name in LEARNED:
+        for shielded in (False, True):
+            m = name + ("_shield" if shielded else "")
+            mine = [r for r in rows if r["method"] == m]
+            assert len(mine) == 49 * 3 and all(r["status"] == "ok" for r in mine), m
+            assert len({r["checkpoint"] for r in mine}) == 3, m
+            if shielded:
+                # the safety target: no collision, no-fly or ground violation behind the shield
+                assert sum(r["viol_collision"] + r["viol_no_fly"] + r["viol_ground"] for r in mine) == 0, m
+                s = method_summary(rows, m, "planner", n_boot=200)
+                assert s["compute_ratio"] >= 1000, (m, s["compute_ratio"])   # the compute target

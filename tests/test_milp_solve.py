@@ -151,8 +151,11 @@ def test_tiny_time_limit_is_never_optimal(solver):
     assert sol.status in ("no_solution", "feasible"), (sol.status, sol.message)
     if sol.status == "no_solution":
         assert sol.positions_m is None and sol.objective is None
-    # with the constructive start there is always an incumbent, reported with its gap
-    sol2 = solve(m, SolverOptions(solver=solver, time_limit_s=1.0), warm_start=constructive_start(hard))
+    # with the constructive start there is always an incumbent, reported with its gap; the bundled
+    # CBC reads the start after its own preprocessing, which on a loaded machine can take most of a
+    # second, so it gets 3 s (still far from proving this instance optimal)
+    limit_s = 3.0 if solver == "CBC" else 1.0
+    sol2 = solve(m, SolverOptions(solver=solver, time_limit_s=limit_s), warm_start=constructive_start(hard))
     if solver == "CBC" and sol2.status == "error":
         # the bundled CBC sometimes writes an infeasible point when its postsolve fails at a time
         # limit, or exits abnormally when stopped there (seen in a fresh-clone CI run under load:

@@ -1,5 +1,6 @@
-"""The shipped headline checkpoints (agents/data/checkpoints/): they load as package data, fly the
-environment they were trained for, and configs/heldout.yaml names exactly them."""
+"""The shipped checkpoints: the any-task suite's (agents/data/checkpoints/) and the relay policies
+(agents/data/checkpoints/relay/) load as package data, fly the environment they were trained for,
+and configs/heldout.yaml and configs/heldout_relay.yaml name exactly them."""
 
 from __future__ import annotations
 
@@ -15,7 +16,11 @@ from envs.relay_env import parallel_env
 
 ROOT = Path(__file__).resolve().parents[1]
 CKPT = Path(str(files("agents.data") / "checkpoints"))
-NAMES = sorted(p.name for p in CKPT.iterdir() if p.is_dir())
+NAMES = sorted(p.name for p in CKPT.iterdir() if p.is_dir() and p.name != "relay")
+RELAY = CKPT / "relay"
+RELAY_NAMES = sorted(p.name for p in RELAY.iterdir() if p.is_dir())
+RELAY_ALGO = {"bc_relay": ("bc", 241), "dagger_relay": ("dagger", 241), "bc_ppo_relay": ("bc_ppo", 241),
+              "bc_relay_unseen": ("bc", 181)}  # name -> (algo, training scenarios of the relay set)
 ALGO = {"bc": "bc", "dagger": "dagger", "dagger_sr": "dagger", "bc_ppo": "bc_ppo", "ppo": "ppo"}  # name -> algo
 
 
@@ -96,3 +101,31 @@ def test_the_shield_keeps_a_shipped_policy_clear_on_a_sampled_four_uav_scenario(
     assert env.world.scenario.n_uavs == 4 and res.score.n_steps == 50
     assert sum(res.score.violation_counts.values()) == 0 and pilot.n_unsafe == 0
     assert pilot.n_changed > 0  # the shield did act
+
+
+def test_the_relay_checkpoints_ship_and_fly_their_env():
+    assert RELAY_NAMES == sorted(f"{a}_s{s}" for a in RELAY_ALGO for s in range(3))
+    for name in RELAY_NAMES:
+        agent = PolicyAgent.load(RELAY / name)
+        algo, n_train = RELAY_ALGO[name.rsplit("_s", 1)[0]]
+        assert agent.meta["algo"] == algo and agent.meta["obs_version"] == 2
+        assert agent.meta["config"]["demos"]["path"] == "../datasets/demos_relay"
+        assert len(agent.meta["train_scenarios"]) == n_train
+        terrains = {t["terrain"] for t in agent.meta["train_scenarios"]}
+        assert ("N44W072_white_mountains" in terrains) == (not name.startswith("bc_relay_unseen")), name
+        env = parallel_env(**{**agent.env_kwargs, "link_mode": "proxy", "itm_diagnostics": False})
+        obs, infos = env.reset(seed=0)
+        agent.reset(env)
+        act = agent.act(obs, infos)
+        assert set(act) == set(env.agents) and all(np.all(np.abs(a) <= 1.0) for a in act.values())
+
+
+def test_the_relay_suites_name_the_shipped_relay_checkpoints():
+    named = set()
+    for suite in ("heldout_relay.yaml", "heldout_relay_unseen.yaml"):
+        cfg = yaml.safe_load((ROOT / "configs" / suite).read_text())
+        for m in cfg["methods"]:
+            for c in m.get("checkpoints", []):
+                assert (ROOT / "configs" / c).resolve() == (RELAY / Path(c).name).resolve(), (suite, c)
+                named.add(Path(c).name)
+    assert sorted(named) == RELAY_NAMES

@@ -70,7 +70,7 @@ ROW_FIELDS: tuple[str, ...] = (
     "penalty_total", "pen_area", "pen_no_fly", "pen_collision", "pen_ground", "pen_early_end",
     *(f"viol_{k}" for k in VIOLATIONS), "terminated_at", "J_random", "J_planner", "norm_score", "norm_cost",
     "decisions", "decision_p50_ms", "decision_p99_ms", "episode_compute_s", "planner_wall_s", "compute_ratio",
-    "chain_best_steps", "chain_bound_steps", "bound_proved", "scenario_class", "cache_hit", "termination", "replay_error_m", "checkpoint", "shield_changed", "shield_unsafe", "overlap",
+    "chain_best_steps", "chain_bound_steps", "bound_proved", "scenario_class", "placement_search_s", "cache_hit", "termination", "replay_error_m", "checkpoint", "shield_changed", "shield_unsafe", "overlap",
 )
 """Columns of ``per_scenario.csv``."""
 
@@ -103,7 +103,7 @@ def run_rows(key: str, world: World, runs: Sequence[Run]) -> list[dict[str, Any]
     for r in runs:
         row: dict[str, Any] = dict.fromkeys(ROW_FIELDS, _NAN)
         row.update(chain_bound_steps=int(pl.chain_bound_steps), bound_proved=bool(pl.bound_proved),
-                   scenario_class=str(pl.scenario_class))
+                   scenario_class=str(pl.scenario_class), placement_search_s=float(pl.seconds))
         row.update(scenario=key, fingerprint=scenario_fingerprint(sc), method=r.method, kind=r.kind, seed=r.seed, status=r.status, reason=r.reason,
                    n_uavs=sc.n_uavs, terrain=terrain_name(world), n_steps=sc.n_steps,
                    cache_hit=r.meta.get("cache_hit", ""), termination=r.meta.get("termination", ""),
