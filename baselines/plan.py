@@ -90,6 +90,11 @@ class IterationRecord:
         build_time_s, solve_time_s, itm_time_s: wall times (s) of the model build with its warm
             start, the solve and the ITM check; ``start_time_s``: the part of ``build_time_s``
             spent finding the warm start (constructive plan, carry-over of the previous plan).
+        solver_own_s, first_incumbent_s, incumbent_s: the solver's own solving time (s; the
+            rest of ``solve_time_s`` is handing the model to it and reading the answer back), and
+            the times from its start to its first incumbent and to the one it returned (SCIP
+            only; None elsewhere). ``warm_start_accepted``: whether the solver kept the warm
+            start as an incumbent (None: no start, or not known for this solver).
         cost_solver: the solver's J terms (drag, acceleration, gravity, chain, total).
         j_itm, j_proxy: J recomputed from the trajectory with the chain judged by ITM / by the
             distance proxy at these radii.
@@ -133,6 +138,10 @@ class IterationRecord:
     solve_time_s: float = 0.0
     itm_time_s: float = 0.0
     start_time_s: float = 0.0
+    solver_own_s: float | None = None
+    first_incumbent_s: float | None = None
+    incumbent_s: float | None = None
+    warm_start_accepted: bool | None = None
     cost_solver: dict[str, float] = field(default_factory=dict)
     j_itm: float | None = None
     j_proxy: float | None = None

@@ -29,14 +29,14 @@ scenarios:
 # The reference: the full-horizon planner with the budget of the demonstrations' expert
 # (configs/demos_reference.yaml: 10 s solves, no new solve after 60 s; the shipped settings allow
 # 30 s and 300 s). `overrides: {}` benchmarks against the shipped settings instead.
-planner: {settings: planner.yaml, overrides: {time_limit_s: 10.0, total_time_limit_s: 60.0, carry_over_s: 3.0}}
+planner: {settings: planner.yaml, overrides: {time_limit_s: 10.0, total_time_limit_s: 60.0, carry_over_s: 3.0, solve_limits: {enabled: false}}}
 expert:                     # the receding-horizon expert (as configs/demos.yaml)
   kind: receding_horizon
   horizon_steps: 10
   execute_steps: 5
   carry_radii: true
   planner: planner.yaml
-  planner_overrides: {time_limit_s: 10.0, max_iterations: 8, total_time_limit_s: 60.0}
+  planner_overrides: {time_limit_s: 10.0, max_iterations: 8, total_time_limit_s: 60.0, solve_limits: {enabled: false}}
 methods:
   - {name: planner, kind: planner}
   - {name: receding, kind: receding}

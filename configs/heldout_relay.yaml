@@ -23,14 +23,14 @@ scenarios:
   files:
     - {path: paper.yaml, name: paper, seed: 0}
 # The reference: the full-horizon planner with the budget of the demonstrations' expert.
-planner: {settings: planner.yaml, overrides: {time_limit_s: 10.0, total_time_limit_s: 60.0, carry_over_s: 3.0}}
+planner: {settings: planner.yaml, overrides: {time_limit_s: 10.0, total_time_limit_s: 60.0, carry_over_s: 3.0, solve_limits: {enabled: false}}}
 expert:
   kind: receding_horizon
   horizon_steps: 10
   execute_steps: 5
   carry_radii: true
   planner: planner.yaml
-  planner_overrides: {time_limit_s: 10.0, max_iterations: 8, total_time_limit_s: 60.0}
+  planner_overrides: {time_limit_s: 10.0, max_iterations: 8, total_time_limit_s: 60.0, solve_limits: {enabled: false}}
 methods:
   - {name: planner, kind: planner}
   - {name: placement, kind: placement}

@@ -262,3 +262,31 @@ def test_tightened_instance():
     np.testing.assert_array_equal(t.p0_m, inst.p0_m)
     with pytest.raises(ValueError, match="margin_m"):
         inst.tightened(-1.0)
+
+
+def test_locate_finds_the_containing_triangle_of_every_point_and_prefers_allowed_ones(inst):
+    from baselines.milp.model import _locate
+
+    tin = inst.tin_data
+    rng = np.random.default_rng(3)
+    v = tin.vertices_m[:, :2]
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    xy = rng.uniform(lo, hi, size=(200, 2))
+    n_t = tin.triangles.shape[0]
+    t, w = _locate(tin, xy, np.ones((xy.shape[0], n_t), dtype=bool))
+    assert np.all(t >= 0) and np.allclose(w.sum(axis=1), 1.0) and np.all(w >= 0)
+    corners = v[tin.triangles[t]]  # (M, 3, 2)
+    assert np.allclose(np.einsum("mk,mkd->md", w, corners), xy, atol=1e-6)   # the weights give the point back
+    # brute force: no triangle holds the point with a larger smallest weight
+    for m in range(0, 200, 17):
+        best = -np.inf
+        for k, tri in enumerate(tin.triangles):
+            a, b, c = v[tri]
+            s = np.linalg.solve(np.column_stack([b - a, c - a]), xy[m] - a)
+            best = max(best, min(1 - s[0] - s[1], s[0], s[1]))
+        assert best >= -1e-9 and w[m].min() >= best - 1e-9   # inside the TIN: the chosen triangle holds it best
+    # a triangle Algorithm 2 ruled out is passed over for an allowed one
+    allowed = np.ones((xy.shape[0], n_t), dtype=bool)
+    allowed[np.arange(xy.shape[0]), t] = False
+    t2, _ = _locate(tin, xy, allowed)
+    assert np.all(t2 != t) and np.all(allowed[np.arange(xy.shape[0]), t2])

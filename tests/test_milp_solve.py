@@ -327,3 +327,90 @@ def test_a_model_updated_in_place_has_the_optimum_of_a_fresh_build(formulation, 
 
 def _rows_named(m, prefix: str) -> list:
     return [c for c in m.problem.constraints() if c.name.startswith(prefix)]
+
+
+# ------------------------------------------------------------------ SCIP: starts, timings, stall stop
+class _FakeSCIP:
+    """A stand-in for pyscipopt.Model: ``optimize`` runs to the time limit (or to ``end_s``), and
+    incumbents appear at the scripted solving times."""
+
+    def __init__(self, incumbents_s, end_s=1e9):
+        self.incumbents_s, self.end_s, self.t, self.limit, self.calls = list(incumbents_s), end_s, 0.0, None, 0
+
+    def setParam(self, name, value):  # noqa: N802 (pyscipopt's name)
+        assert name == "limits/time"
+        self.limit = value
+
+    def optimize(self):
+        self.calls += 1
+        self.t = min(self.limit, self.end_s)
+
+    def getSolvingTime(self):  # noqa: N802
+        return self.t
+
+    def getStatus(self):  # noqa: N802
+        return "optimal" if self.t >= self.end_s else "timelimit"
+
+    def getNSols(self):  # noqa: N802
+        return 1
+
+    def getBestSol(self):  # noqa: N802
+        return max([0.0] + [x for x in self.incumbents_s if x <= self.t])
+
+    def getSolTime(self, sol):  # noqa: N802
+        return sol
+
+
+@pytest.mark.parametrize("incumbents, end, limit, stop_s, stalled", [
+    ([], 1e9, 30.0, 2.0, True),              # nothing better than the start: stops after one stall
+    ([1.5, 3.0], 1e9, 30.0, 5.0, True),      # improvements at 1.5 and 3.0 s: stops 2 s after the last
+    ([1.0, 2.5, 4.0, 5.5], 1e9, 6.0, 6.0, False),  # improving all along: runs to the time limit
+    ([0.5], 1.2, 30.0, 1.2, False),          # optimal before it stalls
+])
+def test_stall_stop_resumes_while_incumbents_come_and_stops_after_a_stall(incumbents, end, limit, stop_s, stalled):
+    from baselines.milp.solve import _SCIPWarm
+
+    solver = _SCIPWarm(msg=False, timeLimit=limit, stall_s=2.0)
+    lp = type("LP", (), {})()
+    lp.solverModel = fake = _FakeSCIP(incumbents, end)
+    solver.callSolver(lp)
+    assert fake.t == pytest.approx(stop_s) and solver.stalled is stalled
+
+
+def test_stall_stop_on_a_solve_returns_the_incumbent_with_its_gap():
+    hard = synthetic_instance(30, 4200.0)
+    m = build_model(hard)
+    start = constructive_start(hard)
+    sol = solve(m, SolverOptions(solver="SCIP", time_limit_s=60.0, rel_gap=0.0, stall_s=1.0), warm_start=start)
+    assert sol.has_solution and sol.warm_start_accepted is True and sol.first_incumbent_s == 0.0
+    assert sol.objective <= sol.warm_start_objective + 1e-6
+    assert sol.solver_own_s is not None and sol.incumbent_s is not None and sol.incumbent_s <= sol.solver_own_s
+    if sol.solver_status == "stalled":
+        # stopped one stall after its last new incumbent, well before the limit, with a gap
+        assert sol.status == "feasible" and "without a new incumbent" in sol.message
+        assert sol.solver_own_s - sol.incumbent_s >= 1.0 - 1e-3 and sol.solver_own_s < 60.0
+        assert sol.gap is not None and sol.gap > 0
+    else:
+        assert sol.status == "optimal" or sol.solver_own_s >= 60.0 - 1e-3, (sol.status, sol.solver_status)
+    assert check_solution(hard, sol).ok
+
+
+def test_an_infeasible_start_is_reported_as_not_kept(inst, start):
+    m = build_model(inst)
+    bad = m.start_values(*start)
+    some_binary = next(v for v in m.problem.variables() if v.cat == pulp.LpInteger and v.name.startswith("b_vel"))
+    bad[some_binary] = 1.0 - bad[some_binary]  # two speed directions, or none: rows (4)-(5) fail
+    sol = solve(m, SolverOptions(solver="SCIP", time_limit_s=30.0, rel_gap=GAP), warm_start=bad)
+    assert sol.warm_start_violations > 0
+    assert sol.has_solution
+    if abs(sol.objective - sol.warm_start_objective) > 1e-6 * max(1.0, abs(sol.objective)):
+        assert sol.warm_start_accepted is False  # (a returned plan with the start's J could be the start)
+    good = solve(m, SolverOptions(solver="SCIP", time_limit_s=30.0, rel_gap=GAP), warm_start=start)
+    assert good.warm_start_accepted is True and good.first_incumbent_s == 0.0
+
+
+def test_stall_s_must_be_positive_seconds():
+    for bad in (0.0, -1.0, float("inf"), True, "5"):
+        with pytest.raises(ValueError, match="stall_s"):
+            SolverOptions(stall_s=bad)
+    assert SolverOptions(stall_s=2).stall_s == 2

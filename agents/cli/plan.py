@@ -112,20 +112,44 @@ def _fmt(x: Any, spec: str = ".2f", none: str = "-") -> str:
 def iteration_table(records: "Sequence[IterationRecord]") -> list[str]:
     """The per-iteration table (Markdown) of a plan's history."""
     lines = [
-        "| it | R min..max [m] | R cut after it: pairs (max dR m) x cuts | status | gap | time [s] (limit) | J solver | J ITM | failing hops (chain) | chain steps claimed / ITM / verified | anchored claims (refuted) | warm start |",
-        "|---:|---|---|---|---:|---:|---:|---:|---|---|---|---|",
+        "| it | R min..max [m] | R cut after it: pairs (max dR m) x cuts | status | gap | time [s] (limit) "
+        "| in the solver / outside [s] | model / warm starts / ITM [s] | incumbent first / returned [s] | start kept "
+        "| J solver | J ITM | failing hops (chain) | chain steps claimed / ITM / verified | anchored claims (refuted) | warm start |",
+        "|---:|---|---|---|---:|---:|---:|---:|---:|---|---:|---:|---|---|---|---|",
     ]
     for r in records:
         rr = r.r_con_m
         t = r.build_time_s + r.solve_time_s + r.itm_time_s
+        inside = r.solver_own_s if r.solver_own_s is not None else r.solve_time_s
         j_sol = r.cost_solver.get("total") if r.cost_solver else r.objective
+        kept = "-" if r.warm_start_accepted is None else ("yes" if r.warm_start_accepted else "no")
         lines.append(
             f"| {r.index} | {rr.min():.0f}..{rr.max():.0f} | {r.n_r_changed} ({_fmt(r.r_shrink_max_m, '.0f')}) x {r.rule_steps} | {r.status} "
-            f"| {_fmt(r.gap, '.2e')} | {t:.1f} ({_fmt(r.time_limit_s, 'g')}) | {_fmt(j_sol)} | {_fmt(r.j_itm)} "
+            f"| {_fmt(r.gap, '.2e')} | {t:.1f} ({_fmt(r.time_limit_s, 'g')}) | {inside:.1f} / {t - inside:.1f} "
+            f"| {r.build_time_s - r.start_time_s:.1f} / {r.start_time_s:.1f} / {r.itm_time_s:.1f} "
+            f"| {_fmt(r.first_incumbent_s, '.1f')} / {_fmt(r.incumbent_s, '.1f')} | {kept} | {_fmt(j_sol)} | {_fmt(r.j_itm)} "
             f"| {r.n_failing} ({r.n_failing_chain}) | {r.claimed_chain_steps} / {r.itm_chain_steps} / {r.verified_chain_steps} "
             f"| {f'{r.anchored_claims} ({r.anchor_steps_refuted})' if r.anchor_steps_allowed else '-'} | {r.warm_start} |"
         )
     return lines
+
+
+def _times_line(plan: "Plan") -> str:
+    """Where the planner's wall time went: in the solver (its own solving time where it reports
+    one) and outside it (model build, warm starts, handing the model over, ITM, the rest)."""
+    s = plan.solver
+    total = float(plan.total_time_s)
+    solve = float(s.get("solve_time_total_s", 0.0))
+    own = s.get("solver_own_total_s")
+    inside = float(own) if own is not None else solve
+    build, starts = float(s.get("build_time_total_s", 0.0)), float(s.get("start_time_total_s", 0.0))
+    itm = float(s.get("itm_time_total_s", 0.0))
+    handover = f", handing the model to the solver {solve - inside:.1f}" if own is not None else ""
+    other = total - inside - build - itm - (solve - inside)
+    share = 100.0 * (total - inside) / total if total > 0 else 0.0
+    return (f"- times: total {total:.1f} s; in the solver {inside:.1f}, outside it {total - inside:.1f} ({share:.0f} %): "
+            f"model build {build - starts:.1f}, warm starts {starts:.1f}{handover}, ITM {itm:.1f}, the rest {other:.1f}; "
+            f"solver {s.get('solver')}, formulation {s.get('formulation')}, {s.get('n_binaries')} binaries")
 
 
 def summary_lines(plan: "Plan") -> list[str]:
@@ -153,9 +177,7 @@ def summary_lines(plan: "Plan") -> list[str]:
         f"{plan.itm_chain_steps}, claimed and ITM-verified {plan.verified_chain_steps}",
         f"- real-terrain clearance min: {_fmt(clear, '.1f')} m (d_TIN = {plan.scenario['safety']['d_tin_m']:g} m)",
         f"- violations (area, no-fly, collision, ground, crash): {', '.join(f'{k} {v}' for k, v in vio.items()) or '-'}",
-        f"- times: total {plan.total_time_s:.1f} s (solve {s.get('solve_time_total_s', 0):.1f}, build "
-        f"{s.get('build_time_total_s', 0):.1f}, ITM {s.get('itm_time_total_s', 0):.1f}); solver {s.get('solver')}, "
-        f"formulation {s.get('formulation')}, {s.get('n_binaries')} binaries",
+        _times_line(plan),
         f"- replay: plan positions integrated from the env-projected velocities; max change from the solver's "
         f"positions {plan.dynamics_residual_m:.2e} m",
     ]
@@ -266,8 +288,8 @@ def _run_planner(world: "World", settings: "PlannerSettings", stop: StopSignals)
     err = sys.stderr
     bar = tqdm(total=settings.max_iterations, desc="Algorithm 3", unit="it", file=err, leave=True, dynamic_ncols=True)
 
-    def on_start(k: int, R: np.ndarray) -> None:
-        bar.set_description(f"it {k}: solving (R {R.min():.0f}..{R.max():.0f} m, limit {settings.time_limit_s:g} s)")
+    def on_start(k: int, R: np.ndarray, limit_s: float) -> None:
+        bar.set_description(f"it {k}: solving (R {R.min():.0f}..{R.max():.0f} m, limit {limit_s:g} s)")
 
     def on_iteration(rec: "IterationRecord") -> None:
         bar.update(1)

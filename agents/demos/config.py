@@ -28,6 +28,7 @@ from pydantic import Field
 
 from agents.suites import ScenarioSources, ScenarioTask, resolve, scenario_data, suite_tasks
 from baselines.experts import ExpertConfig
+from baselines.planner.settings import neutral_overrides
 from envs.core.fileio import load_spec
 from envs.core.spec import SpecModel
 
@@ -136,7 +137,8 @@ class DemosConfig(SpecModel):
             for d in (item.get("template"), item.get("content")):
                 if isinstance(d, dict):
                     d.pop("_source_dir", None)
-        data["expert"]["planner_settings"] = self.expert.planner_settings(self.source_dir).model_dump(mode="json")
+        data["expert"]["planner_settings"] = self.expert.planner_settings(self.source_dir).identity()
+        data["expert"]["planner_overrides"] = neutral_overrides(data["expert"]["planner_overrides"])
         if data["env"].get("obs_version") == 1:
             data["env"].pop("obs_version")  # obs_version 1 is not in the digest: a dataset recorded without the key resumes
         text = json.dumps(data, sort_keys=True, separators=(",", ":"))

@@ -315,7 +315,7 @@ def record_episode(task: ScenarioTask, spec: GenerationSpec) -> EpisodeData:
         "expert": {
             "kind": spec.expert.kind,
             "config": spec.expert.model_dump(mode="json"),
-            "planner": spec.planner.model_dump(mode="json"),
+            "planner": spec.planner.identity(),
             **ro.status.as_dict(),
             "label_terminations": [r.termination for r in ro.labels],
         },
@@ -505,7 +505,7 @@ def _check_adoption(root: Path, entries: list[dict[str, Any]], tasks: list[Scena
         raise DatasetError(f"{root} has no {HEADER}, and its episodes were made by another config (digest "
                            f"{other[0][:12]}, this config {digest[:12]}){hint}")
     want = {"expert": canonical_json(spec.expert.model_dump(mode="json")),
-            "planner": canonical_json(spec.planner.model_dump(mode="json")),
+            "planner": canonical_json(spec.planner.identity()),
             "link_mode": spec.link_mode, "obs_version": spec.obs_version}
     by_key = {t.key: t for t in tasks}
     sampled_seen = False

@@ -283,12 +283,12 @@ def _digest(data: Any) -> str:
 
 def planner_cache_key(world: World, settings: Any) -> str:
     """``plan-<scenario fingerprint>-<settings digest>``: the cache folder of a plan."""
-    return f"plan-{scenario_fingerprint(world.scenario)}-{_digest(settings.model_dump(mode='json'))}"
+    return f"plan-{scenario_fingerprint(world.scenario)}-{_digest(settings.identity())}"
 
 
 def receding_cache_key(world: World, cfg: HeldoutConfig) -> str:
     """``receding-<scenario fingerprint>-<expert digest>``: the cache file stem of a rollout."""
-    s = cfg.expert.planner_settings(cfg.source_dir).model_dump(mode="json")
+    s = cfg.expert.planner_settings(cfg.source_dir).identity()
     e = cfg.expert.model_dump(mode="json", exclude={"planner", "planner_overrides"})
     return f"receding-{scenario_fingerprint(world.scenario)}-{_digest({'expert': e, 'settings': s})}"
 

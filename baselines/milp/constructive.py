@@ -509,17 +509,20 @@ def _loiter_from(inst: MILPInstance, P: np.ndarray, s: int, u: np.ndarray) -> np
 
 
 def _polish(
-    instance: MILPInstance, inst: MILPInstance, plans: list[ConstructivePlan], max_candidates: int
+    instance: MILPInstance, inst: MILPInstance, plans: list[ConstructivePlan], max_candidates: int,
+    model: Any = None,
 ) -> list[ConstructivePlan]:
     """LP polish (binaries fixed, continuous part re-optimised) of the best few distinct plans;
     a polished plan replaces its original only if the checker passes it and J drops.
 
     ``instance`` is the instance as given (the model tightens it itself), ``inst`` the tightened
-    one the plans are checked against."""
+    one the plans are checked against; ``model`` the MILP to polish in (None: a compact model of
+    ``instance``, built here)."""
     from .model import build_model
     from .solve import polish_starts
 
-    model = build_model(instance, formulation="compact")
+    if model is None:
+        model = build_model(instance, formulation="compact")
     order: list[int] = []
     seen: list[float] = []
     for k, pl in sorted(enumerate(plans), key=lambda t: t[1].check.objective):
@@ -733,6 +736,7 @@ def constructive_plan(
     margin_m: float | None = None,
     polish: bool = True,
     polish_candidates: int = 3,
+    model: Any = None,
 ) -> ConstructivePlan:
     """The constructive plan with its check (see the module docstring).
 
@@ -743,7 +747,10 @@ def constructive_plan(
     ("fly until the chain is up, then loiter"), its loiter straightened. With ``polish`` (default)
     the best ``polish_candidates`` are then re-optimised by an LP with their binaries fixed
     (:func:`baselines.milp.solve.polish_start`; a plan at full speed keeps its route but sheds most
-    of its excess drag), and re-checked. The lowest J wins.
+    of its excess drag), and re-checked. The lowest J wins. ``model``: the MILP of ``instance`` to
+    polish in (:class:`~baselines.milp.model.MILPModel`, e.g. a planner's, with this instance's
+    radii set: its extra rows, such as link floors, then hold for the polished plan too); None
+    builds a compact one (about a second at N = 50).
 
     Plans are built and checked on ``instance.tightened()`` (the sets the MILP's rows describe,
     :data:`~baselines.milp.instance.TOLERANCE_MARGIN_M` inside the instance's), so that the plan
@@ -758,7 +765,7 @@ def constructive_plan(
         if b is not None:
             found.append(_straighten_loiter(inst, b))
     if found and polish:
-        found = _polish(instance, inst, found, max_candidates=polish_candidates)
+        found = _polish(instance, inst, found, max_candidates=polish_candidates, model=model)
     if found:
         return min(found, key=lambda pl: pl.check.objective)
     worst = min(raw, key=lambda pl: len(pl.check.violations))
@@ -848,8 +855,9 @@ def _delay_variants(n_p: int, order: tuple[int, ...]):
 
 
 def constructive_start(
-    instance: MILPInstance, *, strict: bool = True, polish: bool = True
+    instance: MILPInstance, *, strict: bool = True, polish: bool = True, model: Any = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """A feasible plan ``(positions (N+1, n_p, 3), velocities (N, n_p, 3))``, about a second at N = 50."""
-    plan = constructive_plan(instance, strict=strict, polish=polish)
+    """A feasible plan ``(positions (N+1, n_p, 3), velocities (N, n_p, 3))``, about a second at N = 50
+    (``model``: as :func:`constructive_plan`)."""
+    plan = constructive_plan(instance, strict=strict, polish=polish, model=model)
     return plan.positions_m, plan.velocities_mps

@@ -383,20 +383,23 @@ class MILPModel:
         assert inst is not None
         n, n_p = inst.n_steps, inst.n_uav
         tin = inst.tin_data
+        n_t = tin.triangles.shape[0]
+        allowed = np.array([[[(b.upBound is None or b.upBound > 0) for b in self.b_tin[i, q]] for q in range(n_p)]
+                            for i in range(n)], dtype=bool).reshape(n * n_p, n_t)
+        tri, bary = _locate(tin, P[1:, :, :2].reshape(n * n_p, 2), allowed)
+        lam = np.zeros((n * n_p, tin.vertices_m.shape[0]))
+        rows = np.nonzero(tri >= 0)[0]
+        for c in range(3):
+            np.add.at(lam, (rows, tin.triangles[tri[rows], c]), bary[rows, c])
+        h = lam @ tin.vertices_m[:, 2]
         for i in range(1, n + 1):
             for q in range(n_p):
-                t, bary = _locate(tin, P[i, q, 0], P[i, q, 1], [
-                    (self.b_tin[i - 1, q, tt].upBound is None or self.b_tin[i - 1, q, tt].upBound > 0)
-                    for tt in range(tin.triangles.shape[0])
-                ])
-                lam = np.zeros(tin.vertices_m.shape[0])
-                if t >= 0:
-                    lam[tin.triangles[t]] = bary
-                for l in range(lam.size):
-                    val[self.lam_tin[i - 1, q, l]] = float(lam[l])
-                for tt in range(tin.triangles.shape[0]):
-                    val[self.b_tin[i - 1, q, tt]] = 1.0 if tt == t else 0.0
-                val[self.h_tin[i - 1, q]] = float(lam @ tin.vertices_m[:, 2])
+                k = (i - 1) * n_p + q
+                for l, var in enumerate(self.lam_tin[i - 1, q]):
+                    val[var] = float(lam[k, l])
+                for tt, var in enumerate(self.b_tin[i - 1, q]):
+                    val[var] = 1.0 if tt == tri[k] else 0.0
+                val[self.h_tin[i - 1, q]] = float(h[k])
 
     def _start_connectivity(self, val: dict[pulp.LpVariable, float], P: np.ndarray) -> None:
         """Into ``val``: ``b~`` (and ``b_pqikl``) from the geometry, ``b_anchor`` and ``b_chain``
@@ -490,26 +493,31 @@ def _node_pos(inst: MILPInstance, P: np.ndarray, node: int, i: int) -> np.ndarra
     return st if st is not None else P[i, node - 1]
 
 
-def _locate(tin, x: float, y: float, allowed: list[bool]) -> tuple[int, np.ndarray]:
-    """Triangle containing (x, y) (preferring allowed ones) and barycentric weights; (-1, .) if none."""
-    best = (-1, np.zeros(3), -np.inf, False)
-    for t, tri in enumerate(tin.triangles):
-        a, b_, c = tin.vertices_m[tri, :2]
-        m = np.array([[b_[0] - a[0], c[0] - a[0]], [b_[1] - a[1], c[1] - a[1]]])
-        det = np.linalg.det(m)
-        if abs(det) < 1e-12:
-            continue
-        s = np.linalg.solve(m, np.array([x - a[0], y - a[1]]))
-        bary = np.array([1.0 - s[0] - s[1], s[0], s[1]])
-        score = float(bary.min())
-        ok = allowed[t]
-        if (ok, score) > (best[3], best[2]):
-            best = (t, bary, score, ok)
-    t, bary = best[0], best[1]
-    if t >= 0:
-        bary = np.clip(bary, 0.0, None)
-        bary = bary / bary.sum()
-    return t, bary
+def _locate(tin, xy: np.ndarray, allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Triangle containing each point ``xy (M, 2)`` (metres) and its barycentric weights ``(M, 3)``:
+    of the triangles ``allowed (M, T)`` for the point if any, the one with the largest smallest
+    weight (the first such on ties; degenerate triangles never); -1 where there is none."""
+    v = tin.vertices_m[tin.triangles][:, :, :2]  # (T, 3, 2)
+    a, e1, e2 = v[:, 0], v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]
+    det = e1[:, 0] * e2[:, 1] - e2[:, 0] * e1[:, 1]  # (T,)
+    good = np.abs(det) >= 1e-12
+    safe = np.where(good, det, 1.0)
+    dx = xy[:, None, 0] - a[None, :, 0]
+    dy = xy[:, None, 1] - a[None, :, 1]
+    s0 = (e2[None, :, 1] * dx - e2[None, :, 0] * dy) / safe  # Cramer's rule, (M, T)
+    s1 = (e1[None, :, 0] * dy - e1[None, :, 1] * dx) / safe
+    bary = np.stack([1.0 - s0 - s1, s0, s1], axis=-1)  # (M, T, 3)
+    score = np.where(good[None, :], bary.min(axis=-1), -np.inf)
+    ok = allowed & good[None, :]
+    # lexicographic (allowed, score): an allowed triangle beats any other
+    key = np.where(ok, score, -np.inf)
+    has_ok = ok.any(axis=1)
+    t = np.where(has_ok, np.argmax(key, axis=1), np.argmax(score, axis=1))
+    t = np.where(good.any(), t, -1)
+    m = np.arange(xy.shape[0])
+    w = np.clip(bary[m, np.maximum(t, 0)], 0.0, None)
+    w = w / np.where(w.sum(axis=1, keepdims=True) > 0, w.sum(axis=1, keepdims=True), 1.0)
+    return t, w
 
 
 @dataclass

@@ -85,6 +85,11 @@ class SolverOptions:
             pool, see :class:`_HiGHSWarm`).
         msg: show the solver log.
         seed: random seed passed to the solver (None: solver default).
+        stall_s: SCIP only: stop once the solve has gone this many seconds (of SCIP's solving
+            time) without a new incumbent, counted from its start (where the warm start is the
+            incumbent) or its last improvement; the result is ``feasible`` with the incumbent and
+            its gap, ``solver_status`` ``"stalled"``. None: no such stop. The other solvers
+            ignore it.
     """
 
     solver: str = "SCIP"
@@ -93,6 +98,7 @@ class SolverOptions:
     threads: int | None = None
     msg: bool = False
     seed: int | None = None
+    stall_s: float | None = None
 
     def __post_init__(self) -> None:
         s = str(self.solver).upper()
@@ -108,6 +114,9 @@ class SolverOptions:
             object.__setattr__(self, "time_limit_s", float(t))
         if not (self.rel_gap >= 0):
             raise ValueError(f"rel_gap must be >= 0, got {self.rel_gap!r}")
+        st = self.stall_s
+        if st is not None and (isinstance(st, bool) or not isinstance(st, numbers.Real) or not math.isfinite(st) or not st > 0):
+            raise ValueError(f"stall_s must be a finite number of seconds > 0, or None; got {st!r}")
         th = self.threads
         if th is not None and (isinstance(th, bool) or not isinstance(th, numbers.Integral) or th < 1):
             raise ValueError(f"threads must be an integer >= 1 or None, got {th!r}")
@@ -142,6 +151,10 @@ class MILPSolution:
     warm_start: bool = False
     warm_start_objective: float | None = None
     warm_start_violations: int | None = None
+    warm_start_accepted: bool | None = None
+    solver_own_s: float | None = None
+    first_incumbent_s: float | None = None
+    incumbent_s: float | None = None
     options: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -224,6 +237,78 @@ class _HiGHSWarm(pulp.HiGHS):
             vals = np.array(list(self._start.values()), dtype=np.float64)
             lp.solverModel.setSolution(int(idx.size), idx, vals)
         self.run_status = lp.solverModel.run()
+
+
+class _SCIPWarm(pulp.SCIP_PY):
+    """PuLP's SCIP interface with the warm start given as a *complete* solution.
+
+    PuLP hands SCIP a start as a partial solution, which SCIP completes with a sub-MIP after its
+    presolve (heuristic ``completesol``); every variable has a value here, so the start goes in
+    as a full solution (``createSol`` / ``addSol``), which SCIP checks against the original
+    problem before presolving and, when feasible, keeps as its first incumbent at time 0.
+    """
+
+    def __init__(self, *args: Any, start: dict[pulp.LpVariable, float] | None = None, stall_s: float | None = None,
+                 **kwargs: Any) -> None:
+        super().__init__(*args, warmStart=False, **kwargs)
+        self._start = start
+        self._stall_s = stall_s
+        self.stalled = False
+
+    def callSolver(self, lp: pulp.LpProblem) -> None:  # noqa: N802 (PuLP's name)
+        """Solve; with a stall stop, in slices: SCIP stops at ``stall_s`` past its last new
+        incumbent (a time limit, which SCIP honours within the root's separation rounds too),
+        and resumes the same search when an incumbent came within the slice."""
+        m = lp.solverModel
+        if self._stall_s is None:
+            m.optimize()
+            return
+        full = float(self.timeLimit) if self.timeLimit is not None else math.inf
+        stall = float(self._stall_s)
+        last = 0.0
+        while True:
+            m.setParam("limits/time", min(last + stall, full))
+            m.optimize()
+            now = float(m.getSolvingTime())
+            if str(m.getStatus()) != "timelimit" or now >= full - 1e-6:
+                return
+            if m.getNSols() > 0:
+                last = max(last, float(m.getSolTime(m.getBestSol())))
+            if now - last >= stall - 1e-6:
+                self.stalled = True
+                return
+
+    def buildSolverModel(self, lp: pulp.LpProblem) -> None:  # noqa: N802 (PuLP's name)
+        super().buildSolverModel(lp)
+        if self._start:
+            m = lp.solverModel
+            s = m.createSol()
+            for var, x in self._start.items():
+                sv = getattr(var, "solverVar", None)
+                if sv is not None:
+                    m.setSolVal(s, sv, float(x))
+            m.addSol(s, free=True)
+
+
+def _scip_times(prob: pulp.LpProblem, start_objective: float | None) -> tuple[float | None, float | None, float | None, bool | None]:
+    """SCIP's own solving time, the times (s from SCIP's start) of its earliest stored solution and
+    of the best one, and whether the warm start was accepted: a stored solution with the start's
+    objective, or a first incumbent at time 0 no worse than the start (None without a start)."""
+    m = prob.solverModel
+    try:
+        own = float(m.getSolvingTime())
+        sols = list(m.getSols())
+        times = [(float(m.getSolTime(q)), float(m.getSolObjVal(q))) for q in sols]
+        best = float(m.getSolTime(m.getBestSol())) if sols else None
+    except Exception:  # noqa: BLE001 - timings are a report, never a failure
+        return None, None, None, None
+    first = min(t for t, _ in times) if times else None
+    accepted = None
+    if start_objective is not None:
+        tol = 1e-6 * max(1.0, abs(start_objective))
+        accepted = any(abs(j - start_objective) <= tol for _, j in times) or any(
+            t == 0.0 and j <= start_objective + tol for t, j in times)
+    return own, first, best, accepted
 
 
 @dataclass
@@ -318,6 +403,9 @@ def solve(
     except Exception as exc:  # noqa: BLE001
         outcome = _Outcome("error", "", message=f"{opts.solver} failed: {type(exc).__name__}: {exc}")
     sol.solve_time_s = time.perf_counter() - t0
+    if opts.solver == "SCIP" and getattr(model.problem, "solverModel", None) is not None:
+        sol.solver_own_s, sol.first_incumbent_s, sol.incumbent_s, sol.warm_start_accepted = _scip_times(
+            model.problem, sol.warm_start_objective if start is not None else None)
     _record_outcome(sol, outcome)
     if sol.has_solution:
         _accept_values(model, opts, sol)
@@ -370,8 +458,13 @@ def _run_solver(model: MILPModel, opts: SolverOptions, start: dict[pulp.LpVariab
     for CBC, whose log file replaces the console) and is read for what the solver reports."""
     prob = model.problem
     if opts.solver == "SCIP":
-        prob.solve(_scip_solver(opts, warm=start is not None))
-        return _classify_scip(prob)
+        solver = _scip_solver(opts, start)
+        prob.solve(solver)
+        out = _classify_scip(prob)
+        if solver.stalled and out.solver_status == "timelimit":
+            out.solver_status = "stalled"
+            out.message = _join(out.message, f"stopped after {opts.stall_s:g} s without a new incumbent")
+        return out
     fd, log_path = tempfile.mkstemp(prefix=f"skyrelay_{opts.solver.lower()}_", suffix=".log")
     os.close(fd)
     try:
@@ -391,9 +484,10 @@ def _run_solver(model: MILPModel, opts: SolverOptions, start: dict[pulp.LpVariab
             pass
 
 
-def _scip_solver(opts: SolverOptions, *, warm: bool) -> pulp.SCIP_PY:
+def _scip_solver(opts: SolverOptions, start: dict[pulp.LpVariable, float] | None) -> _SCIPWarm:
     scip_opts = [] if opts.seed is None else [f"randomization/randomseedshift={int(opts.seed)}"]
-    return pulp.SCIP_PY(msg=opts.msg, timeLimit=opts.time_limit_s, gapRel=opts.rel_gap, warmStart=warm, options=scip_opts)
+    return _SCIPWarm(msg=opts.msg, timeLimit=opts.time_limit_s, gapRel=opts.rel_gap, start=start, stall_s=opts.stall_s,
+                     options=scip_opts)
 
 
 def _highs_solver(opts: SolverOptions, start: dict[pulp.LpVariable, float] | None, log_path: str) -> _HiGHSWarm:

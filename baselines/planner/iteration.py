@@ -4,6 +4,7 @@ radii (IV-D; fast-forward and the radius rule)."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -38,17 +39,21 @@ def _chain_bound(problem: Problem, prev: milp_solve.MILPSolution | None) -> floa
 
 def solve_with_retry(
     problem: Problem, radii: np.ndarray, floors: np.ndarray, anchor_ok: np.ndarray | None,
-    prev: milp_solve.MILPSolution | None,
+    prev: milp_solve.MILPSolution | None, limits: tuple[float, float, float | None] | None = None,
 ) -> Solved:
-    """Solve under the bound (46) if in force; if that finds no plan, once more without it."""
+    """Solve under the bound (46) if in force; if that finds no plan, once more without it.
+    ``limits``: the solve's time limit, its carry-over's and its stall stop in seconds
+    (:meth:`PlannerSettings.limits`; None: ``time_limit_s``, ``carry_over_s``, no stall stop)."""
+    s = problem.settings
+    lim = limits if limits is not None else (s.time_limit_s, s.carry_over_s, None)
     j_bound = _chain_bound(problem, prev)
-    first = _solve_once(problem, radii, floors, anchor_ok, j_bound, prev)
+    first = _solve_once(problem, radii, floors, anchor_ok, j_bound, prev, lim)
     if first.solution.has_solution or j_bound is None or not problem.settings.retry_without_chain_bound:
         return first
-    again = _solve_once(problem, radii, floors, anchor_ok, None, prev)
+    again = _solve_once(problem, radii, floors, anchor_ok, None, prev, lim)
     note = f"with (46) J_chain <= {j_bound:g}: {first.solution.status}; retried without (46)"
     return Solved(again.solution, again.warm_start, first.build_s + again.build_s, first.start_s + again.start_s,
-                  note + (f"; {again.note}" if again.note else ""), None)
+                  note + (f"; {again.note}" if again.note else ""), None, lim[0])
 
 
 def _build(problem: Problem, inst: MILPInstance) -> MILPModel:
@@ -71,7 +76,7 @@ def _build(problem: Problem, inst: MILPInstance) -> MILPModel:
 
 def _solve_once(
     problem: Problem, radii: np.ndarray, floors: np.ndarray, anchor_ok: np.ndarray | None, j_bound: float | None,
-    prev: milp_solve.MILPSolution | None,
+    prev: milp_solve.MILPSolution | None, limits: tuple[float, float, float | None],
 ) -> Solved:
     """Build the MILP for ``radii`` (less the margin), the link ``floors``, the anchor boxes at the
     steps ``anchor_ok`` and ``j_bound``, pick its warm start, solve it."""
@@ -89,17 +94,18 @@ def _solve_once(
         use_flight = anchored and s.anchors.warm_start and problem.i0 == 0
         extra = heuristic_starts(problem, model, first=prev is None) if use_flight else []
         judge = itm_judge(problem, model, radii) if anchored else None
-        warm, label, note = best_start(model, inst, prev, s.carry_over_s, extra, judge)
+        warm, label, note = best_start(model, inst, prev, limits[1], extra, judge)
     t2 = time.perf_counter()
-    sol = milp_solve.solve(model, problem.options, warm_start=warm)
+    options = dataclasses.replace(problem.options, time_limit_s=limits[0], stall_s=limits[2])
+    sol = milp_solve.solve(model, options, warm_start=warm)
     if sol.warm_start and sol.warm_start_violations:
         label += f", {sol.warm_start_violations} violated rows"
     if not sol.has_solution and warm is not None and sol.status == "error" and "warm start" in sol.message:
         # a start the solver interface rejects: solve cold rather than fail
         note = (note + "; " if note else "") + sol.message + "; solved without a warm start"
-        sol = milp_solve.solve(model, problem.options, warm_start=None)
+        sol = milp_solve.solve(model, options, warm_start=None)
         label = "none"
-    return Solved(sol, label, t2 - t0, t2 - t1, note, j_bound)
+    return Solved(sol, label, t2 - t0, t2 - t1, note, j_bound, limits[0])
 
 
 def record(k: int, radii: np.ndarray, floors: np.ndarray, solved: Solved, s: PlannerSettings) -> IterationRecord:
@@ -113,11 +119,15 @@ def record(k: int, radii: np.ndarray, floors: np.ndarray, solved: Solved, s: Pla
         objective=sol.objective,
         bound=sol.bound,
         gap=sol.gap,
-        time_limit_s=s.time_limit_s,
+        time_limit_s=solved.time_limit_s,
         rel_gap_target=s.rel_gap,
         build_time_s=solved.build_s,
         start_time_s=solved.start_s,
         solve_time_s=float(sol.solve_time_s),
+        solver_own_s=sol.solver_own_s,
+        first_incumbent_s=sol.first_incumbent_s,
+        incumbent_s=sol.incumbent_s,
+        warm_start_accepted=sol.warm_start_accepted if sol.warm_start else None,
         j_chain_bound=solved.j_chain_bound,
         warm_start=solved.warm_start,
         note="; ".join(x for x in (solved.note, sol.message) if x),

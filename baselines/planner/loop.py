@@ -4,6 +4,7 @@ termination, and the anchored phase after them (:mod:`baselines.anchors`)."""
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import time
 from typing import TYPE_CHECKING, Any, Callable
 
@@ -61,7 +62,8 @@ def plan(
         r_con_m: initial radii (scalar, per hop, the window or the whole mission ``(n_hops, N)``);
             default ``settings.r_con_init_m`` / the scenario's.
         link_model: the ITM link model (default: the world's).
-        on_solve_start: called as ``f(iteration, R)`` before each solve (progress display).
+        on_solve_start: called as ``f(iteration, R)`` before each solve (progress display), or as
+            ``f(iteration, R, limit_s)`` with the solve's time limit when it takes three arguments.
         on_iteration: called with each :class:`IterationRecord` once its ITM check is done.
         should_stop: asked before each solve; True ends the loop with termination
             ``interrupted`` (as does a solve that SCIP stopped on Ctrl-C), returning the best plan so far.
@@ -146,9 +148,11 @@ def _loop(problem: Problem, run: Run, reason: str, t_start: float, k0: int, call
         if over:
             run.stop("time_budget", over)
             return
+        last = run.history[-1] if run.history else None
+        limits = s.limits(last is None, None if last is None else last.n_failing_chain)
         if on_solve_start is not None:
-            on_solve_start(k, run.radii)
-        solved = solve_with_retry(problem, run.radii, run.floors, run.anchor_ok, run.last_solution())
+            _solve_started(on_solve_start, k, run.radii, limits[0])
+        solved = solve_with_retry(problem, run.radii, run.floors, run.anchor_ok, run.last_solution(), limits)
         sol = solved.solution
         if sol.solver_status == "userinterrupt":  # SCIP caught a Ctrl-C itself and cut the solve short
             run.stop("interrupted", f"interrupted (Ctrl-C) during the solve of iteration {k}")
@@ -287,6 +291,18 @@ def setup(
     if r_con_m is None and s.free_space_radii:
         radii = np.maximum(radii, link_reach_m(link.l_max_db, float(sc.radio.itm.f_mhz), n_p)[:, None])
     return Problem(world, base, state, s, res, options, link), radii
+
+
+def _solve_started(f: Callable[..., None], k: int, radii: np.ndarray, limit_s: float) -> None:
+    """``f(k, R)``, or ``f(k, R, limit_s)`` when ``f`` takes a third argument (the solve's time limit)."""
+    try:
+        n = len(inspect.signature(f).parameters)
+    except (TypeError, ValueError):
+        n = 2
+    if n >= 3:
+        f(k, radii, limit_s)
+    else:
+        f(k, radii)
 
 
 def _notify(on_iteration: Callable[[IterationRecord], None] | None, rec: IterationRecord) -> None:

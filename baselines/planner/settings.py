@@ -27,6 +27,9 @@ __all__ = [
     "PlannerConfigError",
     "PlannerDefaultsError",
     "AdaptiveSettings",
+    "SolveLimits",
+    "OPTIONAL_OPTIONS",
+    "neutral_overrides",
     "PlannerSettings",
     "DEFAULTS_PACKAGE",
     "DEFAULTS_FILE",
@@ -101,6 +104,55 @@ class AdaptiveSettings(SpecModel):
         return with_defaults(base, data) if isinstance(base, dict) else data
 
 
+class SolveLimits(SpecModel):
+    """Solves that stop when they stall, while the loop is far from convergence (ours). A solve is
+    *far* when it is its run's first or follows an ITM check that refuted more than
+    ``near_failing_hops`` claimed hops: it stops once it has gone ``stall_s`` seconds without a new
+    incumbent (SCIP; :attr:`~baselines.milp.solve.SolverOptions.stall_s`), within
+    ``time_limit_s``, and its carry-over gets at most ``carry_over_far_s``. While ITM still
+    refutes many claims the next radii change the plan anyway, and a solver that has stopped
+    improving on its warm start rarely returns a better plan by running on; a solve that keeps
+    improving runs to its limit as before. Near convergence a solve gets the full carry-over and
+    stops after ``near_stall_s`` without a new incumbent (None: runs to ``time_limit_s``). Fields
+    not given take the shipped defaults (``solve_limits:`` of :func:`shipped_defaults`).
+
+    Attributes:
+        enabled: off (False): every solve gets ``time_limit_s`` and ``carry_over_s``, no stall stop.
+        stall_s: a far solve stops after this many seconds without a new incumbent.
+        carry_over_far_s: the limit of a far solve's carry-over (s); never more than ``carry_over_s``.
+        near_failing_hops: at most this many refuted claimed hops make the next solve a near one.
+        near_stall_s: a near solve stops after this many seconds without a new incumbent (None: no
+            stall stop near convergence).
+    """
+
+    enabled: bool
+    stall_s: float = Field(gt=0.0)
+    carry_over_far_s: float = Field(ge=0.0)
+    near_failing_hops: int = Field(ge=0)
+    near_stall_s: float | None = Field(gt=0.0)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _fill_defaults(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        base = shipped_defaults().get("solve_limits")
+        return with_defaults(base, data) if isinstance(base, dict) else data
+
+
+OPTIONAL_OPTIONS: tuple[str, ...] = ("solve_limits",)
+"""Options whose ``enabled: false`` leaves the plan as if the planner had no such option:
+:meth:`PlannerSettings.identity` leaves them out then."""
+
+
+def neutral_overrides(overrides: dict[str, Any]) -> dict[str, Any]:
+    """``overrides`` of planner settings without the entries that turn an
+    :data:`OPTIONAL_OPTIONS` option off (``{enabled: false}``): a config that says so describes
+    the same planner, with the same digest, as one written without the option."""
+    return {k: v for k, v in overrides.items()
+            if not (k in OPTIONAL_OPTIONS and isinstance(v, dict) and v.get("enabled") is False)}
+
+
 class PlannerSettings(SpecModel):
     """Settings of the iterative planner. Every field not given takes the shipped default
     (:func:`shipped_defaults`, ``baselines/data/planner.yaml``), which says why each value is so.
@@ -148,6 +200,7 @@ class PlannerSettings(SpecModel):
         anchors: anchored claims (:mod:`baselines.anchors`): the MILP may also claim the chain with
             every UAV in a box about the straight-line relay heuristic's ITM-verified relay
             positions, and the first solve may start from the heuristic's flight. ``compact`` only.
+        solve_limits: per-solve limits that follow the loop (:class:`SolveLimits`).
     """
 
     solver: Literal["SCIP", "HIGHS", "CBC"]
@@ -177,6 +230,7 @@ class PlannerSettings(SpecModel):
     adaptive: AdaptiveSettings
     link_floors: LinkFloorSettings
     anchors: AnchorSettings
+    solve_limits: SolveLimits
 
     @model_validator(mode="before")
     @classmethod
@@ -205,6 +259,28 @@ class PlannerSettings(SpecModel):
         if self.anchors.enabled and self.formulation != "compact":
             raise ValueError("anchors.enabled needs formulation 'compact' (set anchors: {enabled: false} for 'paper')")
         return self
+
+    def limits(self, first: bool, last_failing_chain: int | None) -> tuple[float, float, float | None]:
+        """The solve's time limit, its carry-over's limit and its stall stop (seconds; None: none)
+        for a solve that is ``first`` of its run, or follows an ITM check that refuted
+        ``last_failing_chain`` claimed hops (:class:`SolveLimits`)."""
+        sl = self.solve_limits
+        far = first or last_failing_chain is None or last_failing_chain > sl.near_failing_hops
+        if not sl.enabled:
+            return self.time_limit_s, self.carry_over_s, None
+        if not far:
+            return self.time_limit_s, self.carry_over_s, sl.near_stall_s
+        return self.time_limit_s, min(sl.carry_over_far_s, self.carry_over_s), sl.stall_s
+
+    def identity(self) -> dict[str, Any]:
+        """The settings that decide a plan, JSON-ready: :meth:`model_dump` without the
+        :data:`OPTIONAL_OPTIONS` that are off, so that turning one off gives the digest of a
+        planner without it (caches and dataset digests key on this)."""
+        d = self.model_dump(mode="json")
+        for k in OPTIONAL_OPTIONS:
+            if isinstance(d.get(k), dict) and d[k].get("enabled") is False:
+                d.pop(k)
+        return d
 
     def with_overrides(self, **changes: Any) -> "PlannerSettings":
         """A validated copy with some fields changed (None values are ignored)."""

@@ -60,7 +60,7 @@ def best_start(
         except Exception as exc:  # noqa: BLE001 - a start only costs speed
             notes.append(f"previous plan unusable as a start ({type(exc).__name__}: {exc})")
     try:
-        pos, vel = constructive_start(inst)
+        pos, vel = constructive_start(inst, model=model)
         cands.append(("constructive plan", model.start_values(pos, vel)))
     except Exception as exc:  # noqa: BLE001 - a missing heuristic only costs speed
         notes.append(f"no constructive start ({type(exc).__name__}: {exc})")

@@ -91,8 +91,8 @@ class Problem:
 @dataclass(frozen=True)
 class Solved:
     """One MILP solve of an iteration: its solution, what it started from, its build time (model
-    and warm start, seconds) and the part of it spent on the warm start, its note and the bound
-    (46) in force (None: off)."""
+    and warm start, seconds) and the part of it spent on the warm start, its note, the bound
+    (46) in force (None: off) and the solve's time limit (s)."""
 
     solution: milp_solve.MILPSolution
     warm_start: str
@@ -100,6 +100,7 @@ class Solved:
     start_s: float
     note: str
     j_chain_bound: float | None
+    time_limit_s: float | None = None
 
 
 @dataclass(frozen=True)

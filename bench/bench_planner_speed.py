@@ -1,0 +1,220 @@
+"""Where the planner's time goes, side by side for several code trees (e.g. main and a change).
+
+    python bench/bench_planner_speed.py --trees main=../main,new=. --cases paper
+    python bench/bench_planner_speed.py --trees main=../main,new=. \\
+        --cases paper,r2_lothian_s0,r3_pyrenees_s1 --suite configs/planner_suite_relay.yaml
+
+Every (case, tree) pair runs in a fresh process with that tree's code (``python`` started in the
+tree's folder), one at a time, the trees interleaved case by case so that both see the same load.
+A case is the suite's (``--suite``, default ``configs/planner_suite_relay.yaml``: the paper
+scenario and sampled relay-task scenarios) and is planned with the shipped default settings of
+that tree. For each run: the planner's wall time, its split (in the solver: the solver's own
+solving time where it reports one; outside it: model build, warm starts, handing the model to the
+solver, ITM check, the rest), the share outside the solver, solves, termination, J under ITM and
+the ITM-verified chain-up steps; and per solve: limit, in/outside the solver, time to the first and
+to the returned incumbent, whether the warm start was kept. Writes ``OUT.json`` (every number,
+the machine, each tree's commit, the load before and after every run) and ``OUT.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from bench._machine import cpu_model  # noqa: E402
+
+DEFAULT_SUITE = ROOT / "configs" / "planner_suite_relay.yaml"
+DEFAULT_OUT = ROOT / "bench" / "results" / "planner_speed"
+
+# Runs inside a tree's folder, with that tree's code: plan one case, print one JSON line.
+CHILD = r"""
+import json, sys, time
+sys.path.insert(0, ".")
+from bench.bench_planner_suite import case_scenario, load_suite
+from baselines.planner import plan, load_planner_settings
+from envs.mission.world import World
+from envs.mission.evaluate import score
+suite = load_suite(sys.argv[1])
+case = next(c for c in suite["cases"] if c["name"] == sys.argv[2])
+world = World(case_scenario(case, suite.get("horizon_s"), suite.get("raise_starts", False)))
+t0 = time.perf_counter()
+p = plan(world, load_planner_settings(sys.argv[3] if len(sys.argv) > 3 and sys.argv[3] else None))
+wall = time.perf_counter() - t0
+s = score(world, p.positions_m, p.velocities_mps, r_con_m=p.r_con_m)
+its = []
+for r in p.history:
+    its.append({k: getattr(r, k, None) for k in (
+        "index", "status", "time_limit_s", "build_time_s", "start_time_s", "solve_time_s", "itm_time_s",
+        "solver_own_s", "first_incumbent_s", "incumbent_s", "warm_start_accepted", "n_failing_chain", "warm_start")})
+print(json.dumps({"wall_s": wall, "termination": p.termination, "solves": p.n_iterations, "j_itm": float(s.J_itm),
+                  "chain_up_itm": int(s.steps_chain_up_itm), "verified_chain_steps": int(p.verified_chain_steps),
+                  "no_chain_check_s": float(p.solver.get("no_chain_check_s", 0.0)), "iterations": its}))
+"""
+
+
+def _load() -> list[float]:
+    return [round(x, 2) for x in os.getloadavg()]
+
+
+def _commit(tree: Path) -> str:
+    try:
+        out = subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "-C", str(tree), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, check=True).stdout.strip()
+        return out.stdout.strip() + ("+changes" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def split(run: dict[str, Any]) -> dict[str, float]:
+    """The run's wall time split (seconds): in the solver, model build, warm starts, handing the
+    model to the solver, ITM, the rest; and the share outside the solver."""
+    its = run["iterations"]
+    solve = sum(r["solve_time_s"] for r in its)
+    own = sum(r["solver_own_s"] if r.get("solver_own_s") is not None else r["solve_time_s"] for r in its)
+    build = sum(r["build_time_s"] - r["start_time_s"] for r in its)
+    starts = sum(r["start_time_s"] for r in its)
+    itm = sum(r["itm_time_s"] for r in its)
+    wall = run["wall_s"]
+    return {"solver_s": own, "model_s": build, "starts_s": starts, "handover_s": solve - own, "itm_s": itm,
+            "rest_s": wall - own - build - starts - (solve - own) - itm, "outside_share": (wall - own) / wall if wall else 0.0}
+
+
+def run_one(tree: Path, suite: Path, case: str, timeout_s: float, planner: str | None = None) -> dict[str, Any]:
+    """One case planned with ``tree``'s code (and ``planner``'s settings, else its shipped defaults)
+    in a fresh process."""
+    py = tree / ".venv" / "bin" / "python"
+    exe = str(py) if py.exists() else sys.executable
+    t0 = time.perf_counter()
+    try:
+        res = subprocess.run([exe, "-c", CHILD, str(suite.resolve()), case, planner or ""], cwd=tree, capture_output=True, text=True,
+                             timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        return {"error": f"timed out after {timeout_s:g} s"}
+    lines = [ln for ln in res.stdout.splitlines() if ln.startswith("{")]
+    if res.returncode != 0 or not lines:
+        tail = (res.stderr or res.stdout).strip().splitlines()[-1:] or ["no output"]
+        return {"error": f"exit {res.returncode}: {tail[0]}", "process_s": time.perf_counter() - t0}
+    out = json.loads(lines[-1])
+    out["process_s"] = time.perf_counter() - t0
+    out.update(split(out))
+    return out
+
+
+def _f(x: Any, spec: str = ".1f") -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def markdown(result: dict[str, Any]) -> list[str]:
+    """The tables of ``result`` (:func:`main`'s JSON)."""
+    trees = list(result["trees"])
+    lines = [f"# The planner's time, side by side", "",
+             f"`{result['command']}`; {result['date']}; {result['machine']}; "
+             + "; ".join(f"{t} at {c}" for t, c in result["trees"].items()), "",
+             "| case | tree | termination | solves | wall [s] | in the solver [s] | outside [s] (share) | model / starts / handover / ITM / rest [s] | J ITM | chain up ITM (verified) | load before |",
+             "|---|---|---|---:|---:|---:|---:|---|---:|---:|---|"]
+    for row in result["runs"]:
+        r = row["result"]
+        if "error" in r:
+            lines.append(f"| {row['case']} | {row['tree']} | {r['error']} | | | | | | | | {row['load_before']} |")
+            continue
+        lines.append(
+            f"| {row['case']} | {row['tree']} | {r['termination']} | {r['solves']} | {r['wall_s']:.1f} | {r['solver_s']:.1f} "
+            f"| {r['wall_s'] - r['solver_s']:.1f} ({100 * r['outside_share']:.0f} %) "
+            f"| {r['model_s']:.1f} / {r['starts_s']:.1f} / {r['handover_s']:.1f} / {r['itm_s']:.1f} / {r['rest_s']:.1f} "
+            f"| {r['j_itm']:.1f} | {r['chain_up_itm']} ({r['verified_chain_steps']}) | {row['load_before']} |")
+    lines += ["", "| tree | cases | median wall [s] | summed wall [s] | summed outside share | summed ITM-verified chain-up steps |",
+              "|---|---:|---:|---:|---:|---:|"]
+    for t in trees:
+        ok = [row["result"] for row in result["runs"] if row["tree"] == t and "error" not in row["result"]]
+        if not ok:
+            continue
+        wall = sum(r["wall_s"] for r in ok)
+        outside = sum(r["wall_s"] - r["solver_s"] for r in ok)
+        lines.append(f"| {t} | {len(ok)} | {statistics.median(r['wall_s'] for r in ok):.1f} | {wall:.1f} "
+                     f"| {100 * outside / wall:.0f} % | {sum(r['verified_chain_steps'] for r in ok)} |")
+    lines += ["", "Per solve (limit; in / outside the solver; first / returned incumbent after the solver's start; "
+              "warm start kept):", ""]
+    for row in result["runs"]:
+        r = row["result"]
+        if "error" in r:
+            continue
+        parts = []
+        for it in r["iterations"]:
+            inside = it["solver_own_s"] if it.get("solver_own_s") is not None else it["solve_time_s"]
+            total = it["build_time_s"] + it["solve_time_s"] + it["itm_time_s"]
+            kept = {None: "-", True: "kept", False: "not kept"}[it.get("warm_start_accepted")]
+            parts.append(f"{it['index']}: {_f(it['time_limit_s'], 'g')} s; {inside:.1f} / {total - inside:.1f}; "
+                         f"{_f(it.get('first_incumbent_s'))} / {_f(it.get('incumbent_s'))}; {kept}")
+        lines.append(f"- {row['case']}, {row['tree']}: " + " | ".join(parts))
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trees", required=True,
+                    help="NAME=PATH[:PLANNER_YAML],... code trees to compare (each with its .venv or this python), each "
+                         "with planner settings (default: the tree's shipped defaults)")
+    ap.add_argument("--cases", default="paper", help="comma-separated case names of the suite (default paper)")
+    ap.add_argument("--suite", default=str(DEFAULT_SUITE), help="suite YAML (default configs/planner_suite_relay.yaml)")
+    ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per run (default 1800)")
+    ap.add_argument("--out", default=str(DEFAULT_OUT), help="output stem: writes OUT.json and OUT.md")
+    args = ap.parse_args(argv)
+    trees: dict[str, Path] = {}
+    planners: dict[str, str | None] = {}
+    for item in args.trees.split(","):
+        name, sep, rest = item.partition("=")
+        path, _, yaml_path = rest.partition(":")
+        if not sep or not name or not Path(path).is_dir():
+            ap.error(f"--trees: expected NAME=PATH[:PLANNER_YAML] with an existing folder, got {item!r}")
+        if yaml_path and not Path(yaml_path).is_file():
+            ap.error(f"--trees: {name}: no such planner settings file {yaml_path}")
+        trees[name] = Path(path).resolve()
+        planners[name] = str(Path(yaml_path).resolve()) if yaml_path else None
+    suite = Path(args.suite)
+    if not suite.is_file():
+        ap.error(f"--suite: no such file {suite}")
+    from bench.bench_planner_suite import load_suite
+
+    known = {c["name"] for c in load_suite(suite)["cases"]}
+    cases = [c for c in args.cases.split(",") if c]
+    unknown = [c for c in cases if c not in known]
+    if unknown:
+        ap.error(f"--cases: not in {suite}: {', '.join(unknown)}")
+    from tqdm import tqdm
+
+    result: dict[str, Any] = {
+        "command": "python bench/bench_planner_speed.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "date": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%MZ"),
+        "machine": f"{os.cpu_count()} cores, {cpu_model()}",
+        "trees": {t: _commit(p) + (f" with {Path(planners[t]).name}" if planners[t] else "") for t, p in trees.items()},
+        "runs": []}
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tqdm(total=len(cases) * len(trees), desc="planner runs", unit="run", file=sys.stderr) as bar:
+        for case in cases:
+            for t, p in trees.items():
+                before = _load()
+                r = run_one(p, suite, case, args.timeout, planners[t])
+                result["runs"].append({"case": case, "tree": t, "load_before": before, "load_after": _load(), "result": r})
+                bar.update(1)
+                out.with_suffix(".json").write_text(json.dumps(result, indent=1))  # every finished run is kept
+    out.with_suffix(".md").write_text("\n".join(markdown(result)) + "\n")
+    print("\n".join(markdown(result)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
