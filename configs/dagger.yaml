@@ -13,6 +13,7 @@ expert:                           # the labeller (null: the demos config's exper
   execute_steps: 5
   carry_radii: true
   planner: planner.yaml
+  # solve_limits off: the planner its shipped results were made with (same cache keys and digests)
   planner_overrides: {time_limit_s: 10.0, max_iterations: 8, total_time_limit_s: 60.0, solve_limits: {enabled: false}}
 ppo: {net_arch: [128, 128], log_std_init: -1.0}
 bc: {loss: mse, epochs: 300, batch_size: 512, learning_rate: 1.0e-3, val_fraction: 0.2, patience: 20}

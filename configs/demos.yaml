@@ -22,6 +22,7 @@ expert:
   execute_steps: 5
   carry_radii: true
   planner: planner.yaml
+  # solve_limits off: the planner its shipped results were made with (same cache keys and digests)
   planner_overrides: {time_limit_s: 10.0, max_iterations: 8, total_time_limit_s: 60.0, solve_limits: {enabled: false}}
 env: {link_mode: itm}
 workers: 2

@@ -28,6 +28,7 @@ scenarios:
 expert:
   kind: full_horizon
   planner: planner.yaml
+  # solve_limits off: the planner its shipped results were made with (same cache keys and digests)
   planner_overrides: {time_limit_s: 10.0, total_time_limit_s: 60.0, carry_over_s: 3.0, solve_limits: {enabled: false}}
 env: {link_mode: itm, obs_version: 2}
 workers: 1

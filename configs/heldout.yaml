@@ -29,6 +29,7 @@ scenarios:
 # The reference: the full-horizon planner with the budget of the demonstrations' expert
 # (configs/demos_reference.yaml: 10 s solves, no new solve after 60 s; the shipped settings allow
 # 30 s and 300 s). `overrides: {}` benchmarks against the shipped settings instead.
+# solve_limits off: the planner its shipped results were made with (same cache keys and digests)
 planner: {settings: planner.yaml, overrides: {time_limit_s: 10.0, total_time_limit_s: 60.0, carry_over_s: 3.0, solve_limits: {enabled: false}}}
 expert:                     # the receding-horizon expert (as configs/demos.yaml)
   kind: receding_horizon
@@ -36,6 +37,7 @@ expert:                     # the receding-horizon expert (as configs/demos.yaml
   execute_steps: 5
   carry_radii: true
   planner: planner.yaml
+  # solve_limits off: the planner its shipped results were made with (same cache keys and digests)
   planner_overrides: {time_limit_s: 10.0, max_iterations: 8, total_time_limit_s: 60.0, solve_limits: {enabled: false}}
 methods:
   - {name: planner, kind: planner}

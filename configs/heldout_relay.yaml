@@ -23,6 +23,7 @@ scenarios:
   files:
     - {path: paper.yaml, name: paper, seed: 0}
 # The reference: the full-horizon planner with the budget of the demonstrations' expert.
+# solve_limits off: the planner its shipped results were made with (same cache keys and digests)
 planner: {settings: planner.yaml, overrides: {time_limit_s: 10.0, total_time_limit_s: 60.0, carry_over_s: 3.0, solve_limits: {enabled: false}}}
 expert:
   kind: receding_horizon
@@ -30,6 +31,7 @@ expert:
   execute_steps: 5
   carry_radii: true
   planner: planner.yaml
+  # solve_limits off: the planner its shipped results were made with (same cache keys and digests)
   planner_overrides: {time_limit_s: 10.0, max_iterations: 8, total_time_limit_s: 60.0, solve_limits: {enabled: false}}
 methods:
   - {name: planner, kind: planner}

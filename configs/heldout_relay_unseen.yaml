@@ -7,6 +7,7 @@ scenarios:
     - {name: r2_white_mountains, seeds: [2012, 2013, 2014, 2015], sampler: {n_uavs: 2, terrains: [N44W072_white_mountains], task: relay}}
     - {name: r3_white_mountains, seeds: [2028, 2029, 2030, 2031], sampler: {n_uavs: 3, terrains: [N44W072_white_mountains], task: relay}}
     - {name: r4_white_mountains, seeds: [2044, 2045, 2046, 2047], sampler: {n_uavs: 4, terrains: [N44W072_white_mountains], task: relay}}
+# solve_limits off: the planner its shipped results were made with (same cache keys and digests)
 planner: {settings: planner.yaml, overrides: {time_limit_s: 10.0, total_time_limit_s: 60.0, carry_over_s: 3.0, solve_limits: {enabled: false}}}
 methods:
   - {name: planner, kind: planner}

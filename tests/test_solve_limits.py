@@ -87,3 +87,6 @@ def test_far_solves_stop_when_they_stall_and_near_ones_get_the_full_limit():
             assert r.solver_own_s < 20.0
         prev = r
     assert p.history[0].warm_start_accepted is True
+    stalled = [r.index for r in p.history if r.status == "feasible" and "without a new incumbent" in r.note]
+    assert stalled  # this short mission's solves stall: the rule is exercised
+    assert any(f.startswith("stopped on a stall") and str(stalled) in f for f in p.flags), p.flags

@@ -53,9 +53,12 @@ def _flags(run: Run, sel: int, v: Verdict) -> list[str]:
         flags.append(f"solver failure: {run.message}")
     if run.history[sel].status == "heuristic":
         flags.append(f"the relay heuristic's flight is returned: {run.history[sel].note}")
-    hit = [r.index for r in run.history if r.status == "feasible"]
+    stalled = [r.index for r in run.history if r.status == "feasible" and "without a new incumbent" in r.note]
+    hit = [r.index for r in run.history if r.status == "feasible" and r.index not in stalled]
     if hit:
         flags.append(f"time limit hit (status feasible, gap not closed) at iteration(s) {hit}")
+    if stalled:
+        flags.append(f"stopped on a stall (no new incumbent; status feasible, gap not closed) at iteration(s) {stalled}")
     rec = run.history[sel]
     if rec.n_failing_chain:
         flags.append(f"{rec.n_failing_chain} hop(s) at claimed chain steps fail ITM in the returned plan")

@@ -76,6 +76,15 @@ def shipped_defaults() -> dict[str, Any]:
     return data
 
 
+def _with_shipped_block(block: str, data: Any) -> Any:
+    """``data`` (a settings block) with the fields it leaves out taken from the shipped defaults'
+    ``block:`` (data that is not a mapping is left for the validation to refuse)."""
+    if not isinstance(data, dict):
+        return data
+    base = shipped_defaults().get(block)
+    return with_defaults(base, data) if isinstance(base, dict) else data
+
+
 class AdaptiveSettings(SpecModel):
     """Parameters of the ``adaptive`` radius rule (see the module docstring); fields not given
     take the shipped defaults (``adaptive:`` of :func:`shipped_defaults`).
@@ -98,10 +107,7 @@ class AdaptiveSettings(SpecModel):
     @model_validator(mode="before")
     @classmethod
     def _fill_defaults(cls, data: Any) -> Any:
-        if not isinstance(data, dict):
-            return data
-        base = shipped_defaults().get("adaptive")
-        return with_defaults(base, data) if isinstance(base, dict) else data
+        return _with_shipped_block("adaptive", data)
 
 
 class SolveLimits(SpecModel):
@@ -134,10 +140,7 @@ class SolveLimits(SpecModel):
     @model_validator(mode="before")
     @classmethod
     def _fill_defaults(cls, data: Any) -> Any:
-        if not isinstance(data, dict):
-            return data
-        base = shipped_defaults().get("solve_limits")
-        return with_defaults(base, data) if isinstance(base, dict) else data
+        return _with_shipped_block("solve_limits", data)
 
 
 OPTIONAL_OPTIONS: tuple[str, ...] = ("solve_limits",)
