@@ -337,8 +337,9 @@ class _FakeSCIP:
     """A stand-in for pyscipopt.Model: ``optimize`` runs to the time limit (or to ``end_s``), and
     incumbents appear at the scripted solving times."""
 
-    def __init__(self, incumbents_s, end_s=1e9):
+    def __init__(self, incumbents_s, end_s=1e9, first_sol_s=0.0):
         self.incumbents_s, self.end_s, self.t, self.limit, self.calls = list(incumbents_s), end_s, 0.0, None, 0
+        self.first_sol_s = first_sol_s  # no solution at all before this time (0: the warm start)
 
     def setParam(self, name, value):  # noqa: N802 (pyscipopt's name)
         assert name == "limits/time"
@@ -355,10 +356,13 @@ class _FakeSCIP:
         return "optimal" if self.t >= self.end_s else "timelimit"
 
     def getNSols(self):  # noqa: N802
-        return 1
+        return 1 if self.t >= self.first_sol_s and (self.first_sol_s == 0.0 or self._found()) else 0
+
+    def _found(self):
+        return [x for x in self.incumbents_s if x <= self.t]
 
     def getBestSol(self):  # noqa: N802
-        return max([0.0] + [x for x in self.incumbents_s if x <= self.t])
+        return max(([0.0] if self.first_sol_s == 0.0 else []) + self._found())
 
     def getSolTime(self, sol):  # noqa: N802
         return sol
@@ -378,6 +382,22 @@ def test_stall_stop_resumes_while_incumbents_come_and_stops_after_a_stall(incumb
     lp.solverModel = fake = _FakeSCIP(incumbents, end)
     solver.callSolver(lp)
     assert fake.t == pytest.approx(stop_s) and solver.stalled is stalled
+
+
+def test_a_solve_without_an_incumbent_never_stalls():
+    from baselines.milp.solve import _SCIPWarm
+
+    # no start and nothing found until 7 s: it searches on, then stalls 2 s after that first plan
+    solver = _SCIPWarm(msg=False, timeLimit=30.0, stall_s=2.0)
+    lp = type("LP", (), {})()
+    lp.solverModel = fake = _FakeSCIP([7.0], first_sol_s=7.0)
+    solver.callSolver(lp)
+    assert solver.stalled and fake.t == pytest.approx(9.0)   # slices end at 2, 4, 6, 8 (the plan of 7 s), 9
+    # nothing found at all: it runs to the time limit
+    solver = _SCIPWarm(msg=False, timeLimit=30.0, stall_s=2.0)
+    lp.solverModel = fake = _FakeSCIP([], first_sol_s=1e9)
+    solver.callSolver(lp)
+    assert not solver.stalled and fake.t == pytest.approx(30.0)
 
 
 def test_stall_stop_on_a_solve_returns_the_incumbent_with_its_gap():

@@ -145,7 +145,7 @@ def _times_line(plan: "Plan") -> str:
     build, starts = float(s.get("build_time_total_s", 0.0)), float(s.get("start_time_total_s", 0.0))
     itm = float(s.get("itm_time_total_s", 0.0))
     handover = f", handing the model to the solver {solve - inside:.1f}" if own is not None else ""
-    other = total - inside - build - itm - (solve - inside)
+    other = total - solve - build - itm
     share = 100.0 * (total - inside) / total if total > 0 else 0.0
     return (f"- times: total {total:.1f} s; in the solver {inside:.1f}, outside it {total - inside:.1f} ({share:.0f} %): "
             f"model build {build - starts:.1f}, warm starts {starts:.1f}{handover}, ITM {itm:.1f}, the rest {other:.1f}; "

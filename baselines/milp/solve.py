@@ -88,8 +88,8 @@ class SolverOptions:
         stall_s: SCIP only: stop once the solve has gone this many seconds (of SCIP's solving
             time) without a new incumbent, counted from its start (where the warm start is the
             incumbent) or its last improvement; the result is ``feasible`` with the incumbent and
-            its gap, ``solver_status`` ``"stalled"``. None: no such stop. The other solvers
-            ignore it.
+            its gap, ``solver_status`` ``"stalled"``. A solve without an incumbent never stalls:
+            it searches on to ``time_limit_s``. None: no such stop. The other solvers ignore it.
     """
 
     solver: str = "SCIP"
@@ -272,8 +272,10 @@ class _SCIPWarm(pulp.SCIP_PY):
             now = float(m.getSolvingTime())
             if str(m.getStatus()) != "timelimit" or now >= full - 1e-6:
                 return
-            if m.getNSols() > 0:
-                last = max(last, float(m.getSolTime(m.getBestSol())))
+            if m.getNSols() == 0:
+                last = now  # no incumbent yet: nothing to stall on, search on
+                continue
+            last = max(last, float(m.getSolTime(m.getBestSol())))
             if now - last >= stall - 1e-6:
                 self.stalled = True
                 return

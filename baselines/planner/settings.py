@@ -118,7 +118,7 @@ class SolveLimits(SpecModel):
     ``time_limit_s``, and its carry-over gets at most ``carry_over_far_s``. While ITM still
     refutes many claims the next radii change the plan anyway, and a solver that has stopped
     improving on its warm start rarely returns a better plan by running on; a solve that keeps
-    improving runs to its limit as before. Near convergence a solve gets the full carry-over and
+    improving runs to its time limit. Near convergence a solve gets the full carry-over and
     stops after ``near_stall_s`` without a new incumbent (None: runs to ``time_limit_s``). Fields
     not given take the shipped defaults (``solve_limits:`` of :func:`shipped_defaults`).
 
