@@ -89,7 +89,9 @@ class IterationRecord:
         time_limit_s, rel_gap_target: the limits the solve ran under.
         build_time_s, solve_time_s, itm_time_s: wall times (s) of the model build with its warm
             start, the solve and the ITM check; ``start_time_s``: the part of ``build_time_s``
-            spent finding the warm start (constructive plan, carry-over of the previous plan).
+            spent finding the warm start (constructive plan, carry-over of the previous plan);
+            ``start_solver_s``: the part of ``start_time_s`` spent in HiGHS (the LP polish and
+            carry-over MILPs of :func:`baselines.milp.solve.polish_starts`).
         solver_own_s, first_incumbent_s, incumbent_s: the solver's own solving time (s; the
             rest of ``solve_time_s`` is handing the model to it and reading the answer back), and
             the times from its start to its first incumbent and to the one it returned (SCIP
@@ -138,6 +140,7 @@ class IterationRecord:
     solve_time_s: float = 0.0
     itm_time_s: float = 0.0
     start_time_s: float = 0.0
+    start_solver_s: float = 0.0
     solver_own_s: float | None = None
     first_incumbent_s: float | None = None
     incumbent_s: float | None = None

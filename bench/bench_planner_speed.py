@@ -57,7 +57,8 @@ its = []
 for r in p.history:
     its.append({k: getattr(r, k, None) for k in (
         "index", "status", "time_limit_s", "build_time_s", "start_time_s", "solve_time_s", "itm_time_s",
-        "solver_own_s", "first_incumbent_s", "incumbent_s", "warm_start_accepted", "n_failing_chain", "warm_start")})
+        "solver_own_s", "first_incumbent_s", "incumbent_s", "warm_start_accepted", "n_failing_chain", "warm_start",
+        "start_solver_s")})
 print(json.dumps({"wall_s": wall, "termination": p.termination, "solves": p.n_iterations, "j_itm": float(s.J_itm),
                   "chain_up_itm": int(s.steps_chain_up_itm), "verified_chain_steps": int(p.verified_chain_steps),
                   "no_chain_check_s": float(p.solver.get("no_chain_check_s", 0.0)), "iterations": its}))
@@ -79,17 +80,21 @@ def _commit(tree: Path) -> str:
 
 
 def split(run: dict[str, Any]) -> dict[str, float]:
-    """The run's wall time split (seconds): in the solver, model build, warm starts, handing the
-    model to the solver, ITM, the rest; and the share outside the solver."""
+    """The run's wall time split (seconds): in the solver, model build, warm starts (and the part
+    of them in HiGHS: polish and carry-over), handing the model to the solver, ITM, the rest; the
+    share outside the solver, and outside any solver (the warm starts' HiGHS time counted in)."""
     its = run["iterations"]
     solve = sum(r["solve_time_s"] for r in its)
     own = sum(r["solver_own_s"] if r.get("solver_own_s") is not None else r["solve_time_s"] for r in its)
     build = sum(r["build_time_s"] - r["start_time_s"] for r in its)
     starts = sum(r["start_time_s"] for r in its)
+    highs = sum(r.get("start_solver_s") or 0.0 for r in its)
     itm = sum(r["itm_time_s"] for r in its)
     wall = run["wall_s"]
-    return {"solver_s": own, "model_s": build, "starts_s": starts, "handover_s": solve - own, "itm_s": itm,
-            "rest_s": wall - own - build - starts - (solve - own) - itm, "outside_share": (wall - own) / wall if wall else 0.0}
+    return {"solver_s": own, "model_s": build, "starts_s": starts, "starts_highs_s": highs, "handover_s": solve - own,
+            "itm_s": itm, "rest_s": wall - own - build - starts - (solve - own) - itm,
+            "outside_share": (wall - own) / wall if wall else 0.0,
+            "outside_any_share": (wall - own - highs) / wall if wall else 0.0}
 
 
 def run_one(tree: Path, suite: Path, case: str, timeout_s: float, planner: str | None = None) -> dict[str, Any]:
@@ -123,28 +128,38 @@ def markdown(result: dict[str, Any]) -> list[str]:
     lines = [f"# The planner's time, side by side", "",
              f"`{result['command']}`; {result['date']}; {result['machine']}; "
              + "; ".join(f"{t} at {c}" for t, c in result["trees"].items()), "",
-             "| case | tree | termination | solves | wall [s] | in the solver [s] | outside [s] (share) | model / starts / handover / ITM / rest [s] | J ITM | chain up ITM (verified) | load before |",
-             "|---|---|---|---:|---:|---:|---:|---|---:|---:|---|"]
+             "| case | tree | termination | solves | wall [s] | in the solver [s] | outside [s] (share) | outside any solver | "
+             "model / starts (in HiGHS) / handover / ITM / rest [s] | J ITM | chain up ITM (verified) | load before |",
+             "|---|---|---|---:|---:|---:|---:|---:|---|---:|---:|---|"]
     for row in result["runs"]:
         r = row["result"]
         if "error" in r:
-            lines.append(f"| {row['case']} | {row['tree']} | {r['error']} | | | | | | | | {row['load_before']} |")
+            lines.append(f"| {row['case']} | {row['tree']} | {r['error']} | | | | | | | | | {row['load_before']} |")
             continue
         lines.append(
             f"| {row['case']} | {row['tree']} | {r['termination']} | {r['solves']} | {r['wall_s']:.1f} | {r['solver_s']:.1f} "
-            f"| {r['wall_s'] - r['solver_s']:.1f} ({100 * r['outside_share']:.0f} %) "
-            f"| {r['model_s']:.1f} / {r['starts_s']:.1f} / {r['handover_s']:.1f} / {r['itm_s']:.1f} / {r['rest_s']:.1f} "
+            f"| {r['wall_s'] - r['solver_s']:.1f} ({100 * r['outside_share']:.0f} %) | {100 * r['outside_any_share']:.0f} % "
+            f"| {r['model_s']:.1f} / {r['starts_s']:.1f} ({r['starts_highs_s']:.1f}) / {r['handover_s']:.1f} / {r['itm_s']:.1f} "
+            f"/ {r['rest_s']:.1f} "
             f"| {r['j_itm']:.1f} | {r['chain_up_itm']} ({r['verified_chain_steps']}) | {row['load_before']} |")
-    lines += ["", "| tree | cases | median wall [s] | summed wall [s] | summed outside share | summed ITM-verified chain-up steps |",
-              "|---|---:|---:|---:|---:|---:|"]
+    lines += ["", "| tree | cases | median wall [s] | summed wall [s] | summed outside share | summed outside any solver "
+              "| summed ITM-verified chain-up steps | cases with fewer verified steps than the first tree |",
+              "|---|---:|---:|---:|---:|---:|---:|---|"]
+    by = {(row["tree"], row["case"]): row["result"] for row in result["runs"]}
     for t in trees:
         ok = [row["result"] for row in result["runs"] if row["tree"] == t and "error" not in row["result"]]
         if not ok:
             continue
         wall = sum(r["wall_s"] for r in ok)
         outside = sum(r["wall_s"] - r["solver_s"] for r in ok)
+        outside_any = sum(r["wall_s"] - r["solver_s"] - r["starts_highs_s"] for r in ok)
+        fewer = [c for (tt, c), r in by.items() if tt == t and "error" not in r
+                 and "error" not in by.get((trees[0], c), {"error": 1})
+                 and r["verified_chain_steps"] < by[(trees[0], c)]["verified_chain_steps"]]
         lines.append(f"| {t} | {len(ok)} | {statistics.median(r['wall_s'] for r in ok):.1f} | {wall:.1f} "
-                     f"| {100 * outside / wall:.0f} % | {sum(r['verified_chain_steps'] for r in ok)} |")
+                     f"| {100 * outside / wall:.0f} % | {100 * outside_any / wall:.0f} % "
+                     f"| {sum(r['verified_chain_steps'] for r in ok)} | "
+                     + ("-" if t == trees[0] else (", ".join(fewer) if fewer else "none")) + " |")
     lines += ["", "Per solve (limit; in / outside the solver; first / returned incumbent after the solver's start; "
               "warm start kept):", ""]
     for row in result["runs"]:
@@ -167,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--trees", required=True,
                     help="NAME=PATH[:PLANNER_YAML],... code trees to compare (each with its .venv or this python), each "
                          "with planner settings (default: the tree's shipped defaults)")
-    ap.add_argument("--cases", default="paper", help="comma-separated case names of the suite (default paper)")
+    ap.add_argument("--cases", default="paper", help="comma-separated case names of the suite, or all (default paper)")
     ap.add_argument("--suite", default=str(DEFAULT_SUITE), help="suite YAML (default configs/planner_suite_relay.yaml)")
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per run (default 1800)")
     ap.add_argument("--out", default=str(DEFAULT_OUT), help="output stem: writes OUT.json and OUT.md")
@@ -189,7 +204,8 @@ def main(argv: list[str] | None = None) -> int:
     from bench.bench_planner_suite import load_suite
 
     known = {c["name"] for c in load_suite(suite)["cases"]}
-    cases = [c for c in args.cases.split(",") if c]
+    cases = ([c["name"] for c in load_suite(suite)["cases"]] if args.cases == "all"
+             else [c for c in args.cases.split(",") if c])
     unknown = [c for c in cases if c not in known]
     if unknown:
         ap.error(f"--cases: not in {suite}: {', '.join(unknown)}")

@@ -113,7 +113,7 @@ def iteration_table(records: "Sequence[IterationRecord]") -> list[str]:
     """The per-iteration table (Markdown) of a plan's history."""
     lines = [
         "| it | R min..max [m] | R cut after it: pairs (max dR m) x cuts | status | gap | time [s] (limit) "
-        "| in the solver / outside [s] | model / warm starts / ITM [s] | incumbent first / returned [s] | start kept "
+        "| in the solver / outside [s] | model / warm starts (in HiGHS) / ITM [s] | incumbent first / returned [s] | start kept "
         "| J solver | J ITM | failing hops (chain) | chain steps claimed / ITM / verified | anchored claims (refuted) | warm start |",
         "|---:|---|---|---|---:|---:|---:|---:|---:|---|---:|---:|---|---|---|---|",
     ]
@@ -126,7 +126,7 @@ def iteration_table(records: "Sequence[IterationRecord]") -> list[str]:
         lines.append(
             f"| {r.index} | {rr.min():.0f}..{rr.max():.0f} | {r.n_r_changed} ({_fmt(r.r_shrink_max_m, '.0f')}) x {r.rule_steps} | {r.status} "
             f"| {_fmt(r.gap, '.2e')} | {t:.1f} ({_fmt(r.time_limit_s, 'g')}) | {inside:.1f} / {t - inside:.1f} "
-            f"| {r.build_time_s - r.start_time_s:.1f} / {r.start_time_s:.1f} / {r.itm_time_s:.1f} "
+            f"| {r.build_time_s - r.start_time_s:.1f} / {r.start_time_s:.1f} ({r.start_solver_s:.1f}) / {r.itm_time_s:.1f} "
             f"| {_fmt(r.first_incumbent_s, '.1f')} / {_fmt(r.incumbent_s, '.1f')} | {kept} | {_fmt(j_sol)} | {_fmt(r.j_itm)} "
             f"| {r.n_failing} ({r.n_failing_chain}) | {r.claimed_chain_steps} / {r.itm_chain_steps} / {r.verified_chain_steps} "
             f"| {f'{r.anchored_claims} ({r.anchor_steps_refuted})' if r.anchor_steps_allowed else '-'} | {r.warm_start} |"
@@ -136,7 +136,8 @@ def iteration_table(records: "Sequence[IterationRecord]") -> list[str]:
 
 def _times_line(plan: "Plan") -> str:
     """Where the planner's wall time went: in the solver (its own solving time where it reports
-    one) and outside it (model build, warm starts, handing the model over, ITM, the rest)."""
+    one) and outside it (model build, warm starts with the part of them in HiGHS, handing the model
+    over, ITM, the rest)."""
     s = plan.solver
     total = float(plan.total_time_s)
     solve = float(s.get("solve_time_total_s", 0.0))
@@ -144,11 +145,13 @@ def _times_line(plan: "Plan") -> str:
     inside = float(own) if own is not None else solve
     build, starts = float(s.get("build_time_total_s", 0.0)), float(s.get("start_time_total_s", 0.0))
     itm = float(s.get("itm_time_total_s", 0.0))
+    start_highs = float(s.get("start_solver_total_s", 0.0))
     handover = f", handing the model to the solver {solve - inside:.1f}" if own is not None else ""
     other = total - solve - build - itm
     share = 100.0 * (total - inside) / total if total > 0 else 0.0
     return (f"- times: total {total:.1f} s; in the solver {inside:.1f}, outside it {total - inside:.1f} ({share:.0f} %): "
-            f"model build {build - starts:.1f}, warm starts {starts:.1f}{handover}, ITM {itm:.1f}, the rest {other:.1f}; "
+            f"model build {build - starts:.1f}, warm starts {starts:.1f} (in HiGHS {start_highs:.1f}){handover}, ITM {itm:.1f}, "
+            f"the rest {other:.1f}; "
             f"solver {s.get('solver')}, formulation {s.get('formulation')}, {s.get('n_binaries')} binaries")
 
 

@@ -53,7 +53,9 @@ adaptive:
   neighbour_steps: 3
 solve_limits:             # (ours) solves stop when they stall (baselines/planner/settings.py, SolveLimits)
   enabled: true           # false: every solve gets time_limit_s and carry_over_s, as in the paper's loop
-  stall_s: 5.0            # a far solve (the run's first, or while ITM refutes many claims) stops after 5 s without a new incumbent
+  stall_s: 3.0            # a far solve (the run's first, or while ITM refutes many claims) stops after 3 s without a new incumbent
   carry_over_far_s: 2.0   # ... and its carry-over gets at most 2 s
   near_failing_hops: 10   # near convergence: the last ITM check refuted at most this many claimed hops ...
-  near_stall_s: 10.0      # ... there a solve stops after 10 s without a new incumbent, and gets the full carry-over
+  near_stall_s: 5.0       # ... there a solve stops after 5 s without a new incumbent, and gets the full carry-over
+                          # (bench/results/planner_speed.md: SCIP returned the warm start unchanged in every solve
+                          # measured; the carry-over, a HiGHS MILP, is what improves the plan near convergence)

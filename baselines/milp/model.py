@@ -60,7 +60,8 @@ import pulp
 from envs.core.chain import directed_hops
 
 from .instance import TOLERANCE_MARGIN_M, MILPInstance
-from .model_base import Builder, DisjunctionGroup, Formulation, affine
+from .matrix import RowMatrix, Snapshot
+from .model_base import Builder, DisjunctionGroup, Formulation, Problem, affine
 from .model_connectivity import (
     ChainReverse,
     Connectivity,
@@ -149,9 +150,25 @@ class MILPModel:
     anchor_reachable: np.ndarray | None = None
     """``(N,)`` bool: every UAV's anchor box meets its position bounds at step i (None: no boxes)."""
 
+    _row_matrix: RowMatrix | None = field(default=None, repr=False)
+    polish_solver_s: float = 0.0
+    """Seconds HiGHS has spent in this model's polish and carry-over solves
+    (:func:`.solve.polish_starts`), summed over the model's life."""
+
     def __post_init__(self) -> None:
         if self.solver_instance is None:
             self.solver_instance = self.instance
+
+    @property
+    def rows(self) -> RowMatrix:
+        """The model's rows as arrays (:class:`.matrix.RowMatrix`), kept in step with the problem."""
+        if self._row_matrix is None or self._row_matrix.problem is not self.problem:
+            self._row_matrix = RowMatrix(self.problem)
+        return self._row_matrix
+
+    def snapshot(self) -> Snapshot:
+        """The rows and columns now as a sparse matrix (:meth:`.matrix.RowMatrix.snapshot`)."""
+        return self.rows.snapshot()
 
     # ------------------------------------------------------------------ changes between solves
     def set_radii(self, r_con_m: Any) -> np.ndarray:
@@ -447,27 +464,26 @@ class MILPModel:
             var.setInitialValue(clean_start_value(var, x))
 
     def start_violations(self, values: dict[pulp.LpVariable, float], tol: float = 1e-6) -> list[StartViolation]:
-        """Rows violated by an assignment by more than ``tol * max(1, |rhs|)`` (and bound violations)."""
-        out: list[StartViolation] = []
-        for c in self.problem.constraints():
-            name = c.name
-            lhs = c.constant + sum(coef * values.get(var, 0.0) for var, coef in c.items())
-            scale = tol * max(1.0, abs(c.constant))
-            if c.sense == pulp.LpConstraintLE and lhs > scale:
-                out.append(StartViolation(name, lhs))
-            elif c.sense == pulp.LpConstraintGE and lhs < -scale:
-                out.append(StartViolation(name, -lhs))
-            elif c.sense == pulp.LpConstraintEQ and abs(lhs) > scale:
-                out.append(StartViolation(name, abs(lhs)))
-        for var in self.problem.variables():
-            x = values.get(var)
-            if x is None:
-                out.append(StartViolation(f"unset:{var.name}", float("nan")))
+        """Rows violated by an assignment by more than ``tol * max(1, |rhs|)`` (and bound violations,
+        and ``unset:`` for a variable without a value), rows in the problem's order."""
+        snap = self.snapshot()
+        x = snap.values(values)
+        unset = np.isnan(x)
+        excess = snap.row_excess(np.where(unset, 0.0, x))
+        scale = tol * np.maximum(1.0, np.abs(snap.constant))
+        out = [StartViolation(snap.names[r], float(excess[r])) for r in np.nonzero(excess > scale)[0]]
+        lo, hi = snap.bounds()
+        with np.errstate(invalid="ignore"):
+            below = lo - x > tol * np.maximum(1.0, np.abs(lo))
+            above = x - hi > tol * np.maximum(1.0, np.abs(hi))
+        for j in np.nonzero(unset | below | above)[0]:
+            if unset[j]:
+                out.append(StartViolation(f"unset:{snap.variables[j].name}", float("nan")))
                 continue
-            if var.lowBound is not None and x < var.lowBound - tol * max(1.0, abs(var.lowBound)):
-                out.append(StartViolation(f"lb:{var.name}", var.lowBound - x))
-            if var.upBound is not None and x > var.upBound + tol * max(1.0, abs(var.upBound)):
-                out.append(StartViolation(f"ub:{var.name}", x - var.upBound))
+            if below[j]:
+                out.append(StartViolation(f"lb:{snap.variables[j].name}", float(lo[j] - x[j])))
+            if above[j]:
+                out.append(StartViolation(f"ub:{snap.variables[j].name}", float(x[j] - hi[j])))
         return out
 
     def objective_of(self, values: dict[pulp.LpVariable, float]) -> float:
@@ -664,7 +680,7 @@ def _link_floor_rows(b: Builder, inst: MILPInstance, p: np.ndarray, con: Any) ->
 def _builder(inst: MILPInstance, formulation: Formulation, name: str) -> Builder:
     """The builder state: an empty problem and the position bounds the big-M values derive from
     (``compact``: per-step reach; ``paper``: the area (13)-(15) for i >= 1, ``p_p0`` at i = 0)."""
-    prob = pulp.LpProblem(name, pulp.LpMinimize)
+    prob = Problem(name, pulp.LpMinimize)
     if formulation == "compact":
         lo, hi, ok = reach_bounds(inst, use_derived=True)
     else:

@@ -38,6 +38,24 @@ def affine(terms: Iterable[tuple[float, Any]], constant: float = 0.0) -> pulp.Lp
     return pulp.LpAffineExpression(items, constant=const)
 
 
+class Problem(pulp.LpProblem):
+    """A ``pulp.LpProblem`` whose rows are only added through ``addConstraint`` (which registers
+    their variables) and never edited in place: :meth:`variables` returns the registered variables
+    and the objective's without PuLP's walk over every row (a third of a second per call for the
+    paper scenario; PuLP's solver interfaces call it on every solve). As with PuLP's own, a
+    variable of a removed row stays a column."""
+
+    def variables(self) -> list[pulp.LpVariable]:
+        """The problem's variables, sorted by name (PuLP's column order)."""
+        if self.objective is not None and getattr(self, "_objective_seen", None) is not self.objective:
+            self._add_variables(self.objective.keys())
+            self._objective_seen = self.objective
+        if getattr(self, "_sorted_n", -1) != len(self._variables):
+            self._variables.sort(key=lambda v: v.name)
+            self._sorted_n = len(self._variables)
+        return self._variables
+
+
 @dataclass
 class Disjunct:
     """One side of a disjunction: ``sign * (a . x - b) >= 0`` when its binary is 0 (enforced).

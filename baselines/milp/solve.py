@@ -666,29 +666,27 @@ def _join(*parts: str) -> str:
 
 def _verify(model: MILPModel, tol: float = 1e-5) -> list[tuple[str, float]]:
     """Rows (and bounds) that the solver's values violate by more than ``tol`` relative to the
-    row's activity scale; also any variable without a value. Guards against a solver reporting
-    garbage (CBC writes an infeasible point when its postsolve fails)."""
+    row's activity scale (its constant and its largest term); also any variable without a value.
+    Guards against a solver reporting garbage (CBC writes an infeasible point when its postsolve
+    fails)."""
+    snap = model.snapshot()
+    x = np.array([np.nan if v.varValue is None else float(v.varValue) for v in snap.variables])
+    bad_value = ~np.isfinite(x)
+    if np.any(bad_value):
+        return [(f"value:{snap.variables[int(np.argmax(bad_value))].name}", float("inf"))]
     bad: list[tuple[str, float]] = []
-    for var in model.problem.variables():
-        x = var.varValue
-        if x is None or not math.isfinite(x):
-            return [(f"value:{var.name}", float("inf"))]
-        if var.lowBound is not None and x < var.lowBound - tol * max(1.0, abs(var.lowBound)):
-            bad.append((f"lb:{var.name}", var.lowBound - x))
-        if var.upBound is not None and x > var.upBound + tol * max(1.0, abs(var.upBound)):
-            bad.append((f"ub:{var.name}", x - var.upBound))
-    for c in model.problem.constraints():
-        terms = [coef * var.varValue for var, coef in c.items()]
-        lhs = c.constant + sum(terms)
-        scale = tol * max(1.0, abs(c.constant), max((abs(t) for t in terms), default=0.0))
-        if c.sense == pulp.LpConstraintLE:
-            v = lhs
-        elif c.sense == pulp.LpConstraintGE:
-            v = -lhs
-        else:
-            v = abs(lhs)
-        if v > scale:
-            bad.append((c.name, v))
+    lo, hi = snap.bounds()
+    with np.errstate(invalid="ignore"):
+        below = lo - x > tol * np.maximum(1.0, np.abs(lo))
+        above = x - hi > tol * np.maximum(1.0, np.abs(hi))
+    for j in np.nonzero(below | above)[0]:
+        if below[j]:
+            bad.append((f"lb:{snap.variables[j].name}", float(lo[j] - x[j])))
+        if above[j]:
+            bad.append((f"ub:{snap.variables[j].name}", float(x[j] - hi[j])))
+    excess = snap.row_excess(x)
+    scale = tol * np.maximum(np.maximum(1.0, np.abs(snap.constant)), snap.row_term_scale(x))
+    bad.extend((snap.names[r], float(excess[r])) for r in np.nonzero(excess > scale)[0])
     return bad
 
 
@@ -735,50 +733,65 @@ def polish_starts(
     within it and the chain is re-decided (the planner uses this to carry a plan over to smaller
     radii without losing its chain where a small move restores it).
 
-    One HiGHS model is built and only the binaries' bounds change between starts. Returns
+    The HiGHS model is the model's row matrix (:meth:`.matrix.RowMatrix.highs`), built once per
+    row set and kept: between starts, and between calls while the rows stay, only column bounds
+    and integrality change (each solve starts afresh: no basis is carried from one start's
+    fixings to another's). Returns
     ``(values, J)`` per start (the best solution found within the time limit, which is optimal for
     the neighbourhood unless the limit stopped it), or None where it fails (e.g. an infeasible
     start). The PuLP model itself is not modified.
     """
     import highspy
 
-    prob = model.problem
-    variables = prob.variables()
     out: list[tuple[dict[pulp.LpVariable, float], float] | None] = []
     if not starts:
         return out
     free_set = {v.name for v in free} if free is not None else set()
     try:
-        solver = pulp.HiGHS(msg=False, timeLimit=time_limit_s, mip=bool(free_set))
-        solver.createAndConfigureSolver(prob)
-        solver.buildSolverModel(prob)
-        h = prob.solverModel
+        h, snap = model.rows.highs()
+        variables = snap.variables
+        integer = snap.integer()
+        is_free = np.array([v.name in free_set for v in variables], dtype=bool)
+        lo, hi = snap.bounds()
+        fixed = integer & ~is_free
+        lo_f = np.where(np.isfinite(lo[fixed]), lo[fixed], 0.0)
+        hi_f = np.where(np.isfinite(hi[fixed]), hi[fixed], 1.0)
+        cols = np.arange(len(variables), dtype=np.int32)
+        kind = np.where(integer & is_free, int(highspy.HighsVarType.kInteger), int(highspy.HighsVarType.kContinuous))
+        h.changeColsIntegrality(int(cols.size), cols, kind.astype(np.uint8))
+        h.setOptionValue("time_limit", float(time_limit_s))
     except Exception:  # noqa: BLE001
         return [None] * len(starts)
-    ints = [v for v in variables if v.cat == pulp.LpInteger and v.name not in free_set]
-    idx = np.array([v.index for v in ints], dtype=np.int32)
-    lo0 = np.array([0.0 if v.lowBound is None else float(v.lowBound) for v in ints])
-    hi0 = np.array([1.0 if v.upBound is None else float(v.upBound) for v in ints])
     found = (highspy.HighsModelStatus.kOptimal, highspy.HighsModelStatus.kTimeLimit)
+    fixed_vars = [v for v, f in zip(variables, fixed) if f]
     for values in starts:
         try:
-            x = np.array([float(round(values.get(v, 0.0))) for v in ints])
-            x = np.minimum(np.maximum(x, lo0), hi0)
-            h.changeColsBounds(int(idx.size), idx, x, x)
-            h.run()
+            x = np.array([float(round(values.get(v, 0.0))) for v in fixed_vars])
+            x = np.minimum(np.maximum(x, lo_f), hi_f)
+            col_lo, col_hi = lo.copy(), hi.copy()
+            col_lo[fixed], col_hi[fixed] = x, x
+            h.changeColsBounds(int(cols.size), cols, col_lo, col_hi)
+            h.clearSolver()  # a basis kept from another start's fixings can cost HiGHS 30x the time of a fresh one
+            if free_set:
+                # the start itself is the MILP's first incumbent (its binaries rounded, all values within bounds)
+                x0 = np.array([float(values.get(v, 0.0)) for v in variables])
+                x0 = np.where(integer, np.round(x0), x0)
+                x0 = np.minimum(np.maximum(x0, col_lo), col_hi)
+                h.setSolution(int(cols.size), cols, x0)
+            t_run = time.perf_counter()
+            try:
+                h.run()
+            finally:
+                model.polish_solver_s += time.perf_counter() - t_run
             if h.getModelStatus() not in found or h.getInfo().primal_solution_status != 2:  # 2: feasible
                 out.append(None)
                 continue
             col = np.asarray(h.getSolution().col_value)
-            vals = {v: float(col[v.index]) for v in variables}
-            for v in variables:
-                if v.cat == pulp.LpInteger:
-                    vals[v] = float(round(vals[v]))
+            col = np.where(integer, np.round(col), col)
+            vals = dict(zip(variables, col.tolist()))
             out.append((vals, float(h.getInfo().objective_function_value)))
         except Exception:  # noqa: BLE001 - a failed polish only means no improvement
             out.append(None)
-    for v in variables:
-        v.varValue = None
     return out
 
 

@@ -53,7 +53,8 @@ def solve_with_retry(
     again = _solve_once(problem, radii, floors, anchor_ok, None, prev, lim)
     note = f"with (46) J_chain <= {j_bound:g}: {first.solution.status}; retried without (46)"
     return Solved(again.solution, again.warm_start, first.build_s + again.build_s, first.start_s + again.start_s,
-                  note + (f"; {again.note}" if again.note else ""), None, lim[0])
+                  note + (f"; {again.note}" if again.note else ""), None, lim[0],
+                  first.start_solver_s + again.start_solver_s)
 
 
 def _build(problem: Problem, inst: MILPInstance) -> MILPModel:
@@ -89,6 +90,7 @@ def _solve_once(
     t0 = time.perf_counter()
     model = _build(problem, inst)
     t1 = time.perf_counter()
+    polish0 = model.polish_solver_s
     warm, label, note = None, "none", ""
     if s.warm_start:
         use_flight = anchored and s.anchors.warm_start and problem.i0 == 0
@@ -105,7 +107,7 @@ def _solve_once(
         note = (note + "; " if note else "") + sol.message + "; solved without a warm start"
         sol = milp_solve.solve(model, options, warm_start=None)
         label = "none"
-    return Solved(sol, label, t2 - t0, t2 - t1, note, j_bound, limits[0])
+    return Solved(sol, label, t2 - t0, t2 - t1, note, j_bound, limits[0], model.polish_solver_s - polish0)
 
 
 def record(k: int, radii: np.ndarray, floors: np.ndarray, solved: Solved, s: PlannerSettings) -> IterationRecord:
@@ -123,6 +125,7 @@ def record(k: int, radii: np.ndarray, floors: np.ndarray, solved: Solved, s: Pla
         rel_gap_target=s.rel_gap,
         build_time_s=solved.build_s,
         start_time_s=solved.start_s,
+        start_solver_s=solved.start_solver_s,
         solve_time_s=float(sol.solve_time_s),
         solver_own_s=sol.solver_own_s,
         first_incumbent_s=sol.first_incumbent_s,

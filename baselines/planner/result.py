@@ -94,6 +94,7 @@ def _solver_facts(problem: Problem, run: Run, sol: milp_solve.MILPSolution) -> d
         "solve_time_total_s": float(sum(r.solve_time_s for r in hist)),
         "build_time_total_s": float(sum(r.build_time_s for r in hist)),
         "start_time_total_s": float(sum(r.start_time_s for r in hist)),
+        "start_solver_total_s": float(sum(r.start_solver_s for r in hist)),
         "itm_time_total_s": float(sum(r.itm_time_s for r in hist)),
         "solver_own_total_s": (float(sum(r.solver_own_s for r in hist))
                                if hist and all(r.solver_own_s is not None for r in hist) else None),

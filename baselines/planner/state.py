@@ -101,6 +101,8 @@ class Solved:
     note: str
     j_chain_bound: float | None
     time_limit_s: float | None = None
+    start_solver_s: float = 0.0
+    """The part of ``start_s`` spent in HiGHS (polish and carry-over MILPs), seconds."""
 
 
 @dataclass(frozen=True)
