@@ -72,6 +72,8 @@ def run(
     warm_start: bool = True,
     seed: int | None = None,
     msg: bool = False,
+    emphasis: str | None = None,
+    branch_chain_first: bool = False,
     instance_factory: InstanceFactory = synthetic_instance,
     factory_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
@@ -82,7 +84,8 @@ def run(
             n_steps=n_steps, radius=radius, solver=solver, formulation=formulation, time_limit_s=time_limit_s,
             rel_gap=rel_gap, preprocess_comm=preprocess_comm, preprocess_tin=preprocess_tin,
             travel_cuts=travel_cuts, warm_start=warm_start, j_chain_max=(factory_kwargs or {}).get("j_chain_max"),
-            seed=seed, factory=getattr(instance_factory, "__name__", str(instance_factory)),
+            seed=seed, emphasis=emphasis, branch_chain_first=branch_chain_first,
+            factory=getattr(instance_factory, "__name__", str(instance_factory)),
         ),
         "machine": dict(python=platform.python_version(), platform=platform.platform(), cpus=os.cpu_count()),
     }
@@ -100,10 +103,14 @@ def run(
         travel_cuts=travel_cuts,
     )
     out["model"] = dict(model.size(), build_time_s=model.build_time_s, travel_cuts=model.n_travel_cuts)
-    sol = solve(model, SolverOptions(solver=solver, time_limit_s=time_limit_s, rel_gap=rel_gap, seed=seed, msg=msg), warm_start=start)
+    opts = SolverOptions(solver=solver, time_limit_s=time_limit_s, rel_gap=rel_gap, seed=seed, msg=msg,
+                         emphasis=emphasis, branch_chain_first=branch_chain_first)
+    sol = solve(model, opts, warm_start=start)
     out["solve"] = dict(
         status=sol.status, objective=sol.objective, bound=sol.bound, gap=sol.gap, solver_gap=sol.solver_gap,
         solve_time_s=sol.solve_time_s, solver_status=sol.solver_status, message=sol.message,
+        solver_own_s=sol.solver_own_s, first_incumbent_s=sol.first_incumbent_s, incumbent_s=sol.incumbent_s,
+        warm_start_accepted=sol.warm_start_accepted,
         warm_start_objective=sol.warm_start_objective, warm_start_violations=sol.warm_start_violations,
         cost_terms=sol.cost_terms.as_dict() if sol.cost_terms else None,
         chain_steps=int(sol.b_chain.sum()) if sol.b_chain is not None else None,
@@ -120,7 +127,8 @@ def _print(res: dict[str, Any]) -> None:
     c, m, s = res["config"], res["model"], res["solve"]
     print(f"config      : N={c['n_steps']} R={c['radius']} {c['formulation']} {c['solver']} "
           f"limit={c['time_limit_s']} s gap={c['rel_gap']} pre_comm={c['preprocess_comm']} pre_tin={c['preprocess_tin']} "
-          f"travel_cuts={c.get('travel_cuts')} warm={c['warm_start']} factory={c['factory']}")
+          f"travel_cuts={c.get('travel_cuts')} warm={c['warm_start']} emphasis={c.get('emphasis')} "
+          f"branch_chain_first={c.get('branch_chain_first')} factory={c['factory']}")
     print(f"machine     : {res['machine']['platform']}, {res['machine']['cpus']} CPUs, Python {res['machine']['python']}")
     if "constructive" in res:
         k = res["constructive"]
@@ -163,6 +171,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="valid travel cuts (baselines/milp/travel.py); default: on for compact, off for paper")
     ap.add_argument("--no-warm-start", action="store_true", help="do not start from the constructive plan")
     ap.add_argument("--seed", type=int, default=None)
+    ap.add_argument("--emphasis", choices=["feasibility", "optimality", "heuristics"], default=None,
+                    help="SCIP's emphasis setting (heuristics: its aggressive primal heuristics)")
+    ap.add_argument("--branch-chain-first", action="store_true", help="SCIP branches on b_chain, then b~, first")
     ap.add_argument("--msg", action="store_true", help="solver log")
     ap.add_argument("--gravity-sign", choices=["climb", "paper"], default=None)
     ap.add_argument("--factory", default=None, help="module:function returning a MILPInstance(n_steps, r_con_m, **kw)")
@@ -183,7 +194,8 @@ def main(argv: list[str] | None = None) -> int:
         time_limit_s=a.time_limit if a.time_limit > 0 else None, rel_gap=a.rel_gap,
         preprocess_comm=a.preprocess_comm, preprocess_tin=a.preprocess_tin, warm_start=not a.no_warm_start,
         travel_cuts={"default": None, "on": True, "off": False}[a.travel_cuts],
-        seed=a.seed, msg=a.msg, instance_factory=factory, factory_kwargs=kw,
+        seed=a.seed, msg=a.msg, emphasis=a.emphasis, branch_chain_first=a.branch_chain_first,
+        instance_factory=factory, factory_kwargs=kw,
     )
     _print(res)
     if a.json:

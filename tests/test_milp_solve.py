@@ -67,6 +67,32 @@ def test_solvers_reach_the_same_optimum(inst, start, solver):
     assert sol.bound is not None and sol.bound <= sol.objective + 1e-6 * max(1, abs(sol.objective))
 
 
+@pytest.mark.parametrize("emphasis, chain_first", [("feasibility", False), ("heuristics", True), (None, True)])
+def test_scip_emphasis_and_branching_keep_the_optimum(inst, start, emphasis, chain_first):
+    sol = _solve(inst, start, key=("scip-options", emphasis, chain_first))  # default options first, then these
+    m = build_model(inst, formulation="compact")
+    opts = SolverOptions(solver="SCIP", rel_gap=GAP, time_limit_s=60, emphasis=emphasis, branch_chain_first=chain_first)
+    other = solve(m, opts, warm_start=start)
+    _assert_good(inst, other)
+    assert other.objective == pytest.approx(sol.objective, rel=REL)
+    assert other.options["emphasis"] == emphasis and other.options["branch_chain_first"] == chain_first
+
+
+def test_branch_priorities_put_the_chain_first(inst):
+    from baselines.milp.solve import _branch_priorities
+
+    m = build_model(inst, formulation="compact")
+    prio = _branch_priorities(m)
+    assert all(prio[b] == 2 for b in m.b_chain)
+    assert {v.name for v, p in prio.items() if p == 1} == {v.name for v in m.connectivity_binaries()} - {b.name for b in m.b_chain}
+    assert all(v.cat == pulp.LpInteger for v in prio)
+
+
+def test_bad_emphasis_is_named():
+    with pytest.raises(ValueError, match="emphasis must be one of feasibility, optimality, heuristics"):
+        SolverOptions(emphasis="fast")
+
+
 def test_chain_forms_in_the_reference_case(inst, start):
     sol = _solve(inst, start)
     assert sol.b_chain[0] == 0 and sol.b_chain[1:].all()  # out of range at step 1, then connected

@@ -68,6 +68,7 @@ __all__ = [
 SolveStatus = Literal["optimal", "feasible", "infeasible", "no_solution", "solver_unavailable", "error"]
 SolverName = Literal["SCIP", "HIGHS", "CBC"]
 SOLVERS: tuple[SolverName, ...] = ("SCIP", "HIGHS", "CBC")
+SCIP_EMPHASES = ("feasibility", "optimality", "heuristics")
 
 
 @dataclass(frozen=True)
@@ -90,6 +91,12 @@ class SolverOptions:
             incumbent) or its last improvement; the result is ``feasible`` with the incumbent and
             its gap, ``solver_status`` ``"stalled"``. A solve without an incumbent never stalls:
             it searches on to ``time_limit_s``. None: no such stop. The other solvers ignore it.
+        emphasis: SCIP only: one of SCIP's emphasis settings, ``"feasibility"``, ``"optimality"``
+            or ``"heuristics"`` (its aggressive primal heuristics), applied before the solve; None:
+            SCIP's defaults. The other solvers ignore it.
+        branch_chain_first: SCIP only: branch on ``b_chain`` first (priority 2), then on the
+            other connectivity binaries (``b~``, ``b_pqikl``, ``b_anchor``; priority 1), then on the
+            rest (SCIP's default 0). The other solvers ignore it.
     """
 
     solver: str = "SCIP"
@@ -99,6 +106,8 @@ class SolverOptions:
     msg: bool = False
     seed: int | None = None
     stall_s: float | None = None
+    emphasis: str | None = None
+    branch_chain_first: bool = False
 
     def __post_init__(self) -> None:
         s = str(self.solver).upper()
@@ -120,6 +129,8 @@ class SolverOptions:
         th = self.threads
         if th is not None and (isinstance(th, bool) or not isinstance(th, numbers.Integral) or th < 1):
             raise ValueError(f"threads must be an integer >= 1 or None, got {th!r}")
+        if self.emphasis is not None and self.emphasis not in SCIP_EMPHASES:
+            raise ValueError(f"emphasis must be one of {', '.join(SCIP_EMPHASES)} or None, got {self.emphasis!r}")
 
 
 @dataclass
@@ -249,10 +260,13 @@ class _SCIPWarm(pulp.SCIP_PY):
     """
 
     def __init__(self, *args: Any, start: dict[pulp.LpVariable, float] | None = None, stall_s: float | None = None,
+                 emphasis: str | None = None, priorities: dict[pulp.LpVariable, int] | None = None,
                  **kwargs: Any) -> None:
         super().__init__(*args, warmStart=False, **kwargs)
         self._start = start
         self._stall_s = stall_s
+        self._emphasis = emphasis
+        self._priorities = priorities or {}
         self.stalled = False
 
     def callSolver(self, lp: pulp.LpProblem) -> None:  # noqa: N802 (PuLP's name)
@@ -282,8 +296,19 @@ class _SCIPWarm(pulp.SCIP_PY):
 
     def buildSolverModel(self, lp: pulp.LpProblem) -> None:  # noqa: N802 (PuLP's name)
         super().buildSolverModel(lp)
+        m = lp.solverModel
+        if self._emphasis is not None:
+            from pyscipopt import SCIP_PARAMEMPHASIS, SCIP_PARAMSETTING
+
+            if self._emphasis == "heuristics":
+                m.setHeuristics(SCIP_PARAMSETTING.AGGRESSIVE)
+            else:
+                m.setEmphasis(getattr(SCIP_PARAMEMPHASIS, self._emphasis.upper()))
+        for var, prio in self._priorities.items():
+            sv = getattr(var, "solverVar", None)
+            if sv is not None:
+                m.chgVarBranchPriority(sv, int(prio))
         if self._start:
-            m = lp.solverModel
             s = m.createSol()
             for var, x in self._start.items():
                 sv = getattr(var, "solverVar", None)
@@ -460,7 +485,7 @@ def _run_solver(model: MILPModel, opts: SolverOptions, start: dict[pulp.LpVariab
     for CBC, whose log file replaces the console) and is read for what the solver reports."""
     prob = model.problem
     if opts.solver == "SCIP":
-        solver = _scip_solver(opts, start)
+        solver = _scip_solver(opts, start, _branch_priorities(model) if opts.branch_chain_first else None)
         prob.solve(solver)
         out = _classify_scip(prob)
         if solver.stalled and out.solver_status == "timelimit":
@@ -486,10 +511,19 @@ def _run_solver(model: MILPModel, opts: SolverOptions, start: dict[pulp.LpVariab
             pass
 
 
-def _scip_solver(opts: SolverOptions, start: dict[pulp.LpVariable, float] | None) -> _SCIPWarm:
+def _scip_solver(opts: SolverOptions, start: dict[pulp.LpVariable, float] | None,
+                 priorities: dict[pulp.LpVariable, int] | None = None) -> _SCIPWarm:
     scip_opts = [] if opts.seed is None else [f"randomization/randomseedshift={int(opts.seed)}"]
     return _SCIPWarm(msg=opts.msg, timeLimit=opts.time_limit_s, gapRel=opts.rel_gap, start=start, stall_s=opts.stall_s,
-                     options=scip_opts)
+                     emphasis=opts.emphasis, priorities=priorities, options=scip_opts)
+
+
+def _branch_priorities(model: MILPModel) -> dict[pulp.LpVariable, int]:
+    """SCIP branching priorities of :attr:`SolverOptions.branch_chain_first`: ``b_chain`` 2, the
+    other connectivity binaries 1."""
+    out = {v: 1 for v in model.connectivity_binaries()}
+    out.update({v: 2 for v in model.b_chain if v is not None})
+    return out
 
 
 def _highs_solver(opts: SolverOptions, start: dict[pulp.LpVariable, float] | None, log_path: str) -> _HiGHSWarm:
