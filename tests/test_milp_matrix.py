@@ -8,20 +8,18 @@ import numpy as np
 import pulp
 import pytest
 
-from baselines.milp.constructive import constructive_start
 from baselines.milp.model import build_model
 from baselines.milp.solve import _verify, polish_start
-from baselines.milp.synthetic import small_instance
 
 
 @pytest.fixture(scope="module")
-def inst():
-    return small_instance(6, 1950.0)
+def inst(small_milp):
+    return small_milp[0]
 
 
 @pytest.fixture(scope="module")
-def start(inst):
-    return constructive_start(inst)
+def start(small_milp):
+    return small_milp[1]
 
 
 def _asymmetric_radii(inst) -> np.ndarray:
