@@ -14,6 +14,10 @@ solver, ITM check, the rest), the share outside the solver, solves, termination,
 the ITM-verified chain-up steps; and per solve: limit, in/outside the solver, time to the first and
 to the returned incumbent, whether the warm start was kept. Writes ``OUT.json`` (every number,
 the machine, each tree's commit, the load before and after every run) and ``OUT.md``.
+
+``--busy N`` runs every case with N other processes busy on the machine (each a Python loop that
+keeps one core at 100 % for the run's length): how much a tree's plan depends on the machine's
+load, which a time-limited search does and a search with a fixed amount of work does not.
 """
 
 from __future__ import annotations
@@ -97,17 +101,27 @@ def split(run: dict[str, Any]) -> dict[str, float]:
             "outside_any_share": (wall - own - highs) / wall if wall else 0.0}
 
 
-def run_one(tree: Path, suite: Path, case: str, timeout_s: float, planner: str | None = None) -> dict[str, Any]:
+BUSY = "while True: pass"
+"""A process that keeps one core busy until it is stopped (``--busy``)."""
+
+
+def run_one(tree: Path, suite: Path, case: str, timeout_s: float, planner: str | None = None,
+            busy: int = 0) -> dict[str, Any]:
     """One case planned with ``tree``'s code (and ``planner``'s settings, else its shipped defaults)
-    in a fresh process."""
+    in a fresh process, with ``busy`` other processes keeping a core each busy meanwhile."""
     py = tree / ".venv" / "bin" / "python"
     exe = str(py) if py.exists() else sys.executable
+    hogs = [subprocess.Popen([sys.executable, "-c", BUSY]) for _ in range(busy)]
     t0 = time.perf_counter()
     try:
         res = subprocess.run([exe, "-c", CHILD, str(suite.resolve()), case, planner or ""], cwd=tree, capture_output=True, text=True,
                              timeout=timeout_s)
     except subprocess.TimeoutExpired:
         return {"error": f"timed out after {timeout_s:g} s"}
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
     lines = [ln for ln in res.stdout.splitlines() if ln.startswith("{")]
     if res.returncode != 0 or not lines:
         tail = (res.stderr or res.stdout).strip().splitlines()[-1:] or ["no output"]
@@ -127,7 +141,8 @@ def markdown(result: dict[str, Any]) -> list[str]:
     trees = list(result["trees"])
     lines = [f"# The planner's time, side by side", "",
              f"`{result['command']}`; {result['date']}; {result['machine']}; "
-             + "; ".join(f"{t} at {c}" for t, c in result["trees"].items()), "",
+             + "; ".join(f"{t} at {c}" for t, c in result["trees"].items())
+             + (f"; {result['busy']} other process(es) keeping a core busy during every run" if result.get("busy") else ""), "",
              "| case | tree | termination | solves | wall [s] | in the solver [s] | outside [s] (share) | outside any solver | "
              "model / starts (in HiGHS) / handover / ITM / rest [s] | J ITM | chain up ITM (verified) | load before |",
              "|---|---|---|---:|---:|---:|---:|---:|---|---:|---:|---|"]
@@ -186,7 +201,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--suite", default=str(DEFAULT_SUITE), help="suite YAML (default configs/planner_suite_relay.yaml)")
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per run (default 1800)")
     ap.add_argument("--out", default=str(DEFAULT_OUT), help="output stem: writes OUT.json and OUT.md")
+    ap.add_argument("--busy", type=int, default=0,
+                    help="other processes keeping a core busy during every run (default 0: the machine left alone)")
     args = ap.parse_args(argv)
+    if args.busy < 0:
+        ap.error(f"--busy: expected a number of processes >= 0, got {args.busy}")
     trees: dict[str, Path] = {}
     planners: dict[str, str | None] = {}
     for item in args.trees.split(","):
@@ -216,14 +235,14 @@ def main(argv: list[str] | None = None) -> int:
         "date": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%MZ"),
         "machine": f"{os.cpu_count()} cores, {cpu_model()}",
         "trees": {t: _commit(p) + (f" with {Path(planners[t]).name}" if planners[t] else "") for t, p in trees.items()},
-        "runs": []}
+        "busy": args.busy, "runs": []}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     with tqdm(total=len(cases) * len(trees), desc="planner runs", unit="run", file=sys.stderr) as bar:
         for case in cases:
             for t, p in trees.items():
                 before = _load()
-                r = run_one(p, suite, case, args.timeout, planners[t])
+                r = run_one(p, suite, case, args.timeout, planners[t], args.busy)
                 result["runs"].append({"case": case, "tree": t, "load_before": before, "load_after": _load(), "result": r})
                 bar.update(1)
                 out.with_suffix(".json").write_text(json.dumps(result, indent=1))  # every finished run is kept

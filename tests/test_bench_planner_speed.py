@@ -12,7 +12,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from bench.bench_planner_speed import main, markdown, split  # noqa: E402
+import bench.bench_planner_speed as bench_speed  # noqa: E402
+from bench.bench_planner_speed import main, markdown, run_one, split  # noqa: E402
 
 
 def _it(index: int, build: float, start: float, solve: float, own: float | None, highs: float | None = None) -> dict:
@@ -75,9 +76,39 @@ def test_markdown_compares_the_trees_case_by_case():
     (["--trees", "main=/no/such/folder"], "expected NAME=PATH"),
     (["--trees", f"main={ROOT}", "--cases", "paper,nope"], "not in"),
     (["--trees", f"main={ROOT}:/no/such.yaml"], "no such planner settings file"),
+    (["--trees", f"main={ROOT}", "--busy", "-1"], "--busy: expected a number of processes >= 0"),
 ])
 def test_bad_arguments_name_the_problem(args, message, capsys):
     with pytest.raises(SystemExit) as exc:
         main(args)
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_busy_processes_run_while_the_case_runs_and_stop_after(monkeypatch, tmp_path):
+    import subprocess
+    from types import SimpleNamespace
+
+    started: list[subprocess.Popen] = []
+    real_popen = subprocess.Popen
+
+    def popen(cmd, *a, **kw):
+        proc = real_popen(cmd, *a, **kw)
+        started.append(proc)
+        return proc
+
+    def run(cmd, **kw):
+        assert len(started) == 2 and all(p.poll() is None for p in started)  # busy during the case
+        return SimpleNamespace(returncode=1, stdout="", stderr="planner failed")
+
+    monkeypatch.setattr(bench_speed.subprocess, "Popen", popen)
+    monkeypatch.setattr(bench_speed.subprocess, "run", run)
+    r = run_one(tmp_path, tmp_path / "suite.yaml", "paper", 30.0, None, busy=2)
+    assert r["error"] == "exit 1: planner failed"
+    assert all(p.poll() is not None for p in started)  # and stopped after it
+
+
+def test_markdown_says_how_busy_the_machine_was():
+    res = {"command": "c", "date": "d", "machine": "m", "trees": {"a": "abc"}, "busy": 1, "runs": []}
+    assert "1 other process(es) keeping a core busy during every run" in markdown(res)[2]
+    assert "busy" not in markdown({**res, "busy": 0})[2]

@@ -319,6 +319,30 @@ def test_carry_over_keeps_the_motion_pattern_and_never_loses_to_the_repair(inst,
     assert lp[1] >= j - 1e-6
 
 
+def test_carry_over_with_a_node_limit_is_the_same_work_every_time(inst, start):
+    """max_nodes=1 stops the carry-over after HiGHS's root node: a fixed amount of work, so two
+    runs return the same plan; the kept HiGHS model forgets the limit for the next call."""
+    from baselines.milp.solve import polish_start
+
+    prev = _solve(inst, start)
+    m = build_model(inst.with_radius(1900.0))
+    repaired = m.start_values(prev.positions_m, prev.velocities_mps)
+    free = m.connectivity_binaries()
+    root = [polish_start(m, repaired, time_limit_s=60.0, free=free, max_nodes=1) for _ in range(2)]
+    assert root[0] is not None and root[1] is not None
+    assert root[0][1] == root[1][1]
+    assert all(root[0][0][v] == root[1][0][v] for v in m.problem.variables())
+    assert m.start_violations(root[0][0]) == [] and root[0][1] <= m.objective_of(repaired) + 1e-6
+    h, _ = m.rows.highs()
+    assert h.getOptionValue("mip_max_nodes")[1] == 1
+    full = polish_start(m, repaired, time_limit_s=60.0, free=free)
+    assert h.getOptionValue("mip_max_nodes")[1] > 10**9  # back to HiGHS's default: no node limit
+    assert full is not None and full[1] <= root[0][1] + 1e-6
+    # all binaries fixed (the LP polish): the node limit has nothing to limit
+    lp = polish_start(m, repaired, time_limit_s=60.0, max_nodes=1)
+    assert lp is not None and h.getOptionValue("mip_max_nodes")[1] > 10**9
+
+
 @pytest.mark.parametrize("formulation, pre", [("compact", True), ("paper", False)])
 def test_a_model_updated_in_place_has_the_optimum_of_a_fresh_build(formulation, pre):
     """set_radii / set_chain_bound (the planner's model reuse) give the optimum of build_model."""

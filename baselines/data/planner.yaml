@@ -56,6 +56,9 @@ solve_limits:             # (ours) solves stop when they stall (baselines/planne
   stall_s: 3.0            # a far solve (the run's first, or while ITM refutes many claims) stops after 3 s without a new incumbent
   carry_over_far_s: 2.0   # ... and its carry-over gets at most 2 s
   near_failing_hops: 10   # near convergence: the last ITM check refuted at most this many claimed hops ...
-  near_stall_s: 5.0       # ... there a solve stops after 5 s without a new incumbent, and gets the full carry-over
+  near_stall_s: 5.0       # ... there a solve stops after 5 s without a new incumbent
                           # (bench/results/planner_speed.md: SCIP returned the warm start unchanged in every solve
                           # measured; the carry-over, a HiGHS MILP, is what improves the plan near convergence)
+  near_carry_over_nodes: 1  # ... and its carry-over runs HiGHS's root node to its end (a fixed amount of work:
+                          # the same plan whatever else runs on the machine); null: it stops at carry_over_s
+  near_carry_over_max_s: 120.0  # ... within this safety limit (s)

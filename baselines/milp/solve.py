@@ -755,6 +755,7 @@ def polish_starts(
     *,
     time_limit_s: float = 30.0,
     free: Iterable[pulp.LpVariable] | None = None,
+    max_nodes: int | None = None,
 ) -> list[tuple[dict[pulp.LpVariable, float], float] | None]:
     """Improve feasible starts: fix the binaries at their start values and re-optimise the rest.
 
@@ -770,9 +771,12 @@ def polish_starts(
     The HiGHS model is the model's row matrix (:meth:`.matrix.RowMatrix.highs`), built once per
     row set and kept: between starts, and between calls while the rows stay, only column bounds
     and integrality change (each solve starts afresh: no basis is carried from one start's
-    fixings to another's). Returns
-    ``(values, J)`` per start (the best solution found within the time limit, which is optimal for
-    the neighbourhood unless the limit stopped it), or None where it fails (e.g. an infeasible
+    fixings to another's). ``max_nodes`` (with ``free``) stops each MILP after that many
+    branch-and-bound nodes (1: the root node, its cuts and heuristics run to their end): a fixed
+    amount of work, so the result does not depend on the machine's load as long as
+    ``time_limit_s`` (then a safety limit) does not stop it first. Returns
+    ``(values, J)`` per start (the best solution found within the limits, which is optimal for
+    the neighbourhood unless a limit stopped it), or None where it fails (e.g. an infeasible
     start). The PuLP model itself is not modified.
     """
     import highspy
@@ -794,9 +798,12 @@ def polish_starts(
         kind = np.where(integer & is_free, int(highspy.HighsVarType.kInteger), int(highspy.HighsVarType.kContinuous))
         h.changeColsIntegrality(int(cols.size), cols, kind.astype(np.uint8))
         h.setOptionValue("time_limit", float(time_limit_s))
+        # the kept model keeps its options: set the node limit on every call (HiGHS's default: none)
+        h.setOptionValue("mip_max_nodes", int(max_nodes) if max_nodes is not None and free_set else highspy.kHighsIInf)
     except Exception:  # noqa: BLE001
         return [None] * len(starts)
-    found = (highspy.HighsModelStatus.kOptimal, highspy.HighsModelStatus.kTimeLimit)
+    status = highspy.HighsModelStatus
+    found = (status.kOptimal, status.kTimeLimit, status.kSolutionLimit)  # kSolutionLimit: the node limit
     fixed_vars = [v for v, f in zip(variables, fixed) if f]
     for values in starts:
         try:
@@ -835,9 +842,10 @@ def polish_start(
     *,
     time_limit_s: float = 30.0,
     free: Iterable[pulp.LpVariable] | None = None,
+    max_nodes: int | None = None,
 ) -> tuple[dict[pulp.LpVariable, float], float] | None:
     """:func:`polish_starts` for one start."""
-    return polish_starts(model, [values], time_limit_s=time_limit_s, free=free)[0]
+    return polish_starts(model, [values], time_limit_s=time_limit_s, free=free, max_nodes=max_nodes)[0]
 
 
 def _finite(x: Any) -> float | None:

@@ -19,7 +19,7 @@ from envs.core.chain import directed_hops
 
 from .radius_rules import adaptive_rule, fast_forward_steps, fixed_rule
 from .reach import straight_line_chain_steps
-from .settings import PlannerSettings
+from .settings import Limits, PlannerSettings
 from .starts import best_start, heuristic_starts, itm_judge
 from .state import Problem, Run, Solved, Verdict
 from .verdict import check
@@ -39,13 +39,13 @@ def _chain_bound(problem: Problem, prev: milp_solve.MILPSolution | None) -> floa
 
 def solve_with_retry(
     problem: Problem, radii: np.ndarray, floors: np.ndarray, anchor_ok: np.ndarray | None,
-    prev: milp_solve.MILPSolution | None, limits: tuple[float, float, float | None] | None = None,
+    prev: milp_solve.MILPSolution | None, limits: Limits | None = None,
 ) -> Solved:
     """Solve under the bound (46) if in force; if that finds no plan, once more without it.
-    ``limits``: the solve's time limit, its carry-over's and its stall stop in seconds
+    ``limits``: the solve's time limit, its carry-over's limits and its stall stop
     (:meth:`PlannerSettings.limits`; None: ``time_limit_s``, ``carry_over_s``, no stall stop)."""
     s = problem.settings
-    lim = limits if limits is not None else (s.time_limit_s, s.carry_over_s, None)
+    lim = limits if limits is not None else Limits(s.time_limit_s, s.carry_over_s, None)
     j_bound = _chain_bound(problem, prev)
     first = _solve_once(problem, radii, floors, anchor_ok, j_bound, prev, lim)
     if first.solution.has_solution or j_bound is None or not problem.settings.retry_without_chain_bound:
@@ -77,7 +77,7 @@ def _build(problem: Problem, inst: MILPInstance) -> MILPModel:
 
 def _solve_once(
     problem: Problem, radii: np.ndarray, floors: np.ndarray, anchor_ok: np.ndarray | None, j_bound: float | None,
-    prev: milp_solve.MILPSolution | None, limits: tuple[float, float, float | None],
+    prev: milp_solve.MILPSolution | None, limits: Limits,
 ) -> Solved:
     """Build the MILP for ``radii`` (less the margin), the link ``floors``, the anchor boxes at the
     steps ``anchor_ok`` and ``j_bound``, pick its warm start, solve it."""
@@ -96,9 +96,10 @@ def _solve_once(
         use_flight = anchored and s.anchors.warm_start and problem.i0 == 0
         extra = heuristic_starts(problem, model, first=prev is None) if use_flight else []
         judge = itm_judge(problem, model, radii) if anchored else None
-        warm, label, note = best_start(model, inst, prev, limits[1], extra, judge)
+        warm, label, note = best_start(model, inst, prev, limits.carry_over_s, extra, judge,
+                                       carry_over_nodes=limits.carry_over_nodes)
     t2 = time.perf_counter()
-    options = dataclasses.replace(problem.options, time_limit_s=limits[0], stall_s=limits[2])
+    options = dataclasses.replace(problem.options, time_limit_s=limits.time_limit_s, stall_s=limits.stall_s)
     sol = milp_solve.solve(model, options, warm_start=warm)
     if sol.warm_start and sol.warm_start_violations:
         label += f", {sol.warm_start_violations} violated rows"
@@ -107,7 +108,7 @@ def _solve_once(
         note = (note + "; " if note else "") + sol.message + "; solved without a warm start"
         sol = milp_solve.solve(model, options, warm_start=None)
         label = "none"
-    return Solved(sol, label, t2 - t0, t2 - t1, note, j_bound, limits[0], model.polish_solver_s - polish0)
+    return Solved(sol, label, t2 - t0, t2 - t1, note, j_bound, limits.time_limit_s, model.polish_solver_s - polish0)
 
 
 def record(k: int, radii: np.ndarray, floors: np.ndarray, solved: Solved, s: PlannerSettings) -> IterationRecord:

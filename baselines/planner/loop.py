@@ -151,7 +151,7 @@ def _loop(problem: Problem, run: Run, reason: str, t_start: float, k0: int, call
         last = run.history[-1] if run.history else None
         limits = s.limits(last is None, None if last is None else last.n_failing_chain)
         if on_solve_start is not None:
-            _solve_started(on_solve_start, k, run.radii, limits[0])
+            _solve_started(on_solve_start, k, run.radii, limits.time_limit_s)
         solved = solve_with_retry(problem, run.radii, run.floors, run.anchor_ok, run.last_solution(), limits)
         sol = solved.solution
         if sol.solver_status == "userinterrupt":  # SCIP caught a Ctrl-C itself and cut the solve short

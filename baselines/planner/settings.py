@@ -9,7 +9,7 @@ package data; ``configs/planner.yaml`` is a link to it), and the planner's error
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
 from pydantic import Field, model_validator
 
@@ -118,9 +118,14 @@ class SolveLimits(SpecModel):
     ``time_limit_s``, and its carry-over gets at most ``carry_over_far_s``. While ITM still
     refutes many claims the next radii change the plan anyway, and a solver that has stopped
     improving on its warm start rarely returns a better plan by running on; a solve that keeps
-    improving runs to its time limit. Near convergence a solve gets the full carry-over and
-    stops after ``near_stall_s`` without a new incumbent (None: runs to ``time_limit_s``). Fields
-    not given take the shipped defaults (``solve_limits:`` of :func:`shipped_defaults`).
+    improving runs to its time limit. Near convergence a solve stops after ``near_stall_s``
+    without a new incumbent (None: runs to ``time_limit_s``), and its carry-over, the search that
+    improves the plan there, stops after ``near_carry_over_nodes`` branch-and-bound nodes (1: HiGHS's
+    root node, its cuts and heuristics run to their end) with ``near_carry_over_max_s`` as a safety
+    limit: a fixed amount of work, so the converged plan does not depend on what else runs on the
+    machine (a wall-clock limit there returned J -1672.8 instead of -1761.3 on the paper scenario
+    with one other busy process on the 2 cores). Fields not given take the shipped defaults
+    (``solve_limits:`` of :func:`shipped_defaults`).
 
     Attributes:
         enabled: off (False): every solve gets ``time_limit_s`` and ``carry_over_s``, no stall stop.
@@ -129,6 +134,9 @@ class SolveLimits(SpecModel):
         near_failing_hops: at most this many refuted claimed hops make the next solve a near one.
         near_stall_s: a near solve stops after this many seconds without a new incumbent (None: no
             stall stop near convergence).
+        near_carry_over_nodes: a near solve's carry-over stops after this many nodes (None: at
+            ``carry_over_s``, a wall-clock limit, as far solves' do).
+        near_carry_over_max_s: with ``near_carry_over_nodes``, the carry-over's time limit (s).
     """
 
     enabled: bool
@@ -136,11 +144,26 @@ class SolveLimits(SpecModel):
     carry_over_far_s: float = Field(ge=0.0)
     near_failing_hops: int = Field(ge=0)
     near_stall_s: float | None = Field(gt=0.0)
+    near_carry_over_nodes: int | None = Field(ge=1)
+    near_carry_over_max_s: float = Field(gt=0.0)
 
     @model_validator(mode="before")
     @classmethod
     def _fill_defaults(cls, data: Any) -> Any:
         return _with_shipped_block("solve_limits", data)
+
+
+class Limits(NamedTuple):
+    """The limits of one solve (:meth:`PlannerSettings.limits`)."""
+
+    time_limit_s: float
+    """The MILP solve's time limit (s)."""
+    carry_over_s: float
+    """The carry-over's time limit (s; 0: no carry-over)."""
+    stall_s: float | None
+    """The solve stops after this many seconds without a new incumbent (None: no stall stop)."""
+    carry_over_nodes: int | None = None
+    """The carry-over stops after this many branch-and-bound nodes (None: no node limit)."""
 
 
 OPTIONAL_OPTIONS: tuple[str, ...] = ("solve_limits",)
@@ -263,17 +286,18 @@ class PlannerSettings(SpecModel):
             raise ValueError("anchors.enabled needs formulation 'compact' (set anchors: {enabled: false} for 'paper')")
         return self
 
-    def limits(self, first: bool, last_failing_chain: int | None) -> tuple[float, float, float | None]:
-        """The solve's time limit, its carry-over's limit and its stall stop (seconds; None: none)
-        for a solve that is ``first`` of its run, or follows an ITM check that refuted
+    def limits(self, first: bool, last_failing_chain: int | None) -> Limits:
+        """The limits of a solve that is ``first`` of its run, or follows an ITM check that refuted
         ``last_failing_chain`` claimed hops (:class:`SolveLimits`)."""
         sl = self.solve_limits
         far = first or last_failing_chain is None or last_failing_chain > sl.near_failing_hops
         if not sl.enabled:
-            return self.time_limit_s, self.carry_over_s, None
+            return Limits(self.time_limit_s, self.carry_over_s, None)
         if not far:
-            return self.time_limit_s, self.carry_over_s, sl.near_stall_s
-        return self.time_limit_s, min(sl.carry_over_far_s, self.carry_over_s), sl.stall_s
+            if sl.near_carry_over_nodes is not None and self.carry_over_s > 0:
+                return Limits(self.time_limit_s, sl.near_carry_over_max_s, sl.near_stall_s, sl.near_carry_over_nodes)
+            return Limits(self.time_limit_s, self.carry_over_s, sl.near_stall_s)
+        return Limits(self.time_limit_s, min(sl.carry_over_far_s, self.carry_over_s), sl.stall_s)
 
     def identity(self) -> dict[str, Any]:
         """The settings that decide a plan, JSON-ready: :meth:`model_dump` without the

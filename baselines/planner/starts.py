@@ -24,6 +24,7 @@ def best_start(
     model: MILPModel, inst: MILPInstance, prev: milp_solve.MILPSolution | None, carry_over_s: float = 0.0,
     extra: list[tuple[str, np.ndarray, np.ndarray, bool]] | None = None,
     judge: Callable[[dict[Any, float]], float] | None = None,
+    carry_over_nodes: int | None = None,
 ) -> tuple[Any, str, str]:
     """The warm start of a solve: the best (lowest J under this model, violating no row) of
 
@@ -32,7 +33,8 @@ def best_start(
     - the previous plan carried over (``carry_over_s > 0``): its motion binaries (speed directions,
       box sides, triangles) fixed, a small MILP re-decides the chain and moves the trajectory
       within that pattern (:func:`baselines.milp.solve.polish_start` with the connectivity
-      binaries free), so a chain that a short move restores under the new R is kept;
+      binaries free), so a chain that a short move restores under the new R is kept; it stops at
+      ``carry_over_s`` or, given ``carry_over_nodes``, after that many branch-and-bound nodes;
     - the constructive plan (aimed at the current R);
     - ``extra`` trajectories ``(label, positions (N+1, n_p, 3), velocities (N, n_p, 3), preferred)``:
       the relay heuristic's flight with anchors (:func:`heuristic_starts`). A preferred
@@ -52,7 +54,8 @@ def best_start(
             repaired = model.start_values(prev.positions_m, prev.velocities_mps)
             cands.append(("previous plan, repaired for the new R", repaired))
             if carry_over_s > 0:
-                res = milp_solve.polish_start(model, repaired, time_limit_s=carry_over_s, free=model.connectivity_binaries())
+                res = milp_solve.polish_start(model, repaired, time_limit_s=carry_over_s, free=model.connectivity_binaries(),
+                                              max_nodes=carry_over_nodes)
                 if res is not None:
                     cands.append(("previous plan, carried over to the new R", res[0]))
                 else:
