@@ -319,6 +319,25 @@ def test_carry_over_keeps_the_motion_pattern_and_never_loses_to_the_repair(inst,
     assert lp[1] >= j - 1e-6
 
 
+def test_repeated_carry_over_never_loses_to_one_pass(inst, start):
+    """baselines.planner.starts.carry_over: each pass starts from the plan of the one before, its
+    motion binaries read anew; it stops when J stops improving, and never returns a worse plan
+    than one pass."""
+    from baselines.planner.starts import carry_over
+
+    prev = _solve(inst, start)
+    m = build_model(inst.with_radius(1900.0))
+    repaired = m.start_values(prev.positions_m, prev.velocities_mps)
+    one, n1 = carry_over(m, repaired, 60.0, max_nodes=1, passes=1)
+    many, n = carry_over(m, repaired, 60.0, max_nodes=1, passes=4)
+    assert one is not None and many is not None and n1 == 1 and 2 <= n <= 4
+    assert many[1] <= one[1] + 1e-6
+    assert m.start_violations(many[0]) == []
+    assert many[1] == pytest.approx(m.objective_of(many[0]), rel=1e-9, abs=1e-6)
+    again, n_again = carry_over(m, repaired, 60.0, max_nodes=1, passes=4)
+    assert n_again == n and again[1] == many[1]  # a fixed amount of work: the same plan
+
+
 def test_carry_over_with_a_node_limit_is_the_same_work_every_time(inst, start):
     """max_nodes=1 stops the carry-over after HiGHS's root node: a fixed amount of work, so two
     runs return the same plan; the kept HiGHS model forgets the limit for the next call."""

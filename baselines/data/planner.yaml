@@ -62,3 +62,4 @@ solve_limits:             # (ours) solves stop when they stall (baselines/planne
   near_carry_over_nodes: 1  # ... and its carry-over runs HiGHS's root node to its end (a fixed amount of work:
                           # the same plan whatever else runs on the machine); null: it stops at carry_over_s
   near_carry_over_max_s: 120.0  # ... within this safety limit (s)
+  near_carry_over_passes: 4   # ... and runs again from its own plan while J improves, at most 4 times in all

@@ -137,6 +137,9 @@ class SolveLimits(SpecModel):
         near_carry_over_nodes: a near solve's carry-over stops after this many nodes (None: at
             ``carry_over_s``, a wall-clock limit, as far solves' do).
         near_carry_over_max_s: with ``near_carry_over_nodes``, the carry-over's time limit (s).
+        near_carry_over_passes: a near solve's carry-over is run again from its own plan (its motion
+            binaries read anew from the trajectory, so the neighbourhood moves with it) until J
+            improves by less than 0.01 %, at most this many times in all (1: once).
     """
 
     enabled: bool
@@ -146,6 +149,7 @@ class SolveLimits(SpecModel):
     near_stall_s: float | None = Field(gt=0.0)
     near_carry_over_nodes: int | None = Field(ge=1)
     near_carry_over_max_s: float = Field(gt=0.0)
+    near_carry_over_passes: int = Field(ge=1, le=100)
 
     @model_validator(mode="before")
     @classmethod
@@ -164,6 +168,8 @@ class Limits(NamedTuple):
     """The solve stops after this many seconds without a new incumbent (None: no stall stop)."""
     carry_over_nodes: int | None = None
     """The carry-over stops after this many branch-and-bound nodes (None: no node limit)."""
+    carry_over_passes: int = 1
+    """The carry-over runs at most this many times, each from the plan of the one before."""
 
 
 OPTIONAL_OPTIONS: tuple[str, ...] = ("solve_limits",)
@@ -294,9 +300,10 @@ class PlannerSettings(SpecModel):
         if not sl.enabled:
             return Limits(self.time_limit_s, self.carry_over_s, None)
         if not far:
+            passes = sl.near_carry_over_passes
             if sl.near_carry_over_nodes is not None and self.carry_over_s > 0:
-                return Limits(self.time_limit_s, sl.near_carry_over_max_s, sl.near_stall_s, sl.near_carry_over_nodes)
-            return Limits(self.time_limit_s, self.carry_over_s, sl.near_stall_s)
+                return Limits(self.time_limit_s, sl.near_carry_over_max_s, sl.near_stall_s, sl.near_carry_over_nodes, passes)
+            return Limits(self.time_limit_s, self.carry_over_s, sl.near_stall_s, None, passes)
         return Limits(self.time_limit_s, min(sl.carry_over_far_s, self.carry_over_s), sl.stall_s)
 
     def identity(self) -> dict[str, Any]:

@@ -17,7 +17,7 @@ from envs.mission.evaluate import score
 from .state import Problem
 from .verdict import flown
 
-__all__ = ["best_start", "heuristic_starts", "itm_judge", "trajectory_of"]
+__all__ = ["best_start", "carry_over", "heuristic_starts", "itm_judge", "trajectory_of"]
 
 
 def best_start(
@@ -25,6 +25,7 @@ def best_start(
     extra: list[tuple[str, np.ndarray, np.ndarray, bool]] | None = None,
     judge: Callable[[dict[Any, float]], float] | None = None,
     carry_over_nodes: int | None = None,
+    carry_over_passes: int = 1,
 ) -> tuple[Any, str, str]:
     """The warm start of a solve: the best (lowest J under this model, violating no row) of
 
@@ -34,7 +35,9 @@ def best_start(
       box sides, triangles) fixed, a small MILP re-decides the chain and moves the trajectory
       within that pattern (:func:`baselines.milp.solve.polish_start` with the connectivity
       binaries free), so a chain that a short move restores under the new R is kept; it stops at
-      ``carry_over_s`` or, given ``carry_over_nodes``, after that many branch-and-bound nodes;
+      ``carry_over_s`` or, given ``carry_over_nodes``, after that many branch-and-bound nodes; with
+      ``carry_over_passes > 1`` it runs again from its own plan (the motion binaries read anew from
+      the trajectory, so the neighbourhood moves) while J improves by 0.01 % or more;
     - the constructive plan (aimed at the current R);
     - ``extra`` trajectories ``(label, positions (N+1, n_p, 3), velocities (N, n_p, 3), preferred)``:
       the relay heuristic's flight with anchors (:func:`heuristic_starts`). A preferred
@@ -54,10 +57,10 @@ def best_start(
             repaired = model.start_values(prev.positions_m, prev.velocities_mps)
             cands.append(("previous plan, repaired for the new R", repaired))
             if carry_over_s > 0:
-                res = milp_solve.polish_start(model, repaired, time_limit_s=carry_over_s, free=model.connectivity_binaries(),
-                                              max_nodes=carry_over_nodes)
+                res, passes = carry_over(model, repaired, carry_over_s, carry_over_nodes, carry_over_passes)
                 if res is not None:
-                    cands.append(("previous plan, carried over to the new R", res[0]))
+                    label = "previous plan, carried over to the new R" + (f" ({passes} passes)" if passes > 1 else "")
+                    cands.append((label, res[0]))
                 else:
                     notes.append("carry-over of the previous plan found no solution")
         except Exception as exc:  # noqa: BLE001 - a start only costs speed
@@ -89,6 +92,27 @@ def best_start(
         return None, "none", "; ".join(notes)
     name, vals, j = best[1], best[2], best[3]
     return vals, f"{name} (J = {j:.1f})", "; ".join(notes)
+
+
+def carry_over(
+    model: MILPModel, start: dict[Any, float], time_limit_s: float, max_nodes: int | None = None, passes: int = 1,
+) -> tuple[tuple[dict[Any, float], float] | None, int]:
+    """The carry-over of ``start``: :func:`baselines.milp.solve.polish_start` with the connectivity
+    binaries free, run again from its own plan while J improves by at least 0.01 % (each pass reads
+    the motion binaries anew from the plan's trajectory, :meth:`MILPModel.start_values`, so the
+    neighbourhood moves with the plan), at most ``passes`` times. Returns ``((values, J) or None,
+    passes run)``."""
+    free = model.connectivity_binaries()
+    res = milp_solve.polish_start(model, start, time_limit_s=time_limit_s, free=free, max_nodes=max_nodes)
+    done = 1
+    while res is not None and done < passes:
+        again = milp_solve.polish_start(model, model.start_values(*trajectory_of(model, res[0])),
+                                        time_limit_s=time_limit_s, free=free, max_nodes=max_nodes)
+        done += 1
+        if again is None or again[1] > res[1] - 1e-4 * max(1.0, abs(res[1])):
+            break
+        res = again
+    return res, done
 
 
 def heuristic_starts(problem: Problem, model: MILPModel, first: bool) -> list[tuple[str, np.ndarray, np.ndarray, bool]]:
