@@ -53,6 +53,7 @@ def _short_scenario(horizon_s: float = HORIZON_S):
 FAST = dict(time_limit_s=30.0, rel_gap=1e-3, max_iterations=12)
 NO_FLOORS = {"enabled": False}  # the paper's radius-only loop ...
 NO_ANCHORS = {"enabled": False}  # ... has no anchored claims either
+NO_STALL = {"enabled": False}  # every solve to its gap or time limit, as in the paper's loop
 
 
 @pytest.fixture(scope="module")
@@ -67,14 +68,17 @@ def fixed_plan(scenario):
 
 @pytest.fixture(scope="module")
 def paper_loop_plan(scenario):
-    """The paper's loop as printed: one cut of r_con per solve, no carry-over start, no link floors."""
-    return plan(scenario, PlannerSettings(rule="fixed", fast_forward=False, carry_over_s=0.0, link_floors=NO_FLOORS, anchors=NO_ANCHORS, **FAST))
+    """The paper's loop as printed: one cut of r_con per solve, no carry-over start, no link floors, and
+    no stall stops (a stall stop is a wall-clock limit: the two loops compared below must solve alike)."""
+    return plan(scenario, PlannerSettings(rule="fixed", fast_forward=False, carry_over_s=0.0, link_floors=NO_FLOORS,
+                                          anchors=NO_ANCHORS, solve_limits=NO_STALL, **FAST))
 
 
 @pytest.fixture(scope="module")
 def fast_forward_plan(scenario):
-    """The paper's loop with fast-forward only (same starts as the paper's loop, no link floors)."""
-    return plan(scenario, PlannerSettings(rule="fixed", fast_forward=True, carry_over_s=0.0, link_floors=NO_FLOORS, anchors=NO_ANCHORS, **FAST))
+    """The paper's loop with fast-forward only (same starts as the paper's loop, no link floors, no stall stops)."""
+    return plan(scenario, PlannerSettings(rule="fixed", fast_forward=True, carry_over_s=0.0, link_floors=NO_FLOORS,
+                                          anchors=NO_ANCHORS, solve_limits=NO_STALL, **FAST))
 
 
 @pytest.fixture(scope="module")
