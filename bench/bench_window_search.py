@@ -41,18 +41,9 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from bench._machine import cpu_model  # noqa: E402
+from bench.bench_planner_speed import _commit  # noqa: E402
 
 DEFAULT_OUT = ROOT / "bench" / "results" / "window_search"
-
-
-def _commit() -> str:
-    import subprocess
-
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                              check=True).stdout.strip()
-    except Exception:  # noqa: BLE001 - a report field only
-        return "unknown"
 
 
 def motion_binaries(model: Any, lo: int, hi: int) -> list[Any]:
@@ -239,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     ctx = rebuild(Path(a.plan), a.scenario, a.planner)
     result: dict[str, Any] = {
         "command": "python bench/bench_window_search.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-        "date": date, "commit": _commit(), "machine": f"{os.cpu_count()} cores, {cpu_model()}", "load_before": load,
+        "date": date, "commit": _commit(ROOT), "machine": f"{os.cpu_count()} cores, {cpu_model()}", "load_before": load,
         "plan": str(a.plan), "iteration": int(ctx["plan"].selected_iteration), "build_s": ctx["build_s"],
     }
     result["search"] = window_search(ctx, a.window, a.stride, a.limit, a.sweeps, a.carry_over)
