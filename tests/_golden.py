@@ -63,11 +63,12 @@ def compute(*, planner: bool = True) -> dict[str, np.ndarray]:
         _episode(parallel_env(scenario=sc, **v1), StraightLineRelayPolicy(), f"samp{k}_{seed}_line", out)
     if planner:
         sys.path.insert(0, str(Path(__file__).parent))
-        from test_planner import FAST, _short_scenario
+        from test_planner import FAST, NO_STALL, _short_scenario
 
         from baselines.planner import PlannerSettings, plan
 
-        p = plan(_short_scenario(), PlannerSettings(rule="fixed", **FAST))
+        # no stall stops: they are wall-clock limits, and a fingerprint must not depend on the machine's load
+        p = plan(_short_scenario(), PlannerSettings(rule="fixed", solve_limits=NO_STALL, **FAST))
         out["short_plan_pos"] = p.positions_m
         out["short_plan_vel"] = p.velocities_mps
     return out

@@ -362,6 +362,30 @@ def test_carry_over_with_a_node_limit_is_the_same_work_every_time(inst, start):
     assert lp is not None and h.getOptionValue("mip_max_nodes")[1] > 10**9
 
 
+def test_carry_over_without_sub_mips_is_valid_and_resets_the_option(inst, start):
+    """sub_mips=False runs the root node without HiGHS's RINS and RENS heuristics: a plan that
+    violates no row and is no worse than the start, and the kept HiGHS model has them on again for
+    the next call. On this case the sub-MIPs find the better plan: a trade-off, measured on the
+    planner suite before it was made the near-convergence default (docs/benchmarks.md)."""
+    from baselines.milp.solve import polish_start
+
+    prev = _solve(inst, start)
+    m = build_model(inst.with_radius(1900.0))
+    repaired = m.start_values(prev.positions_m, prev.velocities_mps)
+    free = m.connectivity_binaries()
+    h, _ = m.rows.highs()
+    bare = polish_start(m, repaired, time_limit_s=60.0, free=free, max_nodes=1, sub_mips=False)
+    assert h.getOptionValue("mip_heuristic_run_rins")[1] is False and h.getOptionValue("mip_heuristic_run_rens")[1] is False
+    full = polish_start(m, repaired, time_limit_s=60.0, free=free, max_nodes=1)
+    assert h.getOptionValue("mip_heuristic_run_rins")[1] is True and h.getOptionValue("mip_heuristic_run_rens")[1] is True
+    assert bare is not None and full is not None
+    assert m.start_violations(bare[0]) == [] and bare[1] <= m.objective_of(repaired) + 1e-6
+    assert full[1] < bare[1] - 1.0
+    # the LP polish (every binary fixed) has no sub-MIP to turn off
+    polish_start(m, repaired, time_limit_s=60.0, sub_mips=False)
+    assert h.getOptionValue("mip_heuristic_run_rins")[1] is True
+
+
 @pytest.mark.parametrize("formulation, pre", [("compact", True), ("paper", False)])
 def test_a_model_updated_in_place_has_the_optimum_of_a_fresh_build(formulation, pre):
     """set_radii / set_chain_bound (the planner's model reuse) give the optimum of build_model."""

@@ -20,21 +20,21 @@ def test_limits_follow_the_loop():
     s = PlannerSettings(time_limit_s=30.0, carry_over_s=10.0,
                         solve_limits={"enabled": True, "stall_s": 4.0, "carry_over_far_s": 2.0, "near_failing_hops": 2,
                                       "near_stall_s": 8.0, "near_carry_over_nodes": None})
-    assert s.limits(first=True, last_failing_chain=None) == (30.0, 2.0, 4.0, None, 1)    # the run's first solve is far
-    assert s.limits(first=False, last_failing_chain=3) == (30.0, 2.0, 4.0, None, 1)     # ITM refuted 3 > 2 claimed hops
-    assert s.limits(first=False, last_failing_chain=2) == (30.0, 10.0, 8.0, None, 4)  # near: the full carry-over, repeated
-    assert s.limits(first=False, last_failing_chain=0) == (30.0, 10.0, 8.0, None, 4)
+    assert s.limits(first=True, last_failing_chain=None) == (30.0, 2.0, 4.0, None, 1, True)    # the run's first solve is far
+    assert s.limits(first=False, last_failing_chain=3) == (30.0, 2.0, 4.0, None, 1, True)     # ITM refuted 3 > 2 claimed hops
+    assert s.limits(first=False, last_failing_chain=2) == (30.0, 10.0, 8.0, None, 4, False)  # near: the full carry-over, repeated, no sub-MIPs
+    assert s.limits(first=False, last_failing_chain=0) == (30.0, 10.0, 8.0, None, 4, False)
     no_near_stall = s.with_overrides(solve_limits={**s.solve_limits.model_dump(), "near_stall_s": None})
-    assert no_near_stall.limits(first=False, last_failing_chain=0) == (30.0, 10.0, None, None, 4)
+    assert no_near_stall.limits(first=False, last_failing_chain=0) == (30.0, 10.0, None, None, 4, False)
     short = s.with_overrides(carry_over_s=1.0)
     assert short.limits(first=True, last_failing_chain=None).carry_over_s == 1.0    # never above carry_over_s
     off = s.with_overrides(solve_limits=OFF)
-    assert off.limits(first=True, last_failing_chain=None) == (30.0, 10.0, None, None, 1)
+    assert off.limits(first=True, last_failing_chain=None) == (30.0, 10.0, None, None, 1, True)
     # near convergence a node limit, with its own safety limit, replaces the carry-over's wall-clock limit
     nodes = s.with_overrides(solve_limits={**s.solve_limits.model_dump(), "near_carry_over_nodes": 1,
                                            "near_carry_over_max_s": 90.0})
-    assert nodes.limits(first=False, last_failing_chain=1) == (30.0, 90.0, 8.0, 1, 4)
-    assert nodes.limits(first=False, last_failing_chain=3) == (30.0, 2.0, 4.0, None, 1)  # far solves keep theirs
+    assert nodes.limits(first=False, last_failing_chain=1) == (30.0, 90.0, 8.0, 1, 4, False)
+    assert nodes.limits(first=False, last_failing_chain=3) == (30.0, 2.0, 4.0, None, 1, True)  # far solves keep theirs
     assert nodes.with_overrides(carry_over_s=0.0).limits(first=False, last_failing_chain=1).carry_over_s == 0.0
     assert nodes.with_overrides(solve_limits=OFF).limits(first=False, last_failing_chain=1).carry_over_nodes is None
     shipped = PlannerSettings().solve_limits
@@ -42,6 +42,9 @@ def test_limits_follow_the_loop():
     assert shipped.near_carry_over_passes == 4
     once = s.with_overrides(solve_limits={**s.solve_limits.model_dump(), "near_carry_over_passes": 1})
     assert once.limits(first=False, last_failing_chain=0).carry_over_passes == 1
+    assert shipped.near_carry_over_sub_mips is False
+    subs = s.with_overrides(solve_limits={**s.solve_limits.model_dump(), "near_carry_over_sub_mips": True})
+    assert subs.limits(first=False, last_failing_chain=0).carry_over_sub_mips is True
 
 
 def test_solve_limits_validate_with_the_shipped_defaults():
@@ -50,7 +53,8 @@ def test_solve_limits_validate_with_the_shipped_defaults():
     assert s.solve_limits.stall_s == 2.5 and s.solve_limits.enabled == shipped.solve_limits.enabled
     assert s.solve_limits.near_failing_hops == shipped.solve_limits.near_failing_hops
     for bad in ({"stall_s": 0}, {"near_failing_hops": -1}, {"carry_over_far_s": -1.0}, {"near_stall_s": 0.0},
-                {"near_carry_over_nodes": 0}, {"near_carry_over_max_s": 0.0}, {"near_carry_over_passes": 0}, {"nope": 1}):
+                {"near_carry_over_nodes": 0}, {"near_carry_over_max_s": 0.0}, {"near_carry_over_passes": 0},
+                {"near_carry_over_sub_mips": "sometimes"}, {"nope": 1}):
         with pytest.raises(PlannerConfigError, match="solve_limits"):
             settings_from_dict({"solve_limits": bad})
 

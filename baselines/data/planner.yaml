@@ -63,3 +63,5 @@ solve_limits:             # (ours) solves stop when they stall (baselines/planne
                           # the same plan whatever else runs on the machine); null: it stops at carry_over_s
   near_carry_over_max_s: 120.0  # ... within this safety limit (s)
   near_carry_over_passes: 4   # ... and runs again from its own plan while J improves, at most 4 times in all
+  near_carry_over_sub_mips: false  # ... without HiGHS's RINS and RENS sub-MIPs: the same plans on the cases measured,
+                          # a third less time in HiGHS on the paper scenario (bench/results/planner_speed_sub_mips.md)

@@ -756,6 +756,7 @@ def polish_starts(
     time_limit_s: float = 30.0,
     free: Iterable[pulp.LpVariable] | None = None,
     max_nodes: int | None = None,
+    sub_mips: bool = True,
 ) -> list[tuple[dict[pulp.LpVariable, float], float] | None]:
     """Improve feasible starts: fix the binaries at their start values and re-optimise the rest.
 
@@ -777,7 +778,9 @@ def polish_starts(
     ``time_limit_s`` (then a safety limit) does not stop it first. Returns
     ``(values, J)`` per start (the best solution found within the limits, which is optimal for
     the neighbourhood unless a limit stopped it), or None where it fails (e.g. an infeasible
-    start). The PuLP model itself is not modified.
+    start). ``sub_mips=False`` (with ``free``) turns off HiGHS's RINS and RENS heuristics, sub-MIPs
+    that cost most of a root node's time on the planner's carry-overs. The PuLP model itself is not
+    modified.
     """
     import highspy
 
@@ -800,6 +803,8 @@ def polish_starts(
         h.setOptionValue("time_limit", float(time_limit_s))
         # the kept model keeps its options: set the node limit on every call (HiGHS's default: none)
         h.setOptionValue("mip_max_nodes", int(max_nodes) if max_nodes is not None and free_set else highspy.kHighsIInf)
+        for heuristic in ("mip_heuristic_run_rins", "mip_heuristic_run_rens"):  # HiGHS's default: on
+            h.setOptionValue(heuristic, bool(sub_mips) or not free_set)
     except Exception:  # noqa: BLE001
         return [None] * len(starts)
     status = highspy.HighsModelStatus
@@ -843,9 +848,11 @@ def polish_start(
     time_limit_s: float = 30.0,
     free: Iterable[pulp.LpVariable] | None = None,
     max_nodes: int | None = None,
+    sub_mips: bool = True,
 ) -> tuple[dict[pulp.LpVariable, float], float] | None:
     """:func:`polish_starts` for one start."""
-    return polish_starts(model, [values], time_limit_s=time_limit_s, free=free, max_nodes=max_nodes)[0]
+    return polish_starts(model, [values], time_limit_s=time_limit_s, free=free, max_nodes=max_nodes,
+                         sub_mips=sub_mips)[0]
 
 
 def _finite(x: Any) -> float | None:

@@ -140,6 +140,11 @@ class SolveLimits(SpecModel):
         near_carry_over_passes: a near solve's carry-over is run again from its own plan (its motion
             binaries read anew from the trajectory, so the neighbourhood moves with it) until J
             improves by less than 0.01 %, at most this many times in all (1: once).
+        near_carry_over_sub_mips: a near solve's carry-over runs HiGHS's RINS and RENS heuristics
+            (sub-MIPs around the LP solution). Off: the same plans on the paper scenario and the
+            planner suite's cases measured, with a third less time in HiGHS on the paper scenario
+            (bench/results/planner_speed_sub_mips.md); on the small test instance of
+            tests/test_milp_solve.py they find a better plan.
     """
 
     enabled: bool
@@ -150,6 +155,7 @@ class SolveLimits(SpecModel):
     near_carry_over_nodes: int | None = Field(ge=1)
     near_carry_over_max_s: float = Field(gt=0.0)
     near_carry_over_passes: int = Field(ge=1, le=100)
+    near_carry_over_sub_mips: bool
 
     @model_validator(mode="before")
     @classmethod
@@ -170,6 +176,8 @@ class Limits(NamedTuple):
     """The carry-over stops after this many branch-and-bound nodes (None: no node limit)."""
     carry_over_passes: int = 1
     """The carry-over runs at most this many times, each from the plan of the one before."""
+    carry_over_sub_mips: bool = True
+    """The carry-over runs HiGHS's RINS and RENS sub-MIP heuristics."""
 
 
 OPTIONAL_OPTIONS: tuple[str, ...] = ("solve_limits",)
@@ -300,10 +308,11 @@ class PlannerSettings(SpecModel):
         if not sl.enabled:
             return Limits(self.time_limit_s, self.carry_over_s, None)
         if not far:
-            passes = sl.near_carry_over_passes
+            passes, sub_mips = sl.near_carry_over_passes, sl.near_carry_over_sub_mips
             if sl.near_carry_over_nodes is not None and self.carry_over_s > 0:
-                return Limits(self.time_limit_s, sl.near_carry_over_max_s, sl.near_stall_s, sl.near_carry_over_nodes, passes)
-            return Limits(self.time_limit_s, self.carry_over_s, sl.near_stall_s, None, passes)
+                return Limits(self.time_limit_s, sl.near_carry_over_max_s, sl.near_stall_s, sl.near_carry_over_nodes,
+                              passes, sub_mips)
+            return Limits(self.time_limit_s, self.carry_over_s, sl.near_stall_s, None, passes, sub_mips)
         return Limits(self.time_limit_s, min(sl.carry_over_far_s, self.carry_over_s), sl.stall_s)
 
     def identity(self) -> dict[str, Any]:

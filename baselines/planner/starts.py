@@ -26,6 +26,7 @@ def best_start(
     judge: Callable[[dict[Any, float]], float] | None = None,
     carry_over_nodes: int | None = None,
     carry_over_passes: int = 1,
+    carry_over_sub_mips: bool = True,
 ) -> tuple[Any, str, str]:
     """The warm start of a solve: the best (lowest J under this model, violating no row) of
 
@@ -37,7 +38,8 @@ def best_start(
       binaries free), so a chain that a short move restores under the new R is kept; it stops at
       ``carry_over_s`` or, given ``carry_over_nodes``, after that many branch-and-bound nodes; with
       ``carry_over_passes > 1`` it runs again from its own plan (the motion binaries read anew from
-      the trajectory, so the neighbourhood moves) while J improves by 0.01 % or more;
+      the trajectory, so the neighbourhood moves) while J improves by 0.01 % or more; with
+      ``carry_over_sub_mips=False`` HiGHS runs it without its RINS and RENS heuristics;
     - the constructive plan (aimed at the current R);
     - ``extra`` trajectories ``(label, positions (N+1, n_p, 3), velocities (N, n_p, 3), preferred)``:
       the relay heuristic's flight with anchors (:func:`heuristic_starts`). A preferred
@@ -57,7 +59,8 @@ def best_start(
             repaired = model.start_values(prev.positions_m, prev.velocities_mps)
             cands.append(("previous plan, repaired for the new R", repaired))
             if carry_over_s > 0:
-                res, passes = carry_over(model, repaired, carry_over_s, carry_over_nodes, carry_over_passes)
+                res, passes = carry_over(model, repaired, carry_over_s, carry_over_nodes, carry_over_passes,
+                                         sub_mips=carry_over_sub_mips)
                 if res is not None:
                     label = "previous plan, carried over to the new R" + (f" ({passes} passes)" if passes > 1 else "")
                     cands.append((label, res[0]))
@@ -96,18 +99,20 @@ def best_start(
 
 def carry_over(
     model: MILPModel, start: dict[Any, float], time_limit_s: float, max_nodes: int | None = None, passes: int = 1,
+    *, sub_mips: bool = True,
 ) -> tuple[tuple[dict[Any, float], float] | None, int]:
     """The carry-over of ``start``: :func:`baselines.milp.solve.polish_start` with the connectivity
     binaries free, run again from its own plan while J improves by at least 0.01 % (each pass reads
     the motion binaries anew from the plan's trajectory, :meth:`MILPModel.start_values`, so the
-    neighbourhood moves with the plan), at most ``passes`` times. Returns ``((values, J) or None,
-    passes run)``."""
+    neighbourhood moves with the plan), at most ``passes`` times; ``sub_mips=False``: without HiGHS's
+    RINS and RENS heuristics. Returns ``((values, J) or None, passes run)``."""
     free = model.connectivity_binaries()
-    res = milp_solve.polish_start(model, start, time_limit_s=time_limit_s, free=free, max_nodes=max_nodes)
+    res = milp_solve.polish_start(model, start, time_limit_s=time_limit_s, free=free, max_nodes=max_nodes,
+                                  sub_mips=sub_mips)
     done = 1
     while res is not None and done < passes:
         again = milp_solve.polish_start(model, model.start_values(*trajectory_of(model, res[0])),
-                                        time_limit_s=time_limit_s, free=free, max_nodes=max_nodes)
+                                        time_limit_s=time_limit_s, free=free, max_nodes=max_nodes, sub_mips=sub_mips)
         done += 1
         if again is None or again[1] > res[1] - 1e-4 * max(1.0, abs(res[1])):
             break
