@@ -146,3 +146,52 @@ def test_chain_from_geometry(base):
     assert none.cost_terms.chain == pytest.approx(inst.gamma_chain * inst.n_steps)
     assert check_plan(inst.with_radius(1e5), P, V).chain_up.all()
     assert up.dtype == bool
+
+
+def _tin_height_one_by_one(V, tris, x, y, tol):
+    """The definition, point by point and triangle by triangle: the first triangle whose smallest
+    barycentric coordinate is largest; inside when that coordinate is at least -tol."""
+    h, inside = np.full(len(x), np.nan), np.zeros(len(x), dtype=bool)
+    for i, (px, py) in enumerate(zip(x, y)):
+        best, z = -np.inf, np.nan
+        for t in tris:
+            a, b, c = V[t]
+            det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])
+            if abs(det) < 1e-12:
+                continue
+            l1 = ((px - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (py - a[1])) / det
+            l2 = ((b[0] - a[0]) * (py - a[1]) - (px - a[0]) * (b[1] - a[1])) / det
+            l0 = 1.0 - l1 - l2
+            s = min(l0, l1, l2)
+            if s > best:
+                best, z = s, l0 * a[2] + l1 * b[2] + l2 * c[2]
+        inside[i] = best >= -tol
+        h[i] = z if inside[i] else np.nan
+    return h, inside
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_tin_height_is_the_definition_on_a_sampled_tin(seed):
+    """check.tin_height (vectorised over points and triangles) against the definition, on a sampled
+    scenario's TIN: random points inside and around it, its vertices, edge midpoints (shared by two
+    triangles: the first wins), centroids and NaN coordinates; bit for bit."""
+    from baselines.milp.check import tin_height
+    from baselines.scenario_instance import instance_from_scenario
+    from envs.scenario.sampler import SamplerConfig, ScenarioSampler
+
+    tin = instance_from_scenario(ScenarioSampler(SamplerConfig(n_uavs=2)).sample(seed)).tin_data
+    V, tris = np.asarray(tin.vertices_m), np.asarray(tin.triangles)
+    assert len(tris) > 50
+    rng = np.random.default_rng(seed)
+    lo, hi = V[:, :2].min(axis=0), V[:, :2].max(axis=0)
+    P = np.concatenate([rng.uniform(lo - 300.0, hi + 300.0, size=(300, 2)), V[:, :2],
+                        (V[tris[:40, 0], :2] + V[tris[:40, 1], :2]) / 2, V[tris[:40]][:, :, :2].mean(axis=1),
+                        [[np.nan, lo[1]], [lo[0], np.nan]]])
+    for tol in (1e-9, 1e-6):
+        h, inside = tin_height(tin, P[:, 0], P[:, 1], tol=tol)
+        h_ref, inside_ref = _tin_height_one_by_one(V, tris, P[:, 0], P[:, 1], tol)
+        assert np.array_equal(inside, inside_ref)
+        assert np.array_equal(h, h_ref, equal_nan=True)
+    assert inside.sum() > 100 and (~inside).sum() > 10  # both kinds of point are there
+    h, inside = tin_height(tin, np.array([]), np.array([]))
+    assert h.shape == inside.shape == (0,)

@@ -102,24 +102,41 @@ class PlanCheck:
 
 
 def tin_height(tin: TINArrays, x: np.ndarray, y: np.ndarray, tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
-    """Height of the TIN below points, vectorised; ``(h, inside)``. Outside the TIN h is NaN."""
+    """Height of the TIN below points, vectorised over points and triangles; ``(h, inside)``.
+
+    Each point takes the triangle whose smallest barycentric coordinate is largest (the first such
+    triangle on a tie: a point on a shared edge takes the lower-numbered one); it is inside when
+    that coordinate is at least ``-tol``. Outside the TIN h is NaN. Degenerate triangles (zero
+    area) are skipped."""
     x = np.asarray(x, dtype=float).ravel()
     y = np.asarray(y, dtype=float).ravel()
+    V = np.asarray(tin.vertices_m, dtype=float)
+    tris = np.asarray(tin.triangles, dtype=np.int64).reshape(-1, 3)
     h = np.full(x.shape, np.nan)
     best = np.full(x.shape, -np.inf)
-    V = tin.vertices_m
-    for tri in tin.triangles:
-        a, b, c = V[tri]
-        det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])
-        if abs(det) < 1e-12:
-            continue
-        l1 = ((x - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (y - a[1])) / det
-        l2 = ((b[0] - a[0]) * (y - a[1]) - (x - a[0]) * (b[1] - a[1])) / det
+    if tris.size == 0 or x.size == 0:
+        return h, best >= -tol
+    a, b, c = (V[tris[:, k]][:, :, None] for k in range(3))     # (T, 3, 1): the corners' x, y, z
+    det = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])  # (T, 1)
+    ok = np.abs(det[:, 0]) >= 1e-12
+    a, b, c, det = a[ok], b[ok], c[ok], det[ok]
+    if det.size == 0:
+        return h, best >= -tol
+    chunk = max(1, 2_000_000 // det.shape[0])                   # bound the (T, points) arrays
+    for lo in range(0, x.size, chunk):
+        xs, ys = x[lo:lo + chunk][None, :], y[lo:lo + chunk][None, :]
+        l1 = ((xs - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (ys - a[:, 1])) / det
+        l2 = ((b[:, 0] - a[:, 0]) * (ys - a[:, 1]) - (xs - a[:, 0]) * (b[:, 1] - a[:, 1])) / det
         l0 = 1.0 - l1 - l2
         score = np.minimum(np.minimum(l0, l1), l2)
-        better = score > best
-        h = np.where(better, l0 * a[2] + l1 * b[2] + l2 * c[2], h)
-        best = np.where(better, score, best)
+        score = np.where(np.isnan(score), -np.inf, score)       # a NaN point is in no triangle
+        k = np.argmax(score, axis=0)                             # the first triangle of the largest score
+        cols = np.arange(k.size)
+        s_best = score[k, cols]
+        found = s_best > -np.inf
+        z = l0[k, cols] * a[k, 2, 0] + l1[k, cols] * b[k, 2, 0] + l2[k, cols] * c[k, 2, 0]
+        h[lo:lo + chunk] = np.where(found, z, np.nan)
+        best[lo:lo + chunk] = s_best
     inside = best >= -tol
     h = np.where(inside, h, np.nan)
     return h, inside
