@@ -17,4 +17,8 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ] || ! .venv/bin/python -
   .venv/bin/python -m pip install --quiet --upgrade "pip>=24"
   .venv/bin/python -m pip install --quiet -c constraints.txt -e ".[dev]"
   echo "$want" > "$stamp"
+  # compile the numba kernels into their on-disk cache once (about a minute on 2 cores), so that the
+  # first plan and each test worker load them instead of compiling them
+  .venv/bin/python -m agents.warmup \
+    || echo "setup.sh: compiling the numba kernels failed; they compile on first use instead" >&2
 fi
