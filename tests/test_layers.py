@@ -24,7 +24,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("envs.wrappers",),
     ("baselines.milp",),
     ("baselines",),
-    ("agents.suites", "agents.resumable", "agents.scaleout", "agents.data"),
+    ("agents.suites", "agents.resumable", "agents.scaleout", "agents.data", "agents.warmup"),
     ("agents.demos",),
     ("agents.learn",),
     ("agents.evaluate",),
@@ -36,7 +36,7 @@ resumable run folder, then demonstrations, then training (it generates demonstra
 held-out evaluation (it flies saved policies), then the command line."""
 
 
-TOP_PACKAGES = {"envs": 0, "baselines": LAYERS.index(("baselines",)), "agents": LAYERS.index(("agents.suites", "agents.resumable", "agents.scaleout", "agents.data"))}
+TOP_PACKAGES = {"envs": 0, "baselines": LAYERS.index(("baselines",)), "agents": LAYERS.index(("agents.suites", "agents.resumable", "agents.scaleout", "agents.data", "agents.warmup"))}
 """The top-level packages' own ``__init__`` (docstrings only) sit at the bottom of their tree."""
 
 
