@@ -365,8 +365,8 @@ def test_carry_over_with_a_node_limit_is_the_same_work_every_time(inst, start):
 def test_carry_over_without_sub_mips_is_valid_and_resets_the_option(inst, start):
     """sub_mips=False runs the root node without HiGHS's RINS and RENS heuristics: a plan that
     violates no row and is no worse than the start, and the kept HiGHS model has them on again for
-    the next call. On this case the sub-MIPs find the better plan: a trade-off, measured on the
-    planner suite before it was made the near-convergence default (docs/benchmarks.md)."""
+    the next call. On this case the sub-MIPs find the better plan: the near-convergence default
+    (off) is a trade-off, measured on the planner suite (docs/benchmarks.md)."""
     from baselines.milp.solve import polish_start
 
     prev = _solve(inst, start)
