@@ -148,12 +148,12 @@ def test_warm_start_prefers_the_heuristic_first_and_ranks_by_the_judge():
     assert opt.objective < j_c - 1e-6  # the optimum is the better start by the MILP's J
     # a preferred candidate that violates no row is taken even with the higher J
     extra = [("heuristic", pos_c, vel_c, True)]
-    _, label, _ = best_start(m, inst, opt, 0.0, extra)
+    _, label, _ = best_start(m, inst, opt, None, extra)
     assert label.startswith("heuristic")
-    _, label, _ = best_start(m, inst, opt, 0.0, [("heuristic", pos_c, vel_c, False)])
+    _, label, _ = best_start(m, inst, opt, None, [("heuristic", pos_c, vel_c, False)])
     assert label.startswith("previous plan")
     # a judge (the planner's: J under ITM) ranks instead of the MILP's J: here it reverses the order
-    _, label, _ = best_start(m, inst, opt, 0.0, None, judge=lambda vals: -m.objective_of(vals))
+    _, label, _ = best_start(m, inst, opt, None, None, judge=lambda vals: -m.objective_of(vals))
     assert label.startswith("constructive plan")
 
 

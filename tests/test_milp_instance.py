@@ -89,6 +89,31 @@ def test_with_radius_shapes():
     assert inst.r_con_m[0, 0] == 1950.0  # the original is unchanged
 
 
+def test_copies_with_the_same_tin_share_its_arrays_and_memo():
+    """replace(), tightened() and with_radius() keep the TIN's checked arrays (and what is memoised
+    on them) when the TIN is the same object with the same vertices and triangles; a copy with
+    another TIN, or with the same object after its vertices changed, gets arrays of its own."""
+    src = small_instance(6, 1950.0).tin
+
+    class Tin:
+        vertices_m = np.array(src.vertices_m, dtype=float)
+        triangles = np.array(src.triangles)
+        vertex_triangles = src.vertex_triangles
+
+    tin = Tin()
+    inst = small_instance(6, 1950.0, tin=tin)
+    inst.tin_data.memo["probe"] = 1
+    for copy in (inst.replace(gamma_chain=30.0), inst.tightened(), inst.with_radius(1000.0),
+                 inst.replace(r_con_m=np.full((6, 6), 1200.0)).tightened()):
+        assert copy.tin_data is inst.tin_data and copy.tin_data.memo["probe"] == 1
+    other = Tin()
+    assert inst.replace(tin=other).tin_data is not inst.tin_data
+    tin.vertices_m = tin.vertices_m + np.array([0.0, 0.0, 5.0])  # the same object, new heights
+    moved = inst.replace(gamma_chain=30.0)
+    assert moved.tin_data is not inst.tin_data and "probe" not in moved.tin_data.memo
+    assert np.allclose(moved.tin_data.vertices_m[:, 2], inst.tin_data.vertices_m[:, 2] + 5.0)
+
+
 def test_speed_polytope_is_the_polyhedral_ball():
     P = speed_polytope(8)
     xi = direction_set(8)

@@ -370,8 +370,16 @@ class MILPInstance:
 
     # ------------------------------------------------------------------ copies
     def replace(self, **changes: Any) -> "MILPInstance":
-        """A validated copy with some fields changed (``dataclasses.replace``)."""
-        return dataclasses.replace(self, **changes)
+        """A validated copy with some fields changed (``dataclasses.replace``). A copy with the same
+        TIN (the same object, with the same vertices and triangles) shares this instance's
+        :class:`TINArrays`, so what was derived from them and memoised (``TINArrays.memo``) is kept
+        across copies, such as the planner's one instance per solve."""
+        new = dataclasses.replace(self, **changes)
+        old, fresh = self._tin_arrays, new._tin_arrays
+        if (old is not None and fresh is not None and new.tin is self.tin
+                and np.array_equal(old.vertices_m, fresh.vertices_m) and np.array_equal(old.triangles, fresh.triangles)):
+            object.__setattr__(new, "_tin_arrays", old)  # frozen dataclass
+        return new
 
     def tightened(self, margin_m: float = TOLERANCE_MARGIN_M) -> "MILPInstance":
         """The instance whose feasible set lies ``margin_m`` metres inside this one's (see

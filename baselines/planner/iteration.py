@@ -96,9 +96,7 @@ def _solve_once(
         use_flight = anchored and s.anchors.warm_start and problem.i0 == 0
         extra = heuristic_starts(problem, model, first=prev is None) if use_flight else []
         judge = itm_judge(problem, model, radii) if anchored else None
-        warm, label, note = best_start(model, inst, prev, limits.carry_over_s, extra, judge,
-                                       carry_over_nodes=limits.carry_over_nodes, carry_over_passes=limits.carry_over_passes,
-                                       carry_over_sub_mips=limits.carry_over_sub_mips)
+        warm, label, note = best_start(model, inst, prev, limits, extra, judge)
     t2 = time.perf_counter()
     options = dataclasses.replace(problem.options, time_limit_s=limits.time_limit_s, stall_s=limits.stall_s)
     sol = milp_solve.solve(model, options, warm_start=warm)

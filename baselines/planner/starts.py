@@ -14,6 +14,7 @@ from baselines.milp.instance import MILPInstance
 from baselines.milp.model import MILPModel
 from envs.mission.evaluate import score
 
+from .settings import Limits
 from .state import Problem
 from .verdict import flown
 
@@ -21,25 +22,21 @@ __all__ = ["best_start", "carry_over", "heuristic_starts", "itm_judge", "traject
 
 
 def best_start(
-    model: MILPModel, inst: MILPInstance, prev: milp_solve.MILPSolution | None, carry_over_s: float = 0.0,
+    model: MILPModel, inst: MILPInstance, prev: milp_solve.MILPSolution | None, limits: Limits | None = None,
     extra: list[tuple[str, np.ndarray, np.ndarray, bool]] | None = None,
     judge: Callable[[dict[Any, float]], float] | None = None,
-    carry_over_nodes: int | None = None,
-    carry_over_passes: int = 1,
-    carry_over_sub_mips: bool = True,
 ) -> tuple[Any, str, str]:
     """The warm start of a solve: the best (lowest J under this model, violating no row) of
 
     - the previous plan, repaired: its ``b~`` and ``b_chain`` recomputed for the new R (hops now
       outside their radius are marked out, and the chain with them);
-    - the previous plan carried over (``carry_over_s > 0``): its motion binaries (speed directions,
-      box sides, triangles) fixed, a small MILP re-decides the chain and moves the trajectory
-      within that pattern (:func:`baselines.milp.solve.polish_start` with the connectivity
-      binaries free), so a chain that a short move restores under the new R is kept; it stops at
-      ``carry_over_s`` or, given ``carry_over_nodes``, after that many branch-and-bound nodes; with
-      ``carry_over_passes > 1`` it runs again from its own plan (the motion binaries read anew from
-      the trajectory, so the neighbourhood moves) while J improves by 0.01 % or more; with
-      ``carry_over_sub_mips=False`` HiGHS runs it without its RINS and RENS heuristics;
+    - the previous plan carried over (``limits.carry_over_s > 0``; None: no carry-over): its motion
+      binaries (speed directions, box sides, triangles) fixed, a small MILP re-decides the chain and
+      moves the trajectory within that pattern (:func:`carry_over`), so a chain that a short move
+      restores under the new R is kept; the solve's :class:`~baselines.planner.settings.Limits` say
+      how long it runs (``carry_over_s`` and ``carry_over_nodes``), how often it is repeated from its
+      own plan (``carry_over_passes``) and whether HiGHS runs its RINS and RENS heuristics in it
+      (``carry_over_sub_mips``);
     - the constructive plan (aimed at the current R);
     - ``extra`` trajectories ``(label, positions (N+1, n_p, 3), velocities (N, n_p, 3), preferred)``:
       the relay heuristic's flight with anchors (:func:`heuristic_starts`). A preferred
@@ -58,9 +55,9 @@ def best_start(
         try:
             repaired = model.start_values(prev.positions_m, prev.velocities_mps)
             cands.append(("previous plan, repaired for the new R", repaired))
-            if carry_over_s > 0:
-                res, passes = carry_over(model, repaired, carry_over_s, carry_over_nodes, carry_over_passes,
-                                         sub_mips=carry_over_sub_mips)
+            if limits is not None and limits.carry_over_s > 0:
+                res, passes = carry_over(model, repaired, limits.carry_over_s, limits.carry_over_nodes,
+                                         limits.carry_over_passes, sub_mips=limits.carry_over_sub_mips)
                 if res is not None:
                     label = "previous plan, carried over to the new R" + (f" ({passes} passes)" if passes > 1 else "")
                     cands.append((label, res[0]))
