@@ -15,6 +15,10 @@ the ITM-verified chain-up steps; and per solve: limit, in/outside the solver, ti
 to the returned incumbent, whether the warm start was kept. Writes ``OUT.json`` (every number,
 the machine, each tree's commit, the load before and after every run) and ``OUT.md``.
 
+``--merge A.json,B.json,... --as OLD,NEW`` runs nothing: it joins the runs of several results
+files into one report, each file's trees renamed in their order (its first tree OLD, its second
+NEW), with every file's commits, dates and notes kept (a suite run side by side in parts).
+
 ``--busy N`` runs every case with N other processes busy on the machine (each a Python loop that
 keeps one core at 100 % for the run's length): how much a tree's plan depends on the machine's
 load, which a time-limited search does and a search with a fixed amount of work does not.
@@ -143,6 +147,8 @@ def markdown(result: dict[str, Any]) -> list[str]:
              f"`{result['command']}`; {result['date']}; {result['machine']}; "
              + "; ".join(f"{t} at {c}" for t, c in result["trees"].items())
              + (f"; {result['busy']} other process(es) keeping a core busy during every run" if result.get("busy") else ""), "",
+             *([f"Note: {result['note']}", ""] if result.get("note") else []),
+             *([f"- {src}" for src in result.get("sources", [])] + [""] if result.get("sources") else []),
              "| case | tree | termination | solves | wall [s] | in the solver [s] | outside [s] (share) | outside any solver | "
              "model / starts (in HiGHS) / handover / ITM / rest [s] | J ITM | chain up ITM (verified) | load before |",
              "|---|---|---|---:|---:|---:|---:|---:|---|---:|---:|---|"]
@@ -192,9 +198,53 @@ def markdown(result: dict[str, Any]) -> list[str]:
     return lines
 
 
+def merge(paths: list[Path], names: list[str]) -> dict[str, Any]:
+    """The runs of several results files as one result (:func:`main`'s JSON): each file's trees
+    renamed to ``names`` in their order, each tree's commits joined, one ``sources`` line a file.
+
+    Raises:
+        ValueError: a file that is not a results file, with another number of trees than
+            ``names``, or a (case, tree) pair that two files both hold.
+    """
+    runs: list[dict[str, Any]] = []
+    commits: dict[str, list[str]] = {n: [] for n in names}
+    sources, dates, machines = [], [], []
+    seen: set[tuple[str, str]] = set()
+    for path in paths:
+        try:
+            data = json.loads(Path(path).read_text())
+            order = list(data["trees"])
+            file_runs = data["runs"]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ValueError(f"{path}: not a results file of this benchmark ({type(exc).__name__}: {exc})") from None
+        if len(order) != len(names):
+            raise ValueError(f"{path}: has {len(order)} trees ({', '.join(order)}), --as names {len(names)}")
+        rename = dict(zip(order, names))
+        for t, c in data["trees"].items():
+            if c not in commits[rename[t]]:
+                commits[rename[t]].append(c)
+        for r in file_runs:
+            key = (r["case"], rename[r["tree"]])
+            if key in seen:
+                raise ValueError(f"{path}: case {key[0]} of tree {key[1]} is in an earlier file too")
+            seen.add(key)
+            runs.append({**r, "tree": rename[r["tree"]]})
+        note = f"; note: {data['note']}" if data.get("note") else ""
+        sources.append(f"`{Path(path).name}`: `{data.get('command', '?')}`, {data.get('date', '?')}, "
+                       + ", ".join(f"{rename[t]} = {c}" for t, c in data["trees"].items()) + note)
+        dates.append(str(data.get("date", "?")))
+        machines.append(str(data.get("machine", "?")))
+    return {"command": "python bench/bench_planner_speed.py --merge " + ",".join(str(p) for p in paths)
+                       + " --as " + ",".join(names),
+            "date": f"{min(dates)} to {max(dates)}", "machine": "; ".join(dict.fromkeys(machines)),
+            "trees": {n: ", ".join(c) for n, c in commits.items()}, "busy": 0, "sources": sources, "runs": runs}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trees", required=True,
+    ap.add_argument("--merge", default=None, help="A.json,B.json,...: join these results files into one report (runs nothing)")
+    ap.add_argument("--as", dest="as_names", default=None, help="with --merge: the names of each file's trees, in order")
+    ap.add_argument("--trees", required=False,
                     help="NAME=PATH[:PLANNER_YAML],... code trees to compare (each with its .venv or this python), each "
                          "with planner settings (default: the tree's shipped defaults)")
     ap.add_argument("--cases", default="paper", help="comma-separated case names of the suite, or all (default paper)")
@@ -204,6 +254,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--busy", type=int, default=0,
                     help="other processes keeping a core busy during every run (default 0: the machine left alone)")
     args = ap.parse_args(argv)
+    if args.merge is not None:
+        if not args.as_names:
+            ap.error("--merge needs --as OLD,NEW (the names of each file's trees, in order)")
+        try:
+            result = merge([Path(p) for p in args.merge.split(",") if p], [n for n in args.as_names.split(",") if n])
+        except ValueError as exc:
+            ap.error(f"--merge: {exc}")
+        out = Path(args.out)
+        if any(out.with_suffix(".json").resolve() == Path(p).resolve() for p in args.merge.split(",") if p):
+            ap.error(f"--out: {out.with_suffix('.json')} is one of the files merged; give another stem")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.with_suffix(".json").write_text(json.dumps(result, indent=1))
+        out.with_suffix(".md").write_text("\n".join(markdown(result)) + "\n")
+        print("\n".join(markdown(result)))
+        return 0
+    if not args.trees:
+        ap.error("--trees is required (or --merge)")
     if args.busy < 0:
         ap.error(f"--busy: expected a number of processes >= 0, got {args.busy}")
     trees: dict[str, Path] = {}

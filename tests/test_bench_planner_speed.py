@@ -112,3 +112,55 @@ def test_markdown_says_how_busy_the_machine_was():
     res = {"command": "c", "date": "d", "machine": "m", "trees": {"a": "abc"}, "busy": 1, "runs": []}
     assert "1 other process(es) keeping a core busy during every run" in markdown(res)[2]
     assert "busy" not in markdown({**res, "busy": 0})[2]
+
+
+def _results_file(path: Path, trees: dict, runs: list[tuple[str, str, dict]], note: str | None = None) -> Path:
+    import json
+
+    data = {"command": f"python bench/bench_planner_speed.py --out {path.stem}", "date": "2026-12-25T10:00Z",
+            "machine": "2 cores", "trees": trees, "busy": 0,
+            "runs": [{"case": c, "tree": t, "load_before": [1.0], "load_after": [1.0], "result": r} for c, t, r in runs]}
+    if note:
+        data["note"] = note
+    path.write_text(json.dumps(data))
+    return path
+
+
+def test_merge_joins_files_under_common_tree_names(tmp_path, capsys):
+    import json
+
+    a = _results_file(tmp_path / "a.json", {"issue": "9244247", "new": "abc1234"},
+                      [("k2", "issue", _run(300.0, [_it(0, 10.0, 8.0, 280.0, 279.0)], 0)),
+                       ("k2", "new", _run(60.0, [_it(0, 4.0, 3.0, 50.0, 49.0, 1.0)], 0))])
+    b = _results_file(tmp_path / "b.json", {"9244247": "9244247", "new": "def5678"},
+                      [("k3", "9244247", _run(100.0, [_it(0, 10.0, 8.0, 80.0, 79.0)], 40)),
+                       ("k3", "new", _run(20.0, [_it(0, 4.0, 3.0, 10.0, 9.0, 1.0)], 39))], note="a label fixed")
+    out = tmp_path / "joined"
+    assert main(["--merge", f"{a},{b}", "--as", "old,new", "--out", str(out)]) == 0
+    joined = json.loads(out.with_suffix(".json").read_text())
+    assert joined["trees"] == {"old": "9244247", "new": "abc1234, def5678"}
+    assert [(r["case"], r["tree"]) for r in joined["runs"]] == [("k2", "old"), ("k2", "new"), ("k3", "old"), ("k3", "new")]
+    text = out.with_suffix(".md").read_text()
+    summary = [c.strip() for c in [ln for ln in text.splitlines() if ln.startswith("| new |")][0].strip("|").split("|")]
+    assert summary[1] == "2" and summary[2] == "40.0" and summary[-1] == "k3"  # median of 60 and 20; k3 has fewer
+    assert "a label fixed" in text and "`a.json`" in text and "`b.json`" in text
+
+
+def test_merge_refuses_what_would_mislead_or_overwrite(tmp_path, capsys):
+    a = _results_file(tmp_path / "a.json", {"x": "1", "y": "2"}, [("k2", "x", _run(1.0, [_it(0, 0.1, 0.1, 0.5, 0.5)], 0))])
+    b = _results_file(tmp_path / "b.json", {"x": "1", "y": "3"}, [("k2", "x", _run(1.0, [_it(0, 0.1, 0.1, 0.5, 0.5)], 0))])
+    c = _results_file(tmp_path / "c.json", {"x": "1"}, [])
+    bad = tmp_path / "bad.json"
+    bad.write_text("not json")
+    for args, message in [
+        (["--merge", f"{a},{b}", "--as", "old,new", "--out", str(tmp_path / "o")], "is in an earlier file too"),
+        (["--merge", f"{a},{c}", "--as", "old,new", "--out", str(tmp_path / "o")], "has 1 trees"),
+        (["--merge", f"{bad}", "--as", "old,new", "--out", str(tmp_path / "o")], "not a results file"),
+        (["--merge", f"{a}", "--out", str(tmp_path / "o")], "--merge needs --as"),
+        (["--merge", f"{a}", "--as", "old,new", "--out", str(tmp_path / "a")], "is one of the files merged"),
+    ]:
+        before = a.read_text()
+        with pytest.raises(SystemExit) as exc:
+            main(args)
+        assert exc.value.code == 2 and message in capsys.readouterr().err
+        assert a.read_text() == before
