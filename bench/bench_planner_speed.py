@@ -229,7 +229,8 @@ def merge(paths: list[Path], names: list[str]) -> dict[str, Any]:
                 raise ValueError(f"{path}: case {key[0]} of tree {key[1]} is in an earlier file too")
             seen.add(key)
             runs.append({**r, "tree": rename[r["tree"]]})
-        note = f"; note: {data['note']}" if data.get("note") else ""
+        note = (f"; {data['busy']} other process(es) keeping a core busy during every run" if data.get("busy") else "") \
+            + (f"; note: {data['note']}" if data.get("note") else "")
         sources.append(f"`{Path(path).name}`: `{data.get('command', '?')}`, {data.get('date', '?')}, "
                        + ", ".join(f"{rename[t]} = {c}" for t, c in data["trees"].items()) + note)
         dates.append(str(data.get("date", "?")))

@@ -144,6 +144,11 @@ def test_merge_joins_files_under_common_tree_names(tmp_path, capsys):
     summary = [c.strip() for c in [ln for ln in text.splitlines() if ln.startswith("| new |")][0].strip("|").split("|")]
     assert summary[1] == "2" and summary[2] == "40.0" and summary[-1] == "k3"  # median of 60 and 20; k3 has fewer
     assert "a label fixed" in text and "`a.json`" in text and "`b.json`" in text
+    busy = json.loads(b.read_text())
+    busy["busy"] = 1
+    b.write_text(json.dumps(busy))
+    assert main(["--merge", f"{a},{b}", "--as", "old,new", "--out", str(out)]) == 0
+    assert "1 other process(es) keeping a core busy" in out.with_suffix(".md").read_text()  # a busy part says so
 
 
 def test_merge_refuses_what_would_mislead_or_overwrite(tmp_path, capsys):
